@@ -1,0 +1,1 @@
+"""rollrace controller: model, tracks, raceline, MPC, plants, loop, laps."""

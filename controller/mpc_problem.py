@@ -1,0 +1,90 @@
+"""The paper's tracking FTOCP (eq. ftocp) as data: stage-cost terms, weights, bounds.
+
+Shared by the fast solver (`controller.mpc`) and the plain IPOPT baseline
+(`controller.mpc_baseline`) so both solve exactly the same problem.
+
+Every cost term of the paper is a square, so the whole objective is a sum of squared
+residuals: w (1 - cos d) = (sqrt(2 w) sin(d/2))^2 and w max(0, r)^2 = (sqrt(w) max(0, r))^2.
+That is what lets the fast solver use a Gauss-Newton Hessian.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import casadi as ca
+
+from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y
+from controller.params import MPCParams, SoftThresholds, VehicleParams
+
+# z^d columns: the raceline reference of eq. (zd).
+REF_X, REF_Y, REF_PSI, REF_V = range(4)
+NREF = 4
+
+
+def _pos(r):
+    return ca.fmax(0.0, r)
+
+
+# One named entry per row of eq. (stagecost): residuals whose squares make the term.
+# Each function takes (z, zd, soft, g) and returns a list of residuals (unweighted).
+StageTerm = Callable[[ca.SX, ca.SX, SoftThresholds, float], list]
+
+STAGE_TERMS: dict[str, StageTerm] = {
+    # 1 - cos(psi - psi_d) = 2 sin^2((psi - psi_d)/2)
+    "psi": lambda z, zd, s, g: [math.sqrt(2.0) * ca.sin(0.5 * (z[PSI] - zd[REF_PSI]))],
+    "v": lambda z, zd, s, g: [z[V] - zd[REF_V]],
+    "p": lambda z, zd, s, g: [z[X] - zd[REF_X], z[Y] - zd[REF_Y]],
+    "beta": lambda z, zd, s, g: [_pos(z[BETA] - s.beta_max), _pos(-z[BETA] - s.beta_max)],
+    "psi_dot": lambda z, zd, s, g: [_pos(z[PSI_DOT] - s.psi_dot_max), _pos(-z[PSI_DOT] - s.psi_dot_max)],
+    # Lateral deviation from the raceline tangent at psi_d, one-sided as printed in the paper.
+    "tb": lambda z, zd, s, g: [
+        _pos(-ca.sin(zd[REF_PSI]) * (z[X] - zd[REF_X]) + ca.cos(zd[REF_PSI]) * (z[Y] - zd[REF_Y]))
+    ],
+    # v psi_dot + g theta = 0 is LTR = 0 (eq. thetastar)
+    "theta_star": lambda z, zd, s, g: [z[V] * z[PSI_DOT] + g * z[THETA]],
+    "theta": lambda z, zd, s, g: [_pos(z[THETA] - s.theta_max), _pos(-z[THETA] - s.theta_max)],
+}
+
+
+def stage_residuals(z, zd, mpc: MPCParams, vehicle: VehicleParams) -> ca.SX:
+    """sqrt(w_j) * residuals of every stage term, stacked (so |r|^2 = w^T l(z, z^d))."""
+    out = []
+    for name, term in STAGE_TERMS.items():
+        weight = getattr(mpc.weights, name)
+        out += [math.sqrt(weight) * r for r in term(z, zd, mpc.soft, vehicle.g)]
+    return ca.vertcat(*out)
+
+
+def stage_cost_terms(z, zd, mpc: MPCParams, vehicle: VehicleParams) -> dict[str, ca.SX]:
+    """Each weighted term w_j l_j(z, z^d) on its own (for telemetry and tests)."""
+    out = {}
+    for name, term in STAGE_TERMS.items():
+        weight = getattr(mpc.weights, name)
+        out[name] = weight * ca.sumsqr(ca.vertcat(*term(z, zd, mpc.soft, vehicle.g)))
+    return out
+
+
+def input_residuals(u, mpc: MPCParams) -> ca.SX:
+    r = mpc.r
+    return ca.vertcat(math.sqrt(r.a_x) * u[0], math.sqrt(r.m_psi) * u[1], math.sqrt(r.m_theta) * u[2])
+
+
+def rate_residuals(du, mpc: MPCParams) -> ca.SX:
+    r = mpc.r_delta
+    return ca.vertcat(math.sqrt(r.a_x) * du[0], math.sqrt(r.m_psi) * du[1], math.sqrt(r.m_theta) * du[2])
+
+
+@dataclass(frozen=True)
+class InputBounds:
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+
+def input_bounds(mpc: MPCParams, roll: bool) -> InputBounds:
+    """Eqs. (ftocp_abound), (ftocp_Mbound); M_psi is unbounded in the paper. roll=False: M_theta = 0."""
+    b = mpc.bounds
+    m = b.m_theta_max if roll else 0.0
+    return InputBounds((b.a_x_min, -math.inf, -m), (b.a_x_max, math.inf, m))

@@ -1,0 +1,348 @@
+"""The paper's parameter tables as frozen, typed objects: the one source of truth.
+
+Every number of the paper's appendix tables lives here exactly once. A run may override any
+field from a TOML or JSON file (nested tables named like the dataclass fields); unknown keys
+are an error so a typo never silently falls back to a default. `to_dict` gives what a run
+records.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+
+class ParamsError(ValueError):
+    """A parameter file or override that cannot be applied."""
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Table 'Vehicle Physical Parameters' plus the robot's outer width (for track margins)."""
+
+    m: float = 15.0  # total mass [kg]
+    h: float = 0.40  # CG height [m]
+    w: float = 0.55  # wheel track width [m]
+    l_f: float = 0.20  # CG to front axle [m]
+    l_r: float = 0.30  # CG to rear axle [m]
+    i_x: float = 2.5  # roll inertia [kg m^2]
+    i_z: float = 2.8  # yaw inertia [kg m^2]
+    c_af: float = 800.0  # front cornering stiffness [N/rad]
+    c_ar: float = 750.0  # rear cornering stiffness [N/rad]
+    g: float = 9.81
+    # Not in the paper: outer width of the Go2-W with wheels, used to keep the whole robot
+    # inside the track (raceline margin, track validation).
+    robot_width_m: float = 0.45
+    # The lateral equations divide by v (slip angles, eq. slip). Below this speed they are
+    # evaluated at v_guard instead, so a standing start neither divides by zero nor turns
+    # infinitely stiff. The MPC never goes there (v >= v_min = 0.3 m/s).
+    v_guard: float = 0.1
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Table 'Hard Constraint Bounds'."""
+
+    v_min: float = 0.30
+    v_max: float = 3.0
+    a_x_min: float = -2.0
+    a_x_max: float = 2.0
+    m_theta_max: float = 15.0
+
+
+@dataclass(frozen=True)
+class SoftThresholds:
+    """Table 'Soft Constraint Thresholds'."""
+
+    beta_max: float = 0.30
+    psi_dot_max: float = math.pi / 3
+    theta_max: float = 0.50
+
+
+@dataclass(frozen=True)
+class StageWeights:
+    """Table 'Stage Cost Weights (w)', one entry per term of eq. (stagecost), in order."""
+
+    psi: float = 300.0
+    v: float = 40.0
+    p: float = 2000.0
+    beta: float = 200.0
+    psi_dot: float = 2000.0
+    tb: float = 16000.0
+    theta_star: float = 50.0
+    theta: float = 5000.0
+
+
+@dataclass(frozen=True)
+class InputWeights:
+    """R = diag(r_ax, r_Mpsi, r_Mtheta) (control regularization)."""
+
+    a_x: float = 0.010
+    m_psi: float = 0.001
+    m_theta: float = 0.001
+
+
+@dataclass(frozen=True)
+class RateWeights:
+    """R_Delta = diag(...) (rate smoothing)."""
+
+    a_x: float = 3.0
+    m_psi: float = 1.0
+    m_theta: float = 1.0
+
+
+@dataclass(frozen=True)
+class ModelScheme:
+    """How f_d integrates f over one MPC step (see controller.model.discrete_step).
+
+    "exp-rk4": the stiff linear (beta, psi_dot) pair solved exactly at the step's mid speed,
+    RK4 for the rest; stable for every v. "rk4": classic RK4 with `substeps` substeps (stable
+    down to about 0.3 m/s with 16).
+    """
+
+    name: str = "exp-rk4"
+    substeps: int = 1
+
+
+@dataclass(frozen=True)
+class SolverParams:
+    """How the MPC solves its FTOCP (not in the paper; the paper gives the problem only)."""
+
+    sqp_iters: int = 2  # Gauss-Newton SQP iterations per solve (real-time iteration style)
+    qp_solver: str = "hpipm"
+    deadline_s: float = 0.1  # a solve slower than this is a miss; the previous plan is kept
+    # Soft (max(0, .)^2) terms are smoothed as ((r + sqrt(r^2 + eps^2)) / 2)^2 in the IPOPT
+    # baseline only, where second derivatives must exist.
+    ipopt_max_iter: int = 200
+
+
+@dataclass(frozen=True)
+class MPCParams:
+    """Tables 'MPC Solver Parameters', bounds, soft thresholds, weights, R, R_Delta."""
+
+    n: int = 35
+    dt: float = 0.10
+    bounds: Bounds = field(default_factory=Bounds)
+    soft: SoftThresholds = field(default_factory=SoftThresholds)
+    weights: StageWeights = field(default_factory=StageWeights)
+    r: InputWeights = field(default_factory=InputWeights)
+    r_delta: RateWeights = field(default_factory=RateWeights)
+    scheme: ModelScheme = field(default_factory=ModelScheme)
+    solver: SolverParams = field(default_factory=SolverParams)
+
+
+@dataclass(frozen=True)
+class Rates:
+    """The experimental architecture's rates [Hz]."""
+
+    mocap_hz: float = 100.0
+    mpc_hz: float = 10.0
+    policy_hz: float = 50.0
+    pd_hz: float = 500.0
+
+
+@dataclass(frozen=True)
+class DeliveryGains:
+    """Identified command delivery gains (sec. MPC Gain Tuning)."""
+
+    a_x: float = 0.95
+    m_psi: float = 0.76
+    m_theta: float = 1.05
+
+
+@dataclass(frozen=True)
+class SuspensionParams:
+    """Leg suspension that tracks the low level's lean target (not in the paper).
+
+    A damped second-order response theta_ddot = wn^2 (theta_ref - theta) - 2 zeta wn theta_dot.
+    """
+
+    wn: float = 12.0  # [rad/s]
+    zeta: float = 0.8
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Simulation plants' settings (not in the paper)."""
+
+    dt: float = 0.002  # integration step: 500 Hz, the firmware PD rate
+    latency_s: float = 0.05  # MPC command to delivery
+    roll_model: str = "suspension"  # or "paper"
+    noise_std: float = 0.0  # relative noise on the delivered command
+    suspension: SuspensionParams = field(default_factory=SuspensionParams)
+
+
+@dataclass(frozen=True)
+class RacelineParams:
+    """Offline minimum-time raceline settings (not in the paper)."""
+
+    ds: float = 0.1  # spatial discretization [m]
+    max_iter: int = 500
+    tol: float = 1e-6
+
+
+@dataclass(frozen=True)
+class LapParams:
+    """Lap metrics settings."""
+
+    ltr_bin_width: float = 0.2  # |a_y| bin width [m/s^2]
+    ltr_bin_min_samples: int = 20
+
+
+@dataclass(frozen=True)
+class PolicyNetwork:
+    hidden: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    num_envs: int = 4096
+    obs_dim: int = 53
+    action_dim: int = 16
+
+
+@dataclass(frozen=True)
+class ObservationNoise:
+    ang_vel: float = 0.2  # +- rad/s
+    lin_vel: float = 0.1  # +- m/s
+    joint_pos: float = 0.01  # +- rad
+    joint_vel: float = 1.5  # +- rad/s
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    a_x_tracking: float = 3.0
+    m_psi_tracking: float = 1.5
+    m_theta_tracking: float = 1.5
+    upright: float = 1.0
+    lin_vel_z: float = -2.0
+    ang_vel_xy: float = -0.05
+    leg_torques_l2: float = -2.5e-5
+    leg_power: float = -2.0e-5
+    diagonal_symmetry: float = -0.05
+    action_rate_l2: float = -0.01
+    non_foot_contact: float = -12.0
+    foot_contact_force: float = -1.5e-4
+
+
+@dataclass(frozen=True)
+class Randomization:
+    static_friction: tuple[float, float] = (0.3, 1.0)
+    dynamic_friction: tuple[float, float] = (0.3, 0.8)
+    base_mass_offset_kg: tuple[float, float] = (-1.0, 3.0)
+    other_mass_scale: tuple[float, float] = (0.7, 1.3)
+    com_offset_m: tuple[float, float] = (-0.05, 0.05)
+    stiffness_scale: tuple[float, float] = (0.5, 2.0)
+    damping_scale: tuple[float, float] = (0.5, 2.0)
+    impulse_force_n: tuple[float, float] = (-10.0, 10.0)
+    impulse_torque_nm: tuple[float, float] = (-10.0, 10.0)
+    push_velocity_mps: tuple[float, float] = (-0.5, 0.5)
+    push_interval_s: tuple[float, float] = (10.0, 15.0)
+
+
+@dataclass(frozen=True)
+class RLParams:
+    """Table 'RL low-level policy parameters'."""
+
+    network: PolicyNetwork = field(default_factory=PolicyNetwork)
+    obs_noise: ObservationNoise = field(default_factory=ObservationNoise)
+    rewards: RewardWeights = field(default_factory=RewardWeights)
+    randomization: Randomization = field(default_factory=Randomization)
+
+
+@dataclass(frozen=True)
+class Params:
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    mpc: MPCParams = field(default_factory=MPCParams)
+    rates: Rates = field(default_factory=Rates)
+    delivery: DeliveryGains = field(default_factory=DeliveryGains)
+    plant: PlantParams = field(default_factory=PlantParams)
+    raceline: RacelineParams = field(default_factory=RacelineParams)
+    laps: LapParams = field(default_factory=LapParams)
+    rl: RLParams = field(default_factory=RLParams)
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    """Nested plain dict (JSON/TOML-ready) of a params object."""
+    out = dataclasses.asdict(obj)
+    return json.loads(json.dumps(out))  # tuples -> lists, plain floats
+
+
+def _apply(obj: Any, overrides: dict[str, Any], where: str) -> Any:
+    if not isinstance(overrides, dict):
+        raise ParamsError(f"{where or 'params'}: expected a table, got {type(overrides).__name__}")
+    known = {f.name: f for f in fields(obj)}
+    changes: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key not in known:
+            raise ParamsError(f"unknown parameter '{where + key}' (known: {', '.join(known)})")
+        current = getattr(obj, key)
+        name = where + key
+        if is_dataclass(current):
+            changes[key] = _apply(current, value, name + ".")
+        else:
+            changes[key] = _coerce(current, value, name)
+    return replace(obj, **changes)
+
+
+def _coerce(current: Any, value: Any, name: str) -> Any:
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise ParamsError(f"parameter '{name}' must be true or false")
+        return value
+    if isinstance(current, (int, float)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamsError(f"parameter '{name}' must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ParamsError(f"parameter '{name}' must be finite")
+        if isinstance(current, int) and not isinstance(current, bool):
+            if int(value) != value:
+                raise ParamsError(f"parameter '{name}' must be an integer")
+            return int(value)
+        return float(value)
+    if isinstance(current, str):
+        if not isinstance(value, str):
+            raise ParamsError(f"parameter '{name}' must be a string")
+        return value
+    if isinstance(current, tuple):
+        if not isinstance(value, (list, tuple)) or len(value) != len(current):
+            raise ParamsError(f"parameter '{name}' must be a list of {len(current)} values")
+        return tuple(_coerce(c, v, name) for c, v in zip(current, value))
+    raise ParamsError(f"parameter '{name}' cannot be overridden")
+
+
+def with_overrides(params: Params, overrides: dict[str, Any] | None) -> Params:
+    """A copy of `params` with the nested `overrides` applied (validated)."""
+    if not overrides:
+        return params
+    return _apply(params, overrides, "")
+
+
+def load_params(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Params:
+    """Defaults, then the TOML/JSON file at `path`, then `overrides`."""
+    params = Params()
+    if path is not None:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise ParamsError(f"cannot read parameter file {p}: {exc.strerror}") from None
+        try:
+            data = json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
+        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise ParamsError(f"parameter file {p} is not valid {p.suffix[1:] or 'TOML'}: {exc}") from None
+        params = with_overrides(params, data)
+    return with_overrides(params, overrides)
+
+
+def dump_params(params: Params, path: str | Path) -> None:
+    p = Path(path)
+    data = to_dict(params)
+    if p.suffix == ".json":
+        p.write_text(json.dumps(data, indent=2))
+    else:
+        import tomli_w
+
+        p.write_text(tomli_w.dumps(data))

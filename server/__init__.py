@@ -1,0 +1,1 @@
+"""rollrace server (FastAPI mission control): not built yet, see issue 4."""

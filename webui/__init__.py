@@ -1,0 +1,1 @@
+"""rollrace web UI (Viser scene, editor, dashboards): not built yet, see issue 5."""
