@@ -25,10 +25,11 @@ import casadi as ca
 import numpy as np
 
 from controller import codegen
-from controller.model import NU, NX, V, casadi_discrete
+from controller.model import NU, NX, V
 from controller.mpc_problem import (
     NREF,
     input_bounds,
+    prediction_model,
     input_residuals,
     rate_residuals,
     stage_residuals,
@@ -69,7 +70,7 @@ def _layout(n: int) -> tuple[np.ndarray, np.ndarray]:
     return xs, us
 
 
-def build_qp_function(params: Params) -> ca.Function:
+def build_qp_function(params: Params, roll: bool = True) -> ca.Function:
     """(w, p) -> (H, g, A, b, cost) of the Gauss-Newton QP in the step dw.
 
     p = [z_k, u_prev, vec(ref)] with ref the (4, N+1) reference.
@@ -82,7 +83,7 @@ def build_qp_function(params: Params) -> ca.Function:
     w = ca.SX.sym("w", nw)
     par = ca.SX.sym("p", NA + NREF * (n + 1))
     ref = ca.reshape(par[NA:], NREF, n + 1)
-    fd = casadi_discrete(veh, mpc.dt, mpc.scheme)
+    fd = prediction_model(params, roll)
 
     def xa(i):
         return par[:NA] if i == 0 else w[xs[i - 1].tolist()]
@@ -118,7 +119,7 @@ class MPC:
         self.n = mpc.n
         self._xs, self._us = _layout(self.n)
         self.nw = self.n * (NA + NU)
-        fun = build_qp_function(params)
+        fun = build_qp_function(params, roll)
         self._qp_data = codegen.compiled(fun) if compile else fun
         opts = {
             "N": self.n,

@@ -16,8 +16,8 @@ from typing import Callable
 
 import casadi as ca
 
-from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y
-from controller.params import MPCParams, SoftThresholds, VehicleParams
+from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y, casadi_discrete
+from controller.params import MPCParams, Params, SoftThresholds, VehicleParams
 
 # z^d columns: the raceline reference of eq. (zd).
 REF_X, REF_Y, REF_PSI, REF_V = range(4)
@@ -26,6 +26,20 @@ NREF = 4
 
 def _pos(r):
     return ca.fmax(0.0, r)
+
+
+def lateral_deviation(z, zd):
+    """Signed offset of the robot from the raceline tangent at psi_d, left positive."""
+    return -ca.sin(zd[REF_PSI]) * (z[X] - zd[REF_X]) + ca.cos(zd[REF_PSI]) * (z[Y] - zd[REF_Y])
+
+
+def tb_residuals(z, zd, two_sided: bool) -> list:
+    """Track-boundary term. The paper prints max(0, e)^2, which only penalizes deviations
+    to the left, while its text says the term penalizes lateral deviation. One-sided, our
+    runs drift up to 0.68 m right of the raceline (off the track); two-sided is the default,
+    the printed form is `mpc.tb_one_sided = true`."""
+    e = lateral_deviation(z, zd)
+    return [_pos(e), _pos(-e)] if two_sided else [_pos(e)]
 
 
 # One named entry per row of eq. (stagecost): residuals whose squares make the term.
@@ -39,31 +53,35 @@ STAGE_TERMS: dict[str, StageTerm] = {
     "p": lambda z, zd, s, g: [z[X] - zd[REF_X], z[Y] - zd[REF_Y]],
     "beta": lambda z, zd, s, g: [_pos(z[BETA] - s.beta_max), _pos(-z[BETA] - s.beta_max)],
     "psi_dot": lambda z, zd, s, g: [_pos(z[PSI_DOT] - s.psi_dot_max), _pos(-z[PSI_DOT] - s.psi_dot_max)],
-    # Lateral deviation from the raceline tangent at psi_d, one-sided as printed in the paper.
-    "tb": lambda z, zd, s, g: [
-        _pos(-ca.sin(zd[REF_PSI]) * (z[X] - zd[REF_X]) + ca.cos(zd[REF_PSI]) * (z[Y] - zd[REF_Y]))
-    ],
+    # Lateral deviation from the raceline tangent at psi_d (see tb_residuals).
+    "tb": lambda z, zd, s, g: tb_residuals(z, zd, two_sided=True),
     # v psi_dot + g theta = 0 is LTR = 0 (eq. thetastar)
     "theta_star": lambda z, zd, s, g: [z[V] * z[PSI_DOT] + g * z[THETA]],
     "theta": lambda z, zd, s, g: [_pos(z[THETA] - s.theta_max), _pos(-z[THETA] - s.theta_max)],
 }
 
 
+def _term_residuals(name: str, z, zd, mpc: MPCParams, vehicle: VehicleParams) -> list:
+    if name == "tb":
+        return tb_residuals(z, zd, two_sided=not mpc.tb_one_sided)
+    return STAGE_TERMS[name](z, zd, mpc.soft, vehicle.g)
+
+
 def stage_residuals(z, zd, mpc: MPCParams, vehicle: VehicleParams) -> ca.SX:
     """sqrt(w_j) * residuals of every stage term, stacked (so |r|^2 = w^T l(z, z^d))."""
     out = []
-    for name, term in STAGE_TERMS.items():
+    for name in STAGE_TERMS:
         weight = getattr(mpc.weights, name)
-        out += [math.sqrt(weight) * r for r in term(z, zd, mpc.soft, vehicle.g)]
+        out += [math.sqrt(weight) * r for r in _term_residuals(name, z, zd, mpc, vehicle)]
     return ca.vertcat(*out)
 
 
 def stage_cost_terms(z, zd, mpc: MPCParams, vehicle: VehicleParams) -> dict[str, ca.SX]:
     """Each weighted term w_j l_j(z, z^d) on its own (for telemetry and tests)."""
     out = {}
-    for name, term in STAGE_TERMS.items():
+    for name in STAGE_TERMS:
         weight = getattr(mpc.weights, name)
-        out[name] = weight * ca.sumsqr(ca.vertcat(*term(z, zd, mpc.soft, vehicle.g)))
+        out[name] = weight * ca.sumsqr(ca.vertcat(*_term_residuals(name, z, zd, mpc, vehicle)))
     return out
 
 
@@ -88,3 +106,14 @@ def input_bounds(mpc: MPCParams, roll: bool) -> InputBounds:
     b = mpc.bounds
     m = b.m_theta_max if roll else 0.0
     return InputBounds((b.a_x_min, -math.inf, -m), (b.a_x_max, math.inf, m))
+
+
+
+def prediction_model(params: Params, roll: bool) -> ca.Function:
+    """f_d the MPC predicts with: the paper's model for both roll ON and OFF.
+
+    Roll OFF only fixes M_theta = 0 (input bounds), as the paper's baseline does; its model
+    then predicts the body swinging freely about theta* (the undamped roll equation).
+    """
+    del roll  # same model either way; kept so a variant can differ here and only here
+    return casadi_discrete(params.vehicle, params.mpc.dt, params.mpc.scheme)

@@ -134,6 +134,9 @@ class MPCParams:
     r_delta: RateWeights = field(default_factory=RateWeights)
     scheme: ModelScheme = field(default_factory=ModelScheme)
     solver: SolverParams = field(default_factory=SolverParams)
+    # The paper prints the track-boundary term one-sided (left deviations only); its text
+    # says lateral deviation. false = both sides (see controller.mpc_problem.tb_residuals).
+    tb_one_sided: bool = False
 
 
 @dataclass(frozen=True)
@@ -174,6 +177,8 @@ class PlantParams:
     latency_s: float = 0.05  # MPC command to delivery
     roll_model: str = "suspension"  # or "paper"
     noise_std: float = 0.0  # relative noise on the delivered command
+    mocap_noise_std: float = 0.0  # position noise of the 100 Hz pose [m] (angles: the same in rad)
+    rollover_s: float = 0.2  # |LTR| >= 1 held this long tips the robot over
     suspension: SuspensionParams = field(default_factory=SuspensionParams)
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
+from controller.params import VehicleParams
 from controller.track_io import (
     MAX_INPUT_POINTS,
     TrackError,
@@ -318,8 +319,6 @@ def save_track_csv(track: Track, path: str | Path) -> None:
 def validate_track(track: Track, robot_width_m: float | None = None) -> None:
     """Raise TrackError if the robot cannot race this track; the first problem found wins."""
     if robot_width_m is None:
-        from controller.params import VehicleParams
-
         robot_width_m = VehicleParams().robot_width_m
     for field in ("s", "x", "y", "psi", "kappa", "w_left", "w_right"):
         if not np.all(np.isfinite(getattr(track, field))):

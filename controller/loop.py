@@ -1,0 +1,236 @@
+"""The control hierarchy at the paper's rates, on one clock.
+
+One integer tick counter at the plant rate (500 Hz) owns time; everything else fires on
+multiples of it: motion capture 100 Hz, MPC 10 Hz, low level and telemetry 50 Hz.
+
+Clocks:
+  * "lockstep": simulated time, as fast as the CPU allows. Each MPC request is solved
+    before simulated time moves on, so a run is deterministic for a given seed; a solve
+    slower than the deadline still counts as a miss and its plan only takes effect once
+    its wall-clock solve time has passed in simulated time.
+  * "realtime": paced to the wall clock; the solver thread runs free and the 10 Hz
+    publisher sends whatever plan is newest (the paper's experimental architecture).
+
+Latency: a plan starts driving the plant `params.plant.latency_s` after the state it was
+solved from (communication and low-level delay).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from controller.laps import Lap, segment_laps, solve_time_stats, summarize
+from controller.lowlevel.direct import DirectLowLevel
+from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, theta_star
+from controller.mpc import MPC
+from controller.mpc_worker import MPCWorker, Plan
+from controller.params import Params
+from controller.reference import RacelineReference
+
+SAMPLE_COLUMNS = (
+    "t", "x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta", "a_y", "ltr", "theta_star",
+    "progress_m", "cte", "a_x_cmd", "m_psi_cmd", "m_theta_cmd", "lean_target", "solve_ms",
+)
+WHEEL_COLUMNS = ("load_fr", "load_fl", "load_rr", "load_rl")
+
+
+@dataclass
+class RunResult:
+    status: str  # completed | stopped | rollover | timeout
+    samples: dict[str, np.ndarray]
+    laps: list[Lap]
+    summary: dict
+    events: list[dict] = field(default_factory=list)
+
+    def lap_rows(self) -> list[dict]:
+        return [{"lap": lp.lap, "time_s": lp.time_s, "t_start": lp.t_start, "t_end": lp.t_end} for lp in self.laps]
+
+
+@dataclass
+class _Clock:
+    dt: float
+    tick: int = 0
+
+    @property
+    def t(self) -> float:
+        return self.tick * self.dt
+
+    def every(self, hz: float) -> bool:
+        period = max(1, round(1.0 / (hz * self.dt)))
+        return self.tick % period == 0
+
+
+def _start_state(raceline) -> np.ndarray:
+    """Flying start on the raceline's first point, at its speed, slip and yaw rate."""
+    z = np.zeros(8)
+    z[X], z[Y], z[PSI], z[V] = raceline.x[0], raceline.y[0], raceline.psi[0], raceline.v[0]
+    z[PSI_DOT] = getattr(raceline, "psi_dot", np.zeros(1))[0]
+    z[BETA] = getattr(raceline, "beta", np.zeros(1))[0]
+    return z
+
+
+def run_laps(
+    track,
+    raceline,
+    plant,
+    params: Params = Params(),
+    roll: bool = True,
+    laps: int = 10,
+    clock: str = "lockstep",
+    seed: int = 0,
+    mpc: MPC | None = None,
+    stop: threading.Event | None = None,
+    on_sample: Callable[[dict], None] | None = None,
+    on_lap: Callable[[Lap], None] | None = None,
+    max_time_s: float | None = None,
+) -> RunResult:
+    """Drive `laps` laps of `track` along `raceline` on `plant`; returns telemetry and metrics."""
+    if clock not in ("lockstep", "realtime"):
+        raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
+    rates, mp = params.rates, params.mpc
+    ref = RacelineReference.from_raceline(raceline)
+    mpc = mpc or MPC(params, roll=roll)
+    mpc.reset()
+    lowlevel = DirectLowLevel(roll=roll)
+    rng = np.random.default_rng(seed)
+    clk = _Clock(params.plant.dt)
+    z0 = _start_state(raceline)
+    plant.reset(z0)
+    max_time_s = max_time_s or 3.0 * laps * raceline.lap_time_s + 10.0
+
+    rec = _Recorder(track, ref, params, on_sample)
+    cols = rec.cols
+    events: list[dict] = []
+    pending: deque[tuple[float, Plan]] = deque()  # plans waiting out the latency
+    active: Plan | None = None
+    seen_seq = 0
+    s_track, _ = track.project(z0[X], z0[Y])
+    progress = s_track if s_track < 0.5 * track.length_m else s_track - track.length_m
+    s_ref, _ = ref.nearest(z0[X], z0[Y])
+    mocap = plant.state
+    u_now = np.zeros(3)
+    lean = 0.0
+    last_solve_ms = 0.0  # telemetry shows 0 until the first solve has finished
+    n_laps_done = 0
+    status = "completed"
+    wall0 = time.perf_counter()
+
+    worker = MPCWorker(mpc, mp.solver.deadline_s)
+    try:
+        while True:
+            t = clk.t
+            if stop is not None and stop.is_set():
+                status = "stopped"
+                break
+            if clock == "realtime":
+                ahead = t - (time.perf_counter() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+
+            if clk.every(rates.mocap_hz):
+                mocap = plant.state
+                if params.plant.mocap_noise_std > 0:
+                    noise = params.plant.mocap_noise_std * rng.standard_normal(3)
+                    mocap[[X, Y, PSI]] += noise
+
+            if clk.every(rates.mpc_hz):
+                s_ref, _ = ref.nearest(mocap[X], mocap[Y], s_ref)
+                horizon = ref.horizon(s_ref, mp.n, mp.dt)
+                seq = worker.submit(t, mocap, horizon, u_now)
+                if clock == "lockstep":
+                    worker.wait(seq)
+            plan = worker.latest()
+            if plan is not None and plan.seq > seen_seq:
+                seen_seq = plan.seq
+                last_solve_ms = plan.solve_ms
+                # Late plans (lockstep) only act once their solve time has passed.
+                solve_s = plan.solve_ms / 1e3 if clock == "lockstep" else max(0.0, t - plan.t)
+                pending.append((plan.t + max(solve_s, 0.0) + params.plant.latency_s, plan))
+            while pending and pending[0][0] <= t + 1e-9:
+                active = pending.popleft()[1]
+
+            if clk.every(rates.policy_hz):
+                if active is not None:
+                    u_now, theta_next = active.command_at(t, mp.dt)
+                    lean = theta_next
+                cmd = lowlevel.command(u_now, lean)
+                rec.record(plant, t, progress, cmd, last_solve_ms)
+
+            plant.step(cmd, clk.dt)
+            clk.tick += 1
+            for ev in plant.pop_events():
+                events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})
+            zs = plant.state
+            s_new, _ = track.project(zs[X], zs[Y], progress % track.length_m)
+            ds = (s_new - progress) % track.length_m
+            progress += ds if ds < 0.5 * track.length_m else ds - track.length_m
+            if progress >= (n_laps_done + 1) * track.length_m:
+                n_laps_done += 1
+                if on_lap is not None:
+                    done = segment_laps(np.asarray(cols["t"] + [clk.t]), np.asarray(cols["progress_m"] + [progress]), track.length_m)
+                    if done:
+                        on_lap(done[-1])
+                if n_laps_done >= laps:
+                    rec.record(plant, clk.t, progress, cmd, last_solve_ms)
+                    break
+            if plant.rolled_over:
+                status = "rollover"
+                break
+            if clk.t > max_time_s:
+                status = "timeout"
+                break
+    finally:
+        worker.close()
+
+    samples = {c: np.asarray(v, dtype=float) for c, v in cols.items()}
+    lap_list = segment_laps(samples["t"], samples["progress_m"], track.length_m)
+    summary = summarize(samples, lap_list)
+    st = worker.stats
+    summary.update(
+        mpc_solve_ms=solve_time_stats(st.solve_ms),
+        deadline_misses=st.deadline_misses,
+        solve_failures=st.failures,
+        solves=st.solves,
+        rollovers=sum(1 for e in events if e["kind"] == "rollover"),
+        lift_offs=sum(1 for e in events if e["kind"] == "lift_off"),
+        completed_laps=len(lap_list),
+        status=status,
+        sim_time_s=clk.t,
+        wall_time_s=time.perf_counter() - wall0,
+    )
+    return RunResult(status=status, samples=samples, laps=lap_list, summary=summary, events=events)
+
+
+class _Recorder:
+    """Telemetry at the low-level rate; keeps its own raceline hint for the cross-track error."""
+
+    def __init__(self, track, ref: RacelineReference, params: Params, on_sample):
+        self.track, self.ref, self.params, self.on_sample = track, ref, params, on_sample
+        self.cols: dict[str, list] = {c: [] for c in SAMPLE_COLUMNS}
+        self._s_hint: float | None = None
+
+    def record(self, plant, t: float, progress: float, cmd, solve_ms: float) -> None:
+        z = plant.state
+        tel = plant.telemetry()
+        self._s_hint, cte = self.ref.nearest(z[X], z[Y], self._s_hint)
+        row = {
+            "t": t, "x": z[X], "y": z[Y], "psi": z[PSI], "psi_dot": z[PSI_DOT], "theta": z[THETA],
+            "theta_dot": z[THETA_DOT], "v": z[V], "beta": z[BETA], "a_y": tel.a_y, "ltr": tel.ltr,
+            "theta_star": float(theta_star(z[V], z[PSI_DOT], self.params.vehicle)), "progress_m": progress,
+            "cte": cte, "a_x_cmd": cmd.a_x, "m_psi_cmd": cmd.m_psi, "m_theta_cmd": cmd.m_theta,
+            "lean_target": cmd.lean_target, "solve_ms": solve_ms,
+        }
+        for c in SAMPLE_COLUMNS:
+            self.cols[c].append(float(row[c]))
+        if tel.wheel_loads is not None:
+            for c, val in zip(WHEEL_COLUMNS, tel.wheel_loads):
+                row[c] = float(val)
+                self.cols.setdefault(c, []).append(float(val))
+        if self.on_sample is not None:
+            self.on_sample(row)

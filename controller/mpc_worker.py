@@ -1,0 +1,134 @@
+"""The MPC in a background thread, and the publisher's rule for which command to send.
+
+The paper's experimental architecture: the MPC solves in a background thread while a 10 Hz
+timer publishes the last valid solution, even if the newest solve is late or infeasible.
+A `Plan` is a valid solution stamped with the time of the state it started from; the
+publisher sends the plan's input for the current time, so after a failed solve it sends
+u_{k+1|k-1}, then u_{k+2|k-2}, ... A failed or late solve is counted, never fatal.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.model import THETA
+from controller.mpc import MPC, MPCSolution
+
+
+@dataclass(frozen=True)
+class Plan:
+    t: float  # time of the state the solve started from
+    U: np.ndarray  # (N, 3)
+    Z: np.ndarray  # (N + 1, 8)
+    solve_ms: float
+    seq: int
+
+    def command_at(self, t: float, dt: float) -> tuple[np.ndarray, float]:
+        """(u, theta_{j+1|k}) for time t: the plan's j-th input and the roll it predicts next."""
+        j = int(np.floor((t - self.t) / dt + 1e-9))
+        j = min(max(j, 0), len(self.U) - 1)
+        return self.U[j], float(self.Z[j + 1, THETA])
+
+
+@dataclass
+class SolveStats:
+    solves: int = 0
+    failures: int = 0
+    deadline_misses: int = 0
+    solve_ms: list[float] = field(default_factory=list)
+    last_status: str = ""
+
+
+@dataclass
+class _Request:
+    seq: int
+    t: float
+    z: np.ndarray
+    ref: np.ndarray
+    u_prev: np.ndarray
+
+
+class MPCWorker:
+    """Owns one MPC and its thread. submit() replaces any request not yet started."""
+
+    def __init__(self, mpc: MPC, deadline_s: float):
+        self.mpc = mpc
+        self.deadline_s = deadline_s
+        self.stats = SolveStats()
+        self._cv = threading.Condition()
+        self._pending: _Request | None = None
+        self._busy = False
+        self._latest: Plan | None = None
+        self._last_done_seq = -1
+        self._seq = 0
+        self._closed = False
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="mpc-solver", daemon=True)
+        self._thread.start()
+
+    def submit(self, t: float, z: np.ndarray, ref: np.ndarray, u_prev: np.ndarray) -> int:
+        with self._cv:
+            self._seq += 1
+            self._pending = _Request(self._seq, t, np.array(z), np.array(ref), np.array(u_prev))
+            self._cv.notify_all()
+            return self._seq
+
+    def wait(self, seq: int, timeout: float | None = None) -> bool:
+        """Block until request `seq` (or a later one) has been solved; False on timeout."""
+        with self._cv:
+            done = self._cv.wait_for(lambda: self._last_done_seq >= seq or self._closed, timeout)
+            if self._error is not None:
+                raise RuntimeError("MPC thread crashed") from self._error
+            return done
+
+    def latest(self) -> Plan | None:
+        with self._cv:
+            return self._latest
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify_all()
+        self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> "MPCWorker":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._pending is not None or self._closed)
+                if self._closed:
+                    return
+                req, self._pending = self._pending, None
+                self._busy = True
+            try:
+                sol: MPCSolution = self.mpc.solve(req.z, req.ref, req.u_prev)
+            except Exception as exc:  # a solver bug must not hang the loop waiting on us
+                with self._cv:
+                    self._error = exc
+                    self._closed = True
+                    self._cv.notify_all()
+                return
+            with self._cv:
+                st = self.stats
+                st.solves += 1
+                st.solve_ms.append(sol.solve_ms)
+                st.last_status = sol.status
+                late = sol.solve_ms > 1e3 * self.deadline_s
+                if late:
+                    st.deadline_misses += 1
+                if not sol.ok:
+                    st.failures += 1
+                else:
+                    # A late plan is still the newest valid one: it is published from now on.
+                    self._latest = Plan(req.t, sol.U.copy(), sol.Z.copy(), sol.solve_ms, req.seq)
+                self._last_done_seq = req.seq
+                self._busy = False
+                self._cv.notify_all()
