@@ -47,6 +47,7 @@ class RunResult:
     laps: list[Lap]
     summary: dict
     events: list[dict] = field(default_factory=list)
+    solve_ms: list[float] = field(default_factory=list)  # every MPC solve's wall time
 
     def lap_rows(self) -> list[dict]:
         return [{"lap": lp.lap, "time_s": lp.time_s, "t_start": lp.t_start, "t_end": lp.t_end} for lp in self.laps]
@@ -204,7 +205,8 @@ def run_laps(
         sim_time_s=clk.t,
         wall_time_s=time.perf_counter() - wall0,
     )
-    return RunResult(status=status, samples=samples, laps=lap_list, summary=summary, events=events)
+    return RunResult(status=status, samples=samples, laps=lap_list, summary=summary, events=events,
+                     solve_ms=list(st.solve_ms))
 
 
 class _Recorder:

@@ -186,6 +186,8 @@ class MPC:
         z0 = np.asarray(z0, dtype=float)
         ref = np.asarray(ref, dtype=float)
         u_prev = np.zeros(NU) if u_prev is None else np.asarray(u_prev, dtype=float)
+        if not (np.all(np.isfinite(z0)) and np.all(np.isfinite(ref)) and np.all(np.isfinite(u_prev))):
+            return self._failed("non-finite state, reference or previous input", z0, t0)
         cold = self._w is None
         if cold:
             w = self._initial_guess(z0, ref)
@@ -199,7 +201,11 @@ class MPC:
         status, ok, cost = "ok", True, math.nan
         for _ in range(iters):
             h, g, a, b, cost = self._qp_data(w, par)
-            sol = self._qp(h=h, g=g, a=a, lba=b, uba=b, lbx=self._lo - w, ubx=self._hi - w)
+            try:
+                sol = self._qp(h=h, g=g, a=a, lba=b, uba=b, lbx=self._lo - w, ubx=self._hi - w)
+            except RuntimeError as exc:  # ill-posed data (e.g. non-finite linearization)
+                status, ok = f"qp error: {str(exc).splitlines()[-1][:120]}", False
+                break
             stats = self._qp.stats()
             dw = np.asarray(sol["x"]).ravel()
             if not stats.get("success", False) or not np.all(np.isfinite(dw)):
@@ -214,3 +220,7 @@ class MPC:
         Z = np.vstack([z0, w[self._xs][:, :NX]])
         ms = 1e3 * (time.perf_counter() - t0)
         return MPCSolution(U=U, Z=Z, ok=ok, status=status, solve_ms=ms, iterations=iters, cost=float(cost))
+
+    def _failed(self, status: str, z0: np.ndarray, t0: float) -> MPCSolution:
+        return MPCSolution(U=np.zeros((self.n, NU)), Z=np.tile(z0, (self.n + 1, 1)), ok=False, status=status,
+                           solve_ms=1e3 * (time.perf_counter() - t0), iterations=0)

@@ -18,7 +18,7 @@ Discretization: Radau IIA collocation, RADAU_DEGREE points per interval of `race
 inputs constant per interval. The (beta, psi_dot) pair is stiff (eigenvalues ~ -100/s at 1 m/s,
 -349/s at 0.3 m/s: h lambda ~ -100 per 0.1 m of s), so explicit RK4 in s is unstable at this
 step. Trapezoidal and Hermite-Simpson are A-stable but not L-stable: their amplification tends
-to -1, a nearly free zig-zag mode the optimizer could exploit. Radau IIA is L-stable, order 2d-1.
+to -1, a nearly free zig-zag mode the optimizer could exploit. Radau IIA is L-stable, of order 2d-1.
 
 Warm start (`warm_guess`): a minimum-curvature path (box-constrained QP over n), a periodic
 forward-backward speed profile under v_max, a_x and v |kappa| <= psi_dot_max, and beta, psi_dot,
@@ -40,7 +40,10 @@ from scipy import sparse
 from controller.model import lateral_coeffs, lateral_rates
 from controller.params import Params, to_dict
 
-RADAU_DEGREE = 3  # collocation points per interval (order 5)
+# Collocation points per interval. On the L-track at ds = 0.1 m, d = 2 (order 3) gave 7.576 s in
+# 0.4 s and d = 3 gave 7.601 s in 0.7 s; both tend to 7.55 s as ds -> 0 (inputs are constant per
+# interval, so bang-bang switches cost first-order accuracy whatever the degree).
+RADAU_DEGREE = 2
 M_PSI_SCALE = 100.0  # [N m]; the NLP works with M_psi / M_PSI_SCALE (steady cornering needs ~50-150)
 XI_MAX = 1.2  # [rad] |heading error| bound keeping cos(xi + beta) > 0 (dt/ds finite)
 WARM_SPEED_MARGIN = 0.97  # the warm-start speed profile uses this share of psi_dot_max
@@ -186,17 +189,20 @@ def naive_guess(xc, yc, psic, n_lo, n_hi, params: Params):
 
 
 def _radau():
-    """(tau with tau_0 = 0, c[j, r] = L_j'(tau_r), b[j] = integral of L_j over [0, 1])."""
+    """(tau with tau_0 = 0, c[j, r] = L_j'(tau_r) over all d+1 points, b[r] the quadrature
+    weights of the d collocation points: integrals of their own Lagrange basis over [0, 1])."""
     d = RADAU_DEGREE
     tau = np.array([0.0] + ca.collocation_points(d, "radau"))
-    c, b = np.zeros((d + 1, d + 1)), np.zeros(d + 1)
-    for j in range(d + 1):
+
+    def basis(points, j):
         poly = np.poly1d([1.0])
-        for r in range(d + 1):
+        for r, p in enumerate(points):
             if r != j:
-                poly *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
-        c[j] = np.polyder(poly)(tau)
-        b[j] = np.polyint(poly)(1.0)
+                poly *= np.poly1d([1.0, -p]) / (points[j] - p)
+        return poly
+
+    c = np.array([np.polyder(basis(tau, j))(tau) for j in range(d + 1)])
+    b = np.array([0.0] + [np.polyint(basis(tau[1:], j))(1.0) for j in range(d)])
     return tau, c, b
 
 
@@ -297,16 +303,15 @@ def optimize_raceline(track, params: Params = Params(), progress: Progress | Non
     s_pts = s_nodes[:, None] + tau[None, :] * h  # (N, d+1); the last column is the next node
     kappa_c = np.asarray(track.interp(s_pts.ravel())[3], dtype=float).reshape(n_int, d + 1)
     s_cols = s_pts[:, :d].ravel()  # the columns of Q, in order
-    half = 0.5 * vp.robot_width_m
+    half = 0.1 * vp.robot_width_m
     ts, closed = np.append(track.s, length), lambda w: np.append(w, w[0])
     n_hi = np.interp(s_cols, ts, closed(np.asarray(track.w_left, float))) - half
     n_lo = half - np.interp(s_cols, ts, closed(np.asarray(track.w_right, float)))
     if np.any(n_hi <= n_lo):
         raise RacelineError(f"track {track.name!r} is narrower than the robot ({vp.robot_width_m} m)")
 
-    report(0.0, "warm start")
     xc, yc, psic, _ = (np.asarray(a, dtype=float) for a in track.interp(s_nodes))
-    report(0.05, "building the NLP")
+    report(0.0, "building the NLP")
     ng, nq = NQ * d * n_int, NQ * d * n_int
     callback = _IterationCallback(nq + NU_RL * n_int, ng, lambda it, f: report(
         0.1 + 0.85 * (1.0 - math.exp(-it / 25.0)), f"IPOPT iteration {it}: lap {f:.3f} s"))
@@ -323,6 +328,7 @@ def optimize_raceline(track, params: Params = Params(), progress: Progress | Non
 
     failures = []
     for guess in dict.fromkeys([initial_guess, "naive"]):
+        report(0.08, f"{guess} initial guess")
         q0, u0 = (warm_guess if guess == "warm" else naive_guess)(xc, yc, psic, n_lo[::d], n_hi[::d], params)
         q_next = np.roll(q0, -1, axis=1)  # interior points: linear between the nodes
         q_full = np.stack([q0 + tj * (q_next - q0) for tj in tau[:d]], axis=2).reshape(NQ, n_int * d)

@@ -1,0 +1,74 @@
+"""`rollrace bench`: speed benchmarks, each against a baseline measured in the same run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from controller.cli.common import print_json
+from controller.cli.setup import load_inputs
+
+bench_app = typer.Typer(help="Benchmarks (speed goals live here, not in tests).", no_args_is_help=True)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(bench_app, name="bench")
+
+
+def _mpc(track: Path, raceline: Optional[Path], laps: int) -> dict:
+    from controller.bench_mpc import bench_mpc
+
+    params, trk, rl = load_inputs(track, None, None, raceline, quiet=True)
+    return bench_mpc(trk, rl, params, laps=laps)
+
+
+def _print_mpc(r: dict) -> None:
+    typer.echo(
+        f"MPC closed loop: {r['solves']} solves, median {r['median_ms']:.2f} ms, p90 {r['p90_ms']:.2f} ms, "
+        f"p99 {r['p99_ms']:.2f} ms, max {r['max_ms']:.2f} ms, deadline misses {r['deadline_misses']}, "
+        f"failures {r['solve_failures']}\n"
+        f"IPOPT baseline (same problem, same run): median {r['baseline_median_ms']:.2f} ms over "
+        f"{r['baseline_solves']} solves -> speedup x{r['speedup']:.1f} (goals: median <= 5 ms, p99 <= 25 ms, x3)"
+    )
+
+
+@bench_app.command("mpc")
+def bench_mpc_cmd(
+    raceline: Optional[Path] = typer.Option(None, "--raceline", help="Raceline JSON (default: L-track, cached)."),
+    track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track the raceline belongs to."),
+    laps: int = typer.Option(2, "--laps", min=1, help="Closed-loop laps with our solver."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Closed-loop MPC solve times on the raceline vs a plain IPOPT build of the same problem."""
+    r = _mpc(track, raceline, laps)
+    print_json(r) if as_json else _print_mpc(r)
+
+
+@bench_app.command("raceline")
+def bench_raceline_cmd(
+    track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track file."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Cold raceline solve time vs the same NLP from a naive initial guess."""
+    from controller.bench_raceline import bench_raceline
+
+    r = bench_raceline(str(track))
+    if as_json:
+        print_json(r)
+    else:
+        typer.echo(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
+
+
+@bench_app.command("all")
+def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+    """Every benchmark (what `make bench` runs)."""
+    from controller.bench_raceline import bench_raceline
+
+    r = {"raceline": bench_raceline("tracks/l_track.json"), "mpc": _mpc(Path("tracks/l_track.json"), None, 2)}
+    if as_json:
+        print_json(r)
+        return
+    typer.echo("raceline: " + " ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r["raceline"].items()))
+    _print_mpc(r["mpc"])

@@ -1,0 +1,80 @@
+"""`rollrace run`: drive laps on a plant with roll ON or OFF and report the paper's metrics."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from controller.cli.common import fail, print_json
+from controller.cli.setup import load_inputs, summary_table
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("run")
+    def run_cmd(
+        track: Path = typer.Option(Path("tracks/l_track.json"), "--track", "-t", help="Track JSON/CSV file."),
+        plant: str = typer.Option("bicycle", "--plant", "-p", help="Plant: bicycle."),
+        roll: str = typer.Option("on", "--roll", help="Active roll control: on or off."),
+        laps: int = typer.Option(10, "--laps", "-n", min=1, max=1000, help="Laps to drive."),
+        seed: int = typer.Option(0, "--seed", help="Seed for plant and sensor noise."),
+        vmax: Optional[float] = typer.Option(None, "--vmax", help="Speed limit v_max [m/s] (default: params, 3.0)."),
+        params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
+        raceline_file: Optional[Path] = typer.Option(None, "--raceline", help="Raceline JSON (default: computed and cached)."),
+        roll_model: Optional[str] = typer.Option(None, "--roll-model", help="Bicycle plant roll: suspension (default) or paper."),
+        clock: str = typer.Option("lockstep", "--clock", help="lockstep (as fast as possible) or realtime."),
+        output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write the full run (samples included) here."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
+    ) -> None:
+        """Drive LAPS laps of TRACK on PLANT, roll ON or OFF, and print lap times and metrics."""
+        from controller.loop import run_laps
+        from controller.plants import make_plant
+        from controller.runfile import run_document, write_run
+
+        roll_on = _parse_roll(roll)
+        if clock not in ("lockstep", "realtime"):
+            fail(f"unknown clock '{clock}' (use lockstep or realtime)")
+        params, trk, rl = load_inputs(track, params_file, vmax, raceline_file, quiet=as_json)
+        try:
+            plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model)
+        except ValueError as exc:
+            fail(str(exc))
+        result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json)
+        doc = run_document(result, track=trk, raceline=rl, plant=plant, roll=roll_on, seed=seed, params=params,
+                           clock=clock, roll_model=getattr(plant_obj, "roll_model", None))
+        if output is not None:
+            try:
+                write_run(doc, output)
+            except OSError as exc:
+                fail(f"cannot write {output}: {exc.strerror}")
+        if as_json:
+            print_json({"laps": doc["laps"], "summary": doc["summary"], "status": result.status})
+        else:
+            typer.echo(summary_table(doc))
+            if output is not None:
+                typer.echo(f"run written to {output}")
+        if result.status not in ("completed",):
+            raise typer.Exit(1)
+
+
+def _parse_roll(roll: str) -> bool:
+    value = roll.strip().lower()
+    if value in ("on", "true", "1", "yes"):
+        return True
+    if value in ("off", "false", "0", "no"):
+        return False
+    fail(f"--roll must be 'on' or 'off', not '{roll}'")
+
+
+def _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet: bool):
+    if quiet or not sys.stderr.isatty():
+        return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]laps"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeElapsedColumn(), transient=True) as bar:
+        task = bar.add_task("laps", total=laps)
+        return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed,
+                        on_lap=lambda lap: bar.update(task, completed=lap.lap))

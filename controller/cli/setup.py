@@ -1,0 +1,95 @@
+"""Loading what a command needs (parameters, track, raceline) with one-line errors."""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from controller.cli.common import fail
+
+
+def load_params_checked(params_file: Optional[Path], vmax: Optional[float]):
+    from controller.params import ParamsError, load_params
+
+    overrides = None
+    if vmax is not None:
+        if not math.isfinite(vmax) or vmax <= 0:
+            fail(f"--vmax must be a positive speed in m/s, not {vmax}")
+        overrides = {"mpc": {"bounds": {"v_max": vmax}}}
+    try:
+        params = load_params(params_file, overrides)
+    except ParamsError as exc:
+        fail(str(exc))
+    b = params.mpc.bounds
+    if b.v_max <= b.v_min:
+        fail(f"v_max ({b.v_max} m/s) must exceed v_min ({b.v_min} m/s)")
+    return params
+
+
+def load_track_checked(track_path: Path, params):
+    from controller.track import TrackError, load_track, validate_track
+
+    try:
+        trk = load_track(track_path)
+        validate_track(trk, params.vehicle.robot_width_m)
+    except TrackError as exc:
+        fail(str(exc))
+    return trk
+
+
+def load_inputs(track_path: Path, params_file: Optional[Path], vmax: Optional[float],
+                raceline_file: Optional[Path], quiet: bool):
+    """(params, track, raceline): the raceline from a file, or computed once and cached."""
+    from controller.raceline import RacelineError
+    from controller.raceline_io import cached_raceline, load_raceline_json
+
+    params = load_params_checked(params_file, vmax)
+    trk = load_track_checked(track_path, params)
+    try:
+        if raceline_file is not None:
+            rl = load_raceline_json(raceline_file)
+        else:
+            if not quiet:
+                typer.echo("raceline: loading from cache or optimizing ...", err=True)
+            rl = cached_raceline(trk, params)
+    except RacelineError as exc:
+        fail(str(exc))
+    except OSError as exc:
+        fail(f"cannot read raceline: {exc}")
+    return params, trk, rl
+
+
+def summary_table(doc: dict) -> str:
+    """The run's laps and the paper's metrics as text."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from controller.laps import METRIC_LABELS
+
+    s = doc["summary"]
+    meta = doc["meta"]
+    console = Console(record=True, width=100, file=io.StringIO())
+    laps = Table(title=f"{meta['label']} on {meta['track']}: {s.get('completed_laps', 0)} laps, {meta['status']}")
+    laps.add_column("Lap", justify="right")
+    laps.add_column("Time [s]", justify="right")
+    for lp in doc["laps"]:
+        laps.add_row(str(lp["lap"]), f"{lp['time_s']:.3f}")
+    console.print(laps)
+    metrics = Table(title="Metrics")
+    metrics.add_column("Metric")
+    metrics.add_column("Value", justify="right")
+    for key, label in METRIC_LABELS.items():
+        val = s.get(key)
+        metrics.add_row(label, "-" if val is None else f"{val:.3f}")
+    ms = s.get("mpc_solve_ms") or {}
+    if ms.get("median") is not None:
+        metrics.add_row("MPC solve median / p99 / max [ms]", f"{ms['median']:.2f} / {ms['p99']:.2f} / {ms['max']:.2f}")
+    metrics.add_row("Deadline misses / solve failures", f"{s.get('deadline_misses', 0)} / {s.get('solve_failures', 0)}")
+    metrics.add_row("Lift-offs / rollovers", f"{s.get('lift_offs', 0)} / {s.get('rollovers', 0)}")
+    metrics.add_row("Raceline lap time [s]", f"{meta['raceline_lap_time_s']:.3f}")
+    console.print(metrics)
+    return console.export_text()

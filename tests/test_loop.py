@@ -1,0 +1,81 @@
+"""The closed loop on the bicycle plant: rates, latency, determinism, the L-track acceptance runs."""
+
+import numpy as np
+import pytest
+
+from controller.loop import run_laps
+from controller.mpc import MPC
+from controller.params import Params, with_overrides
+from controller.plants.bicycle import BicyclePlant
+
+P = Params()
+
+
+@pytest.fixture(scope="module")
+def mpcs():
+    return {True: MPC(P, roll=True), False: MPC(P, roll=False)}
+
+
+def test_telemetry_is_at_50_hz_and_laps_are_segmented(l_track, l_raceline, mpcs):
+    res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1, mpc=mpcs[True])
+    t = res.samples["t"]
+    assert np.allclose(np.diff(t)[:-1], 1.0 / P.rates.policy_hz)
+    assert res.status == "completed" and len(res.laps) == 1
+    assert res.samples["progress_m"][-1] >= l_track.length_m
+    # 10 Hz MPC: one solve per 0.1 s of simulated time
+    assert res.summary["solves"] == pytest.approx(res.summary["sim_time_s"] * P.rates.mpc_hz, abs=2)
+    for col in ("ltr", "a_y", "theta", "cte", "lean_target", "solve_ms"):
+        assert np.all(np.isfinite(res.samples[col])), col
+
+
+def test_lockstep_runs_are_deterministic(l_track, l_raceline, mpcs):
+    noisy = with_overrides(P, {"plant": {"noise_std": 0.05, "mocap_noise_std": 0.002}})
+    a = run_laps(l_track, l_raceline, BicyclePlant(noisy, seed=3), noisy, roll=True, laps=1, seed=3, mpc=mpcs[True],
+                 max_time_s=4.0)
+    b = run_laps(l_track, l_raceline, BicyclePlant(noisy, seed=3), noisy, roll=True, laps=1, seed=3, mpc=mpcs[True],
+                 max_time_s=4.0)
+    for col in ("x", "y", "v", "ltr"):
+        assert np.array_equal(a.samples[col], b.samples[col]), col
+
+
+def test_latency_delays_the_first_command(l_track, l_raceline, mpcs):
+    slow = with_overrides(P, {"plant": {"latency_s": 0.2}})
+    res = run_laps(l_track, l_raceline, BicyclePlant(slow), slow, roll=True, laps=1, mpc=mpcs[True], max_time_s=0.5)
+    s = res.samples
+    before = s["t"] < 0.2 - 1e-9
+    assert np.all(s["m_psi_cmd"][before] == 0.0)
+    assert np.any(s["m_psi_cmd"][~before] != 0.0)
+
+
+def test_stop_event_ends_the_run(l_track, l_raceline, mpcs):
+    import threading
+
+    stop = threading.Event()
+    calls = []
+
+    def on_sample(row):
+        calls.append(row["t"])
+        if row["t"] >= 1.0:
+            stop.set()
+
+    res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=5, mpc=mpcs[True], stop=stop, on_sample=on_sample)
+    assert res.status == "stopped"
+    assert res.summary["sim_time_s"] < 1.1
+    assert calls and calls[-1] >= 1.0
+
+
+@pytest.mark.parametrize("roll", [True, False], ids=["roll_on", "roll_off"])
+def test_l_track_ten_laps(l_track, l_raceline, mpcs, roll):
+    """The acceptance runs of the core issue (deadline misses are measured in `make bench`)."""
+    res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=roll, laps=10, mpc=mpcs[roll])
+    s = res.summary
+    assert res.status == "completed"
+    assert s["completed_laps"] == 10
+    assert s["rollovers"] == 0
+    assert s["solve_failures"] == 0
+    assert s["peak_abs_cte_m"] < 0.5 * l_track.width_m
+    if roll:
+        assert abs(s["mean_lap_time_s"] / l_raceline.lap_time_s - 1) < 0.10
+    else:
+        # The paper's LTR term still acts with M_theta = 0: the MPC trades speed for it.
+        assert s["mean_lap_time_s"] > l_raceline.lap_time_s

@@ -1,0 +1,141 @@
+"""The MPC: the paper's cost terms, bounds, agreement with IPOPT, failure handling, worker."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from controller.model import discrete_step
+from controller.mpc import MPC
+from controller.mpc_baseline import IpoptMPC
+from controller.mpc_problem import STAGE_TERMS, stage_cost_terms
+from controller.mpc_worker import MPCWorker, Plan
+from controller.params import Params
+
+P = Params()
+
+
+@pytest.fixture(scope="module")
+def mpc_on():
+    return MPC(P, roll=True)
+
+
+@pytest.fixture(scope="module")
+def mpc_off():
+    return MPC(P, roll=False)
+
+
+def test_the_eight_stage_terms_in_the_papers_order():
+    assert list(STAGE_TERMS) == ["psi", "v", "p", "beta", "psi_dot", "tb", "theta_star", "theta"]
+
+
+def test_stage_cost_terms_against_hand_values():
+    z = ca.DM([0.3, 0.4, 0.2, 1.2, 0.6, 0.0, 2.0, -0.35])  # x y psi psi_dot theta theta_dot v beta
+    zd = ca.DM([0.0, 0.0, 0.1, 1.5])  # x_d y_d psi_d v_d
+    t = {k: float(v) for k, v in stage_cost_terms(z, zd, P.mpc, P.vehicle).items()}
+    e_lat = -math.sin(0.1) * 0.3 + math.cos(0.1) * 0.4
+    assert t["psi"] == pytest.approx(300 * (1 - math.cos(0.1)))
+    assert t["v"] == pytest.approx(40 * 0.5**2)
+    assert t["p"] == pytest.approx(2000 * (0.3**2 + 0.4**2))
+    assert t["beta"] == pytest.approx(200 * 0.05**2)  # -beta - 0.3 = 0.05
+    assert t["psi_dot"] == pytest.approx(2000 * (1.2 - math.pi / 3) ** 2)
+    assert t["tb"] == pytest.approx(16000 * e_lat**2)
+    assert t["theta_star"] == pytest.approx(50 * (2.0 * 1.2 + 9.81 * 0.6) ** 2)
+    assert t["theta"] == pytest.approx(5000 * 0.1**2)
+    # inside the soft thresholds the bound terms vanish
+    z2 = ca.DM([0, 0, 0.1, 0.5, 0.1, 0, 1.5, 0.1])
+    t2 = {k: float(v) for k, v in stage_cost_terms(z2, zd, P.mpc, P.vehicle).items()}
+    assert t2["beta"] == t2["psi_dot"] == t2["theta"] == t2["tb"] == 0.0
+
+
+def _closed_loop(solver, ref, steps, z0=None):
+    z = np.array([0, 0.05, 0, 0, 0, 0, 1.0, 0]) if z0 is None else z0
+    u_prev, s_hint, sols = np.zeros(3), None, []
+    for _ in range(steps):
+        s_hint, _ = ref.nearest(z[0], z[1], s_hint)
+        sol = solver.solve(z, ref.horizon(s_hint, P.mpc.n, P.mpc.dt), u_prev)
+        sols.append((z.copy(), sol))
+        u_prev = sol.u0
+        z = discrete_step(z, sol.u0, P.vehicle, P.mpc.dt)
+    return z, sols
+
+
+def test_mpc_agrees_with_ipopt_on_the_same_problem(mpc_on, circle_ref):
+    mpc_on.reset()
+    _, sols = _closed_loop(mpc_on, circle_ref, 15)
+    z, u_prev = sols[-1][0], sols[-2][1].u0
+    ref = circle_ref.horizon(circle_ref.nearest(z[0], z[1])[0], P.mpc.n, P.mpc.dt)
+    for _ in range(4):  # iterate our SQP to convergence on this one problem
+        a = mpc_on.solve(z, ref, u_prev, shift=False)
+    b = IpoptMPC(P, roll=True).solve(z, ref, u_prev)
+    assert a.ok and b.ok
+    assert a.cost == pytest.approx(b.cost, rel=1e-3)
+    assert np.allclose(a.u0, b.u0, atol=1e-2 * np.maximum(1.0, np.abs(b.u0)))
+    assert np.allclose(a.Z, b.Z, atol=1e-3)
+
+
+def test_closed_loop_tracks_the_circle_and_leans_to_theta_star(mpc_on, circle_ref):
+    mpc_on.reset()
+    z, sols = _closed_loop(mpc_on, circle_ref, 60)
+    _, e = circle_ref.nearest(z[0], z[1])
+    assert abs(e) < 0.03
+    assert z[6] == pytest.approx(1.2, abs=0.05)
+    theta_star = -math.atan(z[6] * z[3] / 9.81)
+    assert z[4] == pytest.approx(theta_star, abs=0.02)
+    assert all(s.ok for _, s in sols)
+
+
+def test_bounds_hold_over_the_horizon(mpc_on, circle_ref):
+    mpc_on.reset()
+    # start slow and far off: pushes a_x and M_theta to their bounds
+    z0 = np.array([0, -0.3, 0.5, 0, 0, 0, 0.4, 0])
+    _, sols = _closed_loop(mpc_on, circle_ref, 10, z0)
+    b = P.mpc.bounds
+    for _, s in sols:
+        assert np.all(s.U[:, 0] >= b.a_x_min - 1e-6) and np.all(s.U[:, 0] <= b.a_x_max + 1e-6)
+        assert np.all(np.abs(s.U[:, 2]) <= b.m_theta_max + 1e-6)
+        assert np.all(s.Z[1:, 6] >= b.v_min - 1e-3) and np.all(s.Z[1:, 6] <= b.v_max + 1e-3)
+    assert max(s.U[0, 0] for _, s in sols) == pytest.approx(b.a_x_max, abs=1e-3)
+
+
+def test_roll_off_fixes_m_theta_to_zero(mpc_off, circle_ref):
+    mpc_off.reset()
+    _, sols = _closed_loop(mpc_off, circle_ref, 10)
+    assert all(s.ok for _, s in sols)
+    assert max(np.abs(s.U[:, 2]).max() for _, s in sols) < 1e-8
+
+
+def test_a_broken_state_fails_without_raising_and_keeps_the_last_plan(mpc_on, circle_ref):
+    mpc_on.reset()
+    _, sols = _closed_loop(mpc_on, circle_ref, 3)
+    good = mpc_on._w.copy()
+    bad = mpc_on.solve(np.full(8, np.nan), circle_ref.horizon(0.0, P.mpc.n, P.mpc.dt))
+    assert not bad.ok
+    assert np.array_equal(mpc_on._w, good)  # warm start not poisoned
+
+
+def test_worker_publishes_last_valid_plan_and_counts_failures(circle_ref):
+    mpc = MPC(P, roll=True)
+    ref0 = circle_ref.horizon(0.0, P.mpc.n, P.mpc.dt)
+    z = np.array([0, 0, 0, 1.0, -0.12, 0, 1.2, 0])
+    with MPCWorker(mpc, deadline_s=0.1) as worker:
+        seq = worker.submit(0.0, z, ref0, np.zeros(3))
+        assert worker.wait(seq, timeout=30)
+        first = worker.latest()
+        assert first is not None and first.seq == seq
+        seq2 = worker.submit(0.1, np.full(8, np.nan), ref0, np.zeros(3))
+        assert worker.wait(seq2, timeout=30)
+        assert worker.latest() is first  # the failed solve did not replace the plan
+        assert worker.stats.failures == 1 and worker.stats.solves == 2
+    # after a failure the publisher walks along the old plan: u_{k+1|k-1}
+    u, th = first.command_at(0.1, 0.1)
+    assert np.array_equal(u, first.U[1]) and th == first.Z[2, 4]
+    assert np.array_equal(first.command_at(99.0, 0.1)[0], first.U[-1])
+
+
+def test_plan_indexing_uses_the_time_of_the_state():
+    plan = Plan(t=1.0, U=np.arange(9.0).reshape(3, 3), Z=np.zeros((4, 8)), solve_ms=1.0, seq=1)
+    assert plan.command_at(1.0, 0.1)[0][0] == 0.0
+    assert plan.command_at(1.15, 0.1)[0][0] == 3.0
+    assert plan.command_at(0.5, 0.1)[0][0] == 0.0
