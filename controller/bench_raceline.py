@@ -11,8 +11,6 @@ import statistics
 import time
 from pathlib import Path
 
-import numpy as np
-
 from controller.params import Params
 
 GOAL_S = 5.0
@@ -28,7 +26,7 @@ def _resolve(track_path: str) -> Path:
 
 
 def bench_raceline(track_path: str = "tracks/l_track.json", runs: int = 3, params: Params = Params()) -> dict:
-    from controller.raceline import RADAU_DEGREE, optimize_raceline, warm_guess
+    from controller.raceline import RADAU_DEGREE, _grid, optimize_raceline, warm_guess
     from controller.track import load_track
 
     track = load_track(_resolve(track_path))
@@ -44,17 +42,12 @@ def bench_raceline(track_path: str = "tracks/l_track.json", runs: int = 3, param
             else:
                 lap_naive = rl.lap_time_s
 
-    # The warm-start stage alone, on the same nodes the NLP uses.
-    n_int = max(8, int(round(track.length_m / params.raceline.ds)))
-    s = np.arange(n_int) * (track.length_m / n_int)
-    xc, yc, psic, _ = (np.asarray(a, dtype=float) for a in track.interp(s))
-    half = 0.5 * params.vehicle.robot_width_m
-    n_hi = np.interp(s, track.s, track.w_left) - half
-    n_lo = half - np.interp(s, track.s, track.w_right)
+    # The warm-start stage alone, on the nodes the NLP uses.
+    grid, d = _grid(track, params), RADAU_DEGREE
     stage = []
     for _ in range(5):
         t0 = time.perf_counter()
-        warm_guess(xc, yc, psic, n_lo, n_hi, params)
+        warm_guess(*grid.center, grid.n_lo[::d], grid.n_hi[::d], params)
         stage.append(time.perf_counter() - t0)
 
     median, naive_median = statistics.median(warm_t), statistics.median(naive_t)
@@ -66,7 +59,7 @@ def bench_raceline(track_path: str = "tracks/l_track.json", runs: int = 3, param
         "lap_time_s": lap,
         "goal_s": GOAL_S,
         "ok": median <= GOAL_S,
-        "n_intervals": n_int,
+        "n_intervals": grid.n_int,
         "collocation": f"radau-{RADAU_DEGREE}",
         "iterations": int(statistics.median(warm_it)),
         "warm_start_s": statistics.median(stage),

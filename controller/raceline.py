@@ -22,8 +22,9 @@ to -1, a nearly free zig-zag mode the optimizer could exploit. Radau IIA is L-st
 
 Warm start (`warm_guess`): a minimum-curvature path (box-constrained QP over n), a periodic
 forward-backward speed profile under v_max, a_x and v |kappa| <= psi_dot_max, and beta, psi_dot,
-M_psi from steady cornering. On the L-track it saves IPOPT only ~15% of its iterations over a
-naive centerline guess (the NLP is benign); most of the time is CasADi building the derivatives.
+M_psi from steady cornering. Measured on the L-track (`controller.bench_raceline`): it takes 2 ms
+and saves IPOPT only 2 of ~28 iterations over a naive centerline guess, because this NLP is
+benign; ~70% of the ~0.4 s is CasADi building the derivatives, ~25% the IPOPT iterations.
 """
 
 from __future__ import annotations
@@ -212,7 +213,8 @@ def _spatial_rates(params: Params) -> ca.Function:
     n, xi, v, beta, psi_dot = (q[i] for i in range(NQ))
     dsp = (1.0 - n * kap) / ca.cos(xi + beta)  # path length per centerline length
     dt = dsp / v
-    beta_dot, psi_ddot = lateral_rates(beta, psi_dot, v, u[1] * M_PSI_SCALE, params.vehicle)  # eqs. (beta), (psi)
+    # eqs. (beta), (psi), from controller.model
+    beta_dot, psi_ddot = lateral_rates(beta, psi_dot, v, u[1] * M_PSI_SCALE, params.vehicle)
     # eq. (kin) in Frenet coordinates: n' = v sin(xi + beta) dt/ds, xi' = psi_dot dt/ds - kappa
     dq = ca.vertcat(dsp * ca.sin(xi + beta), psi_dot * dt - kap, u[0] * dt, beta_dot * dt, psi_ddot * dt)
     return ca.Function("rates", [q, u, kap], [dq, dt, dsp])
@@ -281,6 +283,73 @@ def relevant_params(params: Params) -> dict:
     }
 
 
+@dataclass(frozen=True)
+class _Grid:
+    """The track sampled for the NLP: N intervals of h, Radau points s_k + tau_j h."""
+
+    n_int: int
+    h: float
+    s_nodes: np.ndarray  # (N,)
+    kappa: np.ndarray  # (N, d+1) centerline curvature at the points; column d is the next node
+    n_lo: np.ndarray  # (N d,) bounds on n at the columns of Q
+    n_hi: np.ndarray
+    center: tuple  # (x, y, psi) of the centerline at the nodes
+
+
+def _grid(track, params: Params) -> _Grid:
+    d, length = RADAU_DEGREE, float(track.length_m)
+    n_int = max(8, int(round(length / params.raceline.ds)))
+    h = length / n_int
+    s_nodes = np.arange(n_int) * h
+    s_pts = s_nodes[:, None] + _radau()[0][None, :] * h
+    kappa = np.asarray(track.interp(s_pts.ravel())[3], dtype=float).reshape(n_int, d + 1)
+    s_cols = s_pts[:, :d].ravel()
+    half = 0.5 * params.vehicle.robot_width_m
+    ts, closed = np.append(track.s, length), lambda w: np.append(w, w[0])
+    n_hi = np.interp(s_cols, ts, closed(np.asarray(track.w_left, float))) - half
+    n_lo = half - np.interp(s_cols, ts, closed(np.asarray(track.w_right, float)))
+    if np.any(n_hi <= n_lo):
+        raise RacelineError(f"track {track.name!r} is narrower than the robot ({params.vehicle.robot_width_m} m)")
+    center = tuple(np.asarray(a, dtype=float) for a in track.interp(s_nodes)[:3])
+    return _Grid(n_int, h, s_nodes, kappa, n_lo, n_hi, center)
+
+
+def _solver(grid: _Grid, params: Params, callback) -> tuple[Any, ca.Function]:
+    """(IPOPT solver over w = [vec(Q), vec(U)], the per-interval function)."""
+    d, n_int = RADAU_DEGREE, grid.n_int
+    interval = _interval_function(grid.h, params)
+    q = ca.SX.sym("Q", NQ, n_int * d)
+    u = ca.SX.sym("U", NU_RL, n_int)
+    cols = _interval_columns(q, q[:, [((k + 1) % n_int) * d for k in range(n_int)]])  # periodic
+    g, dts, _ = interval.map(n_int)(cols, u, ca.DM(grid.kappa.T))
+    opts = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            "ipopt.max_iter": params.raceline.max_iter, "ipopt.tol": params.raceline.tol,
+            "iteration_callback": callback, **IPOPT_OPTIONS}
+    nlp = {"x": ca.veccat(q, u), "f": ca.sum2(dts), "g": ca.vec(g)}  # f: the lap time
+    return ca.nlpsol("raceline", "ipopt", nlp, opts), interval
+
+
+def _initial_point(guess: str, grid: _Grid, params: Params) -> np.ndarray:
+    d = RADAU_DEGREE
+    make = warm_guess if guess == "warm" else naive_guess
+    q0, u0 = make(*grid.center, grid.n_lo[::d], grid.n_hi[::d], params)
+    q_next = np.roll(q0, -1, axis=1)  # interior points: linear between the nodes
+    q = np.stack([q0 + tj * (q_next - q0) for tj in _radau()[0][:d]], axis=2).reshape(NQ, -1)
+    q[N_] = np.clip(q[N_], grid.n_lo, grid.n_hi)
+    return np.concatenate([q.ravel("F"), u0.ravel("F")])
+
+
+def _variable_bounds(grid: _Grid, params: Params):
+    b, soft, cols = params.mpc.bounds, params.mpc.soft, grid.n_int * RADAU_DEGREE
+    lo = np.array([0.0, -XI_MAX, b.v_min, -soft.beta_max, -soft.psi_dot_max])
+    hi = np.array([0.0, XI_MAX, b.v_max, soft.beta_max, soft.psi_dot_max])
+    qlo, qhi = np.tile(lo[:, None], (1, cols)), np.tile(hi[:, None], (1, cols))
+    qlo[N_], qhi[N_] = grid.n_lo, grid.n_hi
+    ulo = np.tile([[b.a_x_min], [-np.inf]], (1, grid.n_int))  # M_psi unbounded, as in the paper
+    uhi = np.tile([[b.a_x_max], [np.inf]], (1, grid.n_int))
+    return np.concatenate([qlo.ravel("F"), ulo.ravel("F")]), np.concatenate([qhi.ravel("F"), uhi.ravel("F")])
+
+
 def optimize_raceline(track, params: Params = Params(), progress: Progress | None = None,
                       initial_guess: str = "warm") -> Raceline:
     """Minimum-lap-time raceline of a closed `track` (see the module docstring).
@@ -294,48 +363,21 @@ def optimize_raceline(track, params: Params = Params(), progress: Progress | Non
         raise ValueError(f"initial_guess must be 'warm' or 'naive', got {initial_guess!r}")
     report = progress or (lambda fraction, message: None)
     t_start = time.perf_counter()
-    vp, d = params.vehicle, RADAU_DEGREE
-    tau = _radau()[0]
-    length = float(track.length_m)
-    n_int = max(8, int(round(length / params.raceline.ds)))
-    h = length / n_int
-    s_nodes = np.arange(n_int) * h
-    s_pts = s_nodes[:, None] + tau[None, :] * h  # (N, d+1); the last column is the next node
-    kappa_c = np.asarray(track.interp(s_pts.ravel())[3], dtype=float).reshape(n_int, d + 1)
-    s_cols = s_pts[:, :d].ravel()  # the columns of Q, in order
-    half = 0.1 * vp.robot_width_m
-    ts, closed = np.append(track.s, length), lambda w: np.append(w, w[0])
-    n_hi = np.interp(s_cols, ts, closed(np.asarray(track.w_left, float))) - half
-    n_lo = half - np.interp(s_cols, ts, closed(np.asarray(track.w_right, float)))
-    if np.any(n_hi <= n_lo):
-        raise RacelineError(f"track {track.name!r} is narrower than the robot ({vp.robot_width_m} m)")
-
-    xc, yc, psic, _ = (np.asarray(a, dtype=float) for a in track.interp(s_nodes))
+    d, vp = RADAU_DEGREE, params.vehicle
+    grid = _grid(track, params)
+    n_int, nq = grid.n_int, NQ * d * grid.n_int
     report(0.0, "building the NLP")
-    ng, nq = NQ * d * n_int, NQ * d * n_int
-    callback = _IterationCallback(nq + NU_RL * n_int, ng, lambda it, f: report(
+    callback = _IterationCallback(nq + NU_RL * n_int, nq, lambda it, f: report(
         0.1 + 0.85 * (1.0 - math.exp(-it / 25.0)), f"IPOPT iteration {it}: lap {f:.3f} s"))
-    interval = _interval_function(h, params)
-    q = ca.SX.sym("Q", NQ, n_int * d)
-    u = ca.SX.sym("U", NU_RL, n_int)
-    cols = _interval_columns(q, q[:, [((k + 1) % n_int) * d for k in range(n_int)]])
-    g, dts, _ = interval.map(n_int)(cols, u, ca.DM(kappa_c.T))
-    opts = {"expand": True, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-            "ipopt.max_iter": params.raceline.max_iter, "ipopt.tol": params.raceline.tol,
-            "iteration_callback": callback, **IPOPT_OPTIONS}
-    solver = ca.nlpsol("raceline", "ipopt", {"x": ca.veccat(q, u), "f": ca.sum2(dts), "g": ca.vec(g)}, opts)
-    lbx, ubx = _variable_bounds(n_int, n_lo, n_hi, params)
-
+    solver, interval = _solver(grid, params, callback)
+    lbx, ubx = _variable_bounds(grid, params)
     failures = []
     for guess in dict.fromkeys([initial_guess, "naive"]):
         report(0.08, f"{guess} initial guess")
-        q0, u0 = (warm_guess if guess == "warm" else naive_guess)(xc, yc, psic, n_lo[::d], n_hi[::d], params)
-        q_next = np.roll(q0, -1, axis=1)  # interior points: linear between the nodes
-        q_full = np.stack([q0 + tj * (q_next - q0) for tj in tau[:d]], axis=2).reshape(NQ, n_int * d)
-        q_full[N_] = np.clip(q_full[N_], n_lo, n_hi)
+        w0 = _initial_point(guess, grid, params)
         report(0.1, f"solving (IPOPT, {guess} start)")
         callback.iteration = 0
-        sol = solver(x0=np.concatenate([q_full.ravel("F"), u0.ravel("F")]), lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         if stats.get("success", False):
@@ -345,14 +387,14 @@ def optimize_raceline(track, params: Params = Params(), progress: Progress | Non
         raise RacelineError(f"IPOPT failed on track {track.name!r}: " + "; ".join(failures))
 
     w = np.asarray(sol["x"]).ravel()
-    qs = w[:nq].reshape(NQ, n_int * d, order="F")
-    us = w[nq:].reshape(NU_RL, n_int, order="F")
+    qs, us = w[:nq].reshape(NQ, -1, order="F"), w[nq:].reshape(NU_RL, -1, order="F")
     qn = qs[:, ::d]  # the nodes s_k
-    _, dts, dsps = interval.map(n_int)(np.asarray(_interval_columns(ca.DM(qs), ca.DM(np.roll(qn, -1, axis=1)))),
-                                        us, kappa_c.T)
+    cols = _interval_columns(ca.DM(qs), ca.DM(np.roll(qn, -1, axis=1)))
+    _, dts, dsps = interval.map(n_int)(cols, us, grid.kappa.T)
     dts, dsps = np.asarray(dts).ravel(), np.asarray(dsps).ravel()
     n, xi, v, beta, psi_dot = qn
-    beta_dot, _ = lateral_rates(beta, psi_dot, v, 0.0, vp)
+    beta_dot, _ = lateral_rates(beta, psi_dot, v, 0.0, vp)  # eq. (beta); M_psi does not enter
+    xc, yc, psic = grid.center
     report(1.0, f"done: lap {dts.sum():.3f} s")
     return Raceline(
         s=np.concatenate([[0.0], np.cumsum(dsps[:-1])]),
@@ -363,19 +405,8 @@ def optimize_raceline(track, params: Params = Params(), progress: Progress | Non
         length_m=float(dsps.sum()), lap_time_s=float(dts.sum()), track=str(track.name),
         params=relevant_params(params), solve_time_s=time.perf_counter() - t_start, status=status,
         iterations=int(stats.get("iter_count", 0)),
-        extra={"m_psi": us[1] * M_PSI_SCALE, "s_center": s_nodes},
+        extra={"m_psi": us[1] * M_PSI_SCALE, "s_center": grid.s_nodes},
     )
-
-
-def _variable_bounds(n_int: int, n_lo, n_hi, params: Params):
-    b, soft, d = params.mpc.bounds, params.mpc.soft, RADAU_DEGREE
-    lo = np.array([0.0, -XI_MAX, b.v_min, -soft.beta_max, -soft.psi_dot_max])
-    hi = np.array([0.0, XI_MAX, b.v_max, soft.beta_max, soft.psi_dot_max])
-    qlo, qhi = np.tile(lo[:, None], (1, n_int * d)), np.tile(hi[:, None], (1, n_int * d))
-    qlo[N_], qhi[N_] = n_lo, n_hi
-    ulo = np.tile([[b.a_x_min], [-np.inf]], (1, n_int))
-    uhi = np.tile([[b.a_x_max], [np.inf]], (1, n_int))
-    return (np.concatenate([qlo.ravel("F"), ulo.ravel("F")]), np.concatenate([qhi.ravel("F"), uhi.ravel("F")]))
 
 
 # File formats and the cache live in controller.raceline_io; re-exported here for one import.

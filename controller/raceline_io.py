@@ -61,9 +61,11 @@ def _error(message: str):
     return _raceline_module().RacelineError(message)
 
 
-def _array(value: Any, key: str, where: str) -> np.ndarray | None:
+def _array(value: Any) -> np.ndarray | None:
     """The list as a float array, or None if it is not a list of finite numbers."""
-    if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+    if not isinstance(value, list):
+        return None
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
         return None
     a = np.asarray(value, dtype=float)
     return a if np.all(np.isfinite(a)) else None
@@ -79,7 +81,7 @@ def raceline_from_dict(data: Any, where: str = "raceline"):
         raise _error(f"{where}: missing key(s) {', '.join(repr(k) for k in missing)}")
     arrays: dict[str, np.ndarray] = {}
     for key in REQUIRED_ARRAYS + tuple(k for k in OPTIONAL_ARRAYS if k in data):
-        a = _array(data[key], key, where)
+        a = _array(data[key])
         if a is None:
             raise _error(f"{where}: '{key}' must be a list of finite numbers")
         arrays[key] = a
@@ -110,7 +112,7 @@ def raceline_from_dict(data: Any, where: str = "raceline"):
     extra = {}
     for key, value in data.items():
         if key not in REQUIRED_KEYS + OPTIONAL_ARRAYS and isinstance(value, list):
-            a = _array(value, key, where)
+            a = _array(value)
             if a is not None and len(a) == m:
                 extra[key] = a
     status = data.get("status", "unknown")
@@ -167,11 +169,20 @@ def save_raceline_csv(rl, path: str | Path) -> None:
 # --- cache -----------------------------------------------------------------------------------
 
 
+def _solver_code_hash() -> str:
+    """Hash of the optimizer's and the model's source: editing either invalidates the cache."""
+    import controller.model
+    h = hashlib.sha256()
+    for mod in (_raceline_module(), controller.model):
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()[:16]
+
+
 def cache_key(track, params: Params) -> str:
     """Hash of the track (name, source and sampled geometry) and the raceline's parameters."""
     h = hashlib.sha256()
     meta = {"format": FORMAT, "version": VERSION, "track": str(track.name), "source": track.source,
-            "params": _raceline_module().relevant_params(params)}
+            "params": _raceline_module().relevant_params(params), "code": _solver_code_hash()}
     h.update(json.dumps(meta, sort_keys=True, default=str).encode())
     for name in ("s", "x", "y", "kappa", "w_left", "w_right"):
         h.update(np.round(np.asarray(getattr(track, name), dtype=float), 9).tobytes())

@@ -33,7 +33,11 @@ def register(app: typer.Typer) -> None:
         from controller.plants import make_plant
         from controller.runfile import run_document, write_run
 
+        from controller.plants import PLANTS
+
         roll_on = _parse_roll(roll)
+        if plant not in PLANTS:
+            fail(f"unknown plant '{plant}' (available: {', '.join(PLANTS)})")
         if clock not in ("lockstep", "realtime"):
             fail(f"unknown clock '{clock}' (use lockstep or realtime)")
         params, trk, rl = load_inputs(track, params_file, vmax, raceline_file, quiet=as_json)

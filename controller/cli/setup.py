@@ -73,13 +73,14 @@ def summary_table(doc: dict) -> str:
     s = doc["summary"]
     meta = doc["meta"]
     console = Console(record=True, width=100, file=io.StringIO())
-    laps = Table(title=f"{meta['label']} on {meta['track']}: {s.get('completed_laps', 0)} laps, {meta['status']}")
+    console.print(f"[bold]{meta['label']}[/bold] on {meta['track']}: {s.get('completed_laps', 0)} laps, {meta['status']}")
+    laps = Table()
     laps.add_column("Lap", justify="right")
     laps.add_column("Time [s]", justify="right")
     for lp in doc["laps"]:
         laps.add_row(str(lp["lap"]), f"{lp['time_s']:.3f}")
     console.print(laps)
-    metrics = Table(title="Metrics")
+    metrics = Table()
     metrics.add_column("Metric")
     metrics.add_column("Value", justify="right")
     for key, label in METRIC_LABELS.items():
