@@ -130,7 +130,7 @@ class MPC:
             # Unbounded entries become +-inf_bound: HPIPM's default 1e8 ruins the conditioning
             # of its interior point (it then stalls at iter_max); our variables are O(10).
             "inf": 1e4,
-            "hpipm": {"mode": "robust", "iter_max": 50},
+            "hpipm": {"mode": mpc.solver.hpipm_mode, "iter_max": 50},
         }
         if mpc.solver.qp_solver != "hpipm":
             opts = {"error_on_fail": False}

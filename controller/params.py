@@ -113,8 +113,11 @@ class ModelScheme:
 class SolverParams:
     """How the MPC solves its FTOCP (not in the paper; the paper gives the problem only)."""
 
-    sqp_iters: int = 2  # Gauss-Newton SQP iterations per solve (real-time iteration style)
+    # Gauss-Newton SQP iterations per warm solve: 1 is the real-time iteration; 2 tracked
+    # no better in closed loop on the L-track and doubles the time (cold starts do 4x).
+    sqp_iters: int = 1
     qp_solver: str = "hpipm"
+    hpipm_mode: str = "speed"  # speed | balance | robust
     deadline_s: float = 0.1  # a solve slower than this is a miss; the previous plan is kept
     # Soft (max(0, .)^2) terms are smoothed as ((r + sqrt(r^2 + eps^2)) / 2)^2 in the IPOPT
     # baseline only, where second derivatives must exist.
