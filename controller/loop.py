@@ -67,12 +67,18 @@ class _Clock:
         return self.tick % period == 0
 
 
-def _start_state(raceline) -> np.ndarray:
-    """Flying start on the raceline's first point, at its speed, slip and yaw rate."""
+def _start_state(raceline, roll: bool, params: Params) -> np.ndarray:
+    """Flying start on the raceline's first point, at its speed, slip and yaw rate.
+
+    The body starts as the low level would hold it there: leaning at theta* with roll ON,
+    level with roll OFF (otherwise the first sample is an artificial LTR spike).
+    """
     z = np.zeros(8)
     z[X], z[Y], z[PSI], z[V] = raceline.x[0], raceline.y[0], raceline.psi[0], raceline.v[0]
     z[PSI_DOT] = getattr(raceline, "psi_dot", np.zeros(1))[0]
     z[BETA] = getattr(raceline, "beta", np.zeros(1))[0]
+    if roll:
+        z[THETA] = float(theta_star(z[V], z[PSI_DOT], params.vehicle))
     return z
 
 
@@ -101,7 +107,7 @@ def run_laps(
     lowlevel = DirectLowLevel(roll=roll)
     rng = np.random.default_rng(seed)
     clk = _Clock(params.plant.dt)
-    z0 = _start_state(raceline)
+    z0 = _start_state(raceline, roll, params)
     plant.reset(z0)
     max_time_s = max_time_s or 3.0 * laps * raceline.lap_time_s + 10.0
 
