@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from controller.laps import Lap, segment_laps, solve_time_stats, summarize
-from controller.lowlevel.direct import DirectLowLevel
+from controller.lowlevel import body_command
 from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, theta_star
 from controller.mpc import MPC
 from controller.mpc_worker import MPCWorker, Plan
@@ -104,7 +104,7 @@ def run_laps(
     ref = RacelineReference.from_raceline(raceline)
     mpc = mpc or MPC(params, roll=roll)
     mpc.reset()
-    lowlevel = DirectLowLevel(roll=roll)
+    lowlevel = plant.make_lowlevel(params)
     rng = np.random.default_rng(seed)
     clk = _Clock(params.plant.dt)
     z0 = _start_state(raceline, roll, params)
@@ -122,7 +122,7 @@ def run_laps(
     s_ref, _ = ref.nearest(z0[X], z0[Y])
     mocap = plant.state
     u_now = np.zeros(3)
-    lean = 0.0
+    cmd = body_command(u_now, z0, roll)  # until the first plan acts: hold the start state
     last_solve_ms = 0.0  # telemetry shows 0 until the first solve has finished
     n_laps_done = 0
     status = "completed"
@@ -164,12 +164,12 @@ def run_laps(
 
             if clk.every(rates.policy_hz):
                 if active is not None:
-                    u_now, theta_next = active.command_at(t, mp.dt)
-                    lean = theta_next
-                cmd = lowlevel.command(u_now, lean)
+                    u_now, z_next = active.command_at(t, mp.dt)
+                    cmd = body_command(u_now, z_next, roll)
+                target = lowlevel.update(cmd, plant)
                 rec.record(plant, t, progress, cmd, last_solve_ms)
 
-            plant.step(cmd, clk.dt)
+            plant.step(target, clk.dt)
             clk.tick += 1
             for ev in plant.pop_events():
                 events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})

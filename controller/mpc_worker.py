@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.model import THETA
 from controller.mpc import MPC, MPCSolution
 
 
@@ -26,11 +25,11 @@ class Plan:
     solve_ms: float
     seq: int
 
-    def command_at(self, t: float, dt: float) -> tuple[np.ndarray, float]:
-        """(u, theta_{j+1|k}) for time t: the plan's j-th input and the roll it predicts next."""
+    def command_at(self, t: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(u_{k+j|k}, z_{k+j+1|k}) for time t: the plan's input now and the state it leads to."""
         j = int(np.floor((t - self.t) / dt + 1e-9))
         j = min(max(j, 0), len(self.U) - 1)
-        return self.U[j], float(self.Z[j + 1, THETA])
+        return self.U[j], self.Z[j + 1]
 
 
 @dataclass

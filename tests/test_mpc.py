@@ -129,8 +129,8 @@ def test_worker_publishes_last_valid_plan_and_counts_failures(circle_ref):
         assert worker.latest() is first  # the failed solve did not replace the plan
         assert worker.stats.failures == 1 and worker.stats.solves == 2
     # after a failure the publisher walks along the old plan: u_{k+1|k-1}
-    u, th = first.command_at(0.1, 0.1)
-    assert np.array_equal(u, first.U[1]) and th == first.Z[2, 4]
+    u, z_next = first.command_at(0.1, 0.1)
+    assert np.array_equal(u, first.U[1]) and np.array_equal(z_next, first.Z[2])
     assert np.array_equal(first.command_at(99.0, 0.1)[0], first.U[-1])
 
 

@@ -10,17 +10,20 @@ import numpy as np
 
 @dataclass(frozen=True)
 class LowLevelCommand:
-    """The body-level command a plant executes, as the 50 Hz low level hands it on.
+    """The MPC's body-level command and the state it predicts, as the 50 Hz low level gets it.
 
     lean_target is the roll angle the legs should hold (the MPC's predicted theta_{k+1|k}
     with roll ON, 0 with roll OFF); plants with their own roll physics use it, the paper's
-    roll equation uses M_theta instead.
+    roll equation uses M_theta instead. v_target and psi_dot_target are the predicted
+    v_{k+1|k} and psi_dot_{k+1|k}, which a joint-level controller turns into wheel speeds.
     """
 
     a_x: float = 0.0
     m_psi: float = 0.0
     m_theta: float = 0.0
     lean_target: float = 0.0
+    v_target: float = 0.0
+    psi_dot_target: float = 0.0
 
 
 @dataclass
@@ -38,12 +41,24 @@ class PlantTelemetry:
     extra: dict = field(default_factory=dict)
 
 
+class LowLevel(Protocol):
+    """Runs at the policy rate: turns the body-level command into what the plant executes."""
+
+    def update(self, command: LowLevelCommand, plant: "Plant"): ...
+
+
 class Plant(Protocol):
     name: str
 
+    def make_lowlevel(self, params) -> LowLevel:
+        """The low level this plant is driven through (body-level plants: pass-through)."""
+        ...
+
     def reset(self, z0: np.ndarray) -> None: ...
 
-    def step(self, command: LowLevelCommand, dt: float) -> None: ...
+    def step(self, target, dt: float) -> None:
+        """Advance dt under the low level's latest output (a LowLevelCommand or joint targets)."""
+        ...
 
     @property
     def t(self) -> float: ...

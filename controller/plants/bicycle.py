@@ -18,6 +18,7 @@ import numpy as np
 
 from controller.model import PSI_DOT, THETA, THETA_DOT, V, BETA, f, lateral_accel, ltr
 from controller.params import Params
+from controller.lowlevel.direct import DirectLowLevel
 from controller.plants.base import LowLevelCommand, PlantEvent, PlantTelemetry
 
 ROLL_MODELS = ("suspension", "paper")
@@ -39,6 +40,10 @@ class BicyclePlant:
         self._lifted = False
         self.rolled_over = False
         self._last_u = np.zeros(3)
+
+    def make_lowlevel(self, params: Params) -> DirectLowLevel:
+        del params
+        return DirectLowLevel()
 
     def reset(self, z0) -> None:
         self._z = np.array(z0, dtype=float)
