@@ -186,6 +186,37 @@ class PlantParams:
 
 
 @dataclass(frozen=True)
+class FourWheelParams:
+    """Four-wheel load-transfer plant (controller/plants/fourwheel.py); not in the paper."""
+
+    mu: float = 0.7  # tire-floor friction coefficient (the paper randomizes 0.3-1.0)
+
+
+@dataclass(frozen=True)
+class Go2WModelParams:
+    """Our Go2-W MJCF (controller/plants/go2w_model.py), from the robot's public facts."""
+
+    wheel_radius_m: float = 0.086
+    stance: tuple[float, float, float] = (0.0, 0.67, -1.3)  # hip, thigh, calf [rad]
+
+
+@dataclass(frozen=True)
+class MujocoParams:
+    """MuJoCo Go2-W plant (controller/plants/mujoco_go2w.py)."""
+
+    timestep_s: float = 0.002  # physics step (500 Hz, the firmware PD rate) or finer
+
+
+@dataclass(frozen=True)
+class ModelBasedParams:
+    """Model-based low level (controller/lowlevel/model_based.py): joint targets and PD."""
+
+    kp_leg: float = 60.0  # [N m/rad]
+    kd_leg: float = 2.0  # [N m s/rad]
+    kd_wheel: float = 2.0  # [N m s/rad] wheels are velocity-controlled (Kp = 0)
+
+
+@dataclass(frozen=True)
 class RacelineParams:
     """Offline minimum-time raceline settings (not in the paper)."""
 
@@ -267,6 +298,10 @@ class Params:
     rates: Rates = field(default_factory=Rates)
     delivery: DeliveryGains = field(default_factory=DeliveryGains)
     plant: PlantParams = field(default_factory=PlantParams)
+    fourwheel: FourWheelParams = field(default_factory=FourWheelParams)
+    go2w: Go2WModelParams = field(default_factory=Go2WModelParams)
+    mujoco: MujocoParams = field(default_factory=MujocoParams)
+    model_based: ModelBasedParams = field(default_factory=ModelBasedParams)
     raceline: RacelineParams = field(default_factory=RacelineParams)
     laps: LapParams = field(default_factory=LapParams)
     rl: RLParams = field(default_factory=RLParams)
