@@ -163,29 +163,28 @@ def run_laps(
                 active = pending.popleft()[1]
 
             if clk.every(rates.policy_hz):
+                zs = plant.state
+                s_new, _ = track.project(zs[X], zs[Y], progress % track.length_m)
+                ds = (s_new - progress) % track.length_m
+                progress += ds if ds < 0.5 * track.length_m else ds - track.length_m
                 if active is not None:
                     u_now, z_next = active.command_at(t, mp.dt)
                     cmd = body_command(u_now, z_next, roll)
                 target = lowlevel.update(cmd, plant)
                 rec.record(plant, t, progress, cmd, last_solve_ms)
+                if progress >= (n_laps_done + 1) * track.length_m:
+                    n_laps_done += 1
+                    if on_lap is not None:
+                        done = segment_laps(np.asarray(cols["t"]), np.asarray(cols["progress_m"]), track.length_m)
+                        if done:
+                            on_lap(done[-1])
+                    if n_laps_done >= laps:
+                        break
 
             plant.step(target, clk.dt)
             clk.tick += 1
             for ev in plant.pop_events():
                 events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})
-            zs = plant.state
-            s_new, _ = track.project(zs[X], zs[Y], progress % track.length_m)
-            ds = (s_new - progress) % track.length_m
-            progress += ds if ds < 0.5 * track.length_m else ds - track.length_m
-            if progress >= (n_laps_done + 1) * track.length_m:
-                n_laps_done += 1
-                if on_lap is not None:
-                    done = segment_laps(np.asarray(cols["t"] + [clk.t]), np.asarray(cols["progress_m"] + [progress]), track.length_m)
-                    if done:
-                        on_lap(done[-1])
-                if n_laps_done >= laps:
-                    rec.record(plant, clk.t, progress, cmd, last_solve_ms)
-                    break
             if plant.rolled_over:
                 status = "rollover"
                 break
