@@ -194,9 +194,76 @@ class FourWheelParams:
 
 @dataclass(frozen=True)
 class Go2WModelParams:
-    """Our Go2-W MJCF (controller/plants/go2w_model.py), from the robot's public facts."""
+    """Our Go2-W MJCF (controller/plants/go2w_model.py), from the robot's public facts.
 
-    wheel_radius_m: float = 0.086
+    Sources: [U] numbers read off Unitree's compiled Go2-W MuJoCo model (unitree_mujoco,
+    BSD-3; reference copy in ../shared/models/unitree_go2w), link inertias rotated into the
+    link frame; [S] Unitree's Go2-W SDK / spec (joint order, torque limits); [O] our own
+    simulation choices, not facts of the robot. Lengths [m], angles [rad], masses [kg],
+    inertias [kg m^2] as (ixx, iyy, izz, ixy, ixz, iyz) of the front-left link about its COM;
+    the other legs are mirrored (y -> -y for right legs, hip x -> -x for rear legs).
+    """
+
+    # Kinematics [U]: joint-to-joint offsets of the front-left leg.
+    hip_offset_m: tuple[float, float] = (0.1934, 0.0465)  # trunk origin -> hip joint (x, y)
+    thigh_offset_y_m: float = 0.0955  # hip joint -> thigh joint, outward
+    thigh_length_m: float = 0.213  # thigh joint -> calf joint, along the link
+    calf_length_m: float = 0.2264  # calf joint -> wheel axle, along the link
+    wheel_offset_y_m: float = 0.0504  # wheel axle origin -> tire mid-plane, outward
+    wheel_radius_m: float = 0.086  # [U][S]
+    wheel_width_m: float = 0.052  # [U] tire width
+    # Joint ranges [U] (no limit on the wheels: continuous).
+    hip_range: tuple[float, float] = (-1.0472, 1.0472)
+    front_thigh_range: tuple[float, float] = (-1.5708, 3.4907)
+    rear_thigh_range: tuple[float, float] = (-0.5236, 4.5379)
+    calf_range: tuple[float, float] = (-2.7227, -0.83776)
+    # Torque limits [S][U] [N m]: the motors' ctrlrange (torque motors, PD runs in our code).
+    hip_torque_nm: float = 23.7
+    thigh_torque_nm: float = 23.7
+    calf_torque_nm: float = 45.43
+    wheel_torque_nm: float = 15.0
+    # Joint dynamics [U], every joint (wheels too).
+    joint_damping: float = 0.1  # [N m s/rad]
+    joint_armature: float = 0.01  # [kg m^2]
+    joint_frictionloss: float = 0.2  # [N m]
+    # Masses, COMs (in the link frame) and inertias [U]; total 19.13 kg.
+    trunk_mass_kg: float = 6.921
+    trunk_com_m: tuple[float, float, float] = (0.021112, 0.0, -0.005366)
+    trunk_inertia: tuple[float, float, float, float, float, float] = (
+        0.024480, 0.098077, 0.107000, 0.000122, 0.001485, -0.000031)
+    hip_mass_kg: float = 0.678
+    hip_com_m: tuple[float, float, float] = (-0.0054, 0.00194, -0.000105)
+    hip_inertia: tuple[float, float, float, float, float, float] = (
+        0.00048, 0.00088, 0.00060, 0.0, 0.0, 0.0)
+    thigh_mass_kg: float = 1.152
+    thigh_com_m: tuple[float, float, float] = (-0.00374, -0.0223, -0.0327)
+    thigh_inertia: tuple[float, float, float, float, float, float] = (
+        0.005842, 0.005798, 0.001030, 0.000087, -0.000289, 0.000808)
+    calf_mass_kg: float = 0.241352
+    calf_com_m: tuple[float, float, float] = (0.006296, -0.000622, -0.141417)
+    calf_inertia: tuple[float, float, float, float, float, float] = (
+        0.001464, 0.001490, 0.0000531, 0.0, 0.000006, 0.000012)
+    wheel_mass_kg: float = 0.98
+    wheel_com_m: tuple[float, float, float] = (0.0, 0.04, 0.0)
+    wheel_inertia: tuple[float, float, float, float, float, float] = (
+        0.0016, 0.0030, 0.0016, 0.0, 0.0, 0.0)
+    # Collision shapes [U sizes, our primitives]: trunk box half sizes, head sphere,
+    # hip motor cylinder (radius, half length, outward offset), link capsule radii.
+    trunk_half_size_m: tuple[float, float, float] = (0.1881, 0.04675, 0.057)
+    head_sphere_m: tuple[float, float, float, float] = (0.29, 0.0, -0.02, 0.05)  # x, y, z, r
+    hip_cylinder_m: tuple[float, float, float] = (0.046, 0.02, 0.08)
+    thigh_radius_m: float = 0.017
+    calf_radius_m: float = 0.012
+    calf_collision_length_m: float = 0.18  # the calf capsule stops above the tire
+    # Trunk IMU site [U] (x, y, z in the trunk frame).
+    imu_pos_m: tuple[float, float, float] = (-0.02557, 0.0, 0.04232)
+    # Wheel-floor contact [O]: sliding friction 0.8 as [U]'s foot; condim 3 carries drive and
+    # lateral forces; elliptic cone with a high impratio keeps tires from creeping.
+    wheel_friction: tuple[float, float, float] = (0.8, 0.02, 0.01)  # sliding, torsion, rolling
+    wheel_condim: int = 3
+    cone: str = "elliptic"
+    impratio: float = 10.0
+    self_collision: bool = False  # [O] robot geoms collide with the world only
     stance: tuple[float, float, float] = (0.0, 0.67, -1.3)  # hip, thigh, calf [rad]
 
 

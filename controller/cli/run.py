@@ -16,7 +16,8 @@ def register(app: typer.Typer) -> None:
     @app.command("run")
     def run_cmd(
         track: Path = typer.Option(Path("tracks/l_track.json"), "--track", "-t", help="Track JSON/CSV file."),
-        plant: str = typer.Option("bicycle", "--plant", "-p", help="Plant: bicycle."),
+        plant: str = typer.Option("bicycle", "--plant", "-p", help="Plant: bicycle, fourwheel or mujoco."),
+        robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant (default: ours)."),
         roll: str = typer.Option("on", "--roll", help="Active roll control: on or off."),
         laps: int = typer.Option(10, "--laps", "-n", min=1, max=1000, help="Laps to drive."),
         seed: int = typer.Option(0, "--seed", help="Seed for plant and sensor noise."),
@@ -38,11 +39,14 @@ def register(app: typer.Typer) -> None:
         roll_on = _parse_roll(roll)
         if plant not in PLANTS:
             fail(f"unknown plant '{plant}' (available: {', '.join(PLANTS)})")
+        if robot_model is not None and not robot_model.is_file():
+            fail(f"robot model not found: {robot_model}")
         if clock not in ("lockstep", "realtime"):
             fail(f"unknown clock '{clock}' (use lockstep or realtime)")
         params, trk, rl = load_inputs(track, params_file, vmax, raceline_file, quiet=as_json)
         try:
-            plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model)
+            plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
+                                   robot_model=str(robot_model) if robot_model else None)
         except ValueError as exc:
             fail(str(exc))
         result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json)

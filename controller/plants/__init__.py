@@ -4,12 +4,26 @@ from __future__ import annotations
 
 from controller.params import Params
 
-PLANTS = ("bicycle",)
+PLANTS = ("bicycle", "fourwheel", "mujoco")
 
 
-def make_plant(name: str, params: Params, seed: int = 0, roll_model: str | None = None):
+def make_plant(name: str, params: Params, seed: int = 0, roll_model: str | None = None,
+               robot_model: str | None = None):
+    """A fresh plant. roll_model: bicycle only; robot_model: an MJCF path, mujoco only."""
+    if robot_model is not None and name != "mujoco":
+        raise ValueError(f"--robot-model applies to the mujoco plant, not to {name!r}")
+    if roll_model is not None and name != "bicycle":
+        raise ValueError(f"--roll-model applies to the bicycle plant, not to {name!r}")
     if name == "bicycle":
         from controller.plants.bicycle import BicyclePlant
 
         return BicyclePlant(params, roll_model=roll_model, seed=seed)
+    if name == "fourwheel":
+        from controller.plants.fourwheel import FourWheelPlant
+
+        return FourWheelPlant(params, seed=seed)
+    if name == "mujoco":
+        from controller.plants.mujoco_go2w import MujocoGo2WPlant
+
+        return MujocoGo2WPlant(params, model_path=robot_model, seed=seed)
     raise ValueError(f"unknown plant {name!r} (available: {', '.join(PLANTS)})")

@@ -1,0 +1,113 @@
+"""Experiments of the paper's kind: roll ON vs OFF on a plant, and a speed-limit sweep.
+
+Each writes what it measured to a directory (run files, tables, figures) and returns a
+summary dict; the CLI only formats it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from controller.laps import compare, format_compare
+from controller.loop import RunResult, run_laps
+from controller.params import Params, with_overrides
+from controller.plants import make_plant
+from controller.plots import ltr_vs_lateral_accel
+from controller.raceline_io import cached_raceline
+from controller.runfile import run_document, write_run
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    name: str
+    robot_model: str | None = None
+    seed: int = 0
+
+
+def _drive(track, raceline, spec: PlantSpec, params: Params, roll: bool, laps: int) -> tuple[RunResult, dict]:
+    plant = make_plant(spec.name, params, seed=spec.seed, robot_model=spec.robot_model)
+    res = run_laps(track, raceline, plant, params, roll=roll, laps=laps, seed=spec.seed)
+    doc = run_document(res, track=track, raceline=raceline, plant=spec.name, roll=roll, seed=spec.seed,
+                       params=params, clock="lockstep", roll_model=getattr(plant, "roll_model", None))
+    doc["meta"]["robot_model"] = spec.robot_model
+    return res, doc
+
+
+def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path,
+                progress: Progress | None = None) -> dict:
+    """Roll OFF and roll ON, `laps` laps each; both runs, the table and the LTR figure in out_dir."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda msg: None)
+    rl = cached_raceline(track, params)
+    docs = {}
+    for roll in (False, True):
+        say(f"{spec.name}: {laps} laps roll {'ON' if roll else 'OFF'}")
+        _, doc = _drive(track, rl, spec, params, roll, laps)
+        write_run(doc, out_dir / f"run_roll_{'on' if roll else 'off'}.json")
+        docs[roll] = doc
+    cmp = compare(docs[True], docs[False], params.laps)
+    text = format_compare(cmp)
+    (out_dir / "table.txt").write_text(text + "\n")
+    (out_dir / "compare.json").write_text(json.dumps(cmp, indent=2, allow_nan=False))
+    figs = ltr_vs_lateral_accel([("roll ON", docs[True]["samples"]), ("roll OFF", docs[False]["samples"])],
+                                cmp["ltr_bins"], out_dir / "ltr_vs_ay")
+    return {"compare": cmp, "table": text, "figures": [str(f) for f in figs],
+            "status": {"on": docs[True]["meta"]["status"], "off": docs[False]["meta"]["status"]},
+            "raceline_lap_time_s": rl.lap_time_s}
+
+
+def _clean_run(doc: dict, laps: int) -> bool:
+    s = doc["summary"]
+    return s["completed_laps"] >= laps and s["lift_offs"] == 0 and s["rollovers"] == 0
+
+
+def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], laps: int, out_dir: Path,
+                progress: Progress | None = None) -> dict:
+    """For roll ON and OFF, the highest v_max at which `laps` laps finish without lift-off or rollover.
+
+    Each v_max gets its own raceline (the bound changes the optimum). Runs are summarized,
+    not kept (their samples would be large): out_dir/sweep.json holds every row.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda msg: None)
+    rows = []
+    best = {"on": None, "off": None}
+    for vmax in vmaxes:
+        p = with_overrides(params, {"mpc": {"bounds": {"v_max": vmax}}})
+        rl = cached_raceline(track, p)
+        for roll in (True, False):
+            key = "on" if roll else "off"
+            say(f"v_max {vmax:.2f} m/s, roll {key.upper()}")
+            _, doc = _drive(track, rl, spec, p, roll, laps)
+            s = doc["summary"]
+            clean = _clean_run(doc, laps)
+            rows.append({"vmax": vmax, "roll": key, "clean": clean, "completed_laps": s["completed_laps"],
+                         "lift_offs": s["lift_offs"], "rollovers": s["rollovers"], "status": doc["meta"]["status"],
+                         "mean_lap_time_s": s["mean_lap_time_s"], "fastest_lap_s": s["fastest_lap_s"],
+                         "peak_lateral_accel_mps2": s["peak_lateral_accel_mps2"], "peak_abs_ltr": s["peak_abs_ltr"],
+                         "mean_abs_ltr": s["mean_abs_ltr"], "raceline_lap_time_s": rl.lap_time_s})
+            if clean and (best[key] is None or vmax > best[key]):
+                best[key] = vmax
+    result = {"plant": spec.name, "laps": laps, "vmaxes": vmaxes, "highest_clean_vmax": best, "rows": rows}
+    (out_dir / "sweep.json").write_text(json.dumps(result, indent=2, allow_nan=False))
+    return result
+
+
+def format_sweep(result: dict) -> str:
+    head = f"{'v_max':>6} {'roll':>4} {'laps':>4} {'lift-offs':>9} {'rollovers':>9} {'best lap':>8} {'peak a_y':>8} {'peak LTR':>8}  clean"
+    lines = [f"Speed-limit sweep on {result['plant']} ({result['laps']} laps per run)", head]
+    for r in result["rows"]:
+        lap = "-" if r["fastest_lap_s"] is None else f"{r['fastest_lap_s']:.2f}"
+        ay = "-" if r["peak_lateral_accel_mps2"] is None else f"{r['peak_lateral_accel_mps2']:.2f}"
+        ltr = "-" if r["peak_abs_ltr"] is None else f"{r['peak_abs_ltr']:.2f}"
+        lines.append(f"{r['vmax']:>6.2f} {r['roll']:>4} {r['completed_laps']:>4} {r['lift_offs']:>9} {r['rollovers']:>9} "
+                     f"{lap:>8} {ay:>8} {ltr:>8}  {'yes' if r['clean'] else 'no'}")
+    b = result["highest_clean_vmax"]
+    fmt = lambda v: "none" if v is None else f"{v:.2f} m/s"  # noqa: E731
+    lines.append(f"Highest clean v_max: roll ON {fmt(b['on'])}, roll OFF {fmt(b['off'])}")
+    return "\n".join(lines)
