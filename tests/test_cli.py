@@ -22,7 +22,9 @@ def _rollrace(*args, cwd=ROOT):
 def test_every_command_has_help():
     for cmd in (["--help"], ["run", "--help"], ["raceline", "--help"], ["compare", "--help"], ["demo", "--help"],
                 ["track", "--help"], ["track", "validate", "--help"], ["track", "show", "--help"],
-                ["bench", "--help"], ["bench", "mpc", "--help"], ["bench", "raceline", "--help"], ["bench", "all", "--help"]):
+                ["bench", "--help"], ["bench", "mpc", "--help"], ["bench", "raceline", "--help"], ["bench", "all", "--help"],
+                ["bench", "plants", "--help"], ["experiment", "--help"], ["experiment", "paper-table", "--help"],
+                ["experiment", "sweep", "--help"]):
         res = runner.invoke(app, cmd)
         assert res.exit_code == 0, (cmd, res.output)
         assert "Usage" in res.output
@@ -52,6 +54,9 @@ def bad_tracks(tmp_path_factory):
     (["run", "--vmax", "-1", "--laps", "1"], "--vmax must be"),
     (["raceline", "{d}/open.json", "-o", "{d}/out.json"], "not closed"),
     (["compare", "{d}/missing.json", "{d}/malformed.json"], "not found"),
+    (["run", "--plant", "bicycle", "--robot-model", "{d}/missing.xml", "--laps", "1"], "robot model not found"),
+    (["experiment", "paper-table", "--plant", "tank"], "unknown plant 'tank'"),
+    (["experiment", "sweep", "--from", "3", "--to", "2"], "need 0 < --from <= --to"),
 ])
 def test_bad_input_is_one_line_and_exit_code_2(bad_tracks, args, message):
     res = _rollrace(*[a.format(d=bad_tracks) for a in args])

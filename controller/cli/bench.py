@@ -61,14 +61,45 @@ def bench_raceline_cmd(
         typer.echo(" ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
 
 
+def _plants(robot_model: Optional[Path], laps: int) -> dict:
+    from controller.bench_plants import bench_plants
+
+    params, trk, rl = load_inputs(Path("tracks/l_track.json"), None, None, None, quiet=True)
+    return bench_plants(trk, rl, params, laps=laps, robot_model=str(robot_model) if robot_model else None)
+
+
+def _print_plants(r: dict) -> None:
+    for name, row in r.items():
+        if "error" in row:
+            typer.echo(f"{name}: not available ({row['error']})")
+            continue
+        goal = f" (goal >= {row['goal']:.0f}x)" if row.get("goal") else ""
+        rel = f", {row['vs_bicycle']:.2f}x the bicycle plant's" if "vs_bicycle" in row else ""
+        typer.echo(f"{name}: real-time factor {row['real_time_factor']:.1f}x{goal}{rel}; "
+                   f"{row['sim_time_s']:.1f} s simulated in {row['wall_time_s']:.1f} s, {row['status']}")
+
+
+@bench_app.command("plants")
+def bench_plants_cmd(
+    robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant."),
+    laps: int = typer.Option(1, "--laps", min=1, help="Laps per plant."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Closed-loop real-time factor of each plant (MPC + low level + physics) on the L-track."""
+    r = _plants(robot_model, laps)
+    print_json(r) if as_json else _print_plants(r)
+
+
 @bench_app.command("all")
 def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Every benchmark (what `make bench` runs)."""
     from controller.bench_raceline import bench_raceline
 
-    r = {"raceline": bench_raceline("tracks/l_track.json"), "mpc": _mpc(Path("tracks/l_track.json"), None, 2)}
+    r = {"raceline": bench_raceline("tracks/l_track.json"), "mpc": _mpc(Path("tracks/l_track.json"), None, 2),
+         "plants": _plants(None, 1)}
     if as_json:
         print_json(r)
         return
     typer.echo("raceline: " + " ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r["raceline"].items()))
     _print_mpc(r["mpc"])
+    _print_plants(r["plants"])
