@@ -187,9 +187,22 @@ class PlantParams:
 
 @dataclass(frozen=True)
 class FourWheelParams:
-    """Four-wheel load-transfer plant (controller/plants/fourwheel.py); not in the paper."""
+    """Four-wheel load-transfer plant (controller/plants/fourwheel.py); not in the paper.
+
+    Geometry, mass, inertias and cornering stiffnesses come from `vehicle` (the paper's table).
+    """
 
     mu: float = 0.7  # tire-floor friction coefficient (the paper randomizes 0.3-1.0)
+    # Tire load sensitivity k: mu_i = mu (1 - k (N_i - N0) / N0), N0 = m g / 4. Real tires lose
+    # friction coefficient as load grows (roughly 10-20 % per doubling of load), so an uneven
+    # load distribution costs total grip. 0.15: middle of that range, not identified.
+    load_sensitivity: float = 0.15
+    # Leg suspension realising the lean target: K = I_x roll_wn^2 + m g h (the spring also
+    # carries the inverted-pendulum gravity term), D = 2 roll_zeta roll_wn I_x. 12 rad/s and
+    # 0.8 are the bicycle plant's suspension defaults; they give a static outward roll of
+    # m a_y h / (I_x wn^2) = 0.033 rad at a_y = 2 m/s^2 (stiff legs, not rigid).
+    roll_wn: float = 12.0  # [rad/s]
+    roll_zeta: float = 0.8
 
 
 @dataclass(frozen=True)
