@@ -203,6 +203,11 @@ class FourWheelParams:
     # m a_y h / (I_x wn^2) = 0.033 rad at a_y = 2 m/s^2 (stiff legs, not rigid).
     roll_wn: float = 12.0  # [rad/s]
     roll_zeta: float = 0.8
+    # Leg stroke: the lean target is clipped to +-lean_max [rad]. From the Go2-W's legs
+    # (go2w table): hip-to-axle 0.350 m at the stance, 0.401 m at the knee limit -0.838 rad,
+    # leg planes 2 (0.0465 + 0.0955) = 0.284 m apart; a symmetric stroke of +-0.051 m (mean
+    # height kept) rolls the body asin(0.103 / 0.284) = 0.37 rad.
+    lean_max: float = 0.37
 
 
 @dataclass(frozen=True)
@@ -285,15 +290,57 @@ class MujocoParams:
     """MuJoCo Go2-W plant (controller/plants/mujoco_go2w.py)."""
 
     timestep_s: float = 0.002  # physics step (500 Hz, the firmware PD rate) or finer
+    # Contact overrides (0: keep the model's own value).
+    impratio: float = 0.0  # friction-to-normal impedance ratio (MuJoCo opt.impratio)
+    wheel_friction: float = 0.0  # tire sliding friction coefficient
+    # Tire compliance: MuJoCo's default contact is hard (solimp d0 = 0.9), and skid-steer
+    # scrubbing then makes rigid wheels hop (loads jump 0 <-> 3x, seen on ours, Unitree's and a
+    # plain 4-wheel box). A soft onset (d0 = 0: impedance grows over the first width m of
+    # penetration, like a tire's deflection) keeps all four loaded. soft_tires false: the model's.
+    soft_tires: bool = True
+    tire_solimp: tuple[float, float, float, float, float] = (0.0, 0.95, 0.01, 0.5, 2.0)
+    tire_solref: tuple[float, float] = (0.02, 1.0)  # time constant [s], damping ratio
+    initial_penetration_m: float = 0.0005  # reset: tires this far into the floor (contacts act at once)
+    contact_every: int = 5  # physics steps between contact checks (events, a_y filter): 100 Hz
+    accel_filter_s: float = 0.04  # low-pass time constant of the measured a_y [s]
+    rollover_angle_rad: float = 1.0  # |roll| or |pitch| beyond this is a rollover
+    lift_off_n: float = 1.0  # a tire below this load is off the floor [N]
+    lift_off_s: float = 0.02  # ... for at least this long [s]
+    lift_off_min_speed: float = 0.3  # ... while the trunk moves at least this fast [m/s]
 
 
 @dataclass(frozen=True)
 class ModelBasedParams:
     """Model-based low level (controller/lowlevel/model_based.py): joint targets and PD."""
 
-    kp_leg: float = 60.0  # [N m/rad]
-    kd_leg: float = 2.0  # [N m s/rad]
-    kd_wheel: float = 2.0  # [N m s/rad] wheels are velocity-controlled (Kp = 0)
+    # Firmware PD gains (eq. PD), per joint kind.
+    kp_leg: float = 100.0  # thigh and calf [N m/rad]
+    kd_leg: float = 6.0  # [N m s/rad]
+    kp_hip: float = 150.0  # hip abduction: carries the tires' lateral forces [N m/rad]
+    kd_hip: float = 6.0
+    kd_wheel: float = 4.0  # [N m s/rad] wheels are velocity-controlled (Kp = 0)
+    # Skid steer: v_i = v - psi_dot * k_w * y_i, plus PI trims on measured speed and yaw rate.
+    skid_width_factor: float = 2.0  # k_w: effective / kinematic track width
+    v_kp: float = 0.5
+    v_ki: float = 1.0  # [1/s]
+    v_i_max: float = 0.5  # [m/s]
+    yaw_kp: float = 0.5
+    yaw_ki: float = 1.0  # [1/s]
+    yaw_i_max: float = 1.5  # [rad/s]
+    wheel_accel_max: float = 3.0  # rate limit on the tire speed targets [m/s^2]
+    # Lean: legs' IK at the roll command, PI trim on measured roll.
+    roll_kp: float = 0.5
+    roll_ki: float = 2.0  # [1/s]
+    roll_i_max: float = 0.15  # [rad]
+    lean_max: float = 0.45  # [rad] clamp on the roll command
+    knee_margin: float = 0.05  # [rad] kept from the calf joint limits
+    gravity_comp: float = 1.0  # share of m g / 4 per leg precompensated in the targets (0: off)
+    leg_ki: float = 5.0  # integral on the thigh and calf position errors [1/s] (0: off)
+    leg_i_max: float = 0.3  # [rad]
+    # Warp: diagonal leg-depth offset that balances the lightest wheel of each diagonal (loads
+    # estimated from the leg PD torques). 0: off.
+    warp_ki: float = 0.002  # [m / (N s)]
+    warp_max: float = 0.03  # [m]
 
 
 @dataclass(frozen=True)
