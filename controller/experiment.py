@@ -63,12 +63,13 @@ def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path
 
 def _clean_run(doc: dict, laps: int) -> bool:
     s = doc["summary"]
-    return s["completed_laps"] >= laps and s["lift_offs"] == 0 and s["rollovers"] == 0
+    return s["completed_laps"] >= laps and s["lift_offs"] == 0 and s["rollovers"] == 0 and s["off_tracks"] == 0
 
 
 def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], laps: int, out_dir: Path,
                 progress: Progress | None = None) -> dict:
-    """For roll ON and OFF, the highest v_max at which `laps` laps finish without lift-off or rollover.
+    """For roll ON and OFF, the highest v_max at which `laps` laps finish clean: no lift-off, no
+    rollover, never off the track.
 
     Each v_max gets its own raceline (the bound changes the optimum). Runs are summarized,
     not kept (their samples would be large): out_dir/sweep.json holds every row.
@@ -87,7 +88,8 @@ def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], lap
             s = doc["summary"]
             clean = _clean_run(doc, laps)
             rows.append({"vmax": vmax, "roll": key, "clean": clean, "completed_laps": s["completed_laps"],
-                         "lift_offs": s["lift_offs"], "rollovers": s["rollovers"], "status": doc["meta"]["status"],
+                         "lift_offs": s["lift_offs"], "rollovers": s["rollovers"], "off_tracks": s["off_tracks"],
+                         "status": doc["meta"]["status"],
                          "mean_lap_time_s": s["mean_lap_time_s"], "fastest_lap_s": s["fastest_lap_s"],
                          "peak_lateral_accel_mps2": s["peak_lateral_accel_mps2"], "peak_abs_ltr": s["peak_abs_ltr"],
                          "mean_abs_ltr": s["mean_abs_ltr"], "raceline_lap_time_s": rl.lap_time_s})
@@ -99,13 +101,15 @@ def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], lap
 
 
 def format_sweep(result: dict) -> str:
-    head = f"{'v_max':>6} {'roll':>4} {'laps':>4} {'lift-offs':>9} {'rollovers':>9} {'best lap':>8} {'peak a_y':>8} {'peak LTR':>8}  clean"
+    head = (f"{'v_max':>6} {'roll':>4} {'laps':>4} {'lift-offs':>9} {'rollovers':>9} {'off-track':>9} "
+            f"{'best lap':>8} {'peak a_y':>8} {'peak LTR':>8}  clean")
     lines = [f"Speed-limit sweep on {result['plant']} ({result['laps']} laps per run)", head]
     for r in result["rows"]:
         lap = "-" if r["fastest_lap_s"] is None else f"{r['fastest_lap_s']:.2f}"
         ay = "-" if r["peak_lateral_accel_mps2"] is None else f"{r['peak_lateral_accel_mps2']:.2f}"
         ltr = "-" if r["peak_abs_ltr"] is None else f"{r['peak_abs_ltr']:.2f}"
         lines.append(f"{r['vmax']:>6.2f} {r['roll']:>4} {r['completed_laps']:>4} {r['lift_offs']:>9} {r['rollovers']:>9} "
+                     f"{r['off_tracks']:>9} "
                      f"{lap:>8} {ay:>8} {ltr:>8}  {'yes' if r['clean'] else 'no'}")
     b = result["highest_clean_vmax"]
     fmt = lambda v: "none" if v is None else f"{v:.2f} m/s"  # noqa: E731

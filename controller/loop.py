@@ -125,6 +125,7 @@ def run_laps(
     cmd = body_command(u_now, z0, roll)  # until the first plan acts: hold the start state
     last_solve_ms = 0.0  # telemetry shows 0 until the first solve has finished
     n_laps_done = 0
+    was_off = False
     status = "completed"
     wall0 = time.perf_counter()
 
@@ -164,9 +165,13 @@ def run_laps(
 
             if clk.every(rates.policy_hz):
                 zs = plant.state
-                s_new, _ = track.project(zs[X], zs[Y], progress % track.length_m)
+                s_new, offset = track.project(zs[X], zs[Y], progress % track.length_m)
                 ds = (s_new - progress) % track.length_m
                 progress += ds if ds < 0.5 * track.length_m else ds - track.length_m
+                off = _off_track(track, s_new, offset)
+                if off and not was_off:
+                    events.append({"t": t, "kind": "off_track", "detail": f"{offset:+.2f} m from the centerline at s = {s_new:.2f} m"})
+                was_off = off
                 if active is not None:
                     u_now, z_next = active.command_at(t, mp.dt)
                     cmd = body_command(u_now, z_next, roll)
@@ -205,6 +210,7 @@ def run_laps(
         solves=st.solves,
         rollovers=sum(1 for e in events if e["kind"] == "rollover"),
         lift_offs=sum(1 for e in events if e["kind"] == "lift_off"),
+        off_tracks=sum(1 for e in events if e["kind"] == "off_track"),
         completed_laps=len(lap_list),
         status=status,
         sim_time_s=clk.t,
@@ -212,6 +218,12 @@ def run_laps(
     )
     return RunResult(status=status, samples=samples, laps=lap_list, summary=summary, events=events,
                      solve_ms=list(st.solve_ms))
+
+
+def _off_track(track, s: float, offset: float) -> bool:
+    """The CG is beyond a track edge (the robot is at least half off the track)."""
+    i = int(s / track.ds) % len(track.s)
+    return offset > track.w_left[i] or offset < -track.w_right[i]
 
 
 class _Recorder:

@@ -75,7 +75,9 @@ def test_l_track_ten_laps(l_track, l_raceline, mpcs, roll):
     assert s["solve_failures"] == 0
     assert s["peak_abs_cte_m"] < 0.5 * l_track.width_m
     if roll:
+        assert s["off_tracks"] == 0
         assert abs(s["mean_lap_time_s"] / l_raceline.lap_time_s - 1) < 0.10
     else:
-        # The paper's LTR term still acts with M_theta = 0: the MPC trades speed for it.
+        # The paper's LTR term still acts with M_theta = 0: the MPC trades speed for it. (It
+        # also runs ~0.1 m over the right edge after the right-hand turn once a lap.)
         assert s["mean_lap_time_s"] > l_raceline.lap_time_s

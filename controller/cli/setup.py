@@ -90,7 +90,7 @@ def summary_table(doc: dict) -> str:
     if ms.get("median") is not None:
         metrics.add_row("MPC solve median / p99 / max [ms]", f"{ms['median']:.2f} / {ms['p99']:.2f} / {ms['max']:.2f}")
     metrics.add_row("Deadline misses / solve failures", f"{s.get('deadline_misses', 0)} / {s.get('solve_failures', 0)}")
-    metrics.add_row("Lift-offs / rollovers", f"{s.get('lift_offs', 0)} / {s.get('rollovers', 0)}")
+    metrics.add_row("Lift-offs / rollovers / off-track", f"{s.get('lift_offs', 0)} / {s.get('rollovers', 0)} / {s.get('off_tracks', 0)}")
     metrics.add_row("Raceline lap time [s]", f"{meta['raceline_lap_time_s']:.3f}")
     console.print(metrics)
     return console.export_text()
