@@ -5,9 +5,9 @@ multiples of it: motion capture 100 Hz, MPC 10 Hz, low level and telemetry 50 Hz
 
 Clocks:
   * "lockstep": simulated time, as fast as the CPU allows. Each MPC request is solved
-    before simulated time moves on, so a run is deterministic for a given seed; a solve
-    slower than the deadline still counts as a miss and its plan only takes effect once
-    its wall-clock solve time has passed in simulated time.
+    before simulated time moves on and acts after the latency, so a run is deterministic
+    for a given seed; a solve slower than the deadline counts as a miss and its plan only
+    takes effect after the MPC periods its wall-clock solve time overran.
   * "realtime": paced to the wall clock; the solver thread runs free and the 10 Hz
     publisher sends whatever plan is newest (the paper's experimental architecture).
 
@@ -17,6 +17,7 @@ solved from (communication and low-level delay).
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -157,9 +158,15 @@ def run_laps(
             if plan is not None and plan.seq > seen_seq:
                 seen_seq = plan.seq
                 last_solve_ms = plan.solve_ms
-                # Late plans (lockstep) only act once their solve time has passed.
-                solve_s = plan.solve_ms / 1e3 if clock == "lockstep" else max(0.0, t - plan.t)
-                pending.append((plan.t + max(solve_s, 0.0) + params.plant.latency_s, plan))
+                if clock == "lockstep":
+                    # Simulated time: a plan within the deadline acts after the latency alone,
+                    # so runs are repeatable; a late plan also waits out the MPC periods its
+                    # solve overran.
+                    over = plan.solve_ms / 1e3 > mp.solver.deadline_s
+                    delay = math.ceil(plan.solve_ms / 1e3 / mp.dt) * mp.dt if over else 0.0
+                else:
+                    delay = max(0.0, t - plan.t)
+                pending.append((plan.t + delay + params.plant.latency_s, plan))
             while pending and pending[0][0] <= t + 1e-9:
                 active = pending.popleft()[1]
 

@@ -208,6 +208,12 @@ class FourWheelParams:
     # leg planes 2 (0.0465 + 0.0955) = 0.284 m apart; a symmetric stroke of +-0.051 m (mean
     # height kept) rolls the body asin(0.103 / 0.284) = 0.37 rad.
     lean_max: float = 0.37
+    # Wheel controller (the plant's own low level, velocity-controlled wheels): surface speeds
+    # u_R,L = v_cmd +- (w/2) g_psi (skid_factor psi_dot* + yaw_kp (psi_dot* - psi_dot)).
+    skid_factor: float = 1.6
+    yaw_kp: float = 4.0
+    speed_kp: float = 0.0
+    wheel_speed_max: float = 30.1
 
 
 @dataclass(frozen=True)
@@ -292,7 +298,11 @@ class MujocoParams:
     timestep_s: float = 0.002  # physics step (500 Hz, the firmware PD rate) or finer
     # Contact overrides (0: keep the model's own value).
     impratio: float = 0.0  # friction-to-normal impedance ratio (MuJoCo opt.impratio)
-    wheel_friction: float = 0.0  # tire sliding friction coefficient
+    # Tire sliding friction. Skid steering scrubs every tire at full Coulomb friction whenever
+    # the robot yaws; at the models' 0.8 (Unitree's foot) the outer legs' thigh and hip motors
+    # saturate in the L-track's corners and the robot folds over. 0.6 is a rubber-on-lab-floor
+    # value inside the paper's randomization range (0.3-1.0).
+    wheel_friction: float = 0.6  # (0: keep the model's)
     # Tire compliance: MuJoCo's default contact is hard (solimp d0 = 0.9), and skid-steer
     # scrubbing then makes rigid wheels hop (loads jump 0 <-> 3x, seen on ours, Unitree's and a
     # plain 4-wheel box). A soft onset (d0 = 0: impedance grows over the first width m of
@@ -319,15 +329,19 @@ class ModelBasedParams:
     kp_hip: float = 150.0  # hip abduction: carries the tires' lateral forces [N m/rad]
     kd_hip: float = 6.0
     kd_wheel: float = 4.0  # [N m s/rad] wheels are velocity-controlled (Kp = 0)
+    wheel_tau_cap: float = 0.0  # traction limit on each wheel's PD torque [N m] (0: the motor's)
     # Skid steer: v_i = v - psi_dot * k_w * y_i, plus PI trims on measured speed and yaw rate.
     skid_width_factor: float = 2.0  # k_w: effective / kinematic track width
     v_kp: float = 0.5
     v_ki: float = 1.0  # [1/s]
     v_i_max: float = 0.5  # [m/s]
     yaw_kp: float = 0.5
+    yaw_kp_over: float = 2.5  # P gain while over-rotating (|psi_dot| > |psi_dot_ref|, same sign)
     yaw_ki: float = 1.0  # [1/s]
     yaw_i_max: float = 1.5  # [rad/s]
-    wheel_accel_max: float = 3.0  # rate limit on the tire speed targets [m/s^2]
+    wheel_accel_max: float = 3.0  # rate limit on the speed command [m/s^2]
+    grip_accel_max: float = 4.0  # friction circle A: |dv/dt| <= sqrt(A^2 - a_y^2) [m/s^2] (0: off)
+    grip_accel_min: float = 0.5  # ... but never below this [m/s^2]
     # Lean: legs' IK at the roll command, PI trim on measured roll.
     roll_kp: float = 0.5
     roll_ki: float = 2.0  # [1/s]
@@ -335,7 +349,7 @@ class ModelBasedParams:
     lean_max: float = 0.45  # [rad] clamp on the roll command
     knee_margin: float = 0.05  # [rad] kept from the calf joint limits
     gravity_comp: float = 1.0  # share of m g / 4 per leg precompensated in the targets (0: off)
-    leg_ki: float = 5.0  # integral on the thigh and calf position errors [1/s] (0: off)
+    leg_ki: float = 2.0  # integral on the thigh and calf position errors [1/s] (0: off)
     leg_i_max: float = 0.3  # [rad]
     # Warp: diagonal leg-depth offset that balances the lightest wheel of each diagonal (loads
     # estimated from the leg PD torques). 0: off.

@@ -4,26 +4,31 @@ The paper's low level is an RL policy; this is the analytic stand-in with the sa
 (sec. RL low level: 12 leg position targets, 4 wheel velocity targets, a per-joint PD
 tau = Kp (q_d - q) + Kd (qd_d - qd) run by the firmware at 500 Hz).
 
-Wheels (skid steer). The MPC predicts v_{k+1|k} and psi_dot_{k+1|k}; the wheels are given
-the surface speeds of a differential drive, v_i = v_cmd - psi_dot_cmd * k_w * y_i (y_i: the
-tire's lateral position, left positive), omega_i = v_i / r. A skid-steered robot has to scrub
-its tires sideways to yaw, so a yaw rate needs more differential than the kinematic track
-width gives: k_w > 1 is the effective-width factor. What k_w really is depends on load,
-friction and speed, so a PI loop on the measured yaw rate (and one on the measured speed,
-which also absorbs the wheels' joint friction) trims v_cmd and psi_dot_cmd around the
-predicted values: the predictions are feedforward, the loops remove what k_w gets wrong.
+Wheels (skid steer). The MPC predicts v_{k+1|k} and psi_dot_{k+1|k}; the wheels get the
+surface speeds of a differential drive, v_i = v_cmd - psi_dot_cmd * k_w * y_i (y_i: the
+tire's lateral position, left positive), omega_i = v_i / r. A skid-steered robot scrubs its
+tires sideways to yaw. With Coulomb friction and equal loads a steady yaw needs the tires'
+longitudinal and lateral slips in the ratio of the footprint's half width to half length,
+i.e. k_w = 1 + x/y ~ 2 for the Go2-W's near-square footprint (measured on MuJoCo: k_w = 2
+gives the commanded yaw rate within 5 % from 1 to 3 m/s). PI loops on the measured yaw rate
+and speed (which also absorbs the wheels' joint friction) trim psi_dot_cmd and v_cmd around
+the predictions. A friction circle limits how fast v_cmd may change while cornering:
+|dv/dt| <= sqrt(A^2 - a_y^2), a_y = v psi_dot measured.
 
 Legs (lean). The body rolls by asymmetric leg extension (hip abduction stays at the stance):
 with the tires at lateral +-w/2 on level ground, a roll theta (right hand about the forward
-axis, theta < 0 = lean left) needs axle heights below the thigh joints of
+axis, theta < 0 = lean left) needs axle depths below the thigh joints of
 h_left = h0 + (w/2) tan(theta), h_right = h0 - (w/2) tan(theta), solved by the planar
 2-link IK of each leg (thigh and calf lengths from the model) with the stance's fore-aft axle
 offset kept. If the longer leg would pass the knee's stretch limit both are lowered together,
 so the lean survives and only the ride height drops. The lean target is the MPC's predicted
 theta_{k+1|k} (roll ON) or 0 (roll OFF: level stance); a PI loop on the measured roll removes
-the sag of the compliant (PD) legs under load transfer. The legs' static sag under the
-robot's weight is precompensated in the position targets (q_d = q_ik + tau_g / Kp), which is
-what a feedforward torque would do on a firmware that takes one.
+the sag of the compliant (PD) legs under load transfer. The legs' static sag under the robot's
+weight is precompensated in the position targets (q_d = q_ik + tau_g / Kp, what a feedforward
+torque would do on a firmware that takes one) and an integral on the thigh and calf errors
+keeps a heavily loaded leg from folding. Last, the one load distribution statics leaves free,
+the diagonal split (warp), is balanced so the lightest wheel of each diagonal carries the
+same load (loads estimated from the leg PD torques, as a spring scale).
 """
 
 from __future__ import annotations
@@ -298,30 +303,47 @@ class ModelBasedLowLevel:
         self.i_leg = np.zeros(N_LEG)  # integral trim of the leg position targets [rad]
         self.warp = 0.0  # diagonal leg-depth offset [m]: + extends FL and RR, shortens FR and RL
         self._prev: JointTargets | None = None
-        self._v_wheels: np.ndarray | None = None  # last tire surface speed targets (rate limit)
+        self._v_cmd: float | None = None  # last speed command (rate limit)
         self.last: dict = {}
 
     # -- pieces, each usable alone ------------------------------------------------------
 
     def wheel_targets(self, v_ref: float, psi_dot_ref: float, v_meas: float, psi_dot_meas: float) -> np.ndarray:
-        """Wheel joint speed targets [rad/s] (FR, FL, RR, RL) with the speed and yaw PI trims."""
+        """Wheel joint speed targets [rad/s] (FR, FL, RR, RL) with the speed and yaw PI trims.
+
+        Friction circle: the speed command may change at most sqrt(A^2 - a_y^2) per second,
+        with A = grip_accel_max and a_y = v psi_dot measured, so braking or accelerating never
+        asks the tires for more than the cornering leaves (the MPC sees the result and replans).
+        """
         p, dt = self.p, self.dt
         e_v = v_ref - v_meas
         e_r = psi_dot_ref - psi_dot_meas
-        self.i_v = float(np.clip(self.i_v + p.v_ki * e_v * dt, -p.v_i_max, p.v_i_max))
+        v_cmd = min(v_ref + p.v_kp * e_v + self.i_v, self.params.mpc.bounds.v_max)  # trims never pass v_max
+        # over-rotation (yawing faster than commanded, the onset of a spin): a stiffer P term
+        # reverses the differential at once, as a stability control would
+        over = psi_dot_meas * e_r < 0 and abs(psi_dot_meas) > abs(psi_dot_ref)
+        r_cmd = psi_dot_ref + (p.yaw_kp_over if over else p.yaw_kp) * e_r + self.i_yaw
+        limited = False
+        if self._v_cmd is not None:
+            a_max = p.wheel_accel_max
+            if p.grip_accel_max > 0:
+                a_lat = abs(v_meas * psi_dot_meas)
+                a_max = min(a_max, math.sqrt(max(p.grip_accel_max ** 2 - a_lat ** 2, 0.0)))
+                a_max = max(a_max, p.grip_accel_min)
+            dv = float(np.clip(v_cmd - self._v_cmd, -a_max * dt, a_max * dt))
+            limited = abs(dv) < abs(v_cmd - self._v_cmd) - 1e-12
+            v_cmd = self._v_cmd + dv
+        if not limited:  # anti-windup: no integration while the limiter holds the speed back
+            self.i_v = float(np.clip(self.i_v + p.v_ki * e_v * dt, -p.v_i_max, p.v_i_max))
         self.i_yaw = float(np.clip(self.i_yaw + p.yaw_ki * e_r * dt, -p.yaw_i_max, p.yaw_i_max))
-        v_cmd = v_ref + p.v_kp * e_v + self.i_v
-        r_cmd = psi_dot_ref + p.yaw_kp * e_r + self.i_yaw
+        self._v_cmd = v_cmd
         surface = wheel_surface_speeds(v_cmd, r_cmd, self.geom, p.skid_width_factor)
-        if self._v_wheels is not None and p.wheel_accel_max > 0:
-            step = p.wheel_accel_max * dt
-            surface = np.clip(surface, self._v_wheels - step, self._v_wheels + step)
-        self._v_wheels = surface
-        self.last.update(v_cmd=v_cmd, psi_dot_cmd=r_cmd)
+        self.last.update(v_cmd=v_cmd, psi_dot_cmd=r_cmd, speed_limited=limited)
         return np.asarray(self.geom.wheel_sign) * surface / self.geom.wheel_radius
 
     def leg_targets(self, lean_target: float, theta_meas: float, q_meas: np.ndarray | None = None) -> np.ndarray:
-        """12 leg position targets: lean IK at the roll command, plus the gravity precompensation."""
+        """12 leg position targets: lean IK at the roll command (PI on measured roll) and the warp
+        offset, plus the gravity precompensation and the integral on the joint errors."""
         p, dt = self.p, self.dt
         e = lean_target - theta_meas
         self.i_roll = float(np.clip(self.i_roll + p.roll_ki * e * dt, -p.roll_i_max, p.roll_i_max))
@@ -366,6 +388,12 @@ class ModelBasedLowLevel:
         self.balance_warp(np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
         qd_des = np.zeros(N_JOINT)
         qd_des[N_LEG:] = self.wheel_targets(cmd.v_target, cmd.psi_dot_target, float(z[V]), float(z[PSI_DOT]))
+        if self.p.wheel_tau_cap > 0:
+            # traction limit: keep the wheel torque Kd (qd_d - qd) within the cap (the longitudinal
+            # tire force it can push through the leg), as a torque limit on the speed loop
+            w = np.asarray(qd, dtype=float)[N_LEG:]
+            band = self.p.wheel_tau_cap / max(self.p.kd_wheel, 1e-9)
+            qd_des[N_LEG:] = np.clip(qd_des[N_LEG:], w - band, w + band)
         q_des = self.leg_targets(cmd.lean_target, float(z[THETA]), np.asarray(q, dtype=float)[:N_LEG])
         out = JointTargets(q_des=q_des, qd_des=qd_des, kp=self.kp, kd=self.kd)
         self._prev = out

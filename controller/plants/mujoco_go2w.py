@@ -18,6 +18,13 @@ runs the firmware PD (eq. PD) with the model's actuator torque limits at every p
   * events: "lift_off" once per wheel and episode when its load stays ~0 while moving;
     "rollover" (and `rolled_over`) when roll or pitch passes the limit or any robot geom
     other than a tire touches the floor.
+
+Tire contact (params.mujoco, applied to whatever model is loaded): MuJoCo's default hard
+contact makes skid-steered wheels hop (loads jumping between 0 and 3x while yawing, also on a
+plain rigid 4-wheel box), so the tires get a soft onset (solimp d0 = 0 over 1 cm); and the
+sliding friction is 0.6 rather than the models' 0.8, at which the full-Coulomb scrub of skid
+steering saturates the outer rear leg's thigh and hip motors (23.7 N m) in the L-track's
+corners. Both are switchable (soft_tires, wheel_friction = 0 keeps the model's value).
 """
 
 from __future__ import annotations
@@ -68,19 +75,8 @@ class MujocoGo2WPlant:
         self.model = gm.load_model(model_path, params.go2w)
         m = self.model
         m.opt.timestep = mp.timestep_s
-        if mp.impratio > 0:
-            m.opt.impratio = mp.impratio
         self.wheel_geoms = gm.wheel_geom_ids(m)
-        if mp.wheel_friction > 0:
-            for gs in self.wheel_geoms:
-                for g in gs:
-                    m.geom_friction[g, 0] = mp.wheel_friction
-                    m.geom_priority[g] = max(int(m.geom_priority[g]), 1)  # the tire's friction wins
-        if mp.soft_tires:
-            for gs in self.wheel_geoms:
-                for g in gs:
-                    m.geom_solimp[g] = mp.tire_solimp
-                    m.geom_solref[g] = mp.tire_solref
+        self._tire_overrides()
         self.data = mujoco.MjData(m)
         self.act = gm.actuator_ids(m)
         self.qadr = gm.joint_qpos_ids(m)
@@ -97,7 +93,8 @@ class MujocoGo2WPlant:
             self._owner[list(gs)] = k
         self._world = m.geom_bodyid == 0
         self._floor = [int(g) for g in np.flatnonzero(self._world & ((m.geom_contype != 0) | (m.geom_conaffinity != 0)))]
-        self._elliptic = m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+        if not self._floor:
+            raise gm.ModelError("the model has no floor (no colliding geom on the world body): use a scene MJCF")
         self._substeps_cache: dict[float, int] = {}
         self._rng = np.random.default_rng(seed)
         self._events: list[PlantEvent] = []
@@ -105,6 +102,25 @@ class MujocoGo2WPlant:
         self.reset(np.zeros(8))
 
     # ------------------------------------------------------------------ setup
+
+    def _tire_overrides(self) -> None:
+        """Contact options of params.mujoco on every tire geom. A tire geom gets priority >= 1
+        (its own friction, solref and solimp win over the floor's) and condim >= 3 (Unitree's
+        model has a second, condim-1 tire mesh that would otherwise turn frictionless)."""
+        m, mp = self.model, self.params.mujoco
+        if mp.impratio > 0:
+            m.opt.impratio = mp.impratio
+        if not (mp.wheel_friction > 0 or mp.soft_tires):
+            return
+        for gs in self.wheel_geoms:
+            for g in gs:
+                m.geom_priority[g] = max(int(m.geom_priority[g]), 1)
+                m.geom_condim[g] = max(int(m.geom_condim[g]), 3)
+                if mp.wheel_friction > 0:
+                    m.geom_friction[g, 0] = mp.wheel_friction
+                if mp.soft_tires:
+                    m.geom_solimp[g] = mp.tire_solimp
+                    m.geom_solref[g] = mp.tire_solref
 
     def _torque_limits(self) -> np.ndarray:
         m, out = self.model, np.full(len(self.act), np.inf)
@@ -194,6 +210,12 @@ class MujocoGo2WPlant:
                 self._contacts(h * every)
                 self._check_events()
         self._tau = tau
+        self._unwrap_psi(self._yaw())
+
+    def _unwrap_psi(self, yaw: float) -> float:
+        """Continuous heading: yaw in (-pi, pi] unwrapped against the last value (every step call)."""
+        self._psi += _wrap(yaw - self._psi)
+        return self._psi
 
     # ------------------------------------------------------------------ contacts
 
@@ -207,8 +229,7 @@ class MujocoGo2WPlant:
         if n:
             con = d.contact
             g = np.asarray(con.geom[:n])
-            adr = np.asarray(con.efc_address[:n])
-            active = adr >= 0
+            active = np.asarray(con.efc_address[:n]) >= 0  # excluded contacts carry no force
             world1 = self._world[g[:, 0]]
             world2 = self._world[g[:, 1]]
             robot_geom = np.where(world1, g[:, 1], g[:, 0])
@@ -272,7 +293,7 @@ class MujocoGo2WPlant:
         d = self.data
         b, dv = self.base_q, self.base_v
         roll, pitch, yaw = quat_to_euler(d.qpos[b + 3:b + 7])
-        self._psi += _wrap(yaw - self._psi)  # continuous heading
+        psi = self._unwrap_psi(yaw)
         p, q, r = d.qvel[dv + 3:dv + 6]  # body-frame angular velocity
         sr, cr = math.sin(roll), math.cos(roll)
         cp = max(math.cos(pitch), 1e-6)
@@ -282,7 +303,7 @@ class MujocoGo2WPlant:
         v_long = math.cos(yaw) * vx + math.sin(yaw) * vy
         v_lat = -math.sin(yaw) * vx + math.cos(yaw) * vy
         beta = math.atan2(v_lat, v_long) if math.hypot(v_long, v_lat) > 0.05 else 0.0
-        return np.array([d.qpos[b], d.qpos[b + 1], self._psi, psi_dot, roll, theta_dot, v_long, beta])
+        return np.array([d.qpos[b], d.qpos[b + 1], psi, psi_dot, roll, theta_dot, v_long, beta])
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, qd) of the 16 joints in SDK order (wheel q: the continuous angle)."""
