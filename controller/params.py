@@ -209,10 +209,23 @@ class FourWheelParams:
     # height kept) rolls the body asin(0.103 / 0.284) = 0.37 rad.
     lean_max: float = 0.37
     # Wheel controller (the plant's own low level, velocity-controlled wheels): surface speeds
-    # u_R,L = v_cmd +- (w/2) g_psi (skid_factor psi_dot* + yaw_kp (psi_dot* - psi_dot)).
+    # u_R,L = v_cmd +- (w/2) g_psi (skid_factor psi_dot* + yaw_kp (psi_dot* - psi_dot)),
+    # v_cmd = v_ref + speed_kp (v_ref - v), v_ref slewing to v* (g_ax times the MPC's a_x bound).
+    # Skid factor chi: (u_R - u_L)/w over the steady yaw rate, measured on this plant (level,
+    # open loop): 1.84 at small slip (= 1 + sum C_i x_i^2 / sum C_i y_i^2, linear tires), 1.6 at
+    # psi_dot ~ 1 rad/s (the raceline's |psi_dot| <= pi/3), 1.5 once the tires slide.
     skid_factor: float = 1.6
-    yaw_kp: float = 4.0
+    # Yaw-rate feedback k_r: chi varies 1.5-1.85 with speed, slip and load; k_r = 4 makes the
+    # steady yaw rate 4x less sensitive to it, (S + g_psi k_r)/S ~ 3, and leaves
+    # g_psi (chi + k_r)/(S + g_psi k_r) ~ 0.9 of psi_dot* (part of the delivery gain is kept).
+    # The yaw response is friction-limited (~30-70 ms to 63 %) whatever k_r: no overshoot up to 8.
+    yaw_kp: float = 4.0  # [-]: (rad/s of differential) per (rad/s of yaw-rate error), times g_psi
+    # Speed feedback k_v (0: off). The body runs at the load-weighted wheel speed, off v_cmd by
+    # ~LTR (w/2) Omega in a turn; k_v divides that by 1 + k_v, but the MPC already closes the
+    # speed loop at 10 Hz and k_v = 1-3 made no lap faster nor tighter on the L-track.
     speed_kp: float = 0.0
+    # Wheel joint speed limit [rad/s]: Unitree's Go2-W URDF (unitree_ros go2w_description,
+    # *_foot_joint velocity 30.1) = 2.59 m/s at the 0.086 m radius (go2w.wheel_radius_m).
     wheel_speed_max: float = 30.1
 
 

@@ -3,9 +3,13 @@
 Written with `math` on Python floats (no NumPy): the plant calls them four times per 2 ms
 step and a NumPy call costs more than the whole arithmetic here.
 
-Conventions (body frame, x forward, y left, z up): wheel lateral force F_y opposes the
-wheel's lateral slip (F_y = -C tan(alpha) in the linear range, as eq. (beta) of the paper
-implies); LTR > 0 when the right wheels carry more (left turn).
+Conventions (body frame, x forward, y left, z up): a wheel's force opposes its slip. With
+the contact point moving at (v_x,i, v_y,i) over the ground and the wheel's surface speed
+u_i, the longitudinal slip is kappa = (u_i - v_x,i) / max(|v_x,i|, v_guard) (> 0: the wheel
+turns faster than the ground passes, it drives) and the lateral slip tan(alpha) =
+v_y,i / max(|v_x,i|, v_guard); in the linear range F_x = C kappa, F_y = -C tan(alpha) (the
+lateral sign as eq. (beta) of the paper implies). LTR > 0 when the right wheels carry more
+(left turn).
 """
 
 from __future__ import annotations
@@ -41,61 +45,47 @@ def load_sensitive_mu(mu: float, k: float, n: float, n0: float) -> float:
     return max(0.0, mu * (1.0 - k * (n - n0) / n0))
 
 
-def fiala_lateral(tan_alpha: float, c: float, f_max: float) -> tuple[float, float]:
-    """Brush (Fiala) lateral force and its slope dF_y/d tan(alpha).
+def fiala(sigma: float, c: float, f_max: float) -> tuple[float, float]:
+    """Brush (Fiala) force magnitude at slip sigma >= 0 and its slope d|F|/d sigma.
 
-    F_y = -C z (1 - s + s^2/3), s = C |z| / (3 F_max), z = tan(alpha), for s < 1; -F_max sign(z)
-    beyond (the whole contact patch slides). Slope C (1 - s)^2: C at zero slip, 0 at saturation.
+    |F| = C sigma (1 - s + s^2/3), s = C sigma / (3 F_max), for s < 1; F_max beyond (the
+    whole contact patch slides). Slope C (1 - s)^2: C at zero slip, 0 at saturation.
     """
     if f_max <= 0.0 or c <= 0.0:
         return 0.0, 0.0
-    s = c * abs(tan_alpha) / (3.0 * f_max)
+    s = c * sigma / (3.0 * f_max)
     if s >= 1.0:
-        return (-f_max if tan_alpha > 0.0 else f_max), 0.0
-    return -c * tan_alpha * (1.0 - s + s * s / 3.0), c * (1.0 - s) * (1.0 - s)
+        return f_max, 0.0
+    return c * sigma * (1.0 - s + s * s / 3.0), c * (1.0 - s) * (1.0 - s)
 
 
-def longitudinal_capacity(f_max: float, f_y: float) -> float:
-    """Longitudinal force a wheel can still carry at lateral force f_y: sqrt(F_max^2 - F_y^2).
+def combined_slip(kappa: float, tan_alpha: float, c: float, f_max: float
+                  ) -> tuple[float, float, float, float, float, float]:
+    """Combined-slip brush force (F_x, F_y) and its slip Jacobian.
 
-    The friction circle |(F_x, F_y)| <= mu_i N_i with the lateral force served first, as a
-    traction controller does (it limits wheel slip so the tire keeps its cornering force).
+    Isotropic brush (same stiffness C along and across the wheel): the slip vector is
+    (kappa, tan alpha), sigma = hypot(kappa, tan alpha), |F| = fiala(sigma, C, F_max) and the
+    force opposes the slip: F_x = |F| kappa / sigma, F_y = -|F| tan(alpha) / sigma. So
+    |F| <= F_max whatever the slips, and a wheel spinning (large kappa) turns its force
+    towards the longitudinal direction and loses lateral force (Coulomb friction along the
+    sliding direction once saturated). Small slips: F_x = C kappa, F_y = -C tan(alpha).
+
+    Returns (F_x, F_y, dF_x/dkappa, dF_x/dtan_alpha, dF_y/dkappa, dF_y/dtan_alpha). With
+    G = |F| / sigma: dF_x/dkappa = G + G' kappa^2 / sigma, etc. (G' = dG/dsigma); a sliding
+    wheel keeps the transverse stiffness F_max / sigma (the force direction still turns).
     """
-    rest = f_max * f_max - f_y * f_y
-    return math.sqrt(rest) if rest > 0.0 else 0.0
-
-
-def split_side(f_side: float, n_a: float, n_b: float, cap_a: float, cap_b: float) -> tuple[float, float]:
-    """One side's longitudinal force over its front (a) and rear (b) wheel, by normal-load share.
-
-    A wheel's share above its capacity goes to the other wheel; |f_side| <= cap_a + cap_b is
-    the caller's job, so both results fit their capacities.
-    """
-    n = n_a + n_b
-    if n <= 0.0:
-        return 0.0, 0.0
-    f_a = f_side * n_a / n
-    f_b = f_side - f_a
-    if abs(f_a) > cap_a:
-        f_a = math.copysign(cap_a, f_a)
-        f_b = f_side - f_a
-    elif abs(f_b) > cap_b:
-        f_b = math.copysign(cap_b, f_b)
-        f_a = f_side - f_b
-    return f_a, f_b
-
-
-def side_forces(f_drive: float, m_psi: float, w: float, cap_right: float, cap_left: float) -> tuple[float, float]:
-    """Skid-steer side totals (F_right, F_left) for a drive force and a yaw moment, within capacity.
-
-    F_R,L = F/2 +- M_psi/w (so (w/2)(F_R - F_L) = M_psi and F_R + F_L = F). Drive first: F/2
-    is limited to what the weaker side can carry; the yaw pair M_psi/w then gets what both
-    sides have left. An unloaded inner side thus caps the yaw moment.
-    """
-    lim = min(cap_right, cap_left)
-    half = min(max(0.5 * f_drive, -lim), lim)
-    pair = m_psi / w
-    upper = min(cap_right - half, cap_left + half)
-    lower = -min(cap_right + half, cap_left - half)
-    pair = min(max(pair, lower), upper)
-    return half + pair, half - pair
+    if f_max <= 0.0 or c <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    k_sat = 3.0 * f_max / c  # slip at which the whole patch slides
+    sigma = math.hypot(kappa, tan_alpha)
+    if sigma < k_sat:
+        s = sigma / k_sat
+        g = c * (1.0 - s + s * s / 3.0)  # |F| / sigma, finite at sigma = 0
+        gp_over_sigma = c * (-1.0 + 2.0 * s / 3.0) / (k_sat * sigma) if sigma > 0.0 else 0.0
+    else:
+        g = f_max / sigma
+        gp_over_sigma = -f_max / (sigma * sigma * sigma)
+    fx, fy = g * kappa, -g * tan_alpha
+    cross = gp_over_sigma * kappa * tan_alpha
+    return (fx, fy, g + gp_over_sigma * kappa * kappa, cross,
+            -cross, -(g + gp_over_sigma * tan_alpha * tan_alpha))
