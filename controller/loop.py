@@ -123,7 +123,8 @@ def run_laps(
     s_ref, _ = ref.nearest(z0[X], z0[Y])
     mocap = plant.state
     u_now = np.zeros(3)
-    cmd = body_command(u_now, z0, roll)  # until the first plan acts: hold the start state
+    # Until the first plan acts: hold the start state.
+    cmd = body_command(u_now, z0, roll, params.plant.lean_source, params.vehicle.g)
     last_solve_ms = 0.0  # telemetry shows 0 until the first solve has finished
     n_laps_done = 0
     was_off = False
@@ -181,7 +182,7 @@ def run_laps(
                 was_off = off
                 if active is not None:
                     u_now, z_next = active.command_at(t, mp.dt)
-                    cmd = body_command(u_now, z_next, roll)
+                    cmd = body_command(u_now, z_next, roll, params.plant.lean_source, params.vehicle.g)
                 target = lowlevel.update(cmd, plant)
                 rec.record(plant, t, progress, cmd, last_solve_ms)
                 if progress >= (n_laps_done + 1) * track.length_m:

@@ -182,6 +182,10 @@ class PlantParams:
     noise_std: float = 0.0  # relative noise on the delivered command
     mocap_noise_std: float = 0.0  # position noise of the 100 Hz pose [m] (angles: the same in rad)
     rollover_s: float = 0.2  # |LTR| >= 1 held this long tips the robot over
+    # What the legs lean to with roll ON: "predicted" = the MPC's theta_{k+1|k} (DESIGN.md);
+    # "theta_star" = the LTR-zero angle -atan(v psi_dot / g) of the MPC's predicted state
+    # z_{k+1|k}, which skips the roll transients the paper's roll equation predicts.
+    lean_source: str = "predicted"
     suspension: SuspensionParams = field(default_factory=SuspensionParams)
 
 

@@ -81,3 +81,15 @@ def test_l_track_ten_laps(l_track, l_raceline, mpcs, roll):
         # The paper's LTR term still acts with M_theta = 0: the MPC trades speed for it. (It
         # also runs ~0.1 m over the right edge after the right-hand turn once a lap.)
         assert s["mean_lap_time_s"] > l_raceline.lap_time_s
+
+
+def test_lean_source_theta_star_leans_to_the_predicted_states_ltr_zero_angle():
+    from controller.lowlevel import body_command
+
+    z = np.array([0, 0, 0, 1.0, -0.3, 0, 2.0, 0])
+    u = np.zeros(3)
+    assert body_command(u, z, roll=True).lean_target == -0.3
+    assert body_command(u, z, roll=True, lean_source="theta_star").lean_target == pytest.approx(-np.arctan(2.0 / 9.81))
+    assert body_command(u, z, roll=False, lean_source="theta_star").lean_target == 0.0
+    with pytest.raises(ValueError, match="unknown lean source"):
+        body_command(u, z, roll=True, lean_source="guess")
