@@ -1,0 +1,1 @@
+"""HTTP and WebSocket routes (thin: the services hold the logic)."""

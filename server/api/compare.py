@@ -1,0 +1,54 @@
+"""Comparisons and downloadable reports."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, HTTPException
+from fastapi.responses import Response
+
+from controller.laps import LapsError, compare
+from server.api.deps import AppState, state
+from server.api.documents import run_document
+
+router = APIRouter(prefix="/api", tags=["reports"])
+
+
+def _doc(st: AppState, run_id: int) -> dict:
+    run = st.store.get_run(run_id)
+    if run is None:
+        raise HTTPException(404, f"run {run_id} not found")
+    return run_document(st.store, run)
+
+
+def _compare(st: AppState, a: int, b: int) -> tuple[dict, dict, dict]:
+    da, db = _doc(st, a), _doc(st, b)
+    try:
+        return da, db, compare(da, db)
+    except LapsError as exc:
+        raise HTTPException(422, f"cannot compare runs {a} and {b}: {exc}") from None
+
+
+@router.get("/compare")
+def compare_runs(a: int, b: int, st: AppState = Depends(state)) -> dict:
+    """A = candidate (roll ON), B = baseline (roll OFF): the paper's table and LTR bins."""
+    return _compare(st, a, b)[2]
+
+
+@router.get("/runs/{run_id}/report.{fmt}")
+def run_report(run_id: int, fmt: str, st: AppState = Depends(state)) -> Response:
+    from server.reports import REPORT_FORMATS, build_run_report
+
+    if fmt not in REPORT_FORMATS:
+        raise HTTPException(404, f"unknown report format '{fmt}' (available: {', '.join(sorted(REPORT_FORMATS))})")
+    data, media_type, filename = build_run_report(_doc(st, run_id), fmt)
+    return Response(data, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
+@router.get("/compare/report.{fmt}")
+def compare_report(fmt: str, a: int, b: int, st: AppState = Depends(state)) -> Response:
+    from server.reports import build_compare_report
+
+    if fmt not in ("html", "pdf"):
+        raise HTTPException(404, f"unknown comparison report format '{fmt}' (available: html, pdf)")
+    da, db, cmp = _compare(st, a, b)
+    data, media_type, filename = build_compare_report(da, db, cmp, fmt)
+    return Response(data, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'})

@@ -1,0 +1,75 @@
+"""Runs: start, stop, e-stop, and their laps and samples."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Query
+from pydantic import BaseModel, ConfigDict, Field
+
+from server.api.deps import AppState, require_operator, state
+
+router = APIRouter(prefix="/api", tags=["runs"])
+Status = Literal["queued", "running", "completed", "stopped", "aborted", "failed"]
+
+
+class RunIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    track_id: int
+    plant: str = "bicycle"
+    roll: bool = True
+    laps: int = Field(10, ge=1, le=100)
+    vmax: float | None = Field(None, gt=0, le=10)
+    seed: int = 0
+    params: dict[str, Any] | None = None
+    realtime: bool = False
+    notes: str = Field("", max_length=2000)
+
+
+def _run(st: AppState, run_id: int) -> dict:
+    run = st.store.get_run(run_id)
+    if run is None:
+        raise HTTPException(404, f"run {run_id} not found")
+    return run
+
+
+@router.post("/runs", status_code=202, dependencies=[Depends(require_operator)])
+def start_run(body: RunIn, st: AppState = Depends(state)) -> dict:
+    return st.manager.start(body.track_id, body.plant, body.roll, body.laps, vmax=body.vmax, seed=body.seed,
+                            params=body.params, realtime=body.realtime, notes=body.notes)
+
+
+@router.post("/runs/{run_id}/stop", dependencies=[Depends(require_operator)])
+def stop_run(run_id: int, st: AppState = Depends(state)) -> dict:
+    _run(st, run_id)
+    return st.manager.stop(run_id)
+
+
+@router.post("/estop", dependencies=[Depends(require_operator)])
+def estop(st: AppState = Depends(state)) -> dict:
+    return {"stopped": st.manager.estop()}
+
+
+@router.get("/runs")
+def list_runs(track_id: int | None = None, plant: str | None = None, roll: bool | None = None,
+              status: Status | None = None, st: AppState = Depends(state)) -> list[dict]:
+    return st.store.list_runs(track_id=track_id, plant=plant, roll=roll, status=status)
+
+
+@router.get("/runs/{run_id}")
+def get_run(run_id: int, st: AppState = Depends(state)) -> dict:
+    _run(st, run_id)
+    return st.manager.status(run_id)
+
+
+@router.get("/runs/{run_id}/laps")
+def get_laps(run_id: int, st: AppState = Depends(state)) -> list[dict]:
+    _run(st, run_id)
+    return st.store.get_laps(run_id)
+
+
+@router.get("/runs/{run_id}/samples")
+def get_samples(run_id: int, lap: int | None = Query(None, ge=1), st: AppState = Depends(state)) -> dict:
+    _run(st, run_id)
+    return st.store.get_samples(run_id, lap=lap)

@@ -1,0 +1,112 @@
+"""FastAPI application factory: the services start and stop with the app (lifespan)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import secrets
+import sys
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+
+from server.api import compare, live, runs, tracks
+from server.api.deps import AppState
+from server.db.errors import NotFound as StoreNotFound
+from server.db.errors import StoreConflict, StoreError, StoreUnavailable
+from server.services.errors import ServiceError
+from server.settings import Settings, get_settings
+
+log = logging.getLogger("rollrace.server")
+L_TRACK = Path(__file__).resolve().parents[1] / "tracks" / "l_track.json"
+MAX_BODY_BYTES = 8 * 1024 * 1024  # a track of 100 000 points is ~3 MB of JSON
+
+
+def _seed_tracks(store) -> None:
+    """The L-track is there on first run, so a new user can race straight away."""
+    if store.list_tracks() or not L_TRACK.is_file():
+        return
+    data = json.loads(L_TRACK.read_text())
+    name = data.pop("name", "L-track")
+    store.create_track(name, data)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        from server.db.store import Store
+        from server.services.jobs import JobManager
+        from server.services.run_manager import RunManager
+
+        store = Store(settings.database_url)
+        _seed_tracks(store)
+        manager = RunManager(store, settings)
+        jobs = JobManager(store, manager.racelines)
+        token = settings.operator_token
+        if not token:
+            token = secrets.token_urlsafe(18)
+            print(f"rollrace: operator token for this server (set ROLLRACE_OPERATOR_TOKEN to choose one): {token}",
+                  file=sys.stderr, flush=True)
+        app.state.rollrace = AppState(settings, store, manager, jobs, token)
+        try:
+            yield
+        finally:
+            jobs.shutdown(wait=False)
+            manager.shutdown()
+            store.close()
+
+    app = FastAPI(title="rollrace mission control", version="0.1.0", lifespan=lifespan,
+                  description="Tracks, racelines, roll ON/OFF runs, live telemetry and lap reports.")
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
+                           allow_headers=["*"])
+
+    @app.middleware("http")
+    async def limit_body(request: Request, call_next):
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > MAX_BODY_BYTES:
+            return JSONResponse({"detail": f"request body over {MAX_BODY_BYTES // (1024 * 1024)} MB"}, status_code=413)
+        return await call_next(request)
+
+    @app.exception_handler(ServiceError)
+    async def service_error(request: Request, exc: ServiceError):
+        return JSONResponse({"detail": str(exc)}, status_code=exc.status_code or 422)
+
+    @app.exception_handler(StoreNotFound)
+    async def store_not_found(request: Request, exc: StoreNotFound):
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    @app.exception_handler(StoreConflict)
+    async def store_conflict(request: Request, exc: StoreConflict):
+        return JSONResponse({"detail": str(exc)}, status_code=409)
+
+    @app.exception_handler(StoreUnavailable)
+    async def store_unavailable(request: Request, exc: StoreUnavailable):
+        return JSONResponse({"detail": str(exc)}, status_code=503)
+
+    @app.exception_handler(StoreError)
+    async def store_error(request: Request, exc: StoreError):
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError):
+        # One line per problem, without echoing the input (a bad 10^6-point body stays small).
+        problems = []
+        for err in exc.errors()[:5]:
+            where = ".".join(str(p) for p in err.get("loc", ()) if p != "body") or "body"
+            problems.append(f"{where}: {err.get('msg', 'invalid')}")
+        return JSONResponse({"detail": "; ".join(problems) or "invalid request"}, status_code=422)
+
+    @app.get("/api/health", tags=["health"])
+    def health(request: Request) -> dict:
+        return {"status": "ok", "db": request.app.state.rollrace.store.health()}
+
+    for module in (tracks, runs, compare, live):
+        app.include_router(module.router)
+    return app

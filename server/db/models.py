@@ -1,0 +1,222 @@
+"""SQLAlchemy 2.0 models: tracks, racelines, runs, laps and 50 Hz telemetry samples.
+
+The same schema runs on SQLite and PostgreSQL: JSON columns are `JSON` (JSONB on
+PostgreSQL), timestamps are timezone-aware UTC (`UTCDateTime`), floats are double precision.
+The migration `migrations/versions/0001_initial.py` creates exactly these tables; the tests
+check that autogenerate finds no difference between the two.
+
+Deletion rules (enforced by the database, foreign keys ON for SQLite too):
+  track -> racelines: CASCADE;  track -> runs: RESTRICT (delete the runs first);
+  run -> laps, samples: CASCADE.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    CheckConstraint,
+    DateTime,
+    Double,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.dialects import postgresql
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.types import TypeDecorator
+
+# Run states; the last four are terminal (a run in one never changes again).
+RUN_STATUSES: tuple[str, ...] = ("queued", "running", "completed", "stopped", "aborted", "failed")
+ACTIVE_STATUSES: tuple[str, ...] = ("queued", "running")
+TERMINAL_STATUSES: tuple[str, ...] = ("completed", "stopped", "aborted", "failed")
+
+# Per-lap metrics, the same keys as controller.laps.SAMPLE_METRICS (the paper's results table).
+LAP_METRICS: tuple[str, ...] = (
+    "mean_speed_mps",
+    "peak_speed_mps",
+    "mean_lateral_accel_mps2",
+    "peak_lateral_accel_mps2",
+    "mean_abs_cte_m",
+    "peak_abs_cte_m",
+    "mean_abs_ltr",
+    "peak_abs_ltr",
+)
+# Telemetry columns, the same names as controller.loop.SAMPLE_COLUMNS (+ WHEEL_COLUMNS).
+SAMPLE_COLUMNS: tuple[str, ...] = (
+    "t", "x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta", "a_y", "ltr", "theta_star",
+    "progress_m", "cte", "a_x_cmd", "m_psi_cmd", "m_theta_cmd", "lean_target", "solve_ms",
+)  # fmt: skip
+# Per-wheel normal loads [N]; NULL where the plant has none (bicycle).
+WHEEL_COLUMNS: tuple[str, ...] = ("load_fr", "load_fl", "load_rr", "load_rl")
+
+# Deterministic constraint names, so migrations name things the same on every backend.
+NAMING_CONVENTION = {
+    "ix": "ix_%(column_0_label)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+# JSON on SQLite, JSONB on PostgreSQL.
+JSONType = JSON().with_variant(postgresql.JSONB(), "postgresql")
+# A 64-bit key that is still SQLite's auto-incrementing rowid (INTEGER PRIMARY KEY).
+BigIntId = BigInteger().with_variant(Integer(), "sqlite")
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Timezone-aware UTC datetimes on every backend.
+
+    PostgreSQL stores `timestamptz`; SQLite stores naive text, so values are converted to UTC
+    before writing and get their UTC tzinfo back on reading. Naive values are refused.
+    """
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError("naive datetime; use an aware UTC datetime")
+        value = value.astimezone(timezone.utc)
+        return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
+
+    def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            return value.replace(tzinfo=timezone.utc)
+        return value.astimezone(timezone.utc)
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class Base(DeclarativeBase):
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+
+
+class Track(Base):
+    """A closed track: the track JSON as in tracks/ (`segments` or `points`, `width_m`, ...)."""
+
+    __tablename__ = "tracks"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    data: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
+
+
+class Raceline(Base):
+    """A track's raceline (one per track; saving a new one replaces it)."""
+
+    __tablename__ = "racelines"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    track_id: Mapped[int] = mapped_column(ForeignKey("tracks.id", ondelete="CASCADE"), unique=True)
+    # The raceline JSON: s, x, y, psi, v, kappa, t, ... (controller.raceline_io).
+    data: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    lap_time_s: Mapped[float | None] = mapped_column(Double)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class Run(Base):
+    """One experiment: a plant driven around a track with roll control ON or OFF."""
+
+    __tablename__ = "runs"
+    __table_args__ = (
+        CheckConstraint(
+            "status IN (" + ", ".join(f"'{s}'" for s in RUN_STATUSES) + ")",
+            name="status",
+        ),
+        Index("ix_runs_track_id_created_at", "track_id", "created_at"),
+        Index("ix_runs_status", "status"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    track_id: Mapped[int] = mapped_column(ForeignKey("tracks.id", ondelete="RESTRICT"))
+    plant: Mapped[str] = mapped_column(String(50))
+    roll: Mapped[bool] = mapped_column(Boolean)
+    laps_requested: Mapped[int] = mapped_column(Integer)
+    vmax: Mapped[float | None] = mapped_column(Double)
+    seed: Mapped[int | None] = mapped_column(BigInteger)
+    params: Mapped[dict[str, Any]] = mapped_column(JSONType)  # the exact parameters used
+    code_version: Mapped[str] = mapped_column(String(100))
+    realtime: Mapped[bool] = mapped_column(Boolean, default=False)
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    error: Mapped[str | None] = mapped_column(Text)
+    notes: Mapped[str] = mapped_column(Text, default="")
+    # "host:pid" of the process that created the run: abort_stale_runs spares live local owners.
+    owner: Mapped[str | None] = mapped_column(String(300))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    summary: Mapped[dict[str, Any] | None] = mapped_column(JSONType)  # controller.laps.summarize
+
+
+class Lap(Base):
+    """One completed lap and its metrics (controller.laps.lap_table row)."""
+
+    __tablename__ = "laps"
+    __table_args__ = (UniqueConstraint("run_id", "lap"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    lap: Mapped[int] = mapped_column(Integer)  # 1-based
+    time_s: Mapped[float] = mapped_column(Double)
+    mean_speed_mps: Mapped[float | None] = mapped_column(Double)
+    peak_speed_mps: Mapped[float | None] = mapped_column(Double)
+    mean_lateral_accel_mps2: Mapped[float | None] = mapped_column(Double)
+    peak_lateral_accel_mps2: Mapped[float | None] = mapped_column(Double)
+    mean_abs_cte_m: Mapped[float | None] = mapped_column(Double)
+    peak_abs_cte_m: Mapped[float | None] = mapped_column(Double)
+    mean_abs_ltr: Mapped[float | None] = mapped_column(Double)
+    peak_abs_ltr: Mapped[float | None] = mapped_column(Double)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class Sample(Base):
+    """One 50 Hz telemetry sample. `lap` is the lap it belongs to (the lap in progress for the
+    tail of a run saved with Store.add_samples, which has no Lap row)."""
+
+    __tablename__ = "samples"
+    __table_args__ = (Index("ix_samples_run_id_lap_t", "run_id", "lap", "t"),)
+
+    id: Mapped[int] = mapped_column(BigIntId, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
+    lap: Mapped[int] = mapped_column(Integer)
+    t: Mapped[float] = mapped_column(Double)  # run time [s]
+    x: Mapped[float] = mapped_column(Double)
+    y: Mapped[float] = mapped_column(Double)
+    psi: Mapped[float] = mapped_column(Double)
+    psi_dot: Mapped[float] = mapped_column(Double)
+    theta: Mapped[float] = mapped_column(Double)
+    theta_dot: Mapped[float] = mapped_column(Double)
+    v: Mapped[float] = mapped_column(Double)
+    beta: Mapped[float] = mapped_column(Double)
+    a_y: Mapped[float] = mapped_column(Double)
+    ltr: Mapped[float] = mapped_column(Double)
+    theta_star: Mapped[float] = mapped_column(Double)  # -v psi_dot / g, the roll equilibrium
+    progress_m: Mapped[float] = mapped_column(Double)
+    cte: Mapped[float] = mapped_column(Double)
+    a_x_cmd: Mapped[float] = mapped_column(Double)
+    m_psi_cmd: Mapped[float] = mapped_column(Double)
+    m_theta_cmd: Mapped[float] = mapped_column(Double)
+    lean_target: Mapped[float] = mapped_column(Double)
+    solve_ms: Mapped[float] = mapped_column(Double)
+    load_fr: Mapped[float | None] = mapped_column(Double)
+    load_fl: Mapped[float | None] = mapped_column(Double)
+    load_rr: Mapped[float | None] = mapped_column(Double)
+    load_rl: Mapped[float | None] = mapped_column(Double)

@@ -1,0 +1,611 @@
+"""The repository the services use: tracks, racelines, runs, laps and telemetry, as plain dicts.
+
+Every method opens its own session and transaction and closes it before returning, so one
+`Store` can be shared by all threads (the run manager's loops, the API's workers). Results
+are JSON-ready dicts (datetimes as ISO 8601 UTC strings). Failures raise `StoreError`
+subclasses with one-line messages: `NotFound` (404), `StoreConflict` (409), `StoreUnavailable`
+(503), `StoreError` itself for refused input (400/422).
+
+A missing track, raceline or run reads as None (`get_*`), or False (`delete_*`); asking for
+the children of a missing run (laps, samples) or writing to it raises NotFound.
+
+Rules the store keeps (the database enforces the same ones):
+  * a track with runs cannot be deleted (StoreConflict): runs must stay reproducible;
+    deleting a track deletes its raceline; changing a track's data drops its raceline,
+    which no longer fits it.
+  * run status: queued -> running -> completed | stopped | aborted | failed (queued may end
+    directly); a run in a terminal state never changes again (StoreConflict).
+  * `add_lap` writes the lap row and all of its samples in one transaction: a crash or kill
+    loses at most the lap in progress. `add_samples` saves the tail of a run (the lap in
+    progress when it ended, e.g. a rollover) without a lap row.
+  * `abort_stale_runs` (call it once when the server starts) marks runs left queued/running by
+    a dead process as aborted and keeps their laps. It does not run on its own in __init__:
+    other processes (the CLI, a second server) may open the same database while runs are live.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import delete, func, insert, select, text, update
+from sqlalchemy.engine import URL
+from sqlalchemy.exc import DBAPIError, IntegrityError, InterfaceError, OperationalError, StatementError
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.db.engine import make_engine, mask_url, normalize_url
+from server.db.errors import NotFound, StoreConflict, StoreError, StoreUnavailable
+from server.db.migrate import current, upgrade
+from server.db.models import (
+    ACTIVE_STATUSES,
+    LAP_METRICS,
+    RUN_STATUSES,
+    SAMPLE_COLUMNS,
+    TERMINAL_STATUSES,
+    WHEEL_COLUMNS,
+    Lap,
+    Raceline,
+    Run,
+    Sample,
+    Track,
+    utcnow,
+)
+
+STALE_RUN_ERROR = "server stopped during the run"
+LAP_KEYS: tuple[str, ...] = ("lap", "time_s", *LAP_METRICS)
+# What get_samples returns by default, in this order.
+SAMPLE_OUTPUT_COLUMNS: tuple[str, ...] = ("lap", *SAMPLE_COLUMNS, *WHEEL_COLUMNS)
+_SAMPLE_INPUT = frozenset(SAMPLE_COLUMNS) | frozenset(WHEEL_COLUMNS)
+_SAMPLE_TABLE = Sample.__table__
+
+
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    inner = getattr(exc, "orig", None) or exc
+    lines = str(inner).strip().splitlines() or [type(inner).__name__]
+    line = lines[0].strip()
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def _iso(dt: datetime | None) -> str | None:
+    return None if dt is None else dt.isoformat()
+
+
+def _owner() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # exists, owned by someone else
+    except OSError:
+        return False
+    return True
+
+
+def _owner_alive(owner: str | None) -> bool:
+    """Whether `owner` ("host:pid") is another process that is alive on this host."""
+    if not owner or ":" not in owner:
+        return False
+    host, _, pid_text = owner.rpartition(":")
+    try:
+        pid = int(pid_text)
+    except ValueError:
+        return False
+    return host == socket.gethostname() and pid != os.getpid() and _pid_alive(pid)
+
+
+def _finite(value: Any, what: str, *, optional: bool = False) -> float | None:
+    if value is None and optional:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        try:
+            value = float(value)  # numpy scalars
+        except (TypeError, ValueError):
+            raise StoreError(f"{what} must be a number, got {value!r}") from None
+    value = float(value)
+    if not math.isfinite(value):
+        raise StoreError(f"{what} must be finite, got {value!r}")
+    return value
+
+
+def _require_dict(data: Any, what: str) -> dict[str, Any]:
+    if not isinstance(data, Mapping):
+        raise StoreError(f"{what} must be a JSON object, got {type(data).__name__}")
+    try:  # checked here, so both backends refuse the same things (NaN, numpy arrays, ...)
+        json.dumps(data, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise StoreError(f"{what} is not JSON: {_one_line(exc)}") from None
+    return dict(data)
+
+
+def _require_name(name: Any) -> str:
+    if not isinstance(name, str) or not name.strip():
+        raise StoreError("track name must be a non-empty string")
+    name = name.strip()
+    if len(name) > 200:
+        raise StoreError("track name is longer than 200 characters")
+    return name
+
+
+def _track_dict(t: Track) -> dict[str, Any]:
+    return {"id": t.id, "name": t.name, "data": t.data, "created_at": _iso(t.created_at),
+            "updated_at": _iso(t.updated_at)}
+
+
+def _raceline_dict(r: Raceline) -> dict[str, Any]:
+    return {"id": r.id, "track_id": r.track_id, "data": r.data, "lap_time_s": r.lap_time_s,
+            "created_at": _iso(r.created_at)}
+
+
+def _run_dict(r: Run, track_name: str | None, laps_completed: int) -> dict[str, Any]:
+    return {
+        "id": r.id, "track_id": r.track_id, "track_name": track_name, "plant": r.plant, "roll": r.roll,
+        "laps_requested": r.laps_requested, "laps_completed": int(laps_completed or 0), "vmax": r.vmax,
+        "seed": r.seed, "params": r.params, "code_version": r.code_version, "realtime": r.realtime,
+        "status": r.status, "error": r.error, "notes": r.notes, "owner": r.owner,
+        "created_at": _iso(r.created_at), "started_at": _iso(r.started_at),
+        "finished_at": _iso(r.finished_at), "summary": r.summary,
+    }  # fmt: skip
+
+
+def _lap_dict(lap: Lap) -> dict[str, Any]:
+    return {"run_id": lap.run_id, **{k: getattr(lap, k) for k in LAP_KEYS}, "created_at": _iso(lap.created_at)}
+
+
+def _run_query():
+    laps_completed = select(func.count(Lap.id)).where(Lap.run_id == Run.id).correlate(Run).scalar_subquery()
+    return select(Run, Track.name, laps_completed).join(Track, Track.id == Run.track_id)
+
+
+def _lap_values(lap: Mapping[str, Any]) -> dict[str, Any]:
+    if not isinstance(lap, Mapping):
+        raise StoreError(f"lap must be a mapping, got {type(lap).__name__}")
+    unknown = sorted(set(lap) - set(LAP_KEYS))
+    if unknown:
+        raise StoreError(f"unknown lap field(s): {', '.join(map(str, unknown))}")
+    number = lap.get("lap")
+    if isinstance(number, bool) or not isinstance(number, int) or number < 0:
+        raise StoreError(f"lap number must be a non-negative integer, got {number!r}")
+    values: dict[str, Any] = {"lap": int(number), "time_s": _finite(lap.get("time_s"), "lap time_s")}
+    for key in LAP_METRICS:
+        values[key] = _finite(lap.get(key), f"lap {key}", optional=True)
+    return values
+
+
+def _sample_columns(samples: Mapping[str, Sequence[Any]]) -> tuple[dict[str, list[float | None]], int]:
+    """Validated telemetry columns (every input column, wheel loads NULL where absent) and n.
+
+    Checks: known columns, the required ones present, equal lengths, numbers finite. None in
+    a required column is left to the database's NOT NULL constraint (the whole transaction
+    then rolls back).
+    """
+    if not isinstance(samples, Mapping):
+        raise StoreError(f"samples must be a mapping of column to values, got {type(samples).__name__}")
+    unknown = sorted(set(samples) - _SAMPLE_INPUT)
+    if unknown:
+        raise StoreError(f"unknown sample column(s): {', '.join(map(str, unknown))}")
+    missing = [c for c in SAMPLE_COLUMNS if c not in samples]
+    if missing:
+        raise StoreError(f"samples lack column(s): {', '.join(missing)}")
+    columns: dict[str, list[float | None]] = {}
+    n: int | None = None
+    for name in (*SAMPLE_COLUMNS, *WHEEL_COLUMNS):
+        if name not in samples:
+            continue
+        values = list(samples[name])
+        if n is None:
+            n = len(values)
+        elif len(values) != n:
+            raise StoreError(f"sample column '{name}' has {len(values)} values, expected {n}")
+        out: list[float | None] = []
+        for v in values:
+            if v is None:
+                out.append(None)
+            elif type(v) is float:
+                if not math.isfinite(v):
+                    raise StoreError(f"sample column '{name}' has a non-finite value ({v!r})")
+                out.append(v)
+            else:
+                out.append(_finite(v, f"sample column '{name}'"))
+        columns[name] = out
+    n = n or 0
+    for name in WHEEL_COLUMNS:
+        if name not in columns:
+            columns[name] = [None] * n
+    return columns, n
+
+
+def _insert_samples(s: Session, run_id: int, lap: int, columns: dict[str, list[float | None]], n: int) -> None:
+    """Bulk insert in the session's transaction: COPY on PostgreSQL, executemany elsewhere."""
+    if n == 0:
+        return
+    names = list(columns)
+    conn = s.connection()
+    if conn.dialect.name == "postgresql" and conn.dialect.driver == "psycopg":
+        # COPY: ~1.6x the rate of psycopg's pipelined executemany on 400-row laps.
+        table = conn.dialect.identifier_preparer.format_table(_SAMPLE_TABLE)
+        cols = ", ".join(conn.dialect.identifier_preparer.quote(c) for c in ("run_id", "lap", *names))
+        statement = f"COPY {table} ({cols}) FROM STDIN"
+        cursor = conn.connection.driver_connection.cursor()
+        try:
+            with cursor.copy(statement) as copy:
+                for vals in zip(*columns.values()):
+                    copy.write_row((run_id, lap, *vals))
+        except conn.dialect.loaded_dbapi.Error as exc:  # as SQLAlchemy would wrap it (IntegrityError, ...)
+            raise DBAPIError.instance(statement, None, exc, conn.dialect.loaded_dbapi.Error) from exc
+        finally:
+            cursor.close()
+        return
+    s.execute(insert(_SAMPLE_TABLE), [dict(zip(names, vals), run_id=run_id, lap=lap)
+                                      for vals in zip(*columns.values())])
+
+
+class Store:
+    """Persistence for the mission-control server (SQLite or PostgreSQL, by URL)."""
+
+    def __init__(self, url: str | URL | None = None, *, migrate: bool = True, echo: bool = False):
+        if url is None:
+            from server.settings import get_settings
+
+            url = get_settings().database_url
+        self.url: URL = normalize_url(url)
+        self.engine = make_engine(self.url, echo=echo)
+        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        if migrate:
+            try:
+                upgrade(self.engine)  # a fresh database gets the schema; an old one, new migrations
+            except (OperationalError, InterfaceError) as exc:
+                self.engine.dispose()
+                raise StoreUnavailable(f"database {mask_url(self.url)} unavailable: {_one_line(exc)}") from exc
+
+    @property
+    def dialect(self) -> str:
+        return self.engine.dialect.name
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"Store({mask_url(self.url)!r})"
+
+    @contextmanager
+    def _tx(self) -> Iterator[Session]:
+        """One session, one transaction: committed on success, rolled back on any error."""
+        try:
+            with self._sessions.begin() as session:
+                yield session
+        except StoreError:
+            raise
+        except (OperationalError, InterfaceError) as exc:
+            raise StoreUnavailable(f"database error: {_one_line(exc)}") from exc
+        except IntegrityError as exc:
+            raise StoreError(f"rejected by the database: {_one_line(exc)}") from exc
+        except (DBAPIError, StatementError) as exc:
+            raise StoreError(f"database error: {_one_line(exc)}") from exc
+
+    # ------------------------------------------------------------------ health
+    def health(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"ok": False, "dialect": self.dialect, "url": mask_url(self.url)}
+        try:
+            with self.engine.connect() as conn:
+                conn.execute(text("SELECT 1"))
+            out["schema_revision"] = current(self.engine)
+            out["ok"] = True
+        except Exception as exc:  # noqa: BLE001 - health reports, never raises
+            out["error"] = _one_line(exc)
+        return out
+
+    # ------------------------------------------------------------------ tracks
+    def create_track(self, name: str, data: Mapping[str, Any]) -> dict[str, Any]:
+        name, data = _require_name(name), _require_dict(data, "track data")
+        try:
+            with self._tx() as s:
+                if s.scalar(select(Track.id).where(Track.name == name)) is not None:
+                    raise StoreConflict(f"a track named '{name}' already exists")
+                now = utcnow()
+                track = Track(name=name, data=data, created_at=now, updated_at=now)
+                s.add(track)
+                s.flush()
+                return _track_dict(track)
+        except StoreError as exc:
+            if isinstance(exc.__cause__, IntegrityError):
+                raise StoreConflict(f"a track named '{name}' already exists") from exc
+            raise
+
+    def list_tracks(self) -> list[dict[str, Any]]:
+        with self._tx() as s:
+            return [_track_dict(t) for t in s.scalars(select(Track).order_by(Track.name, Track.id))]
+
+    def get_track(self, track_id: int) -> dict[str, Any] | None:
+        with self._tx() as s:
+            track = s.get(Track, track_id)
+            return None if track is None else _track_dict(track)
+
+    def get_track_by_name(self, name: str) -> dict[str, Any] | None:
+        with self._tx() as s:
+            track = s.scalar(select(Track).where(Track.name == name.strip()))
+            return None if track is None else _track_dict(track)
+
+    def update_track(self, track_id: int, name: str, data: Mapping[str, Any]) -> dict[str, Any] | None:
+        """Rename and/or replace the data; None when there is no such track."""
+        name, data = _require_name(name), _require_dict(data, "track data")
+        try:
+            with self._tx() as s:
+                track = s.get(Track, track_id)
+                if track is None:
+                    return None
+                clash = s.scalar(select(Track.id).where(Track.name == name, Track.id != track_id))
+                if clash is not None:
+                    raise StoreConflict(f"a track named '{name}' already exists")
+                if data != track.data:
+                    s.execute(delete(Raceline).where(Raceline.track_id == track_id))  # no longer fits
+                track.name, track.data = name, data
+                track.updated_at = utcnow()
+                s.flush()
+                return _track_dict(track)
+        except StoreError as exc:
+            if isinstance(exc.__cause__, IntegrityError):
+                raise StoreConflict(f"a track named '{name}' already exists") from exc
+            raise
+
+    def delete_track(self, track_id: int) -> bool:
+        """Delete a track and its raceline; False when absent; StoreConflict when it has runs."""
+        conflict = StoreConflict(f"track {track_id} has runs; delete them first")
+        try:
+            with self._tx() as s:
+                n_runs = s.scalar(select(func.count(Run.id)).where(Run.track_id == track_id))
+                if n_runs:
+                    raise StoreConflict(f"track {track_id} has {n_runs} run(s); delete them first")
+                return s.execute(delete(Track).where(Track.id == track_id)).rowcount > 0
+        except StoreError as exc:
+            if isinstance(exc.__cause__, IntegrityError):  # a run was added meanwhile (RESTRICT)
+                raise conflict from exc
+            raise
+
+    # --------------------------------------------------------------- racelines
+    def save_raceline(self, track_id: int, data: Mapping[str, Any], lap_time_s: float | None) -> dict[str, Any]:
+        """Store the track's raceline, replacing the one it had."""
+        data = _require_dict(data, "raceline data")
+        lap_time = _finite(lap_time_s, "lap_time_s", optional=True)
+        for attempt in (1, 2):  # a concurrent save of the same track can win the unique key once
+            try:
+                with self._tx() as s:
+                    if s.get(Track, track_id) is None:
+                        raise NotFound(f"no track {track_id}")
+                    s.execute(delete(Raceline).where(Raceline.track_id == track_id))
+                    raceline = Raceline(track_id=track_id, data=data, lap_time_s=lap_time)
+                    s.add(raceline)
+                    s.flush()
+                    return _raceline_dict(raceline)
+            except StoreError as exc:
+                if attempt == 2 or not isinstance(exc.__cause__, IntegrityError):
+                    raise
+        raise AssertionError("unreachable")
+
+    def get_raceline(self, track_id: int) -> dict[str, Any] | None:
+        with self._tx() as s:
+            raceline = s.scalar(select(Raceline).where(Raceline.track_id == track_id))
+            return None if raceline is None else _raceline_dict(raceline)
+
+    # -------------------------------------------------------------------- runs
+    def create_run(
+        self,
+        track_id: int,
+        plant: str,
+        roll: bool,
+        laps: int,
+        vmax: float | None,
+        seed: int | None,
+        params: Mapping[str, Any],
+        code_version: str,
+        realtime: bool = False,
+        notes: str = "",
+    ) -> dict[str, Any]:
+        """A new run, status `queued`, owned by this process."""
+        if not isinstance(plant, str) or not plant:
+            raise StoreError("plant must be a non-empty string")
+        if isinstance(laps, bool) or not isinstance(laps, int) or laps < 0:
+            raise StoreError(f"laps must be a non-negative integer, got {laps!r}")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise StoreError(f"seed must be an integer or None, got {seed!r}")
+        run = Run(
+            track_id=track_id, plant=plant, roll=bool(roll), laps_requested=laps,
+            vmax=_finite(vmax, "vmax", optional=True), seed=seed, params=_require_dict(params, "params"),
+            code_version=str(code_version), realtime=bool(realtime), status="queued", notes=notes or "",
+            owner=_owner(),
+        )  # fmt: skip
+        with self._tx() as s:
+            track = s.get(Track, track_id)
+            if track is None:
+                raise NotFound(f"no track {track_id}")
+            s.add(run)
+            s.flush()
+            return _run_dict(run, track.name, 0)
+
+    def set_run_status(
+        self,
+        run_id: int,
+        status: str,
+        error: str | None = None,
+        summary: Mapping[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Move a run to `status` (running sets started_at, a terminal state finished_at)."""
+        if status not in RUN_STATUSES:
+            raise StoreError(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
+        summary = None if summary is None else _require_dict(summary, "summary")
+        with self._tx() as s:
+            run = s.scalar(select(Run).where(Run.id == run_id).with_for_update())
+            if run is None:
+                raise NotFound(f"no run {run_id}")
+            if run.status in TERMINAL_STATUSES:
+                raise StoreConflict(f"run {run_id} is already {run.status}")
+            if status == "queued" and run.status != "queued":
+                raise StoreConflict(f"run {run_id} is {run.status}; it cannot be queued again")
+            now = utcnow()
+            if status == "running" and run.started_at is None:
+                run.started_at = now
+            if status in TERMINAL_STATUSES:
+                run.finished_at = now
+            run.status = status
+            if error is not None:
+                run.error = str(error)
+            if summary is not None:
+                run.summary = summary
+            s.flush()
+            return self._run_in(s, run_id)
+
+    def set_run_notes(self, run_id: int, notes: str) -> dict[str, Any]:
+        with self._tx() as s:
+            if s.execute(update(Run).where(Run.id == run_id).values(notes=notes or "")).rowcount == 0:
+                raise NotFound(f"no run {run_id}")
+            return self._run_in(s, run_id)
+
+    @staticmethod
+    def _run_in(s: Session, run_id: int) -> dict[str, Any]:
+        row = s.execute(_run_query().where(Run.id == run_id).execution_options(populate_existing=True)).first()
+        if row is None:
+            raise NotFound(f"no run {run_id}")
+        return _run_dict(*row)
+
+    def get_run(self, run_id: int) -> dict[str, Any] | None:
+        with self._tx() as s:
+            row = s.execute(_run_query().where(Run.id == run_id)).first()
+            return None if row is None else _run_dict(*row)
+
+    def list_runs(
+        self,
+        track_id: int | None = None,
+        plant: str | None = None,
+        roll: bool | None = None,
+        status: str | None = None,
+        limit: int | None = None,
+    ) -> list[dict[str, Any]]:
+        """Runs matching every given filter, newest first."""
+        q = _run_query()
+        if track_id is not None:
+            q = q.where(Run.track_id == track_id)
+        if plant is not None:
+            q = q.where(Run.plant == plant)
+        if roll is not None:
+            q = q.where(Run.roll == bool(roll))
+        if status is not None:
+            if status not in RUN_STATUSES:
+                raise StoreError(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
+            q = q.where(Run.status == status)
+        q = q.order_by(Run.created_at.desc(), Run.id.desc())
+        if limit is not None:
+            q = q.limit(max(0, int(limit)))
+        with self._tx() as s:
+            return [_run_dict(*row) for row in s.execute(q)]
+
+    def delete_run(self, run_id: int) -> bool:
+        """Delete a run with its laps and samples; False when absent; a live run: StoreConflict."""
+        with self._tx() as s:
+            status = s.scalar(select(Run.status).where(Run.id == run_id))
+            if status is None:
+                return False
+            if status in ACTIVE_STATUSES:
+                raise StoreConflict(f"run {run_id} is {status}; stop it first")
+            s.execute(delete(Run).where(Run.id == run_id))  # laps, samples: ON DELETE CASCADE
+            return True
+
+    def abort_stale_runs(self, *, spare_live_local: bool = True) -> int:
+        """Mark runs left queued/running as aborted (their laps stay); returns how many.
+
+        A run is spared when its owner is another live process on this host (the CLI or a
+        second server writing to the same database); every other active run is stale.
+        """
+        with self._tx() as s:
+            active = s.execute(select(Run.id, Run.owner).where(Run.status.in_(ACTIVE_STATUSES))).all()
+            stale = [rid for rid, owner in active if not (spare_live_local and _owner_alive(owner))]
+            if not stale:
+                return 0
+            result = s.execute(
+                update(Run)
+                .where(Run.id.in_(stale), Run.status.in_(ACTIVE_STATUSES))
+                .values(status="aborted", error=STALE_RUN_ERROR, finished_at=utcnow())
+            )
+            return result.rowcount
+
+    # ------------------------------------------------------- laps and samples
+    def add_lap(self, run_id: int, lap: Mapping[str, Any], samples: Mapping[str, Sequence[Any]]) -> dict[str, Any]:
+        """Commit one completed lap and all of its samples in one transaction (all or nothing).
+
+        `lap`: a controller.laps.lap_table row (lap, time_s, the metrics; a missing metric is
+        NULL); `samples`: column -> values, the controller.loop.SAMPLE_COLUMNS, plus the
+        WHEEL_COLUMNS where the plant has them. Returns the stored lap.
+        """
+        values = _lap_values(lap)
+        columns, n = _sample_columns(samples)
+        with self._tx() as s:
+            if s.get(Run, run_id) is None:
+                raise NotFound(f"no run {run_id}")
+            row = Lap(run_id=run_id, **values)
+            s.add(row)
+            try:
+                s.flush()
+            except IntegrityError as exc:
+                raise StoreConflict(f"run {run_id} already has lap {values['lap']}") from exc
+            _insert_samples(s, run_id, values["lap"], columns, n)
+            return _lap_dict(row)
+
+    def add_samples(self, run_id: int, lap: int, samples: Mapping[str, Sequence[Any]]) -> int:
+        """Save samples of a lap that did not complete (the tail of a run); returns how many."""
+        if isinstance(lap, bool) or not isinstance(lap, int) or lap < 0:
+            raise StoreError(f"lap number must be a non-negative integer, got {lap!r}")
+        columns, n = _sample_columns(samples)
+        with self._tx() as s:
+            if s.get(Run, run_id) is None:
+                raise NotFound(f"no run {run_id}")
+            if s.scalar(select(Lap.id).where(Lap.run_id == run_id, Lap.lap == lap)) is not None:
+                raise StoreConflict(f"run {run_id} lap {lap} is complete; its samples came with it")
+            _insert_samples(s, run_id, lap, columns, n)
+            return n
+
+    def get_laps(self, run_id: int) -> list[dict[str, Any]]:
+        with self._tx() as s:
+            if s.get(Run, run_id) is None:
+                raise NotFound(f"no run {run_id}")
+            return [_lap_dict(lap) for lap in s.scalars(select(Lap).where(Lap.run_id == run_id).order_by(Lap.lap))]
+
+    def get_samples(
+        self,
+        run_id: int,
+        lap: int | None = None,
+        columns: Sequence[str] | None = None,
+    ) -> dict[str, list]:
+        """Telemetry as columns (lists) ordered by lap and t; all laps when `lap` is None."""
+        names = list(SAMPLE_OUTPUT_COLUMNS if columns is None else columns)
+        unknown = [c for c in names if c not in SAMPLE_OUTPUT_COLUMNS]
+        if unknown or not names:
+            raise StoreError(
+                f"unknown sample column(s): {', '.join(map(str, unknown))}" if unknown else "no columns requested"
+            )
+        table = _SAMPLE_TABLE
+        q = select(*(table.c[c] for c in names)).where(table.c.run_id == run_id)
+        if lap is not None:
+            q = q.where(table.c.lap == lap)
+        q = q.order_by(table.c.lap, table.c.t)
+        with self._tx() as s:
+            if s.get(Run, run_id) is None:
+                raise NotFound(f"no run {run_id}")
+            rows = s.execute(q).all()
+        if not rows:
+            return {c: [] for c in names}
+        return {c: list(col) for c, col in zip(names, zip(*rows))}

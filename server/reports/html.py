@@ -1,0 +1,311 @@
+"""Self-contained HTML reports of one run and of a roll ON / roll OFF comparison.
+
+Everything is inline: CSS, figures as SVG text from matplotlib, the lap replay as SVG plus plain
+JavaScript. Nothing is loaded from the network, so a report opens from disk on an offline machine.
+Numbers print with 3 decimals (Delta % with 1, signed); every number cell of the results tables
+also carries its exact value in `data-value`.
+"""
+
+from __future__ import annotations
+
+import html as _html
+import json
+from typing import Any, Iterable, Mapping, Sequence
+
+from controller.laps import METRIC_KEYS, METRIC_LABELS, LapsError, compare, summarize
+from server.reports import _doc
+from server.reports.figures import (
+    COLOR_A,
+    COLOR_B,
+    RunView,
+    lap_traces,
+    ltr_vs_lateral_accel,
+    own_bins,
+    run_view,
+    svg_text,
+    track_map,
+)
+from server.reports.replay import replay_html
+from server.reports.tables import lap_rows
+
+_CSS = """
+:root { --fg:#1d2430; --muted:#5b6472; --line:#d8dde5; --head:#f2f4f7; --a:#d62728; --b:#1f77b4; }
+* { box-sizing: border-box; }
+body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; color: var(--fg);
+       margin: 0 auto; padding: 24px; max-width: 1100px; }
+h1 { font-size: 1.6em; margin: 0 0 4px; } h2 { font-size: 1.2em; margin: 28px 0 8px; border-bottom: 1px solid var(--line); padding-bottom: 4px; }
+.sub { color: var(--muted); margin: 0 0 12px; }
+table { border-collapse: collapse; margin: 6px 0 10px; font-variant-numeric: tabular-nums; }
+th, td { border: 1px solid var(--line); padding: 3px 9px; text-align: right; }
+th { background: var(--head); font-weight: 600; }
+td.k, th.k { text-align: left; }
+tr.aux td { color: var(--muted); }
+td.pos { color: #1a7f37; } td.neg { color: #b3261e; }
+.fig { max-width: 100%; height: auto; display: block; }
+figure { margin: 10px 0 18px; } figcaption { color: var(--muted); font-size: .92em; }
+.note { color: var(--muted); font-size: .92em; }
+.replay-svg { width: 100%; max-height: 520px; background: #fafbfc; border: 1px solid var(--line); }
+.replay .bound { fill: none; stroke: #555; stroke-width: .03; }
+.replay .center { fill: none; stroke: #aaa; stroke-width: .015; stroke-dasharray: .1 .08; }
+.replay .ghost { fill: none; stroke: #ccc; stroke-width: .02; }
+.replay .trail { fill: none; stroke-width: .025; opacity: .55; }
+.replay .robot rect { stroke-width: .04; }
+.replay-controls { display: flex; gap: 10px; align-items: center; margin: 6px 0; }
+.replay-controls .scrub { flex: 1; }
+.readout { font: 12px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; background: var(--head); padding: 6px 8px; margin: 0; white-space: pre-wrap; }
+details pre { font: 11px/1.35 ui-monospace, "DejaVu Sans Mono", monospace; max-height: 420px; overflow: auto; background: var(--head); padding: 8px; }
+footer { margin-top: 32px; color: var(--muted); font-size: .85em; }
+@media print { .replay { display: none; } h2 { break-after: avoid; } figure { break-inside: avoid; } }
+"""
+
+e = _html.escape
+
+
+def _num_td(x: Any, digits: int = 3, cls: str = "") -> str:
+    val = "" if x is None else f' data-value="{e(repr(float(x)))}"'
+    c = f' class="{cls}"' if cls else ""
+    return f"<td{c}{val}>{_doc.fnum(x, digits)}</td>"
+
+
+def _pct_td(x: Any) -> str:
+    if x is None:
+        return "<td>-</td>"
+    return f'<td data-value="{e(repr(float(x)))}">{_doc.fpct(x)}</td>'
+
+
+def _table(head: Sequence[str], rows: Iterable[str], table_id: str = "", left: int = 1) -> str:
+    k_cls = ' class="k"'
+    ths = "".join(f"<th{k_cls if i < left else ''}>{e(h)}</th>" for i, h in enumerate(head))
+    tid = f' id="{e(table_id)}"' if table_id else ""
+    return f"<table{tid}><thead><tr>{ths}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+
+
+def _kv_rows(pairs: Iterable[tuple[str, Any]]) -> list[str]:
+    return [f'<tr><td class="k">{e(str(k))}</td><td class="k">{e(_text(v))}</td></tr>' for k, v in pairs]
+
+
+def _text(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "ON" if v else "OFF"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def _page(title: str, subtitle: str, body: str, footer: str) -> str:
+    return (
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
+        f"<title>{e(title)}</title><style>{_CSS}</style></head><body>"
+        f"<header><h1>{e(title)}</h1><p class=\"sub\">{e(subtitle)}</p></header>"
+        f"{body}<footer>{e(footer)}</footer></body></html>\n"
+    )
+
+
+def _figure(svg: str, caption: str) -> str:
+    return f"<figure>{svg}<figcaption>{e(caption)}</figcaption></figure>"
+
+
+def _figures(runs: Sequence[RunView], bins: list[dict] | None) -> str:
+    what = "each run's" if len(runs) > 1 else "the run's"
+    parts = [
+        _figure(svg_text(lap_traces(runs), "lap-traces"),
+                f"Speed, LTR, roll angle (dotted: the steady-state roll theta* = -v psi_dot / g) and lateral "
+                f"acceleration against distance along {what} fastest lap."),
+        _figure(svg_text(track_map(runs), "track-map"),
+                f"{what.capitalize()} fastest lap on the track, colored by |LTR| on one scale."),
+        _figure(svg_text(ltr_vs_lateral_accel(runs, bins), "ltr-vs-ay"),
+                "|LTR| against |a_y| over the samples of completed laps, with the mean |LTR| per |a_y| bin "
+                "(bins with too few samples left out)."),
+    ]
+    return "<section id=\"figures\"><h2>Figures</h2>" + "".join(parts) + "</section>"
+
+
+def _replay_section(runs: Sequence[RunView]) -> str:
+    return ("<section id=\"replay-section\"><h2>Replay of the fastest lap</h2>"
+            "<p class=\"note\">2D replay (inline SVG and JavaScript, no libraries): robot outline in the run's color, "
+            "fill colored by |LTR| on the track map's scale. (A 3D viser replay is not part of this report yet.)</p>" + replay_html(runs) + "</section>")
+
+
+_LAP_HEAD = ("Lap", "Time [s]", "Start [s]", "End [s]", "Mean v [m/s]", "Peak v [m/s]", "Mean |a_y| [m/s²]",
+             "Peak |a_y| [m/s²]", "Mean |CTE| [m]", "Peak |CTE| [m]", "Mean |LTR|", "Peak |LTR|")
+_LAP_KEYS = ("time_s", "t_start", "t_end", "mean_speed_mps", "peak_speed_mps", "mean_lateral_accel_mps2",
+             "peak_lateral_accel_mps2", "mean_abs_cte_m", "peak_abs_cte_m", "mean_abs_ltr", "peak_abs_ltr")
+
+
+def _lap_table(doc: Mapping[str, Any], table_id: str, fastest: int | None) -> str:
+    rows = lap_rows(doc)
+    if not rows:
+        return '<p class="note">No completed lap.</p>'
+    out = []
+    for r in rows:
+        mark = " (fastest)" if r["lap"] == fastest else ""
+        out.append(f'<tr><td class="k">{r["lap"]}{mark}</td>' + "".join(_num_td(r[k]) for k in _LAP_KEYS) + "</tr>")
+    return _table(_LAP_HEAD, out, table_id)
+
+
+def _meta_pairs(doc: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    m = _doc.meta(doc)
+    s = doc.get("summary") or {}
+    solve = s.get("mpc_solve_ms") or {}
+    pairs = [
+        ("Run id", _doc.run_id(doc)), ("Label", _doc.label(doc)), ("Track", m.get("track")),
+        ("Track length [m]", m.get("track_length_m")), ("Plant", m.get("plant")), ("Roll control", _doc.roll_name(m.get("roll"))),
+        ("Roll model", m.get("roll_model")), ("Seed", m.get("seed")), ("Clock", m.get("clock")), ("Status", m.get("status") or s.get("status")),
+        ("Raceline lap time [s]", m.get("raceline_lap_time_s")), ("Simulated time [s]", s.get("sim_time_s")),
+        ("MPC solves", s.get("solves")),
+        ("MPC solve median / p99 / max [ms]", " / ".join(_doc.fnum(solve.get(k), 2) for k in ("median", "p99", "max")) if solve else None),
+        ("Deadline misses / solve failures", f"{s.get('deadline_misses', '-')} / {s.get('solve_failures', '-')}"),
+        ("Lift-offs / rollovers / off-track", f"{s.get('lift_offs', '-')} / {s.get('rollovers', '-')} / {s.get('off_tracks', '-')}"),
+        ("Code version", m.get("code_version")), ("Created", m.get("created_at")),
+    ]
+    return pairs
+
+
+def _params_details(m: Mapping[str, Any]) -> str:
+    params = m.get("params")
+    if not params:
+        return ""
+    return ("<details><summary>All parameters (as recorded with the run)</summary><pre>"
+            + e(json.dumps(params, indent=2, sort_keys=False, default=str)) + "</pre></details>")
+
+
+def _events(doc: Mapping[str, Any]) -> str:
+    ev = doc.get("events") or []
+    if not ev:
+        return '<p class="note">No events (lift-off, rollover, off-track, deadline miss).</p>'
+    rows = []
+    for x in ev[:200]:
+        x = dict(x) if isinstance(x, Mapping) else {"event": x}
+        t = x.pop("t", None)
+        kind = x.pop("kind", None) or x.pop("type", None) or x.pop("event", None)
+        rows.append(f'<tr>{_num_td(t, 2)}<td class="k">{e(_text(kind))}</td><td class="k">{e(json.dumps(x, default=str))}</td></tr>')
+    more = f'<p class="note">{len(ev) - 200} more not shown.</p>' if len(ev) > 200 else ""
+    return _table(("t [s]", "Event", "Detail"), rows, "events-table", left=0) + more
+
+
+def _run_metrics(doc: Mapping[str, Any], view: RunView) -> dict[str, Any]:
+    """The paper's metrics of the run, recomputed from its samples like compare() does."""
+    try:
+        return summarize(view.cols, _doc.laps(doc, view.cols["t"]))
+    except LapsError:
+        return dict(doc.get("summary") or {})
+
+
+# ----------------------------------------------------------------------------- run report
+
+
+def run_report_html(doc: Mapping[str, Any], track: Any = None) -> str:
+    """One run: results, replay, figures, per-lap table, LTR bins, events, metadata.
+
+    track: a controller.track.Track or track dict for the map (default doc['track'] if present;
+    without one the map shows the driven path only).
+    """
+    view = run_view(doc, "", COLOR_B if _doc.meta(doc).get("roll") is False else COLOR_A, track)
+    m = _doc.meta(doc)
+    summ = _run_metrics(doc, view)
+    rows = [f'<tr data-key="{k}"><td class="k">{e(METRIC_LABELS[k])}</td>{_num_td(summ.get(k))}</tr>' for k in METRIC_KEYS]
+    rows.append(f'<tr class="aux" data-key="completed_laps"><td class="k">Completed laps</td><td>{summ.get("completed_laps", "-")}</td></tr>')
+    results = _table(("Metric", _doc.label(doc)), rows, "results")
+
+    bins = own_bins(view)
+    brows = [f'<tr><td class="k">{b["ay_lo"]:.2f} - {b["ay_hi"]:.2f}</td><td>{b["n_a"]}</td>{_num_td(b["ltr_a"])}</tr>' for b in bins]
+    bins_html = _table(("|a_y| bin [m/s²]", "Samples", "Mean |LTR|"), brows, "ltr-bins") if bins else \
+        '<p class="note">No |a_y| bin has enough samples.</p>'
+
+    body = (
+        f'<section id="summary"><h2>Results</h2>{results}'
+        f'<p class="note">Over the samples of completed laps (the whole run when none completed); lateral '
+        f'acceleration, CTE and LTR as magnitudes.</p></section>'
+        + _replay_section([view]) + _figures([view], None)
+        + f'<section id="laps"><h2>Laps</h2>{_lap_table(doc, "laps-table", view.lap.lap)}</section>'
+        + f'<section id="bins"><h2>Mean |LTR| per |a_y| bin</h2>{bins_html}</section>'
+        + f'<section id="events"><h2>Events</h2>{_events(doc)}</section>'
+        + '<section id="meta"><h2>Run</h2>' + _table(("Field", "Value"), _kv_rows(_meta_pairs(doc)), "meta-table", 2)
+        + "<h2>Parameters</h2>" + _table(("Parameter", "Value"), _kv_rows(_doc.param_summary(m)), "params-table", 2)
+        + _params_details(m) + "</section>"
+    )
+    subtitle = " · ".join(str(x) for x in (m.get("track"), m.get("plant"), f"roll {_doc.roll_name(m.get('roll'))}",
+                                             f"seed {m.get('seed')}", m.get("created_at")) if x is not None)
+    return _page(f"rollrace run: {_doc.label(doc)}", subtitle, body,
+                 f"rollrace report · code version {m.get('code_version', 'unknown')}")
+
+
+# ----------------------------------------------------------------------------- compare report
+
+
+def _side_head(side: Mapping[str, Any], tag: str) -> str:
+    roll = side.get("roll")
+    return f"Roll {_doc.roll_name(roll)} ({tag})" if isinstance(roll, bool) else f"{side.get('label', tag)} ({tag})"
+
+
+def results_rows(cmp: Mapping[str, Any]) -> list[tuple[str, str, Any, Any, Any]]:
+    """(key, label, B, A, Delta %) in the paper's row order, straight from compare()'s metrics."""
+    return [(k, METRIC_LABELS.get(k, k), m["b"], m["a"], m["delta_pct"]) for k, m in cmp["metrics"].items()]
+
+
+def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any] | None = None,
+                        track: Any = None) -> str:
+    """Candidate A (roll ON) against baseline B (roll OFF): the paper's results table
+    (Metric | Roll OFF (B) | Roll ON (A) | Delta %), LTR at matched a_y, figures, laps, metadata."""
+    cmp = compare(doc_a, doc_b) if cmp is None else cmp
+    va = run_view(doc_a, "A", COLOR_A, track)
+    vb = run_view(doc_b, "B", COLOR_B, track)
+    head_b, head_a = _side_head(cmp.get("b", {}), "B"), _side_head(cmp.get("a", {}), "A")
+    rows = []
+    for key, lab, b, a, d in results_rows(cmp):
+        rows.append(f'<tr data-key="{e(key)}"><td class="k">{e(lab)}</td>{_num_td(b)}{_num_td(a)}{_pct_td(d)}</tr>')
+    ca, cb = cmp.get("a", {}).get("completed_laps"), cmp.get("b", {}).get("completed_laps")
+    rows.append(f'<tr class="aux" data-key="completed_laps"><td class="k">Completed laps</td><td>{_text(cb)}</td>'
+                f'<td>{_text(ca)}</td><td></td></tr>')
+    results = _table(("Metric", head_b, head_a, "Delta %"), rows, "results")
+
+    bins = cmp.get("ltr_bins") or []
+    brows = [
+        f'<tr><td class="k">{b["ay_lo"]:.2f} - {b["ay_hi"]:.2f}</td><td>{b["n_b"]}</td><td>{b["n_a"]}</td>'
+        f'{_num_td(b["ltr_b"])}{_num_td(b["ltr_a"])}'
+        + (f'<td data-value="{e(repr(float(b["reduction_pct"])))}">{b["reduction_pct"]:.1f}%</td>' if b["reduction_pct"] is not None else "<td>-</td>")
+        + "</tr>"
+        for b in bins
+    ]
+    best = cmp.get("ltr_reduction_max_pct")
+    bins_html = (
+        _table(("|a_y| bin [m/s²]", "n (B)", "n (A)", "Mean |LTR| (B)", "Mean |LTR| (A)", "Reduction"), brows, "ltr-bins")
+        if bins else '<p class="note">No |a_y| bin has enough samples in both runs.</p>'
+    ) + (f'<p><b>Max mean |LTR| reduction at matched |a_y|: {_doc.fnum(best, 1)}%</b> '
+         f'(bin width {_doc.fnum(cmp.get("ltr_bin_width"), 2)} m/s², at least {cmp.get("ltr_bin_min_samples", "-")} '
+         f'samples per run per bin; reduction = (B - A) / B).</p>')
+
+    ma, mb = _doc.meta(doc_a), _doc.meta(doc_b)
+    pa_, pb_ = _meta_pairs(doc_a), _meta_pairs(doc_b)
+    meta_rows = [f'<tr><td class="k">{e(k)}</td><td class="k">{e(_text(vb_))}</td><td class="k">{e(_text(va_))}</td></tr>'
+                 for (k, va_), (_, vb_) in zip(pa_, pb_)]
+    psa, psb = dict(_doc.param_summary(ma)), dict(_doc.param_summary(mb))
+    prm_rows = [f'<tr><td class="k">{e(k)}</td><td class="k">{e(_text(psb.get(k)))}</td><td class="k">{e(_text(psa.get(k)))}</td></tr>'
+                for k in dict.fromkeys(list(psb) + list(psa))]
+    fa, fb = _doc.flatten(ma.get("params") or {}), _doc.flatten(mb.get("params") or {})
+    diff = [k for k in dict.fromkeys(list(fb) + list(fa)) if fa.get(k) != fb.get(k)]
+    diff_html = (_table(("Parameter", "B", "A"), [
+        f'<tr><td class="k">{e(k)}</td><td class="k">{e(_text(fb.get(k)))}</td><td class="k">{e(_text(fa.get(k)))}</td></tr>'
+        for k in diff], "params-diff", 3) if diff else '<p class="note">The two runs used identical parameters.</p>')
+
+    body = (
+        f'<section id="summary"><h2>Results: baseline vs. active roll control</h2>{results}'
+        f'<p class="note">B: {e(cmp.get("b", {}).get("label", "B"))}; A: {e(cmp.get("a", {}).get("label", "A"))}. '
+        f'Recomputed from each run\'s samples over its completed laps; Delta % = 100 (A - B) / B.</p>'
+        f'<h3>Mean |LTR| at matched |a_y|</h3>{bins_html}</section>'
+        + _replay_section([va, vb]) + _figures([va, vb], bins)
+        + f'<section id="laps"><h2>Laps</h2><h3>A: {e(va.label)}</h3>{_lap_table(doc_a, "laps-a", va.lap.lap)}'
+        + f'<h3>B: {e(vb.label)}</h3>{_lap_table(doc_b, "laps-b", vb.lap.lap)}</section>'
+        + f'<section id="events"><h2>Events</h2><h3>A</h3>{_events(doc_a)}<h3>B</h3>{_events(doc_b)}</section>'
+        + '<section id="meta"><h2>Runs</h2>' + _table(("Field", "B", "A"), meta_rows, "meta-table", 3)
+        + "<h2>Parameters</h2>" + _table(("Parameter", "B", "A"), prm_rows, "params-table", 3)
+        + "<h3>Parameters that differ</h3>" + diff_html
+        + "<h3>A</h3>" + _params_details(ma) + "<h3>B</h3>" + _params_details(mb) + "</section>"
+    )
+    subtitle = f"A: {va.label} vs. B: {vb.label} · {ma.get('track') or mb.get('track') or ''}"
+    versions = sorted({str(ma.get("code_version", "unknown")), str(mb.get("code_version", "unknown"))})
+    return _page("rollrace comparison: roll ON vs. roll OFF", subtitle, body,
+                 f"rollrace report · code version {', '.join(versions)}")

@@ -1,0 +1,193 @@
+"""PDF reports (matplotlib PdfPages): A4 pages of tables drawn as matplotlib tables (the results
+table first, on the title page), then the report figures, one per page. Text is embedded as
+TrueType (pdf.fonttype 42, held while the PdfPages is open) so it can be searched and extracted."""
+
+from __future__ import annotations
+
+import io
+from typing import Any, Mapping, Sequence
+
+from matplotlib.figure import Figure
+
+from controller.laps import METRIC_KEYS, METRIC_LABELS, compare
+from server.reports import _doc
+from server.reports.figures import (
+    COLOR_A,
+    COLOR_B,
+    RunView,
+    lap_traces,
+    ltr_vs_lateral_accel,
+    own_bins,
+    pdf_document,
+    pdf_page,
+    run_view,
+    track_map,
+)
+from server.reports.html import _meta_pairs, _run_metrics, _side_head, _text, results_rows
+from server.reports.tables import lap_rows
+
+A4 = (8.27, 11.69)  # inches, portrait
+COMPARE_TITLE = "rollrace comparison: roll ON vs. roll OFF"
+
+
+class _Flow:
+    """Tables and text laid out top to bottom on A4 pages; a table that does not fit starts a new page
+    (and a table longer than a page is split across pages)."""
+
+    LEFT, WIDTH, TOP, BOTTOM = 0.07, 0.86, 0.95, 0.04
+
+    def __init__(self) -> None:
+        self.pages: list[Figure] = []
+        self._new_page()
+
+    def _new_page(self) -> None:
+        self.fig = Figure(figsize=A4)
+        self.pages.append(self.fig)
+        self.y = self.TOP
+
+    def _need(self, h: float) -> None:
+        if self.y - h < self.BOTTOM and self.y < self.TOP:
+            self._new_page()
+
+    def text(self, s: str, size: float = 9.0, bold: bool = False, color: str = "black", gap: float = 0.4) -> None:
+        h = size * (1.0 + gap) / 72 / A4[1]
+        self._need(h)
+        self.y -= h
+        self.fig.text(self.LEFT, self.y, s, fontsize=size, fontweight="bold" if bold else "normal", color=color)
+
+    def space(self, h: float = 0.012) -> None:
+        self.y -= h
+
+    def table(self, head: Sequence[str], rows: list[list[str]], title: str, col_widths: Sequence[float] | None = None,
+              fontsize: float = 9.0, width: float | None = None) -> None:
+        self.space(0.006)
+        self.text(title, size=11, bold=True)
+        if not rows:
+            self.text("(none)", size=fontsize, color="0.4")
+            return
+        row_h = fontsize * 1.9 / 72 / A4[1]
+        fit = max(1, int((self.y - self.BOTTOM) / row_h) - 1)
+        if fit < min(len(rows), 3):
+            self._new_page()
+            fit = max(1, int((self.y - self.BOTTOM) / row_h) - 1)
+        chunk, rest = rows[:fit], rows[fit:]
+        h = (len(chunk) + 1) * row_h
+        self.y -= h + 0.004
+        ax = self.fig.add_axes([self.LEFT, self.y, width or self.WIDTH, h])
+        ax.axis("off")
+        tbl = ax.table(cellText=chunk, colLabels=list(head), bbox=[0, 0, 1, 1], cellLoc="right", colLoc="center",
+                       colWidths=list(col_widths) if col_widths else None)
+        tbl.auto_set_font_size(False)
+        tbl.set_fontsize(fontsize)
+        for (r, c), cell in tbl.get_celld().items():
+            cell.set_edgecolor("#c8cdd5")
+            if r == 0:
+                cell.set_facecolor("#eef1f5")
+                cell.get_text().set_fontweight("bold")
+            if c == 0:
+                cell.get_text().set_horizontalalignment("left")
+                cell.PAD = 0.02
+        if rest:
+            self._new_page()
+            self.table(head, rest, f"{title} (continued)", col_widths, fontsize, width)
+
+
+def _meta_fields(doc: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    keep = ("Run id", "Track", "Plant", "Roll control", "Roll model", "Seed", "Clock", "Status",
+            "MPC solve median / p99 / max [ms]", "Lift-offs / rollovers / off-track", "Code version", "Created")
+    out = [(k, v) for k, v in _meta_pairs(doc) if k in keep and v is not None]
+    return out + _doc.param_summary(_doc.meta(doc))
+
+
+def _clip(v: Any, n: int = 60) -> str:
+    s = _text(v)
+    return s if len(s) <= n else s[: n - 1] + "…"
+
+
+def _subtitle(doc: Mapping[str, Any]) -> str:
+    m = _doc.meta(doc)
+    return " · ".join(str(x) for x in (m.get("track"), m.get("plant"), m.get("created_at")) if x is not None)
+
+
+_LAP_HEAD = ("Lap", "Time [s]", "Mean v", "Peak v", "Mean |a_y|", "Peak |a_y|", "Mean |CTE|", "Mean |LTR|", "Peak |LTR|")
+_LAP_KEYS = ("time_s", "mean_speed_mps", "peak_speed_mps", "mean_lateral_accel_mps2", "peak_lateral_accel_mps2",
+             "mean_abs_cte_m", "mean_abs_ltr", "peak_abs_ltr")
+
+
+def _lap_cells(doc: Mapping[str, Any]) -> list[list[str]]:
+    return [[str(r["lap"])] + [_doc.fnum(r[k]) for k in _LAP_KEYS] for r in lap_rows(doc)]
+
+
+def _figures(runs: Sequence[RunView], bins: list[dict] | None) -> list[Figure]:
+    return [lap_traces(runs), track_map(runs), ltr_vs_lateral_accel(runs, bins)]
+
+
+def run_pages(doc: Mapping[str, Any], track: Any = None) -> list[Figure]:
+    """The pages of run_report_pdf as Figures: results, laps, LTR bins, run and parameters, figures."""
+    view = run_view(doc, "", COLOR_B if _doc.meta(doc).get("roll") is False else COLOR_A, track)
+    summ = _run_metrics(doc, view)
+    f = _Flow()
+    f.text(f"rollrace run: {_doc.label(doc)}", size=16, bold=True)
+    f.text(_subtitle(doc), size=9, color="0.35")
+    rows = [[METRIC_LABELS[k], _doc.fnum(summ.get(k))] for k in METRIC_KEYS]
+    rows.append(["Completed laps", _text(summ.get("completed_laps"))])
+    f.table(("Metric", _doc.label(doc)), rows, "Results", [0.62, 0.38], width=0.55)
+    f.text("Over the samples of completed laps; lateral acceleration, CTE and LTR as magnitudes.", size=7.5,
+           color="0.35")
+    f.table(_LAP_HEAD, _lap_cells(doc), "Laps", fontsize=8)
+    bins = own_bins(view)
+    f.table(("|a_y| bin [m/s²]", "Samples", "Mean |LTR|"),
+            [[f"{b['ay_lo']:.2f} - {b['ay_hi']:.2f}", str(b["n_a"]), _doc.fnum(b["ltr_a"])] for b in bins],
+            "Mean |LTR| per |a_y| bin", width=0.55, fontsize=8)
+    f.table(("Run", "Value"), [[k, _clip(v)] for k, v in _meta_fields(doc)], "Run and parameters", [0.45, 0.55],
+            fontsize=7.5, width=0.7)
+    return f.pages + _figures([view], None)
+
+
+def compare_pages(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any],
+                  track: Any = None) -> list[Figure]:
+    """The pages of compare_report_pdf as Figures: results table, LTR bins, laps, runs, figures."""
+    va, vb = run_view(doc_a, "A", COLOR_A, track), run_view(doc_b, "B", COLOR_B, track)
+    f = _Flow()
+    f.text(COMPARE_TITLE, size=16, bold=True)
+    f.text(f"A: {va.label}    B: {vb.label}    {_subtitle(doc_a)}", size=9, color="0.35")
+    rows = [[lab, _doc.fnum(b), _doc.fnum(a), _doc.fpct(d)] for _, lab, b, a, d in results_rows(cmp)]
+    rows.append(["Completed laps", _text(cmp.get("b", {}).get("completed_laps")),
+                 _text(cmp.get("a", {}).get("completed_laps")), ""])
+    head = ("Metric", _side_head(cmp.get("b", {}), "B"), _side_head(cmp.get("a", {}), "A"), "Delta %")
+    f.table(head, rows, "Results: baseline vs. active roll control", [0.4, 0.2, 0.2, 0.2])
+    f.text("Delta % = 100 (A - B) / B, over completed laps, recomputed from the samples.", size=7.5, color="0.35")
+    f.space()
+    f.text(f"Max mean |LTR| reduction at matched |a_y|: {_doc.fnum(cmp.get('ltr_reduction_max_pct'), 1)}%",
+           size=11, bold=True)
+    bins = cmp.get("ltr_bins") or []
+    brows = [[f"{b['ay_lo']:.2f} - {b['ay_hi']:.2f}", str(b["n_b"]), str(b["n_a"]), _doc.fnum(b["ltr_b"]),
+              _doc.fnum(b["ltr_a"]), "-" if b["reduction_pct"] is None else f"{b['reduction_pct']:.1f}%"] for b in bins]
+    f.table(("|a_y| bin [m/s²]", "n (B)", "n (A)", "|LTR| (B)", "|LTR| (A)", "Reduction"), brows,
+            "Mean |LTR| at matched |a_y| (reduction = 100 (B - A) / B)", fontsize=8)
+    f.table(_LAP_HEAD, _lap_cells(doc_a), f"Laps A: {va.label}", fontsize=8)
+    f.table(_LAP_HEAD, _lap_cells(doc_b), f"Laps B: {vb.label}", fontsize=8)
+    fa, fb = dict(_meta_fields(doc_a)), dict(_meta_fields(doc_b))
+    f.table(("Run", "B", "A"), [[k, _clip(fb.get(k), 40), _clip(fa.get(k), 40)] for k in dict.fromkeys(list(fb) + list(fa))],
+            "Runs and parameters", [0.36, 0.32, 0.32], fontsize=7.5)
+    return f.pages + _figures([va, vb], bins)
+
+
+def _pdf_bytes(pages: Sequence[Figure], title: str) -> bytes:
+    buf = io.BytesIO()
+    with pdf_document(buf, {"Title": title, "Creator": "rollrace", "CreationDate": None, "ModDate": None}) as pdf:
+        for fig in pages:
+            pdf_page(pdf, fig)
+    return buf.getvalue()
+
+
+def run_report_pdf(doc: Mapping[str, Any], track: Any = None) -> bytes:
+    """One run: results, laps, LTR per |a_y| bin, run and parameters, then the figures (A4)."""
+    return _pdf_bytes(run_pages(doc, track), f"rollrace run: {_doc.label(doc)}")
+
+
+def compare_report_pdf(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any] | None = None,
+                       track: Any = None) -> bytes:
+    """A (roll ON) vs B (roll OFF): the results table on the title page, then bins, laps, runs, figures."""
+    cmp = compare(doc_a, doc_b) if cmp is None else cmp
+    return _pdf_bytes(compare_pages(doc_a, doc_b, cmp, track), COMPARE_TITLE)

@@ -1,0 +1,68 @@
+"""The server's settings: one pydantic-settings class, read from the environment (and `.env`).
+
+`DATABASE_URL` keeps its conventional name (no prefix); everything else is `ROLLRACE_*`:
+
+    DATABASE_URL=postgresql+psycopg://user:pw@host/db   # default sqlite:///data/rollrace.db
+    ROLLRACE_OPERATOR_TOKEN=...      ROLLRACE_PORT=8000          ROLLRACE_HOST=127.0.0.1
+    ROLLRACE_MAX_CONCURRENT_RUNS=2   ROLLRACE_CORS_ORIGINS=http://a,http://b   (or a JSON list)
+    ROLLRACE_DATA_DIR=data           ROLLRACE_VISER_PORT=8081
+
+Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
+e.g. in tests) or build `Settings(...)` directly and inject it.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from typing import Annotated, Any
+
+from pydantic import AliasChoices, Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(
+        env_prefix="ROLLRACE_",
+        env_file=".env",
+        env_file_encoding="utf-8",
+        extra="ignore",
+        populate_by_name=True,
+    )
+
+    # Any SQLAlchemy URL; a bare postgresql:// URL is run on psycopg 3 (see server.db.engine).
+    database_url: str = Field(
+        default="sqlite:///data/rollrace.db",
+        validation_alias=AliasChoices("DATABASE_URL", "ROLLRACE_DATABASE_URL"),
+    )
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=1, le=65535)
+    # Control endpoints (start, stop, e-stop) need it; None: control is refused (reads stay open).
+    operator_token: str | None = Field(default=None, repr=False)  # never printed or logged
+    max_concurrent_runs: int = Field(default=2, ge=1)
+    # Closed by default: the dashboard is served by the same origin.
+    cors_origins: Annotated[list[str], NoDecode] = []
+    data_dir: str = "data"
+    viser_port: int = Field(default=8081, ge=1, le=65535)
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value: Any) -> Any:
+        """Accept a JSON list or a comma-separated string from the environment."""
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                return json.loads(text)
+            return [part.strip() for part in text.split(",") if part.strip()]
+        return value
+
+    @field_validator("operator_token", mode="before")
+    @classmethod
+    def _empty_token_is_none(cls, value: Any) -> Any:
+        return None if isinstance(value, str) and not value.strip() else value
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process's settings (cached); call `get_settings.cache_clear()` to re-read them."""
+    return Settings()

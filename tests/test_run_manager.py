@@ -1,0 +1,363 @@
+"""server.services: the run manager, raceline jobs and live telemetry, on the real Store (SQLite).
+
+Runs are real: the L-track, the bicycle plant, the compiled MPC, lockstep (~1 s of wall
+time per lap) or realtime (paced to the wall clock, ~8 s per lap: used where a run must
+stay alive while the test looks at it).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from controller.loop import SAMPLE_COLUMNS
+from controller.params import Params, to_dict
+from controller.raceline_io import raceline_from_dict, raceline_to_dict
+from server.db.store import Store
+from server.services import InvalidInput, JobManager, LiveHub, NotFound, RunManager, ServiceError
+
+TRACK = json.loads(Path("tracks/l_track.json").read_text())
+TERMINAL = ("completed", "stopped", "aborted", "failed")
+DT_SAMPLE = 0.02  # telemetry at 50 Hz
+
+
+@pytest.fixture
+def store(tmp_path):
+    s = Store(f"sqlite:///{tmp_path}/t.db")
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def track(store, l_raceline):
+    """The L-track with its raceline already stored (so a run needs no optimization)."""
+    t = store.create_track("L-track", TRACK)
+    store.save_raceline(t["id"], raceline_to_dict(l_raceline), l_raceline.lap_time_s)
+    return t["id"]
+
+
+@pytest.fixture
+def make_manager(store, tmp_path):
+    made: list[RunManager] = []
+
+    def make(max_concurrent_runs: int = 2) -> RunManager:
+        m = RunManager(store, SimpleNamespace(max_concurrent_runs=max_concurrent_runs, data_dir=tmp_path))
+        made.append(m)
+        return m
+
+    yield make
+    for m in made:
+        m.shutdown()
+
+
+def wait_until(predicate, timeout: float = 30.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.005)
+
+
+def seconds_to_terminal(store, run_ids, t0: float, timeout: float = 5.0) -> float:
+    """Wall seconds from t0 until every run's stored status is terminal (polled every 1 ms)."""
+    deadline = time.monotonic() + timeout
+    while not all(store.get_run(r)["status"] in TERMINAL for r in run_ids):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"runs {run_ids} not terminal after {timeout} s")
+        time.sleep(0.001)
+    return time.perf_counter() - t0
+
+
+def drain(sub) -> list[dict]:
+    out = []
+    while (msg := sub.get_nowait()) is not None:
+        out.append(msg)
+    return out
+
+
+def phase(m: RunManager, run_id: int) -> str | None:
+    return m.status(run_id).get("live", {}).get("phase")
+
+
+def test_two_lap_run_completes_with_laps_and_samples_in_the_store(store, track, make_manager):
+    m = make_manager()
+    sub = m.live.subscribe(None, maxlen=100_000)
+    run = m.start(track, "bicycle", True, 2)
+    assert run["status"] == "queued"
+    done = m.wait(run["id"], timeout=60)
+    assert done["status"] == "completed", done["error"]
+    assert done["error"] is None
+    assert done["params"] == to_dict(Params()) and done["vmax"] == 3.0 and done["laps_requested"] == 2
+    summary = done["summary"]
+    assert summary["completed_laps"] == 2 and summary["status"] == "completed"
+
+    laps = store.get_laps(run["id"])
+    assert [lap["lap"] for lap in laps] == [1, 2]
+    t_prev = None
+    for lap in laps:
+        s = store.get_samples(run["id"], lap=lap["lap"])
+        t = np.asarray(s["t"])
+        assert len(t) > 300 and set(s["lap"]) == {lap["lap"]}
+        assert np.all(np.diff(t) > 0)
+        # The lap's start and end crossings lie within one sample period outside its samples.
+        span = t[-1] - t[0]
+        assert span < lap["time_s"] <= span + 2 * DT_SAMPLE + 1e-9
+        assert lap["mean_speed_mps"] == pytest.approx(np.mean(s["v"]))
+        assert lap["peak_abs_ltr"] == pytest.approx(np.max(np.abs(s["ltr"])))
+        assert lap["mean_abs_cte_m"] == pytest.approx(np.mean(np.abs(s["cte"])))
+        if t_prev is not None:  # laps are contiguous: no sample lost or repeated between them
+            assert t[0] - t_prev == pytest.approx(DT_SAMPLE)
+        t_prev = t[-1]
+    # The loop's own segmentation (its summary) agrees with the laps committed one by one.
+    assert summary["mean_lap_time_s"] == pytest.approx(np.mean([lap["time_s"] for lap in laps]))
+    assert summary["fastest_lap_s"] == pytest.approx(min(lap["time_s"] for lap in laps))
+
+    msgs = drain(sub)
+    assert msgs[0] == {"type": "status", "run_id": run["id"], "status": "running"}
+    assert msgs[-1] == {"type": "final", "run_id": run["id"], "status": "completed", "error": None}
+    samples = [msg for msg in msgs if msg["type"] == "sample"]
+    assert all(msg["run_id"] == run["id"] for msg in samples)
+    n_stored = len(store.get_samples(run["id"], columns=["t"])["t"])
+    assert len(samples) >= n_stored  # every sample, 50 Hz of simulated time
+    assert np.allclose(np.diff([msg["sample"]["t"] for msg in samples]), DT_SAMPLE)
+    assert set(SAMPLE_COLUMNS) <= set(samples[0]["sample"])
+    assert [msg["lap"]["lap"] for msg in msgs if msg["type"] == "lap"] == [1, 2]
+    # Stopping a run that has ended changes nothing.
+    assert m.stop(run["id"])["status"] == "completed"
+
+
+def test_each_lap_is_committed_the_moment_it_completes(store, track, make_manager):
+    m = make_manager()
+    sub = m.live.subscribe(None, maxlen=100_000)
+    run = m.start(track, "bicycle", False, 3)
+    while True:
+        msg = sub.get_sync(timeout=60)
+        assert msg is not None and msg["type"] != "final", "the run ended before its first lap message"
+        if msg["type"] == "lap":
+            break
+    # The lap message is published after the commit: the store already has lap 1, while the
+    # run is still driving lap 2.
+    status, laps = store.get_run(run["id"])["status"], store.get_laps(run["id"])
+    lap1_samples = store.get_samples(run["id"], lap=1, columns=["t"])["t"]
+    assert msg["lap"]["lap"] == 1
+    assert status == "running"
+    assert [lap["lap"] for lap in laps] == [1]
+    assert laps[0]["time_s"] == pytest.approx(msg["lap"]["time_s"])
+    assert len(lap1_samples) > 300
+    assert m.wait(run["id"], 60)["status"] == "completed"
+    assert [lap["lap"] for lap in store.get_laps(run["id"])] == [1, 2, 3]
+
+
+def test_stop_ends_a_run_within_200_ms_and_keeps_its_laps(store, track, make_manager):
+    m = make_manager()
+    run = m.start(track, "bicycle", True, 5)
+    wait_until(lambda: len(store.get_laps(run["id"])) >= 1, 60, "the first lap")
+    t0 = time.perf_counter()
+    m.stop(run["id"], wait_s=0)
+    latency = seconds_to_terminal(store, [run["id"]], t0)
+    got = store.get_run(run["id"])
+    assert got["status"] == "stopped", got["error"]
+    assert latency < 0.2, f"stop took {latency * 1e3:.0f} ms"
+    n_laps = len(store.get_laps(run["id"]))
+    assert 1 <= n_laps < 5
+    assert got["summary"]["status"] == "stopped" and got["summary"]["completed_laps"] == n_laps
+    # The lap in progress is kept as samples without a lap row.
+    assert len(store.get_samples(run["id"], lap=n_laps + 1, columns=["t"])["t"]) > 0
+
+
+def test_estop_stops_running_and_queued_runs_at_once(store, track, make_manager):
+    m = make_manager(max_concurrent_runs=2)
+    a = m.start(track, "bicycle", True, 5)["id"]  # lockstep
+    b = m.start(track, "bicycle", False, 1, realtime=True)["id"]  # paced to the wall clock
+    c = m.start(track, "bicycle", True, 1)["id"]  # waits for a free worker
+    wait_until(lambda: phase(m, a) == "driving" and phase(m, b) == "driving", 30, "two runs driving")
+    assert store.get_run(c)["status"] == "queued"
+    t0 = time.perf_counter()
+    stopped = m.estop(wait_s=0)
+    latency = seconds_to_terminal(store, [a, b, c], t0)
+    assert sorted(stopped) == sorted([a, b, c])
+    assert latency < 0.2, f"e-stop took {latency * 1e3:.0f} ms"
+    runs = {r: store.get_run(r) for r in (a, b, c)}
+    assert {r: x["status"] for r, x in runs.items()} == {a: "stopped", b: "stopped", c: "stopped"}
+    assert all("e-stop" in x["error"] for x in runs.values())
+    assert runs[c]["started_at"] is None and store.get_laps(c) == []
+    time.sleep(0.3)  # the cancelled run is never picked up by a worker later
+    assert store.get_run(c)["status"] == "stopped" and m.active_ids() == []
+
+
+def test_the_concurrency_limit_queues_the_third_run(store, track, make_manager):
+    m = make_manager(max_concurrent_runs=2)
+    ids = [m.start(track, "bicycle", True, 1, realtime=True)["id"] for _ in range(3)]
+    wait_until(lambda: [store.get_run(i)["status"] for i in ids[:2]] == ["running", "running"], 30)
+    time.sleep(0.3)
+    assert [store.get_run(i)["status"] for i in ids] == ["running", "running", "queued"]
+    assert m.status(ids[2])["live"]["phase"] == "queued"
+    m.stop(ids[0])
+    wait_until(lambda: store.get_run(ids[2])["status"] == "running", 10, "the queued run to start")
+    assert store.get_run(ids[1])["status"] == "running"
+    m.estop()
+    assert [store.get_run(i)["status"] for i in ids] == ["stopped"] * 3
+
+
+@pytest.mark.parametrize(
+    "kwargs, code, text",
+    [
+        ({"track_id": 999}, 404, "track 999"),
+        ({"plant": "tank"}, 422, "unknown plant"),
+        ({"laps": 0}, 422, "laps"),
+        ({"laps": 101}, 422, "laps"),
+        ({"laps": "3"}, 422, "laps"),
+        ({"vmax": -1.0}, 422, "vmax"),
+        ({"roll": "maybe"}, 422, "roll"),
+        ({"params": {"mpc": {"no_such": 1}}}, 422, "mpc.no_such"),
+        ({"params": {"mpc": {"bounds": {"v_max": "fast"}}}}, 422, "v_max"),
+        ({"params": {"mpc": {"bounds": {"v_max": 0.1}}}}, 422, "must exceed v_min"),
+        ({"robot_model": "go2w.xml"}, 422, "mujoco"),
+        ({"plant": "mujoco", "robot_model": "/no/such/model.xml"}, 422, "not found"),
+    ],
+)
+def test_invalid_inputs_raise_service_errors(store, track, make_manager, kwargs, code, text):
+    m = make_manager()
+    args = {"track_id": track, "plant": "bicycle", "roll": True, "laps": 2} | kwargs
+    with pytest.raises(ServiceError) as err:
+        m.start(**args)
+    assert err.value.status_code == code
+    assert text in err.value.message and "\n" not in err.value.message
+    assert store.list_runs() == []  # nothing recorded
+
+
+def test_unknown_runs_and_jobs_are_404(store, track, make_manager):
+    m = make_manager()
+    jobs = JobManager(store)
+    try:
+        for call in (lambda: m.status(12345), lambda: m.stop(12345), lambda: jobs.get("job-999"),
+                     lambda: jobs.submit_raceline(999)):
+            with pytest.raises(NotFound) as err:
+                call()
+            assert err.value.status_code == 404
+        with pytest.raises(InvalidInput):
+            jobs.submit_raceline(track, params={"raceline": {"nope": 1}})
+    finally:
+        jobs.shutdown()
+
+
+def test_a_run_whose_plant_cannot_be_built_fails_with_the_reason(store, track, make_manager, tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body")
+    m = make_manager()
+    run = m.start(track, "mujoco", True, 1, robot_model=str(bad))
+    got = m.wait(run["id"], 60)
+    assert got["status"] == "failed"
+    assert got["error"] and "\n" not in got["error"].strip()
+    assert store.get_laps(run["id"]) == []
+
+
+def test_raceline_job_reports_progress_and_saves_the_raceline(store):
+    t = store.create_track("L-copy", TRACK)["id"]
+    jobs = JobManager(store)
+    try:
+        job_id = jobs.submit_raceline(t)
+        seen = []
+        deadline = time.monotonic() + 60
+        while True:
+            job = jobs.get(job_id)
+            seen.append((job["status"], job["progress"]))
+            if job["status"] in ("done", "failed") or time.monotonic() > deadline:
+                break
+            time.sleep(0.002)
+    finally:
+        jobs.shutdown()
+    assert job["status"] == "done", job["error"]
+    progress = [p for _, p in seen]
+    assert progress == sorted(progress)  # never goes back
+    assert any(s == "running" and 0.0 < p < 1.0 for s, p in seen), seen[:20]
+    assert job["progress"] == 1.0 and job["error"] is None
+    stored = store.get_raceline(t)
+    assert stored is not None and stored["id"] == job["result"]["raceline_id"]
+    assert stored["lap_time_s"] == pytest.approx(job["result"]["lap_time_s"])
+    assert 5.0 < job["result"]["lap_time_s"] < 12.0
+    assert raceline_from_dict(stored["data"]).lap_time_s == pytest.approx(stored["lap_time_s"])
+
+
+def test_a_run_computes_the_missing_raceline_and_one_for_its_own_vmax(store, make_manager):
+    t = store.create_track("L-fresh", TRACK)["id"]
+    assert store.get_raceline(t) is None
+    m = make_manager()
+    done = m.wait(m.start(t, "bicycle", True, 1)["id"], 120)
+    assert done["status"] == "completed", done["error"]
+    stored = store.get_raceline(t)
+    assert stored is not None
+    assert done["summary"]["raceline_lap_time_s"] == pytest.approx(stored["lap_time_s"])
+    # A stored raceline planned for another v_max is not reused: the run plans its own.
+    slow = m.wait(m.start(t, "bicycle", True, 1, vmax=2.0)["id"], 120)
+    assert slow["status"] == "completed", slow["error"]
+    again = store.get_raceline(t)
+    assert again["data"]["params"]["bounds"]["v_max"] == 2.0
+    assert max(again["data"]["v"]) <= 2.0 + 1e-6 and again["lap_time_s"] > stored["lap_time_s"]
+
+
+def test_live_hub_delivers_samples_then_the_final_to_an_async_subscriber():
+    hub = LiveHub()
+
+    async def consume():
+        sub = hub.subscribe(7)
+        other = hub.subscribe(8)
+
+        def produce():
+            for i in range(50):
+                hub.publish(7, {"type": "sample", "run_id": 7, "i": i})
+                hub.publish(8, {"type": "sample", "run_id": 8, "i": i})
+                if i % 10 == 0:
+                    time.sleep(0.01)  # let the consumer wait on an empty buffer now and then
+            hub.publish_final(7, "completed")
+
+        threading.Thread(target=produce).start()
+        got = [msg async for msg in sub]  # ends after the final message
+        other.close()
+        return got
+
+    got = asyncio.run(asyncio.wait_for(consume(), 5))
+    assert [msg["i"] for msg in got[:-1]] == list(range(50))
+    assert got[-1] == {"type": "final", "run_id": 7, "status": "completed", "error": None}
+    # Subscribing after the end gets the final at once.
+    late = hub.subscribe(7)
+    assert late.get_sync(timeout=1)["type"] == "final" and late.get_nowait() is None and late.ended
+
+
+def test_a_slow_subscriber_drops_old_messages_and_never_blocks_the_run():
+    hub = LiveHub()
+    sub = hub.subscribe(1, maxlen=10)
+    t0 = time.perf_counter()
+    for i in range(10_000):
+        hub.publish(1, {"type": "sample", "run_id": 1, "i": i})
+    hub.publish_final(1, "stopped")
+    assert time.perf_counter() - t0 < 1.0
+    msgs = drain(sub)
+    assert len(msgs) == 10 and sub.dropped == 10_001 - 10
+    assert [msg["i"] for msg in msgs[:-1]] == list(range(10_000 - 9, 10_000))  # the newest ones
+    assert msgs[-1]["type"] == "final"
+
+
+def test_construction_aborts_runs_left_running_by_a_dead_process_and_keeps_their_laps(store, track, make_manager):
+    # What a killed server leaves behind: a running run with one committed lap.
+    old = store.create_run(track, "bicycle", True, 3, 3.0, 0, to_dict(Params()), "test")["id"]
+    store.set_run_status(old, "running")
+    n = 5
+    samples = {c: [0.02 * i for i in range(n)] for c in SAMPLE_COLUMNS}
+    store.add_lap(old, {"lap": 1, "time_s": 7.9}, samples)
+    m = make_manager()
+    assert m.aborted_stale == 1
+    got = store.get_run(old)
+    assert got["status"] == "aborted" and got["error"]
+    assert [lap["lap"] for lap in store.get_laps(old)] == [1]
+    assert len(store.get_samples(old, lap=1)["t"]) == n
+    # A live subscriber to that run learns at once that it has ended.
+    msg = m.subscribe(old).get_sync(timeout=1)
+    assert msg == {"type": "final", "run_id": old, "status": "aborted", "error": got["error"]}
