@@ -47,4 +47,6 @@ def run_document(store, run: dict) -> dict:
         "created_at": run.get("created_at"),
         "raceline_lap_time_s": (run.get("summary") or {}).get("raceline_lap_time_s"),
     }
-    return {"meta": meta, "laps": laps, "summary": run.get("summary") or {}, "samples": samples, "events": []}
+    return {"meta": meta, "laps": laps, "summary": run.get("summary") or {}, "samples": samples,
+            "events": (run.get("summary") or {}).get("events", []),
+            "track": dict(track["data"], name=track["name"])}  # report maps draw the track
