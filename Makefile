@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: install
-	$(BIN)/rollrace demo
+	$(BIN)/rollrace serve
 
 test: install
 	$(BIN)/python -m pytest -q

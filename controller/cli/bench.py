@@ -90,16 +90,45 @@ def bench_plants_cmd(
     print_json(r) if as_json else _print_plants(r)
 
 
+def _server() -> dict:
+    import os
+
+    from server.bench import bench_ingest_all, bench_laps_latency
+
+    pg = os.environ.get("ROLLRACE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
+    return {"latency": bench_laps_latency(), "ingest": bench_ingest_all(pg)}
+
+
+def _print_server(r: dict) -> None:
+    lat, ing = r["latency"], r["ingest"]
+    typer.echo(f"GET /api/runs/{{id}}/laps, {lat['clients']} concurrent clients: p50 {lat['laps']['p50_ms']:.1f} ms, "
+               f"p99 {lat['laps']['p99_ms']:.1f} ms over {lat['laps']['requests']} requests "
+               f"(GET /api/health in the same run: p99 {lat['health_baseline']['p99_ms']:.1f} ms, "
+               f"ratio x{lat['p99_vs_health']:.2f})")
+    pg = ing.get("postgresql_samples_per_s")
+    typer.echo(f"sample ingest: SQLite {ing['sqlite_samples_per_s']:.0f} samples/s"
+               + (f", PostgreSQL {pg:.0f} samples/s (x{ing['postgresql_vs_sqlite']:.2f})" if pg
+                  else f", PostgreSQL not measured ({ing.get('postgresql_error', 'no URL')})"))
+
+
+@bench_app.command("server")
+def bench_server_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+    """p99 latency of GET laps under 50 clients (vs /api/health) and sample ingest per database."""
+    r = _server()
+    print_json(r) if as_json else _print_server(r)
+
+
 @bench_app.command("all")
 def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Every benchmark (what `make bench` runs)."""
     from controller.bench_raceline import bench_raceline
 
     r = {"raceline": bench_raceline("tracks/l_track.json"), "mpc": _mpc(Path("tracks/l_track.json"), None, 2),
-         "plants": _plants(None, 1)}
+         "plants": _plants(None, 1), "server": _server()}
     if as_json:
         print_json(r)
         return
     typer.echo("raceline: " + " ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in r["raceline"].items()))
     _print_mpc(r["mpc"])
     _print_plants(r["plants"])
+    _print_server(r["server"])

@@ -63,13 +63,12 @@ def get_run(run_id: int, st: AppState = Depends(state)) -> dict:
     return st.manager.status(run_id)
 
 
+# The store raises NotFound (-> 404) for an unknown run: one query per read, not two.
 @router.get("/runs/{run_id}/laps")
 def get_laps(run_id: int, st: AppState = Depends(state)) -> list[dict]:
-    _run(st, run_id)
     return st.store.get_laps(run_id)
 
 
 @router.get("/runs/{run_id}/samples")
 def get_samples(run_id: int, lap: int | None = Query(None, ge=1), st: AppState = Depends(state)) -> dict:
-    _run(st, run_id)
     return st.store.get_samples(run_id, lap=lap)
