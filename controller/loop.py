@@ -173,7 +173,8 @@ def run_laps(
 
             if clk.every(rates.policy_hz):
                 zs = plant.state
-                s_new, offset = track.project(zs[X], zs[Y], progress % track.length_m)
+                # 50 Hz: the robot moves <= 6 cm between calls, a 0.25 m window is plenty.
+                s_new, offset = track.project(zs[X], zs[Y], progress % track.length_m, window_m=0.25)
                 ds = (s_new - progress) % track.length_m
                 progress += ds if ds < 0.5 * track.length_m else ds - track.length_m
                 off = _off_track(track, s_new, offset)

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from controller import codegen
+from controller.symbolic import BUILD_LOCK
 from controller.model import NU, NX, V
 from controller.mpc_problem import (
     NREF,
@@ -119,8 +120,9 @@ class MPC:
         self.n = mpc.n
         self._xs, self._us = _layout(self.n)
         self.nw = self.n * (NA + NU)
-        fun = build_qp_function(params, roll)
-        self._qp_data = codegen.compiled(fun) if compile else fun
+        with BUILD_LOCK:
+            fun = build_qp_function(params, roll)
+            self._qp_data = codegen.compiled(fun) if compile else fun
         opts = {
             "N": self.n,
             "nx": [0] + [NA] * self.n,
@@ -135,7 +137,8 @@ class MPC:
         if mpc.solver.qp_solver != "hpipm":
             opts = {"error_on_fail": False}
         sp = {"h": fun.sparsity_out("h"), "a": fun.sparsity_out("a")}
-        self._qp = ca.conic("mpc_qp_solver", mpc.solver.qp_solver, sp, opts)
+        with BUILD_LOCK:
+            self._qp = ca.conic("mpc_qp_solver", mpc.solver.qp_solver, sp, opts)
         self._lo, self._hi = self._static_bounds(roll)
         self._w: np.ndarray | None = None
 

@@ -17,10 +17,15 @@ from controller.model import NU, NX
 from controller.mpc import MPCSolution
 from controller.mpc_problem import NREF, input_bounds, prediction_model, input_residuals, rate_residuals, stage_residuals
 from controller.params import Params
+from controller.symbolic import BUILD_LOCK
 
 
 class IpoptMPC:
     def __init__(self, params: Params = Params(), roll: bool = True):
+        with BUILD_LOCK:
+            self._build(params, roll)
+
+    def _build(self, params: Params, roll: bool) -> None:
         mpc, veh = params.mpc, params.vehicle
         self.params, self.n = params, mpc.n
         n = mpc.n

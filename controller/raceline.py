@@ -39,6 +39,7 @@ import numpy as np
 from scipy import sparse
 
 from controller.model import lateral_coeffs, lateral_rates
+from controller.symbolic import BUILD_LOCK
 from controller.params import Params, to_dict
 
 # Collocation points per interval. On the L-track at ds = 0.1 m, d = 2 (order 3) gave 7.576 s in
@@ -361,6 +362,11 @@ def optimize_raceline(track, params: Params = Params(), progress: Progress | Non
     """
     if initial_guess not in ("warm", "naive"):
         raise ValueError(f"initial_guess must be 'warm' or 'naive', got {initial_guess!r}")
+    with BUILD_LOCK:  # CasADi builds are not thread-safe (controller.symbolic)
+        return _optimize(track, params, progress, initial_guess)
+
+
+def _optimize(track, params: Params, progress: Progress | None, initial_guess: str) -> Raceline:
     report = progress or (lambda fraction, message: None)
     t_start = time.perf_counter()
     d, vp = RADAU_DEGREE, params.vehicle

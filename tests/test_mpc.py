@@ -139,3 +139,25 @@ def test_plan_indexing_uses_the_time_of_the_state():
     assert plan.command_at(1.0, 0.1)[0][0] == 0.0
     assert plan.command_at(1.15, 0.1)[0][0] == 3.0
     assert plan.command_at(0.5, 0.1)[0][0] == 0.0
+
+
+def test_mpcs_and_racelines_can_be_built_from_several_threads_at_once(l_track):
+    """CasADi's symbolic core is not thread-safe; the server builds in worker threads."""
+    import threading
+
+    from controller.raceline import optimize_raceline
+
+    errors, built = [], []
+
+    def build(kind):
+        try:
+            built.append(MPC(P, roll=kind == "on", compile=False) if kind != "rl" else optimize_raceline(l_track, P))
+        except Exception as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=build, args=(k,)) for k in ("on", "off", "rl", "on")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    assert not errors and len(built) == 4
