@@ -9,42 +9,15 @@ baseline (same server, no database work beyond a ping).
 from __future__ import annotations
 
 import asyncio
-import os
-import signal
-import socket
-import subprocess
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 import httpx
 import numpy as np
 
+from server.process import free_port, kill, start_server
+
 TOKEN = "bench-token"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _start_server(db_url: str, port: int) -> subprocess.Popen:
-    exe = Path(sys.executable).with_name("rollrace")
-    env = dict(os.environ, DATABASE_URL=db_url, ROLLRACE_OPERATOR_TOKEN=TOKEN)
-    proc = subprocess.Popen([str(exe), "serve", "--port", str(port)], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True,
-                            cwd=Path(__file__).resolve().parents[1])
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 60:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    os.killpg(proc.pid, signal.SIGKILL)
-    raise RuntimeError("server did not start")
 
 
 async def _hammer(url: str, clients: int, per_client: int) -> np.ndarray:
@@ -68,9 +41,9 @@ def _stats(ms: np.ndarray) -> dict:
 
 def bench_laps_latency(clients: int = 50, per_client: int = 20, laps: int = 10) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        port = _free_port()
+        port = free_port()
         base = f"http://127.0.0.1:{port}"
-        proc = _start_server(f"sqlite:///{tmp}/bench.db", port)
+        proc = start_server(f"sqlite:///{tmp}/bench.db", port, TOKEN)
         try:
             tid = httpx.get(f"{base}/api/tracks").json()[0]["id"]
             rid = httpx.post(f"{base}/api/runs", json={"track_id": tid, "laps": laps},
@@ -80,7 +53,7 @@ def bench_laps_latency(clients: int = 50, per_client: int = 20, laps: int = 10) 
             laps_ms = asyncio.run(_hammer(f"{base}/api/runs/{rid}/laps", clients, per_client))
             health_ms = asyncio.run(_hammer(f"{base}/api/health", clients, per_client))
         finally:
-            os.killpg(proc.pid, signal.SIGKILL)
+            kill(proc)
     out = {"clients": clients, "laps": _stats(laps_ms), "health_baseline": _stats(health_ms)}
     out["p99_vs_health"] = out["laps"]["p99_ms"] / out["health_baseline"]["p99_ms"]
     return out

@@ -4,24 +4,18 @@ import csv
 import io
 import json
 import math
-import os
-import signal
-import socket
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import httpx
 import pytest
 from fastapi.testclient import TestClient
 
 from server.app import create_app
+from server.process import free_port, kill, start_server
 from server.settings import Settings
 
 TOKEN = "test-operator-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-ROOT = Path(__file__).resolve().parents[1]
 SQUARE = {"name": "square", "width_m": 1.2, "segments": [[2.0, 0.0], [math.pi / 2 * 1.5, 1.5]] * 4}
 
 
@@ -205,32 +199,10 @@ def test_stop_and_estop(client, two_runs):
         assert client.get(f"/api/runs/{rid}").json()["status"] == "stopped"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _serve(db: Path, port: int) -> subprocess.Popen:
-    env = dict(os.environ, DATABASE_URL=f"sqlite:///{db}", ROLLRACE_OPERATOR_TOKEN=TOKEN)
-    exe = Path(sys.executable).with_name("rollrace")
-    proc = subprocess.Popen([str(exe), "serve", "--port", str(port)], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 60:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    proc.kill()
-    raise AssertionError("server did not come up")
-
-
 def test_sigkill_during_a_run_keeps_its_completed_laps(tmp_path):
-    db, port = tmp_path / "kill.db", _free_port()
+    db, port = tmp_path / "kill.db", free_port()
     base = f"http://127.0.0.1:{port}"
-    proc = _serve(db, port)
+    proc = start_server(f"sqlite:///{db}", port, TOKEN)
     try:
         tid = httpx.get(f"{base}/api/tracks").json()[0]["id"]
         rid = httpx.post(f"{base}/api/runs", json={"track_id": tid, "laps": 100}, headers=AUTH, timeout=30).json()["id"]
@@ -238,16 +210,13 @@ def test_sigkill_during_a_run_keeps_its_completed_laps(tmp_path):
         while len(httpx.get(f"{base}/api/runs/{rid}/laps").json()) < 2:
             assert time.monotonic() - t0 < 120, "no laps committed"
             time.sleep(0.05)
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(10)
-        laps_before = None
-        proc = _serve(db, port)
+        kill(proc)
+        proc = start_server(f"sqlite:///{db}", port, TOKEN)
         run = httpx.get(f"{base}/api/runs/{rid}").json()
         assert run["status"] == "aborted"
         laps = httpx.get(f"{base}/api/runs/{rid}/laps").json()
         assert len(laps) >= 2 and [lp["lap"] for lp in laps] == list(range(1, len(laps) + 1))
         samples = httpx.get(f"{base}/api/runs/{rid}/samples?lap=1").json()
         assert samples["t"] and set(samples["lap"]) == {1}
-        del laps_before
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)
+        kill(proc)

@@ -15,6 +15,8 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Any
 
+import controller.laps as _laps
+import controller.loop as _loop
 from sqlalchemy import (
     JSON,
     BigInteger,
@@ -39,24 +41,13 @@ RUN_STATUSES: tuple[str, ...] = ("queued", "running", "completed", "stopped", "a
 ACTIVE_STATUSES: tuple[str, ...] = ("queued", "running")
 TERMINAL_STATUSES: tuple[str, ...] = ("completed", "stopped", "aborted", "failed")
 
-# Per-lap metrics, the same keys as controller.laps.SAMPLE_METRICS (the paper's results table).
-LAP_METRICS: tuple[str, ...] = (
-    "mean_speed_mps",
-    "peak_speed_mps",
-    "mean_lateral_accel_mps2",
-    "peak_lateral_accel_mps2",
-    "mean_abs_cte_m",
-    "peak_abs_cte_m",
-    "mean_abs_ltr",
-    "peak_abs_ltr",
-)
-# Telemetry columns, the same names as controller.loop.SAMPLE_COLUMNS (+ WHEEL_COLUMNS).
-SAMPLE_COLUMNS: tuple[str, ...] = (
-    "t", "x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta", "a_y", "ltr", "theta_star",
-    "progress_m", "cte", "a_x_cmd", "m_psi_cmd", "m_theta_cmd", "lean_target", "solve_ms",
-)  # fmt: skip
+# One source of truth: the controller defines the per-lap metrics (the paper's results table)
+# and the telemetry columns; the tables below are built from them. The migration spells
+# them out, and a test checks that it matches these models.
+LAP_METRICS: tuple[str, ...] = tuple(row[0] for row in _laps.SAMPLE_METRICS)
+SAMPLE_COLUMNS: tuple[str, ...] = tuple(_loop.SAMPLE_COLUMNS)
 # Per-wheel normal loads [N]; NULL where the plant has none (bicycle).
-WHEEL_COLUMNS: tuple[str, ...] = ("load_fr", "load_fl", "load_rr", "load_rl")
+WHEEL_COLUMNS: tuple[str, ...] = tuple(_loop.WHEEL_COLUMNS)
 
 # Deterministic constraint names, so migrations name things the same on every backend.
 NAMING_CONVENTION = {
