@@ -109,4 +109,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for module in (tracks, runs, compare, live):
         app.include_router(module.router)
+    # The app is the composition root: the browser pages come with it (webui talks to the
+    # server only over HTTP/WebSocket).
+    from webui.pages import router as pages_router
+
+    app.include_router(pages_router)
     return app

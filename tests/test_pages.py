@@ -1,0 +1,352 @@
+"""The dashboard pages in a real browser (Playwright + Debian's Chromium) against a live server.
+
+One walk through what an operator does: open the runs page, save the operator token (a
+wrong one first: a readable 401), start a roll ON and a roll OFF 2-lap bicycle run from the
+form, watch them complete, select both, open the comparison, and check that every number of
+the results table is the API's, that the plots drew something, that the track map follows
+the channel select, and that every report downloads. Any console error or page error fails.
+Screenshots go to docs/screenshots/ (dashboard.png, run.png, compare.png).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)")
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
+
+TOKEN = "pages-test-token"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+SHOTS = Path(__file__).resolve().parents[1] / "docs" / "screenshots"
+# Magic bytes of each report format (CSV: its header line).
+MAGIC = {"csv": b"t,", "parquet": b"PAR1", "html": b"<!DOCTYPE html", "pdf": b"%PDF", "rrd": b"RRF2"}
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def base_url(tmp_path_factory):
+    import uvicorn
+
+    import webui.pages
+    from server.app import create_app
+    from server.settings import Settings
+
+    tmp = tmp_path_factory.mktemp("pages")
+    settings = Settings(database_url=f"sqlite:///{tmp / 'ui.db'}", operator_token=TOKEN, data_dir=str(tmp / "data"))
+    app = create_app(settings)
+    app.include_router(webui.pages.router)
+    port = _free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, name="pages-test-server", daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        assert thread.is_alive() and time.monotonic() < deadline, "the test server did not start"
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(15)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+class Console:
+    """Console errors and uncaught page errors of a page; `check` fails on any."""
+
+    def __init__(self, page):
+        self.page = page
+        self.errors: list[str] = []
+        page.on("console", lambda m: self.errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+        page.on("pageerror", lambda e: self.errors.append(f"page error: {e}"))
+
+    def take_expected(self, fragment: str, count: int) -> None:
+        """Remove the `count` errors the test provoked on purpose (e.g. a 401 resource load)."""
+        hits = [e for e in self.errors if fragment in e]
+        assert len(hits) == count, f"expected {count} console error(s) with {fragment!r}, got {self.errors}"
+        self.errors = [e for e in self.errors if fragment not in e]
+
+    def check(self, where: str) -> None:
+        assert not self.errors, f"{where}: {self.errors}"
+        # Nor an error message of the page itself (a failed fetch, a script that threw).
+        shown = self.page.eval_on_selector_all(".msg.error", "els => els.map(e => e.textContent)")
+        assert not shown, f"{where}: the page shows {shown}"
+
+
+def _resolve(data, key: str):
+    for part in key.split("."):
+        data = data[int(part)] if isinstance(data, list) else data[part]
+    return data
+
+
+def _assert_cells_equal(page, selector: str, api_json) -> int:
+    """Every [data-key] under selector carries exactly the API's number; returns how many."""
+    cells = page.eval_on_selector_all(f"{selector} [data-key]", "els => els.map(e => [e.dataset.key, e.dataset.value])")
+    for key, value in cells:
+        expected = _resolve(api_json, key)
+        if expected is None:
+            assert value == "null", f"{key}: page {value!r}, API null"
+        else:
+            assert float(value) == expected, f"{key}: page {value!r}, API {expected!r}"
+    return len(cells)
+
+
+# Pixel census of a canvas: saturated pixels (series, colored paths; grid and text are gray),
+# blue-ish (series A) and orange-ish (series B) ones, and a hash of the whole image.
+PIXELS_JS = """(sel) => {
+  const c = document.querySelector(sel);
+  if (!c || !c.width || !c.height) return null;
+  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+  let colored = 0, blue = 0, orange = 0, hash = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    const [r, g, b, a] = [d[i], d[i + 1], d[i + 2], d[i + 3]];
+    hash = (hash * 31 + r * 7 + g * 3 + b + a) | 0;
+    if (a < 40) continue;
+    if (Math.max(r, g, b) - Math.min(r, g, b) > 40) colored++;
+    if (b > r + 60) blue++;
+    if (r > b + 100) orange++;
+  }
+  return {colored, blue, orange, hash, w: c.width, h: c.height};
+}"""
+
+
+def _pixels(page, selector: str) -> dict:
+    px = page.evaluate(PIXELS_JS, selector)
+    assert px is not None, f"no canvas {selector}"
+    return px
+
+
+def _download(page, selector: str, fmt: str) -> int:
+    with page.expect_download(timeout=30_000) as info:
+        page.click(selector)
+    dl = info.value
+    assert dl.failure() is None, f"{selector}: download failed: {dl.failure()}"
+    data = Path(dl.path()).read_bytes()
+    assert len(data) > 0, f"{selector}: empty download"
+    assert data.startswith(MAGIC[fmt]), f"{selector}: {dl.suggested_filename} is not {fmt}: {data[:16]!r}"
+    assert dl.suggested_filename.endswith(f".{fmt}"), dl.suggested_filename
+    return len(data)
+
+
+def test_dashboard_run_compare_walkthrough(base_url, browser):
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    api = httpx.Client(base_url=base_url, timeout=30)
+    context = browser.new_context(viewport={"width": 1360, "height": 900}, accept_downloads=True)
+    page = context.new_page()
+    console = Console(page)
+
+    # --- dashboard: the L-track is there, no runs yet --------------------------------------
+    page.goto(base_url + "/")
+    page.wait_for_function("document.querySelectorAll('#f-track option').length > 0")
+    assert "L-track" in page.locator("#f-track").inner_text()
+    page.wait_for_selector("#runs-empty:not([hidden])")
+    assert "No runs yet" in page.locator("#runs-empty").inner_text()
+    assert page.locator("#compare-btn").is_disabled()
+
+    # A wrong token: the API's 401 as a readable message, no run started.
+    page.fill("#token", "not-the-token")
+    page.click("#token-save")
+    page.fill("#f-laps", "2")
+    page.click("#start-btn")
+    page.wait_for_selector("#control-msg.error")
+    msg = page.locator("#control-msg").inner_text()
+    assert "Not authorized" in msg and "operator token" in msg, msg
+    assert api.get("/api/runs").json() == []
+    console.take_expected("status of 401", 1)
+
+    # The right token, kept in localStorage; a roll ON and a roll OFF 2-lap bicycle run.
+    page.fill("#token", TOKEN)
+    page.click("#token-save")
+    assert page.evaluate("localStorage.getItem('rollrace.operatorToken')") == TOKEN
+    page.select_option("#f-plant", "bicycle")
+    for roll in ("on", "off"):
+        page.check(f"input[name=roll][value={roll}]")
+        page.click("#start-btn")
+        page.wait_for_function("(r) => document.querySelector('#control-msg.ok')?.textContent.includes(r)",
+                               arg=f"roll {roll.upper()}")
+    runs = {r["roll"]: r for r in api.get("/api/runs").json()}
+    assert set(runs) == {True, False} and all(r["laps_requested"] == 2 and r["plant"] == "bicycle" for r in runs.values())
+    on_id, off_id = runs[True]["id"], runs[False]["id"]
+
+    # The table refreshes by itself until both runs have completed.
+    page.wait_for_function("document.querySelectorAll('#runs-body tr[data-status=completed]').length === 2",
+                           timeout=120_000)
+    for rid in (on_id, off_id):
+        row = page.locator(f"#runs-body tr[data-run-id='{rid}']")
+        assert "2/2" in row.inner_text()
+    # Filters: roll OFF only shows the OFF run; an empty filter result says so.
+    page.select_option("#flt-roll", "false")
+    page.wait_for_function("(id) => { const rows = document.querySelectorAll('#runs-body tr');"
+                           " return rows.length === 1 && rows[0].dataset.runId === String(id); }", arg=off_id)
+    page.select_option("#flt-status", "failed")
+    page.wait_for_selector("#runs-empty:not([hidden])")
+    assert "No runs match" in page.locator("#runs-empty").inner_text()
+    page.select_option("#flt-roll", "")
+    page.select_option("#flt-status", "")
+    page.wait_for_function("document.querySelectorAll('#runs-body tr').length === 2")
+
+    # Select OFF first, then ON: A is still the roll ON run.
+    page.check(f"#runs-body tr[data-run-id='{off_id}'] input.pick")
+    assert page.locator("#compare-btn").is_disabled()
+    page.check(f"#runs-body tr[data-run-id='{on_id}'] input.pick")
+    assert page.locator("#compare-btn").is_enabled()
+    page.screenshot(path=str(SHOTS / "dashboard.png"), full_page=True)
+    console.check("dashboard")
+
+    # --- run page (B): summary and laps from the API, plots, reports ----------------------
+    run_page = context.new_page()
+    run_console = Console(run_page)
+    run_page.goto(f"{base_url}/runs/{off_id}")
+    run_page.wait_for_selector("body[data-ready=true]")
+    assert run_page.locator("#run-status").inner_text() == "completed"
+    run_json = api.get(f"/api/runs/{off_id}").json()
+    laps_json = api.get(f"/api/runs/{off_id}/laps").json()
+    assert len(laps_json) == 2
+    assert _assert_cells_equal(run_page, "#summary-table", run_json) == 11
+    assert _assert_cells_equal(run_page, "#laps-table", {"laps": laps_json}) == 2 * 9
+    for ch in ("v", "ltr", "theta", "a_y"):
+        px = _pixels(run_page, f"#plot-{ch} canvas")
+        assert px["colored"] > 200, f"run page plot {ch} is blank: {px}"
+    before = _pixels(run_page, "#track-map")
+    assert before["colored"] > 300, before
+    run_page.select_option("#map-channel", "v")
+    run_page.wait_for_function("document.querySelector('#track-map').dataset.channel === 'v'")
+    assert _pixels(run_page, "#track-map")["hash"] != before["hash"]
+    for fmt in MAGIC:
+        _download(run_page, f"#downloads a[data-fmt={fmt}]", fmt)
+    run_page.screenshot(path=str(SHOTS / "run.png"), full_page=True)
+    run_console.check("run page")
+    run_page.close()
+
+    # --- compare page ---------------------------------------------------------------------
+    page.click("#compare-btn")
+    page.wait_for_url(f"**/compare?a={on_id}&b={off_id}")
+    page.wait_for_selector("body[data-ready=true]", timeout=30_000)
+    cmp = api.get("/api/compare", params={"a": on_id, "b": off_id}).json()
+
+    # The paper's table: its rows in compare order with their labels, every number the API's.
+    from controller.laps import METRIC_LABELS
+
+    rows = page.eval_on_selector_all("#results-table tbody tr[data-metric]",
+                                     "els => els.map(e => [e.dataset.metric, e.querySelector('th').textContent])")
+    assert rows == [[k, METRIC_LABELS[k]] for k in cmp["metrics"]]
+    assert page.locator("#col-b").inner_text() == "Roll OFF (B)" and page.locator("#col-a").inner_text() == "Roll ON (A)"
+    assert _assert_cells_equal(page, "#results-table", cmp) == 3 * len(cmp["metrics"]) + 2
+    assert cmp["ltr_bins"], "the runs share no |a_y| bin"
+    assert _assert_cells_equal(page, "#bins-table", cmp) == 5 * len(cmp["ltr_bins"])
+    assert _assert_cells_equal(page, "#bins-best", cmp) == 1
+
+    # Plots drew their series: both runs in the overlays, the delta time, the scatter.
+    for ch in ("v", "ltr", "theta", "a_y"):
+        px = _pixels(page, f"#plot-{ch} canvas")
+        assert px["blue"] > 100 and px["orange"] > 100, f"overlay {ch}: {px}"
+    assert _pixels(page, "#plot-dt canvas")["colored"] > 200
+    px = _pixels(page, "#scatter")
+    assert px["blue"] > 300 and px["orange"] > 300, f"scatter: {px}"
+
+    # Lap selectors default to each run's fastest lap; the delta time ends at their difference.
+    laps_a = api.get(f"/api/runs/{on_id}/laps").json()
+    laps_b = api.get(f"/api/runs/{off_id}/laps").json()
+    fastest = {s: min(laps, key=lambda l: l["time_s"]) for s, laps in (("a", laps_a), ("b", laps_b))}
+    for s in ("a", "b"):
+        assert page.input_value(f"#lap-{s}") == str(fastest[s]["lap"])
+    dt_end = float(page.get_attribute("#plot-dt", "data-end"))
+    assert math.isclose(dt_end, fastest["a"]["time_s"] - fastest["b"]["time_s"], abs_tol=0.02), dt_end
+
+    # Sector times add up to each lap's time.
+    sector_rows = page.eval_on_selector_all(
+        "#sectors-table tbody tr[data-lap]",
+        "els => els.map(e => [e.dataset.side, +e.dataset.lap, [...e.querySelectorAll('td.num')].map(td => +td.textContent)])")
+    assert len(sector_rows) == len(laps_a) + len(laps_b)
+    lap_time = {("a", l["lap"]): l["time_s"] for l in laps_a} | {("b", l["lap"]): l["time_s"] for l in laps_b}
+    for s, lap, cells in sector_rows:
+        *sectors, total = cells
+        assert len(sectors) == 3 and all(x > 0 for x in sectors)
+        assert math.isclose(sum(sectors), total, abs_tol=3e-3) and math.isclose(total, lap_time[(s, lap)], abs_tol=1e-3)
+
+    # Track maps follow the channel select; another A lap redraws the overlays.
+    maps = {s: _pixels(page, f"#map-{s}") for s in ("a", "b")}
+    assert all(m["colored"] > 300 for m in maps.values()), maps
+    page.select_option("#map-channel", "v")
+    page.wait_for_function("document.querySelector('#map-a').dataset.channel === 'v'")
+    assert _pixels(page, "#map-a")["hash"] != maps["a"]["hash"]
+    assert _pixels(page, "#map-b")["hash"] != maps["b"]["hash"]
+    other = next(l["lap"] for l in laps_a if l["lap"] != fastest["a"]["lap"])
+    before = _pixels(page, "#plot-v canvas")["hash"]
+    page.select_option("#lap-a", str(other))
+    page.wait_for_function("(lap) => document.querySelector('#sectors-table tr.chosen[data-side=a]')?.dataset.lap === String(lap)",
+                           arg=other)
+    assert _pixels(page, "#plot-v canvas")["hash"] != before
+    page.select_option("#map-channel", "ltr")
+    page.select_option("#lap-a", str(fastest["a"]["lap"]))
+    page.wait_for_function("document.querySelector('#map-a').dataset.channel === 'ltr'")
+    page.screenshot(path=str(SHOTS / "compare.png"), full_page=True)
+
+    # Every report from the compare page: the comparison's and run A's.
+    sizes = {"compare." + fmt: _download(page, f"#dl-cmp-{fmt}", fmt) for fmt in ("html", "pdf")}
+    for fmt in MAGIC:
+        sizes[f"run A.{fmt}"] = _download(page, f"#run-downloads a[data-side=a][data-fmt={fmt}]", fmt)
+    assert all(n > 0 for n in sizes.values()), sizes
+    console.check("compare page")
+
+    # A comparison the API refuses is a readable message, not a blank page.
+    page.goto(f"{base_url}/compare?a={on_id}&b=999")
+    page.wait_for_selector("#cmp-msg.error")
+    assert "999" in page.locator("#cmp-msg").inner_text()
+    console.take_expected("status of 404", 1)
+    page.goto(f"{base_url}/compare")
+    page.wait_for_selector("#cmp-msg.info")
+    console.check("compare page without runs")
+
+    # --- live: a real-time run streams to its page and stops there; E-STOP on the dashboard --
+    page.goto(base_url + "/")
+    page.wait_for_function("document.querySelectorAll('#runs-body tr').length === 2")
+    page.fill("#f-laps", "5")
+    page.check("#f-realtime")
+    page.click("#start-btn")
+    page.wait_for_selector("#control-msg.ok")
+    live_id = max(r["id"] for r in api.get("/api/runs").json())
+    live_page = context.new_page()
+    live_console = Console(live_page)
+    live_page.goto(f"{base_url}/runs/{live_id}")
+    live_page.wait_for_selector("#live-panel:not([hidden])")
+    live_page.wait_for_function("document.querySelector('#run-live').textContent.includes('v =')", timeout=30_000)
+    live_page.wait_for_timeout(300)
+    assert _pixels(live_page, "#live-plot canvas")["colored"] > 50
+    live_console.check("live run page, running")
+    live_page.click("#stop-btn")
+    live_page.wait_for_function("document.querySelector('#run-status').textContent === 'stopped'", timeout=15_000)
+    assert api.get(f"/api/runs/{live_id}").json()["status"] == "stopped"
+    live_console.check("live run page")
+    live_page.close()
+
+    page.click("#start-btn")
+    page.wait_for_function("(n) => document.querySelectorAll('#runs-body tr').length === n", arg=4)
+    estop_id = max(r["id"] for r in api.get("/api/runs").json())
+    page.wait_for_selector(f"#runs-body tr[data-run-id='{estop_id}'][data-status=running]", timeout=30_000)
+    page.click("#estop-btn")
+    page.wait_for_function("(id) => document.querySelector('#control-msg.warn')?.textContent.includes(`stopped run(s) ${id}`)",
+                           arg=estop_id)
+    page.wait_for_selector(f"#runs-body tr[data-run-id='{estop_id}'][data-status=stopped]", timeout=15_000)
+    console.check("dashboard, e-stop")
+    context.close()

@@ -1,0 +1,74 @@
+"""Dashboard pages served by FastAPI: runs, one run, a roll ON / OFF comparison.
+
+The pages are static HTML shells; their JavaScript (webui/static/js, plain ES modules, no
+build step) reads everything from the REST API (/api/runs..., /api/compare) and the live
+WebSocket. Plots use the vendored uPlot (webui/static/vendor/uplot); the LTR-vs-a_y scatter
+and the track map are drawn on canvases by our own code. Nothing is fetched from a CDN.
+
+    app.include_router(webui.pages.router)   # GET /, /runs/{id}, /compare, /static/...
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from functools import lru_cache
+from pathlib import Path
+
+from fastapi import APIRouter
+from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
+
+from controller.laps import LAP_TIME_METRICS, METRIC_KEYS, METRIC_LABELS, SAMPLE_METRICS
+from controller.plants import PLANTS
+
+STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+
+router = APIRouter(tags=["pages"], include_in_schema=False)
+router.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+
+# What the pages' JavaScript needs that no API route returns: plant names and the labels of
+# the paper's table rows, in the paper's order (compare() and summarize() keys).
+CONFIG = {
+    "plants": list(PLANTS),
+    "metric_keys": list(METRIC_KEYS),
+    "metric_labels": dict(METRIC_LABELS),
+    "lap_metric_keys": [r[0] for r in SAMPLE_METRICS],
+    "lap_time_keys": [k for k, _ in LAP_TIME_METRICS],
+}
+
+
+@lru_cache(maxsize=None)
+def _template(name: str) -> str:
+    return (TEMPLATES / name).read_text(encoding="utf-8")
+
+
+def _page(title: str, body: str, script: str) -> HTMLResponse:
+    config = json.dumps(CONFIG).replace("</", "<\\/")
+    text = (
+        _template("layout.html")
+        .replace("{{title}}", html.escape(title))
+        .replace("{{config}}", config)
+        .replace("{{script}}", script)
+        .replace("{{body}}", _template(body))
+    )
+    return HTMLResponse(text, headers={"Cache-Control": "no-cache"})
+
+
+@router.get("/", response_class=HTMLResponse)
+def dashboard() -> HTMLResponse:
+    """Runs table with filters and compare selection; start / stop / e-stop panel."""
+    return _page("rollrace: runs", "dashboard.html", "dashboard.js")
+
+
+@router.get("/runs/{run_id}", response_class=HTMLResponse)
+def run_page(run_id: int) -> HTMLResponse:
+    """One run: status (live over the WebSocket while it runs), laps, plots, reports."""
+    return _page(f"rollrace: run {run_id}", "run.html", "run.js")
+
+
+@router.get("/compare", response_class=HTMLResponse)
+def compare_page() -> HTMLResponse:
+    """A (roll ON) vs B (roll OFF): the paper's table, LTR vs a_y, laps overlaid, reports."""
+    return _page("rollrace: compare", "compare.html", "compare.js")

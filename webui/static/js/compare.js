@@ -1,0 +1,204 @@
+// Compare A (candidate, roll ON) with B (baseline, roll OFF): everything from /api/compare
+// and /api/runs/{id}[/laps|/samples]: the paper's table, LTR at matched a_y, laps overlaid,
+// delta time, track maps and sector times.
+import { CONFIG, RUN_REPORTS, api, el, errorText, metricDigits, num, numCell, pct, rollText, showMsg } from "./api.js";
+import { COLORS, bounds, colorScale, legendBar, overlayPlot, scatterPlot, trackMap, watchSize } from "./charts.js";
+import { CHANNELS, RunTrace, completedSamples, deltaTime } from "./laps.js";
+
+const $ = (id) => document.getElementById(id);
+const q = new URLSearchParams(location.search);
+const ids = { a: Number(q.get("a")), b: Number(q.get("b")) };
+let cmp = null;
+const runs = {};   // side -> run
+const traces = {}; // side -> RunTrace
+
+const side = (s) => (s === "a" ? "A" : "B");
+const rollHead = (roll) => (roll === true ? "Roll ON" : roll === false ? "Roll OFF" : "Run");
+
+function renderHead() {
+  const ra = runs.a, rb = runs.b;
+  $("cmp-title").replaceChildren(
+    el("a", { href: `/runs/${ra.id}`, class: "side-a" }, `A: run ${ra.id}`), ` (${rollText(ra.roll)}, ${ra.plant}) vs `,
+    el("a", { href: `/runs/${rb.id}`, class: "side-b" }, `B: run ${rb.id}`), ` (${rollText(rb.roll)}, ${rb.plant})`);
+  $("cmp-sub").textContent = `${ra.track_name || `track ${ra.track_id}`}, ${num(cmp.a.track_length_m, 3)} m · ` +
+    `A ${cmp.a.completed_laps} laps, B ${cmp.b.completed_laps} laps completed`;
+  const qs = `a=${ids.a}&b=${ids.b}`;
+  $("dl-cmp-html").href = `/api/compare/report.html?${qs}`;
+  $("dl-cmp-pdf").href = `/api/compare/report.pdf?${qs}`;
+  $("run-downloads").replaceChildren(...["a", "b"].map((s) => el("div", { class: "downloads" },
+    el("span", {}, `Run ${runs[s].id} (${side(s)}):`),
+    ...RUN_REPORTS.map(([fmt, label]) => el("a", { href: `/api/runs/${runs[s].id}/report.${fmt}`, download: "", dataset: { side: s, fmt } }, label)))));
+}
+
+function renderResults() {
+  $("col-a").textContent = `${rollHead(cmp.a.roll)} (A)`;
+  $("col-b").textContent = `${rollHead(cmp.b.roll)} (B)`;
+  const rows = Object.entries(cmp.metrics).map(([key, m]) => {
+    const d = metricDigits(key);
+    // Lower is better for lap times, |CTE| and |LTR|; speeds and accelerations are not judged.
+    const judged = /lap|ltr|cte/.test(key) && m.delta_pct !== null && m.delta_pct !== 0;
+    const better = judged ? (m.delta_pct < 0 ? "better" : "worse") : "";
+    return el("tr", { dataset: { metric: key } },
+      el("th", {}, CONFIG.metric_labels[key] || key),
+      numCell(`metrics.${key}.b`, m.b, num(m.b, d)),
+      numCell(`metrics.${key}.a`, m.a, num(m.a, d)),
+      Object.assign(numCell(`metrics.${key}.delta_pct`, m.delta_pct, pct(m.delta_pct)), { className: `num ${better}` }));
+  });
+  rows.push(el("tr", {}, el("th", {}, "Completed laps"),
+    numCell("b.completed_laps", cmp.b.completed_laps, String(cmp.b.completed_laps)),
+    numCell("a.completed_laps", cmp.a.completed_laps, String(cmp.a.completed_laps)), el("td", {})));
+  $("results-table").tBodies[0].replaceChildren(...rows);
+}
+
+function renderBins() {
+  const bins = cmp.ltr_bins;
+  $("bins-table").tBodies[0].replaceChildren(...bins.map((b, i) => el("tr", {},
+    el("td", {}, `${b.ay_lo.toFixed(2)}–${b.ay_hi.toFixed(2)}`),
+    numCell(`ltr_bins.${i}.n_a`, b.n_a, String(b.n_a)),
+    numCell(`ltr_bins.${i}.n_b`, b.n_b, String(b.n_b)),
+    numCell(`ltr_bins.${i}.ltr_a`, b.ltr_a, num(b.ltr_a, 3)),
+    numCell(`ltr_bins.${i}.ltr_b`, b.ltr_b, num(b.ltr_b, 3)),
+    numCell(`ltr_bins.${i}.reduction_pct`, b.reduction_pct, b.reduction_pct === null ? "–" : `${b.reduction_pct.toFixed(1)}%`))));
+  $("bins-empty").hidden = bins.length > 0;
+  const best = cmp.ltr_reduction_max_pct;
+  $("bins-best").replaceChildren("Max mean |LTR| reduction at matched |a_y|: ",
+    el("strong", { dataset: { key: "ltr_reduction_max_pct", value: best === null ? "null" : String(best) } }, best === null ? "–" : `${best.toFixed(1)}%`),
+    ` (bins of ${cmp.ltr_bin_width} m/s², at least ${cmp.ltr_bin_min_samples} samples in each run)`);
+
+  const pts = {};
+  for (const s of ["a", "b"]) {
+    const c = completedSamples(traces[s].samples, traces[s].laps, ["a_y", "ltr"]);
+    pts[s] = { x: c.a_y.map(Math.abs), y: c.ltr.map(Math.abs) };
+  }
+  const centers = bins.map((b) => (b.ay_lo + b.ay_hi) / 2);
+  scatterPlot($("scatter"), {
+    sets: [
+      { ...pts.b, color: COLORS.b, label: `B: ${rollText(cmp.b.roll)}` },
+      { ...pts.a, color: COLORS.a, label: `A: ${rollText(cmp.a.roll)}` },
+    ],
+    lines: [
+      { x: centers, y: bins.map((b) => b.ltr_b), color: "#9a4a00", label: "B binned mean" },
+      { x: centers, y: bins.map((b) => b.ltr_a), color: "#0b3d66", label: "A binned mean" },
+    ],
+    xLabel: "|a_y| [m/s²]", yLabel: "|LTR| [-]",
+  });
+}
+
+function lapOptions(select, trace) {
+  const fastest = trace.fastestLap();
+  select.replaceChildren(...trace.laps.map((l) => el("option", { value: String(l.lap) },
+    `lap ${l.lap}: ${l.time_s.toFixed(2)} s${l.lap === fastest ? " (fastest)" : ""}`)));
+  if (fastest !== null) select.value = String(fastest);
+  select.disabled = !trace.laps.length;
+}
+
+const chosenLap = (s) => Number($(`lap-${s}`).value);
+
+function renderOverlays() {
+  const la = traces.a.lap(chosenLap("a")), lb = traces.b.lap(chosenLap("b"));
+  for (const ch of Object.keys(CHANNELS)) {
+    const curves = [];
+    if (la) curves.push({ x: la.s, y: la[ch], label: `A lap ${chosenLap("a")}`, color: COLORS.a });
+    if (lb) curves.push({ x: lb.s, y: lb[ch], label: `B lap ${chosenLap("b")}`, color: COLORS.b });
+    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label });
+  }
+  const d = la && lb ? deltaTime(traces.a, chosenLap("a"), traces.b, chosenLap("b")) : { s: [], dt: [] };
+  // The trace's last value (the lap-time difference) for readers and tests.
+  $("plot-dt").dataset.end = d.dt.length ? String(d.dt[d.dt.length - 1]) : "";
+  overlayPlot($("plot-dt"), [{ x: d.s, y: d.dt, label: `A lap ${chosenLap("a")} - B lap ${chosenLap("b")} [s]`, color: "#6b3fa0", width: 2 }],
+    { yLabel: "Δt [s] (> 0: A behind)" });
+}
+
+function renderMaps() {
+  const ch = $("map-channel").value;
+  const la = traces.a.lap(chosenLap("a"), [ch]), lb = traces.b.lap(chosenLap("b"), [ch]);
+  const values = [...(la ? la[ch] : []), ...(lb ? lb[ch] : [])];
+  const scale = colorScale(values, CHANNELS[ch].signed);
+  const box = bounds([la, lb].filter(Boolean));
+  for (const [s, lap] of [["a", la], ["b", lb]]) {
+    const canvas = $(`map-${s}`);
+    trackMap(canvas, { path: lap && { x: lap.x, y: lap.y, c: lap[ch] }, scale, box });
+    canvas.dataset.channel = ch;
+    $(`map-${s}-cap`).textContent = `${side(s)}: run ${runs[s].id}, ${rollText(runs[s].roll)}, lap ${chosenLap(s)}`;
+  }
+  legendBar($("map-legend"), scale, CHANNELS[ch].label);
+  $("map-legend").dataset.channel = ch;
+}
+
+function renderSectors() {
+  const n = Number($("n-sectors").value);
+  const table = $("sectors-table");
+  table.tHead.replaceChildren(el("tr", {}, el("th", {}, "Run"), el("th", {}, "Lap"),
+    ...Array.from({ length: n }, (_, j) => el("th", {}, `S${j + 1} [s]`)), el("th", {}, "Lap [s]")));
+  const rows = [];
+  for (const s of ["a", "b"]) {
+    const t = traces[s];
+    const table_ = t.laps.map((l) => ({ lap: l.lap, time: l.time_s, sec: t.sectors(l.lap, n) })).filter((r) => r.sec);
+    if (!table_.length) continue;
+    const best = Array.from({ length: n }, (_, j) => Math.min(...table_.map((r) => r.sec[j])));
+    const bestLap = Math.min(...table_.map((r) => r.time));
+    for (const r of table_) {
+      rows.push(el("tr", { class: `side-${s}-row ${r.lap === chosenLap(s) ? "chosen" : ""}`, dataset: { side: s, lap: String(r.lap) } },
+        el("td", {}, `${side(s)} (run ${runs[s].id})`), el("td", {}, String(r.lap)),
+        ...r.sec.map((v, j) => el("td", { class: `num ${v === best[j] ? "best-cell" : ""}` }, v.toFixed(3))),
+        el("td", { class: `num ${r.time === bestLap ? "best-cell" : ""}` }, r.time.toFixed(3))));
+    }
+    rows.push(el("tr", { class: "ideal" }, el("td", {}, `${side(s)} best sectors`), el("td", {}, ""),
+      ...best.map((v) => el("td", { class: "num" }, v.toFixed(3))),
+      el("td", { class: "num" }, best.reduce((x, y) => x + y, 0).toFixed(3))));
+  }
+  table.tBodies[0].replaceChildren(...rows);
+}
+
+async function load() {
+  if (!Number.isInteger(ids.a) || !Number.isInteger(ids.b) || ids.a <= 0 || ids.b <= 0) {
+    showMsg($("cmp-msg"), "Choose two runs to compare on the Runs page (the address needs ?a=RUN&b=RUN).", "info");
+    $("cmp-downloads").hidden = true;
+    return;
+  }
+  if (ids.a === ids.b) showMsg($("cmp-msg"), "A and B are the same run.", "warn");
+  try {
+    // The comparison first: an unknown run or an impossible comparison fails once, readably.
+    const c = await api(`/api/compare?a=${ids.a}&b=${ids.b}`);
+    const [ra, rb, lapsA, lapsB, sa, sb] = await Promise.all([
+      api(`/api/runs/${ids.a}`), api(`/api/runs/${ids.b}`),
+      api(`/api/runs/${ids.a}/laps`), api(`/api/runs/${ids.b}/laps`),
+      api(`/api/runs/${ids.a}/samples`), api(`/api/runs/${ids.b}/samples`),
+    ]);
+    cmp = c;
+    runs.a = ra; runs.b = rb;
+    traces.a = new RunTrace(sa, lapsA, c.a.track_length_m);
+    traces.b = new RunTrace(sb, lapsB, c.b.track_length_m);
+  } catch (err) {
+    showMsg($("cmp-msg"), `Cannot compare run ${ids.a} with run ${ids.b}: ${errorText(err)}`);
+    $("cmp-downloads").hidden = true;
+    return;
+  }
+  $("cmp-body").hidden = false;
+  renderHead();
+  renderResults();
+  lapOptions($("lap-a"), traces.a);
+  lapOptions($("lap-b"), traces.b);
+  renderBins();
+  renderOverlays();
+  renderMaps();
+  renderSectors();
+  document.body.dataset.ready = "true";
+}
+
+function init() {
+  $("map-channel").replaceChildren(...Object.entries(CHANNELS).map(([k, c]) => el("option", { value: k }, c.label)));
+  $("map-channel").value = "ltr";
+  $("map-channel").addEventListener("change", renderMaps);
+  for (const s of ["a", "b"]) $(`lap-${s}`).addEventListener("change", () => { renderOverlays(); renderMaps(); renderSectors(); });
+  $("n-sectors").addEventListener("change", renderSectors);
+  for (const id of ["plot-v", "plot-ltr", "plot-theta", "plot-a_y", "plot-dt"]) watchSize($(id));
+  let t = null;
+  window.addEventListener("resize", () => {
+    clearTimeout(t);
+    t = setTimeout(() => { if (cmp) { renderMaps(); renderBins(); } }, 150);
+  });
+  load();
+}
+
+init();
