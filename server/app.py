@@ -54,9 +54,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             print(f"rollrace: operator token for this server (set ROLLRACE_OPERATOR_TOKEN to choose one): {token}",
                   file=sys.stderr, flush=True)
         app.state.rollrace = AppState(settings, store, manager, jobs, token)
+        from webui.scene import LiveScene
+
+        app.state.viser = LiveScene(store, manager, jobs, settings, operator_token=token).start()
         try:
             yield
         finally:
+            app.state.viser.stop()
             jobs.shutdown(wait=False)
             manager.shutdown()
             store.close()
@@ -111,7 +115,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     # The app is the composition root: the browser pages come with it (webui talks to the
     # server only over HTTP/WebSocket).
+    from webui import proxy
     from webui.pages import router as pages_router
 
     app.include_router(pages_router)
+    app.include_router(proxy.router)  # Viser's live view and editor under /viser/
     return app

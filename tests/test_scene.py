@@ -1,0 +1,481 @@
+"""webui: the Viser live view, the track editor and the FastAPI relay, on real servers.
+
+Real Viser servers (ephemeral ports), a real Store (SQLite in a temporary directory), the
+real RunManager and JobManager; scene state is read back from Viser's server-side handles.
+The browser part loads the relayed page in Chromium (Playwright) and needs /usr/bin/chromium.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from controller.raceline_io import raceline_to_dict
+from controller.track import track_from_dict
+from server.db.store import Store
+from server.services import JobManager, RunManager
+from webui.live_robot import quat_yaw_roll
+from webui.scene import TRAIL_CHUNK, ControlError, LiveScene, track_lines
+
+TRACK = json.loads(Path("tracks/l_track.json").read_text())
+TOKEN = "test-operator-token"
+CHROMIUM = "/usr/bin/chromium"
+SCREENSHOT = Path("docs/screenshots/live_view.png")
+FAKE_RUN = 10**6  # a run id the run manager never hands out: telemetry published by the test
+
+
+def wait_until(predicate, timeout: float = 10.0, what: str = "condition", step: float = 0.002) -> float:
+    t0 = time.perf_counter()
+    while not predicate():
+        if time.perf_counter() - t0 > timeout:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(step)
+    return time.perf_counter() - t0
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory, l_raceline):
+    tmp = tmp_path_factory.mktemp("scene")
+    store = Store(f"sqlite:///{tmp}/t.db")
+    track = store.create_track("L-track", TRACK)
+    store.save_raceline(track["id"], raceline_to_dict(l_raceline), l_raceline.lap_time_s)
+    manager = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=tmp))
+    jobs = JobManager(store, manager.racelines)
+    scene = LiveScene(store, manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
+                      operator_token=TOKEN, port=0).start()
+    yield SimpleNamespace(store=store, manager=manager, jobs=jobs, scene=scene, track_id=track["id"],
+                          raceline=l_raceline)
+    scene.stop()
+    manager.shutdown()
+    jobs.shutdown(wait=True)
+    store.close()
+
+
+def node(scene, name):
+    h = scene.server.scene.get_handle_by_name(name)
+    assert h is not None, f"no scene node {name}"
+    return h
+
+
+def publish_samples(manager, run_id, samples):
+    for s in samples:
+        manager.live.publish(run_id, {"type": "sample", "run_id": run_id, "lap": 1, "sample": s})
+
+
+def fake_sample(t, x, y, psi, theta=0.0, v=1.5, ltr=0.2, loads=None):
+    s = {"t": t, "x": x, "y": y, "psi": psi, "theta": theta, "v": v, "a_y": 2.0, "ltr": ltr,
+         "theta_star": theta * 1.2, "lean_target": theta, "solve_ms": 3.0}
+    if loads is not None:
+        s.update({f"load_{w}": float(f) for w, f in zip(("fr", "fl", "rr", "rl"), loads)})
+    return s
+
+
+# --- live view --------------------------------------------------------------------------------
+
+
+def test_track_and_raceline_are_drawn(env):
+    sc = env.scene
+    trk = track_from_dict(TRACK, name="L-track")
+    expected = track_lines(trk)
+    for side in ("left", "right", "center"):
+        h = node(sc, f"/track/{side}")
+        assert h.points.shape == expected[side].shape
+        assert len(h.points) > 100  # the 17.5 m track at 5 cm
+    rl = node(sc, "/track/raceline")
+    assert rl.points.shape == (len(env.raceline.x), 2, 3)
+    colors = {tuple(c) for c in rl.colors.reshape(-1, 3)}
+    assert len(colors) > 20  # colored by speed, not one color
+    # the slowest and the fastest points get the two ends of the color ramp
+    v = np.asarray(env.raceline.v)
+    assert not np.array_equal(rl.colors[int(np.argmin(v)), 0], rl.colors[int(np.argmax(v)), 0])
+    assert f"{v.max():.2f}" in sc._speed_legend.content
+    assert sc._track_dd.value == f"L-track (#{env.track_id})"
+
+
+def test_robot_follows_a_sample_within_0_2_s_and_the_trail_grows(env):
+    sc = env.scene
+    trunk = node(sc, sc.robot.trunk_name)
+    x, y, psi, theta = 1.25, 0.4, 0.7, -0.08
+    t0 = time.perf_counter()
+    publish_samples(env.manager, FAKE_RUN, [fake_sample(0.0, x, y, psi, theta, loads=(20, 60, 30, 70))])
+    elapsed = wait_until(lambda: abs(trunk.position[0] - x) < 1e-6 and abs(trunk.position[1] - y) < 1e-6,
+                         timeout=2.0, what="the robot at the published sample")
+    assert elapsed < 0.2, f"the robot followed the sample after {elapsed:.3f} s"
+    assert time.perf_counter() - t0 < 2.0
+    assert sc.run_id == FAKE_RUN
+    # trunk orientation: yaw psi, roll theta; trunk height puts the tires on the floor
+    assert np.allclose(trunk.wxyz, quat_yaw_roll(psi, theta), atol=1e-6)
+    assert 0.3 < trunk.position[2] < 0.6
+    assert np.allclose(sc.robot.wheel_contacts[:, 2], 0.0)
+    # per-wheel load arrows: four, the longest on the most loaded wheel (RL)
+    wait_until(lambda: sc.server.scene.get_handle_by_name("/loads") is not None, timeout=1.0, what="arrows")
+    arrows = node(sc, "/loads")
+    assert arrows.visible and arrows.points.shape == (4, 2, 3)
+    lengths = arrows.points[:, 1, 2] - arrows.points[:, 0, 2]
+    assert int(np.argmax(lengths)) == 3 and int(np.argmin(lengths)) == 0
+    # drive 12 m along x with rising |LTR|: the trail grows, in chunks, colored by |LTR|
+    n = 2 * TRAIL_CHUNK
+    xs = x + 0.03 * np.arange(n)  # a trail point per sample (every 3 cm)
+    publish_samples(env.manager, FAKE_RUN, [fake_sample(0.02 * (k + 1), xs[k], y, 0.0, ltr=k / n)
+                                            for k in range(n)])
+    wait_until(lambda: abs(trunk.position[0] - xs[-1]) < 1e-6, timeout=3.0, what="the robot at the last sample")
+    wait_until(lambda: sc.trail_segments >= n - 5, timeout=2.0, what="the trail")
+    chunks = sc._trail_chunks
+    assert len(chunks) >= 1 and all(len(c.points) == TRAIL_CHUNK for c in chunks)
+    first, last = chunks[0].colors[1, 0], chunks[-1].colors[-1, 1]
+    assert first[1] > first[0] and last[0] > last[1]  # green at |LTR| ~ 0, red near 1
+    assert sc.wheel_angle != 0.0  # the wheels spun by v / r
+    # plots at 10 Hz
+    wait_until(lambda: len(sc._plots["ltr"].data[0]) > 50, timeout=2.0, what="the LTR plot")
+    t_plot, ltr_plot = sc._plots["ltr"].data
+    assert t_plot[-1] == pytest.approx(0.02 * n) and ltr_plot[-1] == pytest.approx((n - 1) / n)
+    assert "θ*" in sc._readout.content
+    env.manager.live.publish_final(FAKE_RUN, "completed")
+    wait_until(lambda: sc.run_final is not None, timeout=2.0, what="the final message")
+    assert "completed" in sc._status.content
+
+
+def test_control_needs_the_token_and_a_live_run_is_followed_at_20_hz(env):
+    sc = env.scene
+    store = env.store
+    n_runs = len(store.list_runs())
+    with pytest.raises(ControlError):
+        sc.start_run("wrong", "bicycle", True, 1)
+    with pytest.raises(ControlError):
+        sc.estop("")
+    assert len(store.list_runs()) == n_runs  # nothing started
+    assert not sc.check_token(None) and sc.check_token(TOKEN)
+
+    run = sc.start_run(TOKEN, "bicycle", True, 2, vmax=2.5, realtime=True)
+    assert store.get_run(run["id"])["vmax"] == pytest.approx(2.5)
+    assert sc.run_id == run["id"]
+    wait_until(lambda: sc.stats["samples"] > 0 and sc.latest is not None and sc.latest.get("t", 0) > 0.3,
+               timeout=20.0, what="the run's telemetry")
+    u0, s0, t0 = sc.robot.updates, sc.stats["samples"], time.perf_counter()
+    trail0 = sc.trail_segments
+    time.sleep(2.0)
+    dt = time.perf_counter() - t0
+    pose_rate = (sc.robot.updates - u0) / dt
+    sample_rate = (sc.stats["samples"] - s0) / dt
+    print(f"\nlive view: robot pose updates {pose_rate:.1f}/s, samples {sample_rate:.1f}/s")
+    assert pose_rate >= 20.0
+    assert sample_rate >= 40.0  # realtime run: 50 Hz telemetry
+    assert sc.trail_segments > trail0 + 20  # ~1.5 m/s for 2 s at 2 cm per point
+    trunk = node(sc, sc.robot.trunk_name)
+    assert math.hypot(trunk.position[0] - sc.latest["x"], trunk.position[1] - sc.latest["y"]) < 0.15
+    assert sc._arrows is None or not sc._arrows.visible  # the bicycle reports no wheel loads
+    assert "not reported" in sc._notes.content
+    stopped = sc.stop_run(TOKEN)
+    assert stopped["status"] == "stopped"
+    wait_until(lambda: sc.run_final is not None, timeout=5.0, what="the final message")
+    assert "stopped" in sc._status.content
+
+
+# --- editor -----------------------------------------------------------------------------------
+
+
+def click(editor, x, y, delete=False):
+    """A click on the ground, as the browser sends it: a ray from above."""
+    editor._on_scene_click(SimpleNamespace(ray_origin=(x + 1.0, y - 2.0, 6.0), ray_direction=(-1.0, 2.0, -6.0)),
+                           delete=delete)
+
+
+def drag(editor, k, x, y):
+    """A drag of point k to (x, y) as Viser reports it (no camera: the grab point's offset)."""
+    nd = editor._point_nodes[k]
+    px, py = editor.points[k]
+    for phase, (ex, ey) in (("start", (px, py)), ("update", ((px + x) / 2, (py + y) / 2)), ("end", (x, y))):
+        cur = editor.points[k]
+        editor._on_drag(nd, SimpleNamespace(phase=phase, client=None, start_position=(cur[0], cur[1], 0.05),
+                                            end_position=(ex, ey, 0.05)))
+
+
+def test_editor_points_validity_save_and_raceline(env):
+    ed = env.scene.editor
+    assert ed is not None and ed.port and ed.port != env.scene.port
+    ed.new()
+    octagon = [(3.0 * math.cos(k * math.pi / 4), 2.0 * math.sin(k * math.pi / 4)) for k in range(8)]
+    for x, y in octagon:
+        click(ed, x, y)
+    assert len(ed.points) == 8
+    assert np.allclose(ed.points, octagon, atol=1e-9)  # the ray met the ground at the clicked point
+    for k in range(8):
+        assert node(env.scene.editor, f"/editor/points/p{k}").position[2] == 0.0
+    ed.set_width(1.0)
+    assert ed.analysis.ok, ed.analysis.message
+    assert ed._valid_md.content.startswith("**valid**")
+    left = node(ed, "/editor/left")
+    assert len(left.points) > 100
+    assert ed.server.scene.get_handle_by_name("/editor/problems") is None
+
+    # drag point 0 across the track: the centerline crosses itself, shown in red
+    drag(ed, 0, -4.5, 0.3)
+    assert ed.points[0] == pytest.approx([-4.5, 0.3])
+    assert node(ed, "/editor/points/p0").position == pytest.approx((-4.5, 0.3, 0.0))
+    assert not ed.analysis.ok
+    assert "crosses itself" in ed.analysis.message
+    assert ed._valid_md.content.startswith("**not valid:**")
+    marks = node(ed, "/editor/problems")
+    assert len(marks.points) >= 2
+    with pytest.raises(Exception, match="not saved"):
+        ed.save("octagon")
+    drag(ed, 0, 3.0, 0.0)
+    assert ed.analysis.ok, ed.analysis.message
+
+    # too narrow: the message, and the boundaries drawn red
+    ed.set_width(0.3)
+    assert not ed.analysis.ok and "too narrow" in ed.analysis.message
+    red = np.all(node(ed, "/editor/left").colors == np.array([230, 30, 40], np.uint8), axis=-1)
+    assert red.all()
+    ed.set_width(1.0)
+    assert ed.analysis.ok
+
+    # a folding boundary: a sharp corner at width 2.4 m
+    ed.set_width(2.4)
+    assert not ed.analysis.ok and "folds" in ed.analysis.message
+    bad = np.all(node(ed, "/editor/left").colors == np.array([230, 30, 40], np.uint8), axis=-1) | \
+        np.all(node(ed, "/editor/right").colors == np.array([230, 30, 40], np.uint8), axis=-1)
+    assert 0 < bad.sum() < bad.size  # only the folded stretches
+    ed.set_width(1.0)
+
+    # shift+click deletes a point, a click adds it back (appended: same order)
+    click(ed, *octagon[7], delete=True)
+    assert len(ed.points) == 7
+    click(ed, *octagon[7])
+    assert len(ed.points) == 8 and ed.analysis.ok
+
+    # save -> the store; the live view's dropdown learns it
+    row = ed.save("octagon")
+    stored = env.store.get_track_by_name("octagon")
+    assert stored is not None and stored["id"] == row["id"]
+    assert stored["data"]["width_m"] == 1.0 and len(stored["data"]["points"]) == 8
+    assert any("octagon" in o for o in env.scene._track_dd.options)
+    assert not ed.dirty
+
+    # raceline job with a progress bar, drawn colored by speed
+    job_id = ed.compute_raceline(wait=True, timeout=60.0)
+    assert ed.job["status"] == "done", ed.job
+    assert ed._progress.value == 100.0
+    rl = node(ed, "/editor/raceline")
+    assert len(rl.points) == len(env.store.get_raceline(row["id"])["data"]["x"])
+    assert len({tuple(c) for c in rl.colors.reshape(-1, 3)}) > 5
+    assert env.jobs.get(job_id)["progress"] == 1.0
+
+    # export / import round trip; moving a point marks the raceline outdated
+    text = ed.export_json()
+    assert json.loads(text) == {"name": "octagon", **stored["data"]}
+    drag(ed, 2, 0.2, 2.5)
+    assert ed.dirty and ed.server.scene.get_handle_by_name("/editor/raceline") is None
+    msg = ed.import_json(text)
+    assert "8 points" in msg and ed.track_id is None and ed.points == stored["data"]["points"]
+    with pytest.raises(Exception, match="not JSON"):
+        ed.import_json("{nope")
+    # a segments track (the L-track) is edited as control points, and stays valid
+    ed.load_track(env.track_id)
+    assert len(ed.points) >= 30 and ed.width_m == pytest.approx(1.1)
+    assert ed.analysis.ok, ed.analysis.message
+
+
+# --- relay and browser ------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def http(env):
+    import uvicorn
+    from fastapi import FastAPI
+
+    from webui.proxy import router
+
+    app = FastAPI()
+    app.include_router(router)
+    app.state.viser = env.scene
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    wait_until(lambda: server.started, timeout=10.0, what="uvicorn")
+    yield f"127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(5.0)
+
+
+def test_relay_serves_the_page_and_the_websocket(env, http):
+    import asyncio
+
+    import httpx
+    from websockets.asyncio.client import connect
+
+    r = httpx.get(f"http://{http}/viser/")
+    assert r.status_code == 200 and "text/html" in r.headers["content-type"]
+    assert "<html" in r.text.lower() and len(r.content) > 100_000
+    assert httpx.get(f"http://{http}/viser/editor/").status_code == 200
+    assert httpx.get(f"http://{http}/viser/no-such-file.js").status_code == 404
+    assert httpx.get(f"http://{http}/viser", follow_redirects=False).status_code == 307
+
+    import viser
+
+    async def handshake(path):
+        async with connect(f"ws://{http}{path}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+            first = await asyncio.wait_for(ws.recv(), 5.0)
+            return ws.subprotocol, first
+
+    proto, first = asyncio.run(handshake("/viser"))
+    assert proto == f"viser-v{viser.__version__}"
+    assert isinstance(first, bytes) and len(first) > 0  # viser's first scene message, relayed
+    proto, _ = asyncio.run(handshake("/viser/editor"))
+    assert proto == f"viser-v{viser.__version__}"
+
+
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM}: browser check skipped")
+def test_browser_renders_the_relayed_live_view(env, http):
+    playwright = pytest.importorskip("playwright.sync_api")
+    from PIL import Image
+
+    sc = env.scene
+    # a lap's worth of telemetry along the stored raceline, |LTR| rising and falling
+    rl = env.raceline
+    k = np.arange(0, int(0.8 * len(rl.x)))
+    ltr = 0.9 * np.sin(np.pi * k / len(k)) ** 2
+    samples = [fake_sample(float(rl.t[i]), float(rl.x[i]), float(rl.y[i]), float(rl.psi[i]), -0.12 * ltr[j],
+                           float(rl.v[i]), float(ltr[j]), loads=(30, 70, 25, 65))
+               for j, i in enumerate(k)]
+    publish_samples(env.manager, FAKE_RUN + 1, samples)
+    wait_until(lambda: sc.run_id == FAKE_RUN + 1 and sc.latest is not None
+               and sc.latest.get("t") == samples[-1]["t"], timeout=5.0, what="the telemetry")
+    n_clients = len(sc.server.get_clients())
+    errors: list[str] = []
+    SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader", "--disable-background-networking"])
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(f"http://{http}/viser/", wait_until="load", timeout=30_000)
+            wait_until(lambda: len(sc.server.get_clients()) > n_clients, timeout=20.0,
+                       what="the browser's WebSocket through the relay", step=0.05)
+            page.wait_for_selector("canvas", timeout=20_000)
+            page.wait_for_timeout(4000)
+            page.screenshot(path=str(SCREENSHOT))
+            box = page.locator("canvas").first.bounding_box()
+            # this browser's run control: locked until the operator token is typed
+            cid = next(c for c in sc.server.get_clients() if c in sc._controls)
+            controls = sc._controls[cid]
+            assert controls["start"].disabled and controls["estop"].disabled
+            token_box = page.get_by_role("textbox").first
+            token_box.fill("not-the-token")
+            token_box.press("Enter")
+            page.wait_for_timeout(500)
+            assert controls["start"].disabled
+            token_box.fill(TOKEN)
+            token_box.press("Enter")
+            wait_until(lambda: not controls["start"].disabled, timeout=5.0, what="Start unlocked", step=0.05)
+            n_runs = len(env.store.list_runs())
+            page.get_by_role("button", name="Start").click()
+            wait_until(lambda: len(env.store.list_runs()) == n_runs + 1, timeout=5.0, what="a run started",
+                       step=0.05)
+            page.get_by_role("button", name="E-stop").click()
+            wait_until(lambda: "e-stop" in controls["msg"].content, timeout=10.0, what="the e-stop", step=0.05)
+            newest = env.store.list_runs()[0]
+            assert newest["notes"] == "started from the live view" and newest["plant"] == "bicycle"
+            wait_until(lambda: env.store.get_run(newest["id"])["status"] == "stopped", timeout=10.0,
+                       what="the e-stopped run", step=0.05)
+        finally:
+            browser.close()
+    img = np.asarray(Image.open(SCREENSHOT).convert("RGB"))
+    assert box is not None and box["width"] > 300 and box["height"] > 300
+    x0, y0 = int(box["x"]), int(box["y"])
+    canvas = img[y0:y0 + int(box["height"]), x0:x0 + int(box["width"])]
+    sample = canvas[::7, ::7].reshape(-1, 3)
+    distinct = len({tuple(int(v) // 8 for v in px) for px in sample})
+    assert distinct > 40, f"the canvas looks blank ({distinct} distinct colors)"
+    assert float(sample.std()) > 5.0
+    assert not errors, f"console errors: {errors[:5]}"
+    env.manager.live.publish_final(FAKE_RUN + 1, "completed")
+
+
+def project(camera, p):
+    """Pixel (u, v) of world point p in a client's camera (OpenCV convention, vertical fov)."""
+    import viser.transforms as tf
+
+    R = tf.SO3(np.asarray(camera.wxyz)).as_matrix()
+    x, y, z = R.T @ (np.asarray(p, float) - np.asarray(camera.position))
+    f = 0.5 * camera.image_height / math.tan(0.5 * camera.fov)
+    return 0.5 * camera.image_width + f * x / z, 0.5 * camera.image_height + f * y / z
+
+
+@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM}: browser check skipped")
+def test_browser_edits_a_track_by_mouse(env, http):
+    playwright = pytest.importorskip("playwright.sync_api")
+    ed = env.scene.editor
+    octagon = env.store.get_track_by_name("octagon")
+    if octagon is None:
+        pytest.skip("needs the track saved by test_editor_points_validity_save_and_raceline")
+    ed.load_track(octagon["id"])
+    assert ed.server.scene.get_handle_by_name("/editor/raceline") is not None  # the stored raceline
+    before = set(ed.server.get_clients())
+    errors: list[str] = []
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader", "--disable-background-networking"])
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(f"http://{http}/viser/editor/", wait_until="load", timeout=30_000)
+            wait_until(lambda: set(ed.server.get_clients()) - before, timeout=20.0,
+                       what="the editor's WebSocket through the relay", step=0.05)
+            client = ed.server.get_clients()[next(iter(set(ed.server.get_clients()) - before))]
+
+            def camera_ready():
+                try:
+                    return client.camera.image_height > 0
+                except AssertionError:
+                    return False
+
+            wait_until(camera_ready, timeout=20.0, what="the browser's camera", step=0.05)
+            page.wait_for_timeout(3000)
+            page.screenshot(path=str(SCREENSHOT.with_name("track_editor.png")))
+            box = page.locator("canvas").first.bounding_box()
+            ox, oy = box["x"], box["y"]
+            # drag point 4 on the ground from (-3, 0) to (-3.6, 0.6)
+            k = 4
+            (u0, v0), (u1, v1) = project(client.camera, (*ed.points[k], 0.0)), project(client.camera, (-3.6, 0.6, 0.0))
+            page.mouse.move(ox + u0, oy + v0)
+            page.mouse.down()
+            for i in range(1, 16):
+                page.mouse.move(ox + u0 + (u1 - u0) * i / 15, oy + v0 + (v1 - v0) * i / 15)
+                page.wait_for_timeout(40)
+            page.mouse.up()
+            wait_until(lambda: math.hypot(ed.points[k][0] + 3.6, ed.points[k][1] - 0.6) < 0.1, timeout=5.0,
+                       what=f"point {k} dragged to (-3.6, 0.6), at {ed.points[k]}", step=0.05)
+            assert ed.server.scene.get_handle_by_name("/editor/raceline") is None  # outdated by the edit
+            # a click on empty ground adds a point there
+            n = len(ed.points)
+            u, v = project(client.camera, (-1.0, -0.5, 0.0))
+            page.mouse.click(ox + u, oy + v)
+            wait_until(lambda: len(ed.points) == n + 1, timeout=5.0, what="a point added by a click", step=0.05)
+            assert math.hypot(ed.points[-1][0] + 1.0, ed.points[-1][1] + 0.5) < 0.1
+        finally:
+            browser.close()
+    # Chromium's intervention notice for the Viser client's own pointer handling during the
+    # drag (a passive wheel/touch listener calling preventDefault); nothing of ours.
+    errors = [e for e in errors if "preventDefault inside passive event listener" not in e]
+    assert not errors, f"console errors: {errors[:5]}"
