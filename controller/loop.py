@@ -96,9 +96,14 @@ def run_laps(
     stop: threading.Event | None = None,
     on_sample: Callable[[dict], None] | None = None,
     on_lap: Callable[[Lap], None] | None = None,
+    on_plan: Callable[[Plan], None] | None = None,
     max_time_s: float | None = None,
 ) -> RunResult:
-    """Drive `laps` laps of `track` along `raceline` on `plant`; returns telemetry and metrics."""
+    """Drive `laps` laps of `track` along `raceline` on `plant`; returns telemetry and metrics.
+
+    Callbacks (called on the loop's thread): on_sample(row) at the telemetry rate, on_lap(lap)
+    as each lap completes, on_plan(plan) for each new valid MPC plan (10 Hz).
+    """
     if clock not in ("lockstep", "realtime"):
         raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
     rates, mp = params.rates, params.mpc
@@ -158,6 +163,8 @@ def run_laps(
             plan = worker.latest()
             if plan is not None and plan.seq > seen_seq:
                 seen_seq = plan.seq
+                if on_plan is not None:
+                    on_plan(plan)
                 last_solve_ms = plan.solve_ms
                 if clock == "lockstep":
                     # Simulated time: a plan within the deadline acts after the latency alone,

@@ -93,3 +93,12 @@ def test_lean_source_theta_star_leans_to_the_predicted_states_ltr_zero_angle():
     assert body_command(u, z, roll=False, lean_source="theta_star").lean_target == 0.0
     with pytest.raises(ValueError, match="unknown lean source"):
         body_command(u, z, roll=True, lean_source="guess")
+
+
+def test_on_plan_reports_each_new_plan_at_the_mpc_rate(l_track, l_raceline, mpcs):
+    plans = []
+    res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1, mpc=mpcs[True], max_time_s=2.0,
+                   on_plan=plans.append)
+    assert len(plans) == res.summary["solves"] == pytest.approx(2.0 * P.rates.mpc_hz, abs=2)
+    assert all(p.Z.shape == (P.mpc.n + 1, 8) for p in plans)
+    assert [p.seq for p in plans] == sorted({p.seq for p in plans})

@@ -129,6 +129,10 @@ def test_two_lap_run_completes_with_laps_and_samples_in_the_store(store, track, 
     assert np.allclose(np.diff([msg["sample"]["t"] for msg in samples]), DT_SAMPLE)
     assert set(SAMPLE_COLUMNS) <= set(samples[0]["sample"])
     assert [msg["lap"]["lap"] for msg in msgs if msg["type"] == "lap"] == [1, 2]
+    # The MPC's predicted path goes out live at 10 Hz for the 3D view (N + 1 points).
+    plans = [msg for msg in msgs if msg["type"] == "plan"]
+    assert len(plans) == pytest.approx(summary["sim_time_s"] * 10, abs=3)
+    assert len(plans[0]["x"]) == len(plans[0]["y"]) == Params().mpc.n + 1
     # Stopping a run that has ended changes nothing.
     assert m.stop(run["id"])["status"] == "completed"
 

@@ -364,9 +364,15 @@ class RunManager:
             a.laps_done = lap.lap
             live.publish(run_id, {"type": "lap", "run_id": run_id, "lap": row})
 
+        def on_plan(plan) -> None:
+            # The MPC's predicted path z_{k..k+N|k} for the live view (not stored).
+            if live.has_subscribers(run_id):
+                live.publish(run_id, {"type": "plan", "run_id": run_id, "t": plan.t,
+                                      "x": clean(plan.Z[:, 0]), "y": clean(plan.Z[:, 1])})
+
         result = run_laps(trk, rl, plant, req.params, roll=req.roll, laps=req.laps,
                           clock="realtime" if req.realtime else "lockstep", seed=req.seed, mpc=mpc,
-                          stop=a.stop, on_sample=on_sample, on_lap=on_lap)
+                          stop=a.stop, on_sample=on_sample, on_lap=on_lap, on_plan=on_plan)
         status = RESULT_STATUS.get(result.status, "failed")
         error = None
         if result.status == "rollover":
