@@ -258,6 +258,171 @@ def test_run_html_without_completed_laps_still_builds(doc_on):
     assert "No completed lap" in html and "whole run" in html
 
 
+# ----------------------------------------------------------------------------- 3D replay (viser)
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                 "--disable-background-networking", "--allow-file-access-from-files"]
+
+
+def _replay3d_page(text: str) -> str:
+    """The viser page embedded as the 3D replay iframe's srcdoc, unescaped."""
+    import html as html_mod
+
+    m = re.search(r'<iframe class="replay3d"[^>]*\bsrcdoc="([^"]*)"', text)
+    assert m, "no 3D replay iframe"
+    return html_mod.unescape(m.group(1))
+
+
+def _recording(page: str) -> dict:
+    """The viser recording inside the page: {durationSeconds, messages [(t, msg)], viserVersion, ...}."""
+    import base64
+
+    import msgspec
+    import zstandard
+
+    blob = base64.b64decode(re.search(r'window\.__VISER_EMBED_DATA__="([^"]*)"', page).group(1))
+    size = int.from_bytes(blob[:8], "little")
+    raw = zstandard.ZstdDecompressor().decompress(blob[8:], max_output_size=size)
+    n = int.from_bytes(raw[:8], "little")
+    return msgspec.msgpack.decode(raw[8:8 + n])
+
+
+def _no_remote_loads(text: str) -> None:
+    """No src= / href= / url() / @import pointing at http(s) or protocol-relative URLs."""
+    assert not re.search(r"""\b(?:src|href)\s*=\s*["']?\s*(?:https?:)?//""", text, re.I)
+    assert not re.search(r"""url\(\s*["']?\s*(?:https?:)?//""", text, re.I)
+    assert not re.search(r"@import", text)
+
+
+def test_frame_times_cap_and_rate():
+    from server.reports.replay3d import MAX_FRAMES, frame_times
+
+    t = frame_times([8.0], 20)
+    assert len(t) == 161 and t[-1] == 8.0 and np.allclose(np.diff(t), 0.05)
+    t = frame_times([7.99], 20)  # 20 fps, then the end of the lap
+    assert len(t) == 161 and t[-1] == 7.99 and np.allclose(np.diff(t[:-1]), 0.05)
+    t = frame_times([7.5, 60.0], 20)  # the longer lap sets the length; capped, so slower than 20 fps
+    assert len(t) == MAX_FRAMES == 400 and t[-1] == 60.0
+    assert len(frame_times([0.0], 20)) == 2
+
+
+def test_run_html_embeds_a_self_contained_3d_replay(run_html, doc_on):
+    import viser
+
+    _self_contained(run_html)  # the escaped viser page included: no URL anywhere in the file
+    _no_remote_loads(run_html)
+    sec = re.search(r'<section id="replay3d-section">(.*?)</section>', run_html, re.S).group(1)
+    assert "<h2>3D replay of the fastest lap</h2>" in sec
+    assert 'id="replay-section"' in run_html  # the 2D replay stays
+    page = _replay3d_page(run_html)
+    assert page.lower().startswith("<!doctype html>") and page.rstrip().endswith("</html>")
+    assert "<script data-p=" in page and "DecompressionStream" in page  # viser's client bundle, inline
+    assert "window.__VISER_EMBED_DATA__=" in page
+    assert "http://" not in page and "https://" not in page
+    _no_remote_loads(page)
+    assert not re.search(r"<script[^>]*\bsrc\s*=", page, re.I) and not re.search(r"<link[^>]*\bhref\s*=", page, re.I)
+    assert 700_000 < len(page) < 1_200_000  # the ~820 kB client plus a ~60 kB recording
+    rec = _recording(page)
+    assert rec["viserVersion"] == viser.__version__
+    types = [m["type"] for _, m in rec["messages"]]
+    lap_s = doc_on["laps"][0]["time_s"]
+    assert rec["durationSeconds"] == pytest.approx(lap_s + 1.0, abs=0.06)  # the lap, then a 1 s hold
+    frames = sorted({t for t, _ in rec["messages"]})
+    assert int(lap_s * 20) - 1 <= len(frames) <= 401
+    assert np.median(np.diff(frames)) == pytest.approx(0.05, abs=1e-6)
+    names = {m.get("name") for _, m in rec["messages"] if m["type"] == "LineSegmentsMessage"}
+    assert {"/track/center", "/track/left", "/track/right", "/path/run"} <= names
+    assert types.count("CylinderMessage") >= 12  # the robot's legs and tires, not only its trunk
+    assert "SetCameraPositionMessage" in types and "GlbMessage" not in types
+    # after frame 0 only poses change: nothing is re-created
+    later = {m["type"] for t, m in rec["messages"] if t > 0}
+    assert later <= {"SetPositionMessage", "SetOrientationMessage"}
+    roots = [m for t, m in rec["messages"] if m["type"] == "SetPositionMessage" and m.get("name") == "/robot_run/base_link"]
+    xy = np.array([m["position"][:2] for m in roots])
+    assert len(xy) >= len(frames) - 1 and np.ptp(xy[:, 0]) > 1.0  # the robot drives around
+
+
+def test_compare_html_races_both_robots_in_one_3d_scene(compare_html):
+    _self_contained(compare_html)
+    assert compare_html.count('<iframe class="replay3d"') == 1  # one client bundle, both runs
+    rec = _recording(_replay3d_page(compare_html))
+    names = {m.get("name") for _, m in rec["messages"]}
+    assert {"/path/a", "/path/b", "/robot_a/base_link", "/robot_b/base_link"} <= names
+
+
+def test_reports_keep_the_2d_replay_without_viser(doc_on, monkeypatch):
+    import sys
+
+    from server.reports.replay3d import fastest_lap_replay_html
+
+    monkeypatch.setitem(sys.modules, "viser", None)  # import viser -> ImportError
+    assert fastest_lap_replay_html(doc_on) is None
+    html = run_report_html(doc_on)
+    _self_contained(html)
+    assert "viser is not installed" in html and 'class="replay-data"' in html and "<iframe" not in html
+    assert "<iframe" not in run_report_html(doc_on, replay3d=False)
+
+
+def _scene_part(png) -> np.ndarray:
+    """The middle of a 3D replay screenshot: below viser's notifications, above its timeline."""
+    from PIL import Image
+
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    h = img.shape[0]
+    return img[int(0.3 * h):int(0.88 * h)]
+
+
+@pytest.mark.skipif(not shutil.os.path.exists(CHROMIUM), reason=f"no Chromium at {CHROMIUM}: browser check skipped")
+def test_saved_run_report_plays_the_3d_replay_from_disk(run_html, tmp_path):
+    """Open the saved report from file:// in Chromium: the iframe's scene draws (track lines and
+    robot, not a blank or still-fading canvas), moves, logs no errors, and nothing but the file
+    itself is requested."""
+    playwright = pytest.importorskip("playwright.sync_api")
+    import time
+
+    path = tmp_path / "report.html"
+    path.write_text(run_html, encoding="utf-8")
+    errors: list[str] = []
+    requests: list[str] = []
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(path.as_uri(), wait_until="load", timeout=30_000)
+            frame_el = page.locator("iframe.replay3d")
+            frame_el.scroll_into_view_if_needed()
+            page.frame_locator("iframe.replay3d").locator("canvas").first.wait_for(timeout=20_000)
+            box = frame_el.bounding_box()  # clipped page shots: an element shot takes seconds here
+            # viser fades the scene in; software WebGL on a busy machine can take several seconds
+            shots, deadline = [], time.monotonic() + 45.0
+            while True:
+                shot = tmp_path / f"replay3d_{len(shots)}.png"
+                page.screenshot(path=str(shot), clip=box)
+                shots.append(shot)
+                part = _scene_part(shot)
+                if (part.max(axis=2) < 170).mean() > 0.001 or time.monotonic() > deadline:
+                    break
+                page.wait_for_timeout(500)
+            page.wait_for_timeout(1500)
+            later = tmp_path / "replay3d_later.png"
+            page.screenshot(path=str(later), clip=box)
+        finally:
+            browser.close()
+    part = _scene_part(shots[-1])
+    dark = float((part.max(axis=2) < 170).mean())  # track boundaries, start line, tires
+    assert dark > 0.001, f"the 3D replay looks blank or faded ({dark:.4%} dark pixels)"
+    distinct = len({tuple(v // 8 for v in px) for px in part[::5, ::5].reshape(-1, 3)})
+    assert distinct > 40, f"the 3D replay looks blank ({distinct} distinct colors)"
+    assert np.abs(part - _scene_part(later)).max() > 50, "the 3D replay did not move"
+    assert not errors, f"console errors: {errors[:5]}"
+    remote = [u for u in requests if not u.startswith(("file:", "data:", "blob:", "about:"))]
+    assert not remote, f"network requests: {remote[:5]}"
+
+
 # ----------------------------------------------------------------------------- PDF, RRD
 
 

@@ -92,16 +92,19 @@ class RobotView:
             mat = int(m.geom_matid[g])
             color = _rgb(m.mat_rgba[mat] if mat >= 0 else m.geom_rgba[g])
             name = f"{self._path(b)}/{m.geom(g).name or f'geom{g}'}"
-            pos, quat, size, kind = m.geom_pos[g], m.geom_quat[g], m.geom_size[g], m.geom_type[g]
+            # int(): MuJoCo 4's mjtGeom does not compare equal to numpy ints inside `in (...)`.
+            pos, quat, size, kind = m.geom_pos[g], m.geom_quat[g], m.geom_size[g], int(m.geom_type[g])
             common = dict(position=tuple(pos), wxyz=tuple(quat))
-            if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            box, sphere = int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_SPHERE)
+            cylinder, capsule = int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+            if kind == box:
                 scene.add_box(name, color=color, dimensions=tuple(2 * size), **common)
-            elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            elif kind == sphere:
                 scene.add_icosphere(name, radius=float(size[0]), color=color, subdivisions=2, **common)
-            elif kind in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE):
+            elif kind in (cylinder, capsule):
                 scene.add_cylinder(name, radius=float(size[0]), height=float(2 * size[1]), color=color,
                                    radial_segments=24, **common)
-                if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                if kind == capsule:
                     for k, z in (("a", size[1]), ("b", -size[1])):
                         scene.add_icosphere(f"{name}/{k}", radius=float(size[0]), color=color, subdivisions=1,
                                             position=(0.0, 0.0, float(z)))

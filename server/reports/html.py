@@ -1,7 +1,9 @@
 """Self-contained HTML reports of one run and of a roll ON / roll OFF comparison.
 
 Everything is inline: CSS, figures as SVG text from matplotlib, the lap replay as SVG plus plain
-JavaScript. Nothing is loaded from the network, so a report opens from disk on an offline machine.
+JavaScript, and the 3D replay (server.reports.replay3d: viser's self-contained player page with the
+recorded scene) as the `srcdoc` of an iframe. Nothing is loaded from the network, so a report opens
+from disk on an offline machine.
 Numbers print with 3 decimals (Delta % with 1, signed); every number cell of the results tables
 also carries its exact value in `data-value`.
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import html as _html
 import json
+import logging
 from typing import Any, Iterable, Mapping, Sequence
 
 from controller.laps import METRIC_KEYS, METRIC_LABELS, LapsError, compare, summarize
@@ -26,6 +29,7 @@ from server.reports.figures import (
     track_map,
 )
 from server.reports.replay import replay_html
+from server.reports.replay3d import replay3d_html
 from server.reports.tables import lap_rows
 
 _CSS = """
@@ -52,13 +56,15 @@ figure { margin: 10px 0 18px; } figcaption { color: var(--muted); font-size: .92
 .replay .robot rect { stroke-width: .04; }
 .replay-controls { display: flex; gap: 10px; align-items: center; margin: 6px 0; }
 .replay-controls .scrub { flex: 1; }
+.replay3d { width: 100%; height: 560px; border: 1px solid var(--line); display: block; background: #fff; }
 .readout { font: 12px/1.4 ui-monospace, "DejaVu Sans Mono", monospace; background: var(--head); padding: 6px 8px; margin: 0; white-space: pre-wrap; }
 details pre { font: 11px/1.35 ui-monospace, "DejaVu Sans Mono", monospace; max-height: 420px; overflow: auto; background: var(--head); padding: 8px; }
 footer { margin-top: 32px; color: var(--muted); font-size: .85em; }
-@media print { .replay { display: none; } h2 { break-after: avoid; } figure { break-inside: avoid; } }
+@media print { .replay, .replay3d { display: none; } h2 { break-after: avoid; } figure { break-inside: avoid; } }
 """
 
 e = _html.escape
+log = logging.getLogger("rollrace.reports")
 
 
 def _num_td(x: Any, digits: int = 3, cls: str = "") -> str:
@@ -126,7 +132,29 @@ def _figures(runs: Sequence[RunView], bins: list[dict] | None) -> str:
 def _replay_section(runs: Sequence[RunView]) -> str:
     return ("<section id=\"replay-section\"><h2>Replay of the fastest lap</h2>"
             "<p class=\"note\">2D replay (inline SVG and JavaScript, no libraries): robot outline in the run's color, "
-            "fill colored by |LTR| on the track map's scale. (A 3D viser replay is not part of this report yet.)</p>" + replay_html(runs) + "</section>")
+            "fill colored by |LTR| on the track map's scale.</p>" + replay_html(runs) + "</section>")
+
+
+def _replay3d_section(runs: Sequence[RunView], enabled: bool = True) -> str:
+    """The 3D replay (viser's player page) in an iframe's srcdoc; a note where it cannot be built."""
+    if not enabled:
+        return ""
+    head = '<section id="replay3d-section"><h2>3D replay of the fastest lap</h2>'
+    try:
+        page = replay3d_html(runs)
+    except Exception as exc:  # noqa: BLE001 - an optional view must not cost the user the report
+        log.exception("3D replay failed")
+        return head + f'<p class="note">The 3D replay could not be built ({e(type(exc).__name__)}).</p></section>'
+    if page is None:
+        return head + '<p class="note">No 3D replay: viser is not installed where this report was built.</p></section>'
+    who = "each run's robot, its color on the trunk," if len(runs) > 1 else "the robot"
+    note = (f'<p class="note">viser scene recorded at up to 20 frames per second: {who} driving its fastest lap, '
+            "legs leaned for the roll by MuJoCo kinematics; paths colored by |LTR| on the track map's scale. "
+            "Drag to orbit, scroll to zoom; play, pause and scrub with the timeline at the bottom.</p>")
+    # sandbox: the player gets its own opaque origin (and, in Chromium, its own renderer process,
+    # so the 2D replay's animation does not slow it down); it needs scripts only
+    return (head + note + '<iframe class="replay3d" title="3D replay of the fastest lap" sandbox="allow-scripts" '
+            f'srcdoc="{e(page)}"></iframe></section>')
 
 
 _LAP_HEAD = ("Lap", "Time [s]", "Start [s]", "End [s]", "Mean v [m/s]", "Peak v [m/s]", "Mean |a_y| [m/s²]",
@@ -197,11 +225,12 @@ def _run_metrics(doc: Mapping[str, Any], view: RunView) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- run report
 
 
-def run_report_html(doc: Mapping[str, Any], track: Any = None) -> str:
-    """One run: results, replay, figures, per-lap table, LTR bins, events, metadata.
+def run_report_html(doc: Mapping[str, Any], track: Any = None, replay3d: bool = True) -> str:
+    """One run: results, replays (2D and 3D), figures, per-lap table, LTR bins, events, metadata.
 
     track: a controller.track.Track or track dict for the map (default doc['track'] if present;
-    without one the map shows the driven path only).
+    without one the map shows the driven path only). replay3d=False leaves the 3D replay out
+    (about 0.9 MB and half a second less).
     """
     view = run_view(doc, "", COLOR_B if _doc.meta(doc).get("roll") is False else COLOR_A, track)
     m = _doc.meta(doc)
@@ -219,7 +248,7 @@ def run_report_html(doc: Mapping[str, Any], track: Any = None) -> str:
         f'<section id="summary"><h2>Results</h2>{results}'
         f'<p class="note">Over the samples of completed laps (the whole run when none completed); lateral '
         f'acceleration, CTE and LTR as magnitudes.</p></section>'
-        + _replay_section([view]) + _figures([view], None)
+        + _replay_section([view]) + _replay3d_section([view], replay3d) + _figures([view], None)
         + f'<section id="laps"><h2>Laps</h2>{_lap_table(doc, "laps-table", view.lap.lap)}</section>'
         + f'<section id="bins"><h2>Mean |LTR| per |a_y| bin</h2>{bins_html}</section>'
         + f'<section id="events"><h2>Events</h2>{_events(doc)}</section>'
@@ -247,9 +276,10 @@ def results_rows(cmp: Mapping[str, Any]) -> list[tuple[str, str, Any, Any, Any]]
 
 
 def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any] | None = None,
-                        track: Any = None) -> str:
+                        track: Any = None, replay3d: bool = True) -> str:
     """Candidate A (roll ON) against baseline B (roll OFF): the paper's results table
-    (Metric | Roll OFF (B) | Roll ON (A) | Delta %), LTR at matched a_y, figures, laps, metadata."""
+    (Metric | Roll OFF (B) | Roll ON (A) | Delta %), LTR at matched a_y, replays (2D, and 3D with
+    both robots in one scene unless replay3d=False), figures, laps, metadata."""
     cmp = compare(doc_a, doc_b) if cmp is None else cmp
     va = run_view(doc_a, "A", COLOR_A, track)
     vb = run_view(doc_b, "B", COLOR_B, track)
@@ -296,7 +326,7 @@ def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp:
         f'<p class="note">B: {e(cmp.get("b", {}).get("label", "B"))}; A: {e(cmp.get("a", {}).get("label", "A"))}. '
         f'Recomputed from each run\'s samples over its completed laps; Delta % = 100 (A - B) / B.</p>'
         f'<h3>Mean |LTR| at matched |a_y|</h3>{bins_html}</section>'
-        + _replay_section([va, vb]) + _figures([va, vb], bins)
+        + _replay_section([va, vb]) + _replay3d_section([va, vb], replay3d) + _figures([va, vb], bins)
         + f'<section id="laps"><h2>Laps</h2><h3>A: {e(va.label)}</h3>{_lap_table(doc_a, "laps-a", va.lap.lap)}'
         + f'<h3>B: {e(vb.label)}</h3>{_lap_table(doc_b, "laps-b", vb.lap.lap)}</section>'
         + f'<section id="events"><h2>Events</h2><h3>A</h3>{_events(doc_a)}<h3>B</h3>{_events(doc_b)}</section>'
