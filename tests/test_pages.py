@@ -5,147 +5,37 @@ wrong one first: a readable 401), start a roll ON and a roll OFF 2-lap bicycle r
 form, watch them complete, select both, open the comparison, and check that every number of
 the results table is the API's, that the plots drew something, that the track map follows
 the channel select, and that every report downloads. Any console error or page error fails.
-Screenshots go to docs/screenshots/ (dashboard.png, run.png, compare.png).
+Screenshots go to tests.browser.SHOTS (dashboard.png, run.png, compare.png).
 """
 
 from __future__ import annotations
 
 import math
-import os
-import socket
-import threading
-import time
-from pathlib import Path
 
 import httpx
 import pytest
 
-CHROMIUM = "/usr/bin/chromium"
-pytestmark = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"no Chromium at {CHROMIUM} (apt-get install chromium)")
+from browser import (HAVE_CHROMIUM, MAGIC, NO_CHROMIUM, SHOTS, Console, app_server, assert_cells_equal, download,
+                     launch, pixels)
+
+pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "pages-test-token"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-SHOTS = Path(__file__).resolve().parents[1] / "docs" / "screenshots"
-# Magic bytes of each report format (CSV: its header line).
-MAGIC = {"csv": b"t,", "parquet": b"PAR1", "html": b"<!DOCTYPE html", "pdf": b"%PDF", "rrd": b"RRF2"}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
 def base_url(tmp_path_factory):
-    import uvicorn
-
-    import webui.pages
-    from server.app import create_app
-    from server.settings import Settings
-
-    tmp = tmp_path_factory.mktemp("pages")
-    settings = Settings(database_url=f"sqlite:///{tmp / 'ui.db'}", operator_token=TOKEN, data_dir=str(tmp / "data"))
-    app = create_app(settings)
-    app.include_router(webui.pages.router)
-    port = _free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, name="pages-test-server", daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "the test server did not start"
-        time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(15)
+    with app_server(tmp_path_factory.mktemp("pages"), TOKEN) as (url, _app):
+        yield url
 
 
 @pytest.fixture(scope="module")
 def browser():
     with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        b = launch(p)
         yield b
         b.close()
-
-
-class Console:
-    """Console errors and uncaught page errors of a page; `check` fails on any."""
-
-    def __init__(self, page):
-        self.page = page
-        self.errors: list[str] = []
-        page.on("console", lambda m: self.errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
-        page.on("pageerror", lambda e: self.errors.append(f"page error: {e}"))
-
-    def take_expected(self, fragment: str, count: int) -> None:
-        """Remove the `count` errors the test provoked on purpose (e.g. a 401 resource load)."""
-        hits = [e for e in self.errors if fragment in e]
-        assert len(hits) == count, f"expected {count} console error(s) with {fragment!r}, got {self.errors}"
-        self.errors = [e for e in self.errors if fragment not in e]
-
-    def check(self, where: str) -> None:
-        assert not self.errors, f"{where}: {self.errors}"
-        # Nor an error message of the page itself (a failed fetch, a script that threw).
-        shown = self.page.eval_on_selector_all(".msg.error", "els => els.map(e => e.textContent)")
-        assert not shown, f"{where}: the page shows {shown}"
-
-
-def _resolve(data, key: str):
-    for part in key.split("."):
-        data = data[int(part)] if isinstance(data, list) else data[part]
-    return data
-
-
-def _assert_cells_equal(page, selector: str, api_json) -> int:
-    """Every [data-key] under selector carries exactly the API's number; returns how many."""
-    cells = page.eval_on_selector_all(f"{selector} [data-key]", "els => els.map(e => [e.dataset.key, e.dataset.value])")
-    for key, value in cells:
-        expected = _resolve(api_json, key)
-        if expected is None:
-            assert value == "null", f"{key}: page {value!r}, API null"
-        else:
-            assert float(value) == expected, f"{key}: page {value!r}, API {expected!r}"
-    return len(cells)
-
-
-# Pixel census of a canvas: saturated pixels (series, colored paths; grid and text are gray),
-# blue-ish (series A) and orange-ish (series B) ones, and a hash of the whole image.
-PIXELS_JS = """(sel) => {
-  const c = document.querySelector(sel);
-  if (!c || !c.width || !c.height) return null;
-  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-  let colored = 0, blue = 0, orange = 0, hash = 0;
-  for (let i = 0; i < d.length; i += 4) {
-    const [r, g, b, a] = [d[i], d[i + 1], d[i + 2], d[i + 3]];
-    hash = (hash * 31 + r * 7 + g * 3 + b + a) | 0;
-    if (a < 40) continue;
-    if (Math.max(r, g, b) - Math.min(r, g, b) > 40) colored++;
-    if (b > r + 60) blue++;
-    if (r > b + 100) orange++;
-  }
-  return {colored, blue, orange, hash, w: c.width, h: c.height};
-}"""
-
-
-def _pixels(page, selector: str) -> dict:
-    px = page.evaluate(PIXELS_JS, selector)
-    assert px is not None, f"no canvas {selector}"
-    return px
-
-
-def _download(page, selector: str, fmt: str) -> int:
-    with page.expect_download(timeout=30_000) as info:
-        page.click(selector)
-    dl = info.value
-    assert dl.failure() is None, f"{selector}: download failed: {dl.failure()}"
-    data = Path(dl.path()).read_bytes()
-    assert len(data) > 0, f"{selector}: empty download"
-    assert data.startswith(MAGIC[fmt]), f"{selector}: {dl.suggested_filename} is not {fmt}: {data[:16]!r}"
-    assert dl.suggested_filename.endswith(f".{fmt}"), dl.suggested_filename
-    return len(data)
 
 
 def test_dashboard_run_compare_walkthrough(base_url, browser):
@@ -222,18 +112,18 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     run_json = api.get(f"/api/runs/{off_id}").json()
     laps_json = api.get(f"/api/runs/{off_id}/laps").json()
     assert len(laps_json) == 2
-    assert _assert_cells_equal(run_page, "#summary-table", run_json) == 11
-    assert _assert_cells_equal(run_page, "#laps-table", {"laps": laps_json}) == 2 * 9
+    assert assert_cells_equal(run_page, "#summary-table", run_json) == 11
+    assert assert_cells_equal(run_page, "#laps-table", {"laps": laps_json}) == 2 * 9
     for ch in ("v", "ltr", "theta", "a_y"):
-        px = _pixels(run_page, f"#plot-{ch} canvas")
+        px = pixels(run_page, f"#plot-{ch} canvas")
         assert px["colored"] > 200, f"run page plot {ch} is blank: {px}"
-    before = _pixels(run_page, "#track-map")
+    before = pixels(run_page, "#track-map")
     assert before["colored"] > 300, before
     run_page.select_option("#map-channel", "v")
     run_page.wait_for_function("document.querySelector('#track-map').dataset.channel === 'v'")
-    assert _pixels(run_page, "#track-map")["hash"] != before["hash"]
+    assert pixels(run_page, "#track-map")["hash"] != before["hash"]
     for fmt in MAGIC:
-        _download(run_page, f"#downloads a[data-fmt={fmt}]", fmt)
+        download(run_page, f"#downloads a[data-fmt={fmt}]", fmt)
     run_page.screenshot(path=str(SHOTS / "run.png"), full_page=True)
     run_console.check("run page")
     run_page.close()
@@ -251,17 +141,17 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
                                      "els => els.map(e => [e.dataset.metric, e.querySelector('th').textContent])")
     assert rows == [[k, METRIC_LABELS[k]] for k in cmp["metrics"]]
     assert page.locator("#col-b").inner_text() == "Roll OFF (B)" and page.locator("#col-a").inner_text() == "Roll ON (A)"
-    assert _assert_cells_equal(page, "#results-table", cmp) == 3 * len(cmp["metrics"]) + 2
+    assert assert_cells_equal(page, "#results-table", cmp) == 3 * len(cmp["metrics"]) + 2
     assert cmp["ltr_bins"], "the runs share no |a_y| bin"
-    assert _assert_cells_equal(page, "#bins-table", cmp) == 5 * len(cmp["ltr_bins"])
-    assert _assert_cells_equal(page, "#bins-best", cmp) == 1
+    assert assert_cells_equal(page, "#bins-table", cmp) == 5 * len(cmp["ltr_bins"])
+    assert assert_cells_equal(page, "#bins-best", cmp) == 1
 
     # Plots drew their series: both runs in the overlays, the delta time, the scatter.
     for ch in ("v", "ltr", "theta", "a_y"):
-        px = _pixels(page, f"#plot-{ch} canvas")
+        px = pixels(page, f"#plot-{ch} canvas")
         assert px["blue"] > 100 and px["orange"] > 100, f"overlay {ch}: {px}"
-    assert _pixels(page, "#plot-dt canvas")["colored"] > 200
-    px = _pixels(page, "#scatter")
+    assert pixels(page, "#plot-dt canvas")["colored"] > 200
+    px = pixels(page, "#scatter")
     assert px["blue"] > 300 and px["orange"] > 300, f"scatter: {px}"
 
     # Lap selectors default to each run's fastest lap; the delta time ends at their difference.
@@ -285,27 +175,27 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
         assert math.isclose(sum(sectors), total, abs_tol=3e-3) and math.isclose(total, lap_time[(s, lap)], abs_tol=1e-3)
 
     # Track maps follow the channel select; another A lap redraws the overlays.
-    maps = {s: _pixels(page, f"#map-{s}") for s in ("a", "b")}
+    maps = {s: pixels(page, f"#map-{s}") for s in ("a", "b")}
     assert all(m["colored"] > 300 for m in maps.values()), maps
     page.select_option("#map-channel", "v")
     page.wait_for_function("document.querySelector('#map-a').dataset.channel === 'v'")
-    assert _pixels(page, "#map-a")["hash"] != maps["a"]["hash"]
-    assert _pixels(page, "#map-b")["hash"] != maps["b"]["hash"]
+    assert pixels(page, "#map-a")["hash"] != maps["a"]["hash"]
+    assert pixels(page, "#map-b")["hash"] != maps["b"]["hash"]
     other = next(l["lap"] for l in laps_a if l["lap"] != fastest["a"]["lap"])
-    before = _pixels(page, "#plot-v canvas")["hash"]
+    before = pixels(page, "#plot-v canvas")["hash"]
     page.select_option("#lap-a", str(other))
     page.wait_for_function("(lap) => document.querySelector('#sectors-table tr.chosen[data-side=a]')?.dataset.lap === String(lap)",
                            arg=other)
-    assert _pixels(page, "#plot-v canvas")["hash"] != before
+    assert pixels(page, "#plot-v canvas")["hash"] != before
     page.select_option("#map-channel", "ltr")
     page.select_option("#lap-a", str(fastest["a"]["lap"]))
     page.wait_for_function("document.querySelector('#map-a').dataset.channel === 'ltr'")
     page.screenshot(path=str(SHOTS / "compare.png"), full_page=True)
 
     # Every report from the compare page: the comparison's and run A's.
-    sizes = {"compare." + fmt: _download(page, f"#dl-cmp-{fmt}", fmt) for fmt in ("html", "pdf")}
+    sizes = {"compare." + fmt: download(page, f"#dl-cmp-{fmt}", fmt) for fmt in ("html", "pdf")}
     for fmt in MAGIC:
-        sizes[f"run A.{fmt}"] = _download(page, f"#run-downloads a[data-side=a][data-fmt={fmt}]", fmt)
+        sizes[f"run A.{fmt}"] = download(page, f"#run-downloads a[data-side=a][data-fmt={fmt}]", fmt)
     assert all(n > 0 for n in sizes.values()), sizes
     console.check("compare page")
 
@@ -332,7 +222,7 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     live_page.wait_for_selector("#live-panel:not([hidden])")
     live_page.wait_for_function("document.querySelector('#run-live').textContent.includes('v =')", timeout=30_000)
     live_page.wait_for_timeout(300)
-    assert _pixels(live_page, "#live-plot canvas")["colored"] > 50
+    assert pixels(live_page, "#live-plot canvas")["colored"] > 50
     live_console.check("live run page, running")
     live_page.click("#stop-btn")
     live_page.wait_for_function("document.querySelector('#run-status').textContent === 'stopped'", timeout=15_000)

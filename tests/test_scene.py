@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
-import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -18,6 +16,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from browser import (HAVE_CHROMIUM, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Console, assert_not_blank, camera_ready,
+                     canvas_image, launch, project, serve, wait_until)
 from controller.raceline_io import raceline_to_dict
 from controller.track import track_from_dict
 from server.db.store import Store
@@ -27,18 +27,8 @@ from webui.scene import TRAIL_CHUNK, ControlError, LiveScene, track_lines
 
 TRACK = json.loads(Path("tracks/l_track.json").read_text())
 TOKEN = "test-operator-token"
-CHROMIUM = "/usr/bin/chromium"
-SCREENSHOT = Path("docs/screenshots/live_view.png")
+SCREENSHOT = SHOTS / "live_view.png"
 FAKE_RUN = 10**6  # a run id the run manager never hands out: telemetry published by the test
-
-
-def wait_until(predicate, timeout: float = 10.0, what: str = "condition", step: float = 0.002) -> float:
-    t0 = time.perf_counter()
-    while not predicate():
-        if time.perf_counter() - t0 > timeout:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(step)
-    return time.perf_counter() - t0
 
 
 @pytest.fixture(scope="module")
@@ -287,15 +277,8 @@ def test_editor_points_validity_save_and_raceline(env):
 # --- relay and browser ------------------------------------------------------------------------
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def http(env):
-    import uvicorn
     from fastapi import FastAPI
 
     from webui.proxy import router
@@ -303,14 +286,8 @@ def http(env):
     app = FastAPI()
     app.include_router(router)
     app.state.viser = env.scene
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    wait_until(lambda: server.started, timeout=10.0, what="uvicorn")
-    yield f"127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(5.0)
+    with serve(app) as hostport:
+        yield hostport
 
 
 def test_relay_serves_the_page_and_the_websocket(env, http):
@@ -340,11 +317,9 @@ def test_relay_serves_the_page_and_the_websocket(env, http):
     assert proto == f"viser-v{viser.__version__}"
 
 
-@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM}: browser check skipped")
+@pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 def test_browser_renders_the_relayed_live_view(env, http):
     playwright = pytest.importorskip("playwright.sync_api")
-    from PIL import Image
-
     sc = env.scene
     # a lap's worth of telemetry along the stored raceline, |LTR| rising and falling
     rl = env.raceline
@@ -357,23 +332,18 @@ def test_browser_renders_the_relayed_live_view(env, http):
     wait_until(lambda: sc.run_id == FAKE_RUN + 1 and sc.latest is not None
                and sc.latest.get("t") == samples[-1]["t"], timeout=5.0, what="the telemetry")
     n_clients = len(sc.server.get_clients())
-    errors: list[str] = []
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
     with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-            "--enable-unsafe-swiftshader", "--disable-background-networking"])
+        browser = launch(p)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda e: errors.append(str(e)))
+            console = Console(page)
             page.goto(f"http://{http}/viser/", wait_until="load", timeout=30_000)
             wait_until(lambda: len(sc.server.get_clients()) > n_clients, timeout=20.0,
                        what="the browser's WebSocket through the relay", step=0.05)
             page.wait_for_selector("canvas", timeout=20_000)
             page.wait_for_timeout(4000)
-            page.screenshot(path=str(SCREENSHOT))
-            box = page.locator("canvas").first.bounding_box()
+            canvas = canvas_image(page, SCREENSHOT)
             # this browser's run control: locked until the operator token is typed
             cid = next(c for c in sc.server.get_clients() if c in sc._controls)
             controls = sc._controls[cid]
@@ -398,29 +368,12 @@ def test_browser_renders_the_relayed_live_view(env, http):
                        what="the e-stopped run", step=0.05)
         finally:
             browser.close()
-    img = np.asarray(Image.open(SCREENSHOT).convert("RGB"))
-    assert box is not None and box["width"] > 300 and box["height"] > 300
-    x0, y0 = int(box["x"]), int(box["y"])
-    canvas = img[y0:y0 + int(box["height"]), x0:x0 + int(box["width"])]
-    sample = canvas[::7, ::7].reshape(-1, 3)
-    distinct = len({tuple(int(v) // 8 for v in px) for px in sample})
-    assert distinct > 40, f"the canvas looks blank ({distinct} distinct colors)"
-    assert float(sample.std()) > 5.0
-    assert not errors, f"console errors: {errors[:5]}"
+    assert_not_blank(canvas)
+    console.check("live view", page_messages=False)
     env.manager.live.publish_final(FAKE_RUN + 1, "completed")
 
 
-def project(camera, p):
-    """Pixel (u, v) of world point p in a client's camera (OpenCV convention, vertical fov)."""
-    import viser.transforms as tf
-
-    R = tf.SO3(np.asarray(camera.wxyz)).as_matrix()
-    x, y, z = R.T @ (np.asarray(p, float) - np.asarray(camera.position))
-    f = 0.5 * camera.image_height / math.tan(0.5 * camera.fov)
-    return 0.5 * camera.image_width + f * x / z, 0.5 * camera.image_height + f * y / z
-
-
-@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"no Chromium at {CHROMIUM}: browser check skipped")
+@pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 def test_browser_edits_a_track_by_mouse(env, http):
     playwright = pytest.importorskip("playwright.sync_api")
     ed = env.scene.editor
@@ -430,27 +383,17 @@ def test_browser_edits_a_track_by_mouse(env, http):
     ed.load_track(octagon["id"])
     assert ed.server.scene.get_handle_by_name("/editor/raceline") is not None  # the stored raceline
     before = set(ed.server.get_clients())
-    errors: list[str] = []
     with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-            "--enable-unsafe-swiftshader", "--disable-background-networking"])
+        browser = launch(p)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda e: errors.append(str(e)))
+            # Chromium's notice for the Viser client's own pointer handling during the drag
+            console = Console(page, ignore=(PASSIVE_LISTENER,))
             page.goto(f"http://{http}/viser/editor/", wait_until="load", timeout=30_000)
             wait_until(lambda: set(ed.server.get_clients()) - before, timeout=20.0,
                        what="the editor's WebSocket through the relay", step=0.05)
             client = ed.server.get_clients()[next(iter(set(ed.server.get_clients()) - before))]
-
-            def camera_ready():
-                try:
-                    return client.camera.image_height > 0
-                except AssertionError:
-                    return False
-
-            wait_until(camera_ready, timeout=20.0, what="the browser's camera", step=0.05)
+            wait_until(lambda: camera_ready(client), timeout=20.0, what="the browser's camera", step=0.05)
             page.wait_for_timeout(3000)
             page.screenshot(path=str(SCREENSHOT.with_name("track_editor.png")))
             box = page.locator("canvas").first.bounding_box()
@@ -475,7 +418,25 @@ def test_browser_edits_a_track_by_mouse(env, http):
             assert math.hypot(ed.points[-1][0] + 1.0, ed.points[-1][1] + 0.5) < 0.1
         finally:
             browser.close()
-    # Chromium's intervention notice for the Viser client's own pointer handling during the
-    # drag (a passive wheel/touch listener calling preventDefault); nothing of ours.
-    errors = [e for e in errors if "preventDefault inside passive event listener" not in e]
-    assert not errors, f"console errors: {errors[:5]}"
+    console.check("track editor", page_messages=False)
+
+
+def test_robot_view_draws_legs_and_tires_from_the_model():
+    """Every geom of our Go2-W becomes a scene node (boxes, spheres, and the cylinders and
+    capsules of legs, hip motors and tires)."""
+    import mujoco
+    import viser
+
+    from webui.live_robot import RobotView
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        robot = RobotView(server.scene)
+        m = robot.model
+        cyl = {int(mujoco.mjtGeom.mjGEOM_CYLINDER), int(mujoco.mjtGeom.mjGEOM_CAPSULE)}
+        names = [f"{robot.paths[int(m.geom_bodyid[g])]}/{m.geom(g).name or f'geom{g}'}"
+                 for g in range(m.ngeom) if int(m.geom_bodyid[g]) != 0 and int(m.geom_type[g]) in cyl]
+        assert len(names) >= 12  # 4 legs x (thigh, calf) + 4 tires at least
+        assert all(server.scene.get_handle_by_name(n) is not None for n in names)
+    finally:
+        server.stop()

@@ -118,6 +118,28 @@ def bench_server_cmd(as_json: bool = typer.Option(False, "--json", help="Print J
     print_json(r) if as_json else _print_server(r)
 
 
+def _live(seconds: float) -> dict:
+    from webui.bench_live import bench_live
+
+    return bench_live(seconds=seconds)
+
+
+def _print_live(r: dict) -> None:
+    from webui.bench_live import format_live
+
+    typer.echo(f"live view: not measured ({r['error']})" if "error" in r else format_live(r))
+
+
+@bench_app.command("live")
+def bench_live_cmd(
+    seconds: float = typer.Option(10.0, "--seconds", min=1.0, help="Measuring window per browser count."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Live view updates per second in 1 and 2 real browsers during a real-time run, vs the server's pose rate."""
+    r = _live(seconds)
+    print_json(r) if as_json else _print_live(r)
+
+
 @bench_app.command("all")
 def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Every benchmark (what `make bench` runs)."""
@@ -125,6 +147,10 @@ def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON."))
 
     r = {"raceline": bench_raceline("tracks/l_track.json"), "mpc": _mpc(Path("tracks/l_track.json"), None, 2),
          "plants": _plants(None, 1), "server": _server()}
+    try:
+        r["live"] = _live(10.0)
+    except Exception as exc:  # noqa: BLE001 - no Chromium or Playwright here: the other numbers still count
+        r["live"] = {"error": f"{type(exc).__name__}: {exc}"}
     if as_json:
         print_json(r)
         return
@@ -132,3 +158,4 @@ def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON."))
     _print_mpc(r["mpc"])
     _print_plants(r["plants"])
     _print_server(r["server"])
+    _print_live(r["live"])
