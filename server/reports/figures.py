@@ -21,13 +21,13 @@ from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from controller.laps import LapsError, ltr_bins  # noqa: E402
+from controller.plots import compare_bin_lines, ltr_figure  # noqa: E402
 from controller.params import LapParams  # noqa: E402
 from server.reports import _doc  # noqa: E402
 
 # Candidate (roll ON, A) red, baseline (roll OFF, B) blue, as in every compare figure.
 COLOR_A, COLOR_B = "tab:red", "tab:blue"
 LTR_CMAP = "viridis"
-SCATTER_MAX = 2500  # scatter points drawn per run (evenly spaced subset beyond that)
 
 
 @dataclass
@@ -150,32 +150,15 @@ def _own_bins(r: RunView) -> list[dict[str, Any]]:
 
 
 def ltr_vs_lateral_accel(runs: Sequence[RunView], bins: list[dict[str, Any]] | None = None) -> Figure:
-    """controller.plots.ltr_vs_lateral_accel as a Figure: |LTR| against |a_y| over completed laps, with
-    binned means (compare()'s ltr_bins for two runs; the run's own bins for one)."""
-    fig = Figure(figsize=(7, 4.5), dpi=100)
-    ax = fig.subplots()
-    for r in runs:
-        ay, ltr = np.abs(r.in_laps("a_y")), np.abs(r.in_laps("ltr"))
-        if len(ay) > SCATTER_MAX:  # keep the SVG small on long runs; the bin means use every sample
-            keep = np.linspace(0, len(ay) - 1, SCATTER_MAX).astype(int)
-            ay, ltr = ay[keep], ltr[keep]
-        ax.scatter(ay, ltr, s=3, alpha=0.25, color=r.color, label=f"{r.name} samples")
-    if len(runs) == 2 and bins:
-        centers = [0.5 * (b["ay_lo"] + b["ay_hi"]) for b in bins]
-        for key, r in zip(("ltr_a", "ltr_b"), runs):
-            ax.plot(centers, [b[key] for b in bins], "-o", color=r.color, lw=2, ms=4, label=f"{r.name} mean per bin")
-    elif len(runs) == 1:
-        own = _own_bins(runs[0])
-        if own:
-            ax.plot([0.5 * (b["ay_lo"] + b["ay_hi"]) for b in own], [b["ltr_a"] for b in own], "-o",
-                    color=runs[0].color, lw=2, ms=4, label="mean per bin")
-    ax.set_xlabel("|lateral acceleration| [m/s²]")
-    ax.set_ylabel("|LTR| [-]")
-    ax.set_title("Load transfer ratio vs lateral acceleration")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    return fig
+    """controller.plots' figure for the report's runs: |LTR| against |a_y| over completed laps,
+    with binned means (compare()'s ltr_bins for two runs; the run's own bins for one)."""
+    series = [(f"{r.name}", r.color, r.in_laps("a_y"), r.in_laps("ltr")) for r in runs]
+    if len(runs) == 2:
+        lines = compare_bin_lines([(r.name, r.color) for r in runs], bins or [])
+    else:
+        own = _own_bins(runs[0]) if len(runs) == 1 else []
+        lines = [("", runs[0].color, [0.5 * (b["ay_lo"] + b["ay_hi"]) for b in own], [b["ltr_a"] for b in own])] if own else []
+    return ltr_figure(series, lines)
 
 
 def own_bins(r: RunView) -> list[dict[str, Any]]:
