@@ -35,6 +35,13 @@ def _seed_tracks(store) -> None:
     store.create_track(name, data)
 
 
+def _detail_handler(status: int):
+    async def handler(request: Request, exc: Exception) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=status)
+
+    return handler
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
 
@@ -82,21 +89,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def service_error(request: Request, exc: ServiceError):
         return JSONResponse({"detail": str(exc)}, status_code=exc.status_code or 422)
 
-    @app.exception_handler(StoreNotFound)
-    async def store_not_found(request: Request, exc: StoreNotFound):
-        return JSONResponse({"detail": str(exc)}, status_code=404)
-
-    @app.exception_handler(StoreConflict)
-    async def store_conflict(request: Request, exc: StoreConflict):
-        return JSONResponse({"detail": str(exc)}, status_code=409)
-
-    @app.exception_handler(StoreUnavailable)
-    async def store_unavailable(request: Request, exc: StoreUnavailable):
-        return JSONResponse({"detail": str(exc)}, status_code=503)
-
-    @app.exception_handler(StoreError)
-    async def store_error(request: Request, exc: StoreError):
-        return JSONResponse({"detail": str(exc)}, status_code=422)
+    # Store errors by kind (most specific class first: handlers match along the MRO).
+    for exc_type, status in ((StoreNotFound, 404), (StoreConflict, 409), (StoreUnavailable, 503), (StoreError, 422)):
+        app.add_exception_handler(exc_type, _detail_handler(status))
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError):

@@ -12,13 +12,13 @@ import base64
 import io
 import math
 import os
-import socket
-import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+
+from server.process import free_port, serve_in_thread  # noqa: F401 - free_port is used by the tests
 
 CHROMIUM = "/usr/bin/chromium"
 HAVE_CHROMIUM = os.path.exists(CHROMIUM)
@@ -42,12 +42,6 @@ def launch(playwright):
     return playwright.chromium.launch(executable_path=CHROMIUM, args=ARGS)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def wait_until(predicate, timeout: float = 10.0, what: str = "condition", step: float = 0.002) -> float:
     """Poll `predicate` until true; the seconds it took (AssertionError after `timeout`)."""
     t0 = time.perf_counter()
@@ -58,24 +52,9 @@ def wait_until(predicate, timeout: float = 10.0, what: str = "condition", step: 
     return time.perf_counter() - t0
 
 
-@contextmanager
 def serve(app, name: str = "test-server"):
-    """Run an ASGI app on uvicorn (127.0.0.1, a free port) in a thread; yields (host:port)."""
-    import uvicorn
-
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, name=name, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert thread.is_alive() and time.monotonic() < deadline, "the test server did not start"
-        time.sleep(0.05)
-    try:
-        yield f"127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(15)
+    """Run an ASGI app on uvicorn in a thread (context manager); yields host:port."""
+    return serve_in_thread(app, name, timeout_s=30.0)
 
 
 @contextmanager
