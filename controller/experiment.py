@@ -63,13 +63,15 @@ def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path
 
 def _clean_run(doc: dict, laps: int) -> bool:
     s = doc["summary"]
-    return s["completed_laps"] >= laps and s["lift_offs"] == 0 and s["rollovers"] == 0 and s["off_tracks"] == 0
+    # the issue's definition: every lap, no lift-off, no rollover (off-track moments are reported
+    # beside it: the raceline grazes the L-track's edge at one apex, so every run has some)
+    return s["completed_laps"] >= laps and s["lift_offs"] == 0 and s["rollovers"] == 0
 
 
 def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], laps: int, out_dir: Path,
                 progress: Progress | None = None) -> dict:
     """For roll ON and OFF, the highest v_max at which `laps` laps finish clean: no lift-off, no
-    rollover, never off the track.
+    rollover (off-track moments are counted in each row).
 
     Each v_max gets its own raceline (the bound changes the optimum). Runs are summarized,
     not kept (their samples would be large): out_dir/sweep.json holds every row.

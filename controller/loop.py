@@ -31,13 +31,14 @@ from controller.lowlevel import body_command
 from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, theta_star
 from controller.mpc import MPC
 from controller.mpc_worker import MPCWorker, Plan
-from controller.params import Params
+from controller.params import CHOICES, Params
 from controller.reference import RacelineReference
 
 SAMPLE_COLUMNS = (
     "t", "x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta", "a_y", "ltr", "theta_star",
     "progress_m", "cte", "a_x_cmd", "m_psi_cmd", "m_theta_cmd", "lean_target", "solve_ms",
 )
+TARGET_MODES = CHOICES["plant.targets"]
 WHEEL_COLUMNS = ("load_fr", "load_fl", "load_rr", "load_rl")
 
 
@@ -106,6 +107,8 @@ def run_laps(
     """
     if clock not in ("lockstep", "realtime"):
         raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
+    if params.plant.targets not in TARGET_MODES:
+        raise ValueError(f"unknown plant.targets {params.plant.targets!r} (use {' or '.join(TARGET_MODES)})")
     rates, mp = params.rates, params.mpc
     ref = RacelineReference.from_raceline(raceline)
     mpc = mpc or MPC(params, roll=roll)
@@ -190,6 +193,8 @@ def run_laps(
                 was_off = off
                 if active is not None:
                     u_now, z_next = active.command_at(t, mp.dt)
+                    if params.plant.targets == "interpolated":
+                        z_next = active.state_at(t + params.plant.target_lead_s, mp.dt)
                     cmd = body_command(u_now, z_next, roll, params.plant.lean_source, params.vehicle.g)
                 target = lowlevel.update(cmd, plant)
                 rec.record(plant, t, progress, cmd, last_solve_ms)

@@ -186,6 +186,13 @@ class PlantParams:
     # "theta_star" = the LTR-zero angle -atan(v psi_dot / g) of the MPC's predicted state
     # z_{k+1|k}, which skips the roll transients the paper's roll equation predicts.
     lean_source: str = "predicted"
+    # How a plan becomes the low level's targets (v, psi_dot, theta): "interpolated" = the plan's
+    # predicted state target_lead_s ahead of now, linear between its 0.1 s nodes; "step" =
+    # z_{k+j+1|k} held over each MPC step (DESIGN.md). Step targets jump at every node and
+    # replan (10 Hz): on the MuJoCo robot each jump of the lean target is a jump of leg length
+    # that jolts the wheel loads at 10 and 20 Hz (lift-offs at the corners' exits).
+    targets: str = "interpolated"
+    target_lead_s: float = 0.05  # 0.05 s: the step targets' mean lead
     suspension: SuspensionParams = field(default_factory=SuspensionParams)
 
 
@@ -316,8 +323,8 @@ class MujocoParams:
     # Contact overrides (0: keep the model's own value).
     impratio: float = 0.0  # friction-to-normal impedance ratio (MuJoCo opt.impratio)
     # Tire sliding friction. Skid steering scrubs every tire at full Coulomb friction whenever
-    # the robot yaws; at the models' 0.8 (Unitree's foot) the outer legs' thigh and hip motors
-    # saturate in the L-track's corners and the robot folds over. 0.6 is a rubber-on-lab-floor
+    # the robot yaws; at the models' 0.8 (Unitree's foot) the legs' thigh and hip motors saturate
+    # in the L-track's corners (traction limit or not) and the robot folds over. 0.6 is a rubber-on-lab-floor
     # value inside the paper's randomization range (0.3-1.0).
     wheel_friction: float = 0.6  # (0: keep the model's)
     # Tire compliance: MuJoCo's default contact is hard (solimp d0 = 0.9), and skid-steer
@@ -341,12 +348,25 @@ class ModelBasedParams:
     """Model-based low level (controller/lowlevel/model_based.py): joint targets and PD."""
 
     # Firmware PD gains (eq. PD), per joint kind.
+    # Damping: the trunk rides on the legs' PD springs. Laterally (hip springs through the ~0.44 m
+    # leg lever, ~775 N/m per leg) Kd 6 left the trunk's sway mode at ~2 Hz with a damping ratio
+    # of ~0.26, and skid-steer scrub kept it ringing (measured LTR swinging +-0.25 at 2-3 Hz);
+    # 15 gives ~0.65. The thigh and calf get 10 for the same reason in heave and pitch.
     kp_leg: float = 100.0  # thigh and calf [N m/rad]
-    kd_leg: float = 6.0  # [N m s/rad]
+    kd_leg: float = 10.0  # [N m s/rad]
     kp_hip: float = 150.0  # hip abduction: carries the tires' lateral forces [N m/rad]
-    kd_hip: float = 6.0
+    kd_hip: float = 15.0
     kd_wheel: float = 4.0  # [N m s/rad] wheels are velocity-controlled (Kp = 0)
-    wheel_tau_cap: float = 0.0  # traction limit on each wheel's PD torque [N m] (0: the motor's)
+    # Traction limit: a tire's longitudinal force F_x = tau_w / r loads the thigh motor through
+    # the leg's lever (axle depth + r), so a wheel torque above tau_thigh_max r / (h + r) asks
+    # for a force the leg cannot hold: the thigh saturates and the leg folds (what rolled the
+    # roll-OFF robot over at v_max 3). Each wheel's PD torque is capped at this share of that
+    # bound, at the leg's measured depth (0: off, the wheel motor's own limit only).
+    traction_share: float = 1.0
+    # Low-pass time constant on the lean, speed and yaw-rate targets [s] (0: off): what is left
+    # of the plan's 10 Hz replan steps (a new plan starts from the measured state) would jolt
+    # the leg lengths and wheel loads.
+    target_filter_s: float = 0.05
     # Skid steer: v_i = v - psi_dot * k_w * y_i, plus PI trims on measured speed and yaw rate.
     skid_width_factor: float = 2.0  # k_w: effective / kinematic track width
     v_kp: float = 0.5
@@ -488,6 +508,15 @@ def _apply(obj: Any, overrides: dict[str, Any], where: str) -> Any:
     return replace(obj, **changes)
 
 
+# Parameters that take one of a few words: an override with another word is refused when read
+# (the modules that use them take their lists from here).
+CHOICES: dict[str, tuple[str, ...]] = {
+    "plant.roll_model": ("suspension", "paper"),
+    "plant.lean_source": ("predicted", "theta_star"),
+    "plant.targets": ("interpolated", "step"),
+}
+
+
 def _coerce(current: Any, value: Any, name: str) -> Any:
     if isinstance(current, bool):
         if not isinstance(value, bool):
@@ -506,6 +535,8 @@ def _coerce(current: Any, value: Any, name: str) -> Any:
     if isinstance(current, str):
         if not isinstance(value, str):
             raise ParamsError(f"parameter '{name}' must be a string")
+        if name in CHOICES and value not in CHOICES[name]:
+            raise ParamsError(f"parameter '{name}' must be one of {', '.join(CHOICES[name])}, got {value!r}")
         return value
     if isinstance(current, tuple):
         if not isinstance(value, (list, tuple)) or len(value) != len(current):

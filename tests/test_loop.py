@@ -1,5 +1,7 @@
 """The closed loop on the bicycle plant: rates, latency, determinism, the L-track acceptance runs."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -93,6 +95,23 @@ def test_lean_source_theta_star_leans_to_the_predicted_states_ltr_zero_angle():
     assert body_command(u, z, roll=False, lean_source="theta_star").lean_target == 0.0
     with pytest.raises(ValueError, match="unknown lean source"):
         body_command(u, z, roll=True, lean_source="guess")
+
+
+def test_interpolated_targets_move_smoothly_where_step_targets_jump(l_track, l_raceline, mpcs):
+    """plant.targets: the low level's lean/speed/yaw-rate targets between the plan's nodes."""
+    jumps = {}
+    for mode in ("step", "interpolated"):
+        p = with_overrides(P, {"plant": {"targets": mode}})
+        res = run_laps(l_track, l_raceline, BicyclePlant(p), p, roll=True, laps=1, mpc=mpcs[True], max_time_s=4.0)
+        lean = res.samples["lean_target"][res.samples["t"] > 0.5]
+        jumps[mode] = np.abs(np.diff(lean))
+    # at 50 Hz a step target holds between node crossings and plan arrivals (each 0.1 s, offset
+    # by the latency), then jumps
+    assert np.mean(jumps["step"] == 0.0) > 0.4 and np.mean(jumps["interpolated"] == 0.0) < 0.1
+    assert np.max(jumps["interpolated"]) < 0.5 * np.max(jumps["step"])
+    bad = dataclasses.replace(P, plant=dataclasses.replace(P.plant, targets="cubic"))  # past the params check
+    with pytest.raises(ValueError, match="unknown plant.targets"):
+        run_laps(l_track, l_raceline, BicyclePlant(bad), bad, roll=True, laps=1, mpc=mpcs[True], max_time_s=0.5)
 
 
 def test_on_plan_reports_each_new_plan_at_the_mpc_rate(l_track, l_raceline, mpcs):

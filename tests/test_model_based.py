@@ -218,3 +218,45 @@ def test_leg_load_estimate_inverts_the_gravity_torques(geom):
     tau = gravity_torques(q, geom, f)
     est = leg_loads(q, tau, np.zeros(4), geom) - geom.unsprung_mass * geom.g
     assert np.allclose(est, f)
+
+
+def test_traction_cap_keeps_the_thigh_within_its_limit_by_the_leg_lever(geom):
+    tau_max = np.r_[np.tile([23.7, 23.7, 45.43], 4), np.full(4, 15.0)]
+    ll = ModelBasedLowLevel(P, geom, tau_max)
+    q = lean_leg_angles(-0.2, geom)  # left legs short, right legs long
+    cap = ll.traction_caps(q)
+    _, h = leg_fk(q[1::3], q[2::3], geom.thigh_length, geom.calf_length)
+    # the tire force tau_w / r times the lever h + r is exactly the thigh's limit at the cap
+    assert np.allclose(cap / geom.wheel_radius * (h + geom.wheel_radius), P.model_based.traction_share * 23.7)
+    assert np.all(cap[LEFT] > cap[~LEFT])  # a longer leg is a longer lever: less traction
+    assert np.all(ModelBasedLowLevel(P, geom).traction_caps(q) == np.inf)  # no motor limits: no cap
+
+
+def test_traction_cap_clips_the_wheel_pd_torque_when_the_command_jumps(geom):
+    tau_max = np.r_[np.tile([23.7, 23.7, 45.43], 4), np.full(4, 15.0)]
+    z = np.zeros(8)
+    cmd = LowLevelCommand(v_target=3.0)  # from standstill: the speed loop asks for full torque
+    capped = ModelBasedLowLevel(P, geom, tau_max)
+    t = capped.update(cmd, StatePlant(z))
+    q = np.concatenate([np.tile(P.go2w.stance, 4), np.zeros(4)])
+    tau = pd_torques(q, np.zeros(16), t.q_des, t.qd_des, t.kp, t.kd, tau_max)[12:]
+    assert np.allclose(np.abs(tau), capped.last["traction_cap"])
+    free = ModelBasedLowLevel(with_overrides(P, {"model_based": {"traction_share": 0.0}}), geom, tau_max)
+    t_free = free.update(cmd, StatePlant(z))
+    tau_free = pd_torques(q, np.zeros(16), t_free.q_des, t_free.qd_des, t_free.kp, t_free.kd, tau_max)[12:]
+    assert np.all(np.abs(tau_free) > np.abs(tau))
+
+
+def test_target_filter_is_a_first_order_low_pass(geom):
+    ll = ModelBasedLowLevel(P, geom)
+    tau_f, dt = P.model_based.target_filter_s, 1.0 / P.rates.policy_hz
+    assert ll.smooth_targets(LowLevelCommand(lean_target=0.0, v_target=1.0)) == (0.0, 1.0, 0.0)  # starts at the first
+    a = dt / tau_f
+    for k in range(1, 6):
+        lean, v, r = ll.smooth_targets(LowLevelCommand(lean_target=-0.3, v_target=2.0, psi_dot_target=1.0))
+        assert lean == pytest.approx(-0.3 * (1 - (1 - a) ** k))
+        assert v == pytest.approx(2.0 - (1 - a) ** k)
+        assert r == pytest.approx(1 - (1 - a) ** k)
+    off = ModelBasedLowLevel(with_overrides(P, {"model_based": {"target_filter_s": 0.0}}), geom)
+    off.smooth_targets(LowLevelCommand())
+    assert off.smooth_targets(LowLevelCommand(lean_target=-0.3)) == (-0.3, 0.0, 0.0)

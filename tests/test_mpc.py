@@ -141,6 +141,15 @@ def test_plan_indexing_uses_the_time_of_the_state():
     assert plan.command_at(0.5, 0.1)[0][0] == 0.0
 
 
+def test_plan_state_at_interpolates_between_the_nodes_and_holds_the_ends():
+    Z = np.outer(np.arange(4.0), np.ones(8)) * np.arange(1.0, 9.0)  # node j: j * (1..8)
+    plan = Plan(t=1.0, U=np.zeros((3, 3)), Z=Z, solve_ms=1.0, seq=1)
+    assert np.allclose(plan.state_at(1.0, 0.1), Z[0])
+    assert np.allclose(plan.state_at(1.125, 0.1), 1.25 * np.arange(1.0, 9.0))
+    assert np.allclose(plan.state_at(1.3, 0.1), Z[3])
+    assert np.allclose(plan.state_at(9.0, 0.1), Z[3]) and np.allclose(plan.state_at(0.0, 0.1), Z[0])
+
+
 def test_mpcs_and_racelines_can_be_built_from_several_threads_at_once(l_track):
     """CasADi's symbolic core is not thread-safe; the server builds in worker threads."""
     import threading

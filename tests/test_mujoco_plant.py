@@ -205,6 +205,19 @@ def test_closed_loop_roll_on_leans_into_the_turns(corner_run):
     assert np.mean(np.sign(s["theta"][turning]) == -1) > 0.9
 
 
+def test_closed_loop_roll_off_at_v_max_3_holds_the_fast_corner(l_track, l_raceline):
+    """Roll OFF at the paper's v_max once rolled over 7.6 s in (the outer rear thigh saturated
+    by its tire's drive force and the leg folded): the traction limit keeps every leg motor
+    below its limit and all four wheels down through the whole first lap."""
+    plant = MujocoGo2WPlant(P)
+    thigh = []
+    res = run_laps(l_track, l_raceline, plant, P, roll=False, laps=1, mpc=MPC(P, roll=False), max_time_s=12.0,
+                   on_sample=lambda row: thigh.append(np.abs(plant._tau[1:12:3])))
+    assert res.status == "completed", res.events
+    assert res.summary["lift_offs"] == 0 and res.summary["sim_time_s"] > 7.6
+    assert np.max(thigh) < 0.99 * plant.tau_max[1]
+
+
 @pytest.mark.skipif(not UNITREE.is_file(), reason=f"Unitree reference model not found at {UNITREE}")
 def test_unitree_reference_model_loads_and_stands():
     plant = MujocoGo2WPlant(P, model_path=str(UNITREE))

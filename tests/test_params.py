@@ -86,6 +86,8 @@ def test_toml_and_json_overrides(tmp_path):
     ({"mpc": {"n": 3.5}}, "must be an integer"),
     ({"mpc": 4}, "expected a table"),
     ({"vehicle": {"m": float("nan")}}, "must be finite"),
+    ({"plant": {"targets": "cubic"}}, "parameter 'plant.targets' must be one of interpolated, step"),
+    ({"plant": {"lean_source": "guess"}}, "parameter 'plant.lean_source' must be one of predicted, theta_star"),
 ])
 def test_bad_overrides_are_rejected_with_the_parameter_named(bad, message):
     with pytest.raises(ParamsError, match=re.escape(message)):

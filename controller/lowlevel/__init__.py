@@ -7,9 +7,10 @@ import math
 import numpy as np
 
 from controller.model import PSI_DOT, THETA, V
+from controller.params import CHOICES
 from controller.plants.base import LowLevelCommand
 
-LEAN_SOURCES = ("predicted", "theta_star")
+LEAN_SOURCES = CHOICES["plant.lean_source"]
 
 
 def body_command(u: np.ndarray, z_next: np.ndarray, roll: bool, lean_source: str = "predicted",

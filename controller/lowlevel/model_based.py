@@ -29,6 +29,12 @@ torque would do on a firmware that takes one) and an integral on the thigh and c
 keeps a heavily loaded leg from folding. Last, the one load distribution statics leaves free,
 the diagonal split (warp), is balanced so the lightest wheel of each diagonal carries the
 same load (loads estimated from the leg PD torques, as a spring scale).
+
+Limits and smoothing. A tire's longitudinal force loads the thigh motor through the whole leg
+(F_x (h + r)), so each wheel's torque is capped where that would saturate the thigh (traction
+limit, at the leg's measured depth): without it the outer rear leg of a hard-accelerating
+skid-steer turn folded and the robot rolled over. The lean, speed and yaw-rate targets pass a
+first-order low-pass (target_filter_s), which takes the edge off the plan's 10 Hz replan steps.
 """
 
 from __future__ import annotations
@@ -304,6 +310,7 @@ class ModelBasedLowLevel:
         self.warp = 0.0  # diagonal leg-depth offset [m]: + extends FL and RR, shortens FR and RL
         self._prev: JointTargets | None = None
         self._v_cmd: float | None = None  # last speed command (rate limit)
+        self._targets: np.ndarray | None = None  # filtered (lean, v, psi_dot) targets
         self.last: dict = {}
 
     # -- pieces, each usable alone ------------------------------------------------------
@@ -382,19 +389,41 @@ class ModelBasedLowLevel:
         self.last.update(loads_est=loads, warp=self.warp)
         return loads
 
+    def smooth_targets(self, cmd: LowLevelCommand) -> tuple[float, float, float]:
+        """(lean, v, psi_dot) targets after the first-order low-pass of target_filter_s."""
+        raw = np.array([cmd.lean_target, cmd.v_target, cmd.psi_dot_target], dtype=float)
+        tau = self.p.target_filter_s
+        if tau <= 0 or self._targets is None:
+            self._targets = raw
+        else:
+            self._targets = self._targets + min(1.0, self.dt / tau) * (raw - self._targets)
+        lean, v, r = (float(x) for x in self._targets)
+        return lean, v, r
+
+    def traction_caps(self, q_legs: np.ndarray) -> np.ndarray:
+        """Wheel torque bounds [N m] (FR, FL, RR, RL): traction_share * tau_thigh_max * r / (h + r),
+        h the axle depth below the thigh joint now (see ModelBasedParams.traction_share)."""
+        g = self.geom
+        _, h = leg_fk(q_legs[THIGH::3], q_legs[CALF::3], g.thigh_length, g.calf_length)
+        lever = np.maximum(np.asarray(h) + g.wheel_radius, g.wheel_radius)
+        return self.p.traction_share * self.tau_max[THIGH:N_LEG:3] * g.wheel_radius / lever
+
     def update(self, cmd: LowLevelCommand, plant) -> JointTargets:
         z = plant.state
         q, qd = plant.joint_state()
-        self.balance_warp(np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
+        q, qd = np.asarray(q, dtype=float), np.asarray(qd, dtype=float)
+        self.balance_warp(q, qd)
+        lean, v_ref, r_ref = self.smooth_targets(cmd)
         qd_des = np.zeros(N_JOINT)
-        qd_des[N_LEG:] = self.wheel_targets(cmd.v_target, cmd.psi_dot_target, float(z[V]), float(z[PSI_DOT]))
-        if self.p.wheel_tau_cap > 0:
-            # traction limit: keep the wheel torque Kd (qd_d - qd) within the cap (the longitudinal
-            # tire force it can push through the leg), as a torque limit on the speed loop
-            w = np.asarray(qd, dtype=float)[N_LEG:]
-            band = self.p.wheel_tau_cap / max(self.p.kd_wheel, 1e-9)
+        qd_des[N_LEG:] = self.wheel_targets(v_ref, r_ref, float(z[V]), float(z[PSI_DOT]))
+        if self.p.traction_share > 0:
+            # a torque limit on the speed loop: the wheel torque Kd (qd_d - qd) stays within the cap
+            cap = self.traction_caps(q[:N_LEG])
+            band = cap / max(self.p.kd_wheel, 1e-9)
+            w = qd[N_LEG:]
             qd_des[N_LEG:] = np.clip(qd_des[N_LEG:], w - band, w + band)
-        q_des = self.leg_targets(cmd.lean_target, float(z[THETA]), np.asarray(q, dtype=float)[:N_LEG])
+            self.last.update(traction_cap=cap)
+        q_des = self.leg_targets(lean, float(z[THETA]), q[:N_LEG])
         out = JointTargets(q_des=q_des, qd_des=qd_des, kp=self.kp, kd=self.kd)
         self._prev = out
         return out

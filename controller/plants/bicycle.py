@@ -17,11 +17,11 @@ from __future__ import annotations
 import numpy as np
 
 from controller.model import PSI_DOT, THETA, THETA_DOT, V, BETA, f, lateral_accel, ltr
-from controller.params import Params
+from controller.params import CHOICES, Params
 from controller.lowlevel.direct import DirectLowLevel
 from controller.plants.base import LowLevelCommand, PlantEvent, PlantTelemetry
 
-ROLL_MODELS = ("suspension", "paper")
+ROLL_MODELS = CHOICES["plant.roll_model"]
 
 
 class BicyclePlant:

@@ -23,8 +23,9 @@ Tire contact (params.mujoco, applied to whatever model is loaded): MuJoCo's defa
 contact makes skid-steered wheels hop (loads jumping between 0 and 3x while yawing, also on a
 plain rigid 4-wheel box), so the tires get a soft onset (solimp d0 = 0 over 1 cm); and the
 sliding friction is 0.6 rather than the models' 0.8, at which the full-Coulomb scrub of skid
-steering saturates the outer rear leg's thigh and hip motors (23.7 N m) in the L-track's
-corners. Both are switchable (soft_tires, wheel_friction = 0 keeps the model's value).
+steering saturates the hip and thigh motors (23.7 N m; 5-7 % of the samples even with the low
+level's traction limit) and the robot rolls over in the first lap, roll ON and OFF. Both are
+switchable (soft_tires, wheel_friction = 0 keeps the model's value).
 """
 
 from __future__ import annotations
