@@ -23,7 +23,8 @@ from controller.track import track_from_dict
 from server.db.store import Store
 from server.services import JobManager, RunManager
 from webui.live_robot import quat_yaw_roll
-from webui.scene import TRAIL_CHUNK, ControlError, LiveScene, track_lines
+from webui.draw import track_lines
+from webui.scene import TRAIL_CHUNK, ControlError, LiveScene
 
 TRACK = json.loads(Path("tracks/l_track.json").read_text())
 TOKEN = "test-operator-token"

@@ -19,7 +19,6 @@ Every action is a method (`add_point`, `move_point`, `delete_point`, `set_width`
 
 from __future__ import annotations
 
-import html
 import json
 import logging
 import math
@@ -34,17 +33,7 @@ from controller.params import VehicleParams
 from controller.track import TrackError, _first_crossing, track_from_dict, track_from_points, validate_track
 from controller.track_io import check_track_dict
 from server.db.errors import StoreError
-from webui.scene import (
-    SPEED_STOPS,
-    _esc,
-    TRACK_RGB,
-    legend_html,
-    polyline_segments,
-    segment_colors,
-    speed_colors,
-    track_lines,
-    decimate,
-)
+from webui.draw import SPEED_STOPS, TRACK_RGB, decimate, esc, legend_html, polyline_segments, segment_colors, speed_colors, track_lines
 
 log = logging.getLogger("rollrace.webui")
 
@@ -251,12 +240,12 @@ class TrackEditor:
                 try:
                     msg = action(event)
                     if msg:
-                        target_md.content = _esc(msg)
+                        target_md.content = esc(msg)
                 except (EditorError, TrackError, StoreError, ValueError) as exc:
-                    target_md.content = f"**{_esc(str(exc))}**"
+                    target_md.content = f"**{esc(str(exc))}**"
                 except Exception as exc:  # noqa: BLE001 - store errors (conflict, unavailable) shown as text
                     log.exception("track editor action failed")
-                    target_md.content = f"**error: {_esc(str(exc))}**"
+                    target_md.content = f"**error: {esc(str(exc))}**"
             return cb
 
         self._load_btn.on_click(report(self._io_md, lambda e: self.load_track(self._labels[self._stored.value])
@@ -275,9 +264,9 @@ class TrackEditor:
         def _(event) -> None:
             f = self._upload.value
             try:
-                self._io_md.content = _esc(self.import_json(f.content.decode("utf-8"), default_name=f.name))
+                self._io_md.content = esc(self.import_json(f.content.decode("utf-8"), default_name=f.name))
             except Exception as exc:  # noqa: BLE001
-                self._io_md.content = f"**{_esc(str(exc))}**"
+                self._io_md.content = f"**{esc(str(exc))}**"
 
         @self._width.on_update
         def _(_event) -> None:
@@ -468,8 +457,8 @@ class TrackEditor:
                 self._draw_polygon(scene)
                 self._draw_track(scene)
             a = self.analysis
-            self._valid_md.content = ("**valid** · " + _esc(a.message.removeprefix("valid: ")) if a.ok
-                                      else "**not valid:** " + _esc(a.message))
+            self._valid_md.content = ("**valid** · " + esc(a.message.removeprefix("valid: ")) if a.ok
+                                      else "**not valid:** " + esc(a.message))
             self._update_selection_md()
             self._rl_btn.disabled = self.jobs is None or not a.ok
 
@@ -578,7 +567,7 @@ class TrackEditor:
             self.track_id, self.name, self._saved_data = row["id"], row["name"], data
             if self.server is not None:
                 self._name.value = self.name
-                self._save_md.content = _esc(self._saved_msg(row))
+                self._save_md.content = esc(self._saved_msg(row))
                 self.refresh_stored()
         if self.on_saved is not None:
             try:
@@ -617,7 +606,7 @@ class TrackEditor:
                 self.job = job
                 if self.server is not None:
                     self._progress.value = round(100.0 * float(job.get("progress") or 0.0), 1)
-                    self._rl_md.content = _esc(f"{job['status']}: {job.get('message') or ''}")
+                    self._rl_md.content = esc(f"{job['status']}: {job.get('message') or ''}")
             if job["status"] in ("done", "failed"):
                 break
             time.sleep(0.2)
@@ -626,7 +615,7 @@ class TrackEditor:
                 self._progress.animated = False
             if job["status"] == "failed":
                 if self.server is not None:
-                    self._rl_md.content = f"**raceline failed:** {_esc(str(job.get('error')))}"
+                    self._rl_md.content = f"**raceline failed:** {esc(str(job.get('error')))}"
                 return
             row = self.store.get_raceline(track_id)
             if row is None or self.track_id != track_id or self.data() != data:
@@ -634,7 +623,7 @@ class TrackEditor:
             if self.server is not None:
                 n = self._draw_raceline(row)
                 res = job.get("result") or {}
-                self._rl_md.content = _esc(f"raceline: lap {res.get('lap_time_s', float('nan')):.3f} s, "
+                self._rl_md.content = esc(f"raceline: lap {res.get('lap_time_s', float('nan')):.3f} s, "
                                                   f"{n} points, solved in {res.get('solve_time_s', float('nan')):.2f} s")
                 self._progress.value = 100.0
 

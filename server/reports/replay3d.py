@@ -31,6 +31,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from server.reports.figures import COLOR_A, COLOR_B, RunView, run_view
+from webui.draw import polyline_segments
 
 log = logging.getLogger("rollrace.reports")
 
@@ -72,12 +73,6 @@ def viridis(u: np.ndarray) -> np.ndarray:
     u = np.clip(np.nan_to_num(np.asarray(u, float), nan=0.0), 0.0, 1.0)
     pos = np.linspace(0.0, 1.0, len(_VIRIDIS))
     return np.round(np.column_stack([np.interp(u, pos, _VIRIDIS[:, k]) for k in range(3)])).astype(np.uint8)
-
-
-def _segments(x: np.ndarray, y: np.ndarray, z: float, closed: bool) -> np.ndarray:
-    p = np.column_stack([x, y, np.full(len(x), z)]).astype(np.float32)
-    q = np.roll(p, -1, axis=0) if closed else p[1:]
-    return np.stack([p if closed else p[:-1], q], axis=1)
 
 
 def _decimate(n: int, keep: int) -> np.ndarray:
@@ -182,10 +177,10 @@ def _record(server, RobotView, runs: Sequence[RunView], data: list[dict], track,
     if track is not None:
         left, right = track.boundaries()
         idx = _decimate(len(track.x), 600)
-        scene.add_line_segments("/track/center", _segments(track.x[idx], track.y[idx], 0.003, True),
+        scene.add_line_segments("/track/center", polyline_segments(track.x[idx], track.y[idx], 0.003, True),
                                 CENTER_RGB, thickness=0.01)
         for name, b in (("left", left), ("right", right)):
-            scene.add_line_segments(f"/track/{name}", _segments(b[idx, 0], b[idx, 1], 0.004, True), TRACK_RGB,
+            scene.add_line_segments(f"/track/{name}", polyline_segments(b[idx, 0], b[idx, 1], 0.004, True), TRACK_RGB,
                                     thickness=0.03)
         start = np.array([[[left[0, 0], left[0, 1], 0.005], [right[0, 0], right[0, 1], 0.005]]], np.float32)
         scene.add_line_segments("/track/start", start, START_RGB, thickness=0.04)
@@ -200,7 +195,7 @@ def _record(server, RobotView, runs: Sequence[RunView], data: list[dict], track,
         ltr = np.abs(d["ltr"][keep]) if d["ltr"] is not None else np.zeros(len(keep))
         rgb = viridis(ltr / ltr_max)
         if len(keep) > 1:
-            scene.add_line_segments(f"/path/{tag}", _segments(x, y, 0.006 + 0.002 * k, False),
+            scene.add_line_segments(f"/path/{tag}", polyline_segments(x, y, 0.006 + 0.002 * k, False),
                                     np.stack([rgb[:-1], rgb[1:]], axis=1), thickness=0.06)
         robot = RobotView(scene, f"/robot_{tag}")
         c = tuple(int(round(255 * v)) for v in to_rgb(r.color))
