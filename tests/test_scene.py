@@ -24,7 +24,9 @@ from server.db.store import Store
 from server.services import JobManager, RunManager
 from webui.live_robot import quat_yaw_roll
 from webui.draw import track_lines
-from webui.scene import TRAIL_CHUNK, ControlError, LiveScene
+from webui.run_control import ControlError
+from webui.scene import LiveScene
+from webui.trail import TRAIL_CHUNK
 
 TRACK = json.loads(Path("tracks/l_track.json").read_text())
 TOKEN = "test-operator-token"
@@ -119,7 +121,7 @@ def test_robot_follows_a_sample_within_0_2_s_and_the_trail_grows(env):
                                             for k in range(n)])
     wait_until(lambda: abs(trunk.position[0] - xs[-1]) < 1e-6, timeout=3.0, what="the robot at the last sample")
     wait_until(lambda: sc.trail_segments >= n - 5, timeout=2.0, what="the trail")
-    chunks = sc._trail_chunks
+    chunks = sc.trail.chunks
     assert len(chunks) >= 1 and all(len(c.points) == TRAIL_CHUNK for c in chunks)
     first, last = chunks[0].colors[1, 0], chunks[-1].colors[-1, 1]
     assert first[1] > first[0] and last[0] > last[1]  # green at |LTR| ~ 0, red near 1
@@ -346,8 +348,8 @@ def test_browser_renders_the_relayed_live_view(env, http):
             page.wait_for_timeout(4000)
             canvas = canvas_image(page, SCREENSHOT)
             # this browser's run control: locked until the operator token is typed
-            cid = next(c for c in sc.server.get_clients() if c in sc._controls)
-            controls = sc._controls[cid]
+            cid = next(c for c in sc.server.get_clients() if c in sc.control.controls)
+            controls = sc.control.controls[cid]
             assert controls["start"].disabled and controls["estop"].disabled
             token_box = page.get_by_role("textbox").first
             token_box.fill("not-the-token")

@@ -16,18 +16,17 @@ What is drawn:
   from each sample (`webui.live_robot.RobotView`: base x, y, psi, roll theta, legs leaned,
   wheels spun by v / r), a trail colored by |LTR| (line-segment chunks of 200 segments,
   appended in batches), per-wheel load arrows when the plant reports `load_fr..load_rl`,
-  the MPC's predicted horizon when a `{"type": "plan", "x": [...], "y": [...]}` message
-  comes (the run manager does not publish one today), roll theta vs theta* side by side
+  the MPC's predicted horizon from the run's `{"type": "plan", "x": [...], "y": [...]}`
+  messages (10 Hz), roll theta vs theta* side by side
   (readout and a uPlot), uPlots of LTR, a_y, v and solve time.
-- per browser: run control (plant, roll ON/OFF, laps, v_max, Start, Stop, E-stop), unlocked
-  only by the operator token typed into that browser's token field (compared to the app's).
+- per browser: run control (`webui.run_control`: plant, roll ON/OFF, laps, v_max, Start, Stop,
+  E-stop), unlocked only by the operator token typed into that browser's token field.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import secrets
 import threading
 import time
 from collections import deque
@@ -36,12 +35,13 @@ from typing import Any
 import numpy as np
 
 from controller.params import Params, VehicleParams
-from controller.plants import PLANTS
 from controller.track import TrackError, track_from_dict
 from webui.draw import (
     CENTER_RGB, HORIZON_RGB, LTR_STOPS, SPEED_STOPS, START_RGB, TRACK_RGB, esc, legend_html, ltr_colors,
     polyline_segments, segment_colors, speed_colors, track_lines, track_view,
 )
+from webui.run_control import RunControl
+from webui.trail import LtrTrail
 
 log = logging.getLogger("rollrace.webui")
 
@@ -56,14 +56,7 @@ PLOT_SERIES = {  # key -> (title, column, y range or None)
     "solve_ms": ("MPC solve time [ms]", "solve_ms", None),
 }
 WHEELS = ("fr", "fl", "rr", "rl")
-TRAIL_CHUNK = 200  # segments per trail node
-TRAIL_MAX_CHUNKS = 60  # oldest chunks are removed beyond this (12 000 segments)
-TRAIL_STEP_M = 0.02  # a trail point every 2 cm
 SILENT_S = 3.0  # a followed run silent this long gives way to any run that speaks
-
-
-class ControlError(Exception):
-    """A control request refused (wrong token, nothing to stop...); the message says why."""
 
 
 class LiveScene:
@@ -110,17 +103,14 @@ class LiveScene:
         self.wheel_angle = 0.0
         self._last_t: float | None = None
         self._samples: deque = deque(maxlen=4000)
-        self._trail_pts: list[tuple[float, float, float]] = []
-        self._trail_handle = None
-        self._trail_chunks: list = []
-        self._trail_dirty = False
-        self._trail_serial = 0  # trail node names are never reused
-        self.trail_segments = 0
+        self.trail: LtrTrail | None = None  # made with the server (start)
         self._arrows = None
         self._horizon = None
         self._horizon_pts: np.ndarray | None = None
         self._horizon_dirty = False
-        self._controls: dict[int, dict] = {}
+        self.control = RunControl(manager, self.operator_token, self.default_vmax,
+                                  shown_track=lambda: self.track_id, followed_run=lambda: self.run_id,
+                                  on_started=self._follow_started)
 
     # --- lifecycle ----------------------------------------------------------------------------
 
@@ -135,9 +125,10 @@ class LiveScene:
         self._build_scene()
         self.robot = RobotView(self.server.scene, "/robot")
         self.robot.pose(0.0, 0.0, 0.0, 0.0)
+        self.trail = LtrTrail(self.server.scene)
         self._build_gui()
         self.server.on_client_connect(self._on_connect)
-        self.server.on_client_disconnect(lambda client: self._controls.pop(client.client_id, None))
+        self.server.on_client_disconnect(lambda client: self.control.forget(client.client_id))
         tracks = self.store.list_tracks()
         if tracks:
             self.show_track(tracks[0]["id"])
@@ -236,99 +227,31 @@ class LiveScene:
                    else "MPC horizon: not in the telemetry")
         return f"<small>{loads}<br>{horizon}</small>"
 
-    # --- per-browser run control --------------------------------------------------------------
+    # --- per-browser run control (webui.run_control) ---------------------------------------------
 
     def _on_connect(self, client) -> None:
         if self.track is not None:
             self._frame_camera(client)
-        with self._control_folder:
-            g = client.gui
-            c = {
-                "token": g.add_text("Operator token", "", hint="unlocks Start, Stop and E-stop in this browser"),
-                "plant": g.add_dropdown("Plant", list(PLANTS), initial_value="bicycle"),
-                "roll": g.add_checkbox("Roll control ON", True),
-                "laps": g.add_number("Laps", 3, min=1, max=100, step=1),
-                "vmax": g.add_number("v_max [m/s]", round(self.default_vmax, 2), min=0.3, max=6.0, step=0.1),
-                "realtime": g.add_checkbox("Real time (wall clock)", True),
-                "start": g.add_button("Start", disabled=True, color="green", icon=None),
-                "stop": g.add_button("Stop", disabled=True),
-                "estop": g.add_button("E-stop", disabled=True, color="red"),
-                "msg": g.add_markdown("_locked: type the operator token_"),
-            }
-        self._controls[client.client_id] = c
+        self.control.add_panel(client, self._control_folder)
 
-        @c["token"].on_update
-        def _(_event) -> None:
-            ok = self.check_token(c["token"].value)
-            for k in ("start", "stop", "estop"):
-                c[k].disabled = not ok
-            c["msg"].content = "unlocked" if ok else "_locked: type the operator token_"
-
-        def guarded(action):
-            def cb(_event) -> None:
-                try:
-                    c["msg"].content = esc(action())
-                except ControlError as exc:
-                    c["msg"].content = f"**refused:** {esc(str(exc))}"
-                except Exception as exc:  # noqa: BLE001 - a ServiceError or store error, shown to the operator
-                    c["msg"].content = f"**error:** {esc(str(exc))}"
-            return cb
-
-        def do_start() -> str:
-            run = self.start_run(c["token"].value, c["plant"].value, c["roll"].value, int(c["laps"].value),
-                                 float(c["vmax"].value), realtime=c["realtime"].value)
-            return f"started run #{run['id']} ({run['plant']}, roll {'ON' if run['roll'] else 'OFF'})"
-
-        def do_stop() -> str:
-            run = self.stop_run(c["token"].value)
-            return f"run #{run['id']}: {run['status']}"
-
-        def do_estop() -> str:
-            ids = self.estop(c["token"].value)
-            return f"e-stop: stopped {', '.join('#' + str(i) for i in ids) or 'nothing (no live run)'}"
-
-        c["start"].on_click(guarded(do_start))
-        c["stop"].on_click(guarded(do_stop))
-        c["estop"].on_click(guarded(do_estop))
-
-    def check_token(self, given: str | None) -> bool:
-        token = self.operator_token
-        if not token or not given:
-            return False
-        return secrets.compare_digest(str(given).strip().encode(), token.encode())
-
-    def _require(self, token: str | None) -> None:
-        if not self.operator_token:
-            raise ControlError("this server has no operator token: control is disabled")
-        if not self.check_token(token):
-            raise ControlError("operator token missing or wrong")
-
-    def start_run(self, token: str | None, plant: str, roll: bool, laps: int, vmax: float | None = None,
-                  realtime: bool = True, track_id: int | None = None) -> dict:
-        """Start a run on the shown track (RunManager.start) and follow it."""
-        self._require(token)
-        tid = track_id if track_id is not None else self.track_id
-        if tid is None:
-            raise ControlError("no track selected")
-        run = self.manager.start(tid, plant, bool(roll), int(laps), vmax=vmax, realtime=bool(realtime),
-                                 notes="started from the live view")
+    def _follow_started(self, run: dict) -> None:
         with self._lock:  # the operator watches the run just started
             self.follow = None
             self._switch(run["id"])
-        return run
+
+    def check_token(self, given: str | None) -> bool:
+        return self.control.check_token(given)
+
+    def start_run(self, token: str | None, plant: str, roll: bool, laps: int, vmax: float | None = None,
+                  realtime: bool = True, track_id: int | None = None) -> dict:
+        """Start a run on the shown track and follow it (RunControl.start_run)."""
+        return self.control.start_run(token, plant, roll, laps, vmax, realtime, track_id)
 
     def stop_run(self, token: str | None, run_id: int | None = None) -> dict:
-        """Stop the followed run (or `run_id`, or the newest active one)."""
-        self._require(token)
-        active = self.manager.active_ids()
-        rid = run_id if run_id is not None else self.run_id if self.run_id in active else max(active, default=None)
-        if rid is None:
-            raise ControlError("no live run to stop")
-        return self.manager.stop(rid)
+        return self.control.stop_run(token, run_id)
 
     def estop(self, token: str | None) -> list[int]:
-        self._require(token)
-        return self.manager.estop()
+        return self.control.estop(token)
 
     # --- track ----------------------------------------------------------------------------------
 
@@ -471,7 +394,7 @@ class LiveScene:
         self._heard = time.monotonic()
         self.latest, self._last_t, self.wheel_angle = None, None, 0.0
         self._samples.clear()
-        self._clear_trail()
+        self.trail.clear()
         self._horizon_pts, self._horizon_dirty = None, True
         try:
             self.run_row = self.store.get_run(rid)
@@ -525,10 +448,7 @@ class LiveScene:
         x, y = s.get("x"), s.get("y")
         if x is None or y is None:
             return
-        ltr = abs(float(s.get("ltr") or 0.0))
-        if not self._trail_pts or math.hypot(x - self._trail_pts[-1][0], y - self._trail_pts[-1][1]) >= TRAIL_STEP_M:
-            self._trail_pts.append((float(x), float(y), ltr))
-            self._trail_dirty = True
+        self.trail.add(float(x), float(y), float(s.get("ltr") or 0.0))
 
     def _update_status(self) -> None:
         if self.run_id is None:
@@ -554,40 +474,6 @@ class LiveScene:
         self._status.content = "  \n".join(lines)
 
     # --- drawing --------------------------------------------------------------------------------
-
-    def _clear_trail(self) -> None:
-        for h in self._trail_chunks + ([self._trail_handle] if self._trail_handle is not None else []):
-            h.remove()
-        self._trail_chunks, self._trail_handle, self._trail_pts = [], None, []
-        self.trail_segments = 0
-        self._trail_dirty = False
-
-    def _draw_trail(self) -> None:
-        """Append the new trail points: the open chunk is re-sent (<= TRAIL_CHUNK segments),
-        full chunks are closed and never sent again."""
-        if not self._trail_dirty:
-            return
-        self._trail_dirty = False
-        while len(self._trail_pts) >= 2:
-            pts = self._trail_pts[:TRAIL_CHUNK + 1]
-            a = np.asarray(pts)
-            seg = polyline_segments(a[:, 0], a[:, 1], 0.008, closed=False)
-            col = segment_colors(ltr_colors(a[:, 2]), closed=False)
-            if self._trail_handle is None:
-                self._trail_serial += 1
-                self._trail_handle = self.server.scene.add_line_segments(
-                    f"/trail/c{self._trail_serial}", seg, col, thickness=0.03)
-            else:
-                self._trail_handle.points = seg
-                self._trail_handle.colors = col
-            if len(seg) < TRAIL_CHUNK:
-                break
-            self._trail_chunks.append(self._trail_handle)
-            self._trail_handle = None
-            self._trail_pts = self._trail_pts[TRAIL_CHUNK:]  # the next chunk starts where this one ends
-            while len(self._trail_chunks) > TRAIL_MAX_CHUNKS:
-                self._trail_chunks.pop(0).remove()
-        self.trail_segments = TRAIL_CHUNK * len(self._trail_chunks) + max(0, len(self._trail_pts) - 1)
 
     def _draw_arrows(self, s: dict) -> None:
         loads = [s.get(f"load_{w}") for w in WHEELS]
@@ -634,14 +520,14 @@ class LiveScene:
         """Send what changed since the last render: robot pose, trail, load arrows, horizon."""
         with self._lock:
             s = self.latest
-            if not (self._pose_dirty or self._trail_dirty or self._horizon_dirty):
+            if not (self._pose_dirty or self.trail.dirty or self._horizon_dirty):
                 return False
             with self.server.atomic():
                 if self._pose_dirty and s is not None and s.get("x") is not None:
                     self.robot.pose(float(s["x"]), float(s["y"]), float(s.get("psi") or 0.0),
                                     float(s.get("theta") or 0.0), self.wheel_angle)
                     self._draw_arrows(s)
-                self._draw_trail()
+                self.trail.draw()
                 self._draw_horizon()
             self._pose_dirty = False
             self.stats["renders"] += 1
@@ -689,6 +575,10 @@ class LiveScene:
             self._readout.content = self._readout_html(s)
         self.stats["plot_updates"] += 1
         return True
+
+    @property
+    def trail_segments(self) -> int:
+        return 0 if self.trail is None else self.trail.segments
 
     # --- the thread -----------------------------------------------------------------------------
 

@@ -1,0 +1,128 @@
+"""Run control in the live view: start, stop and e-stop, unlocked per browser by the operator token.
+
+`RunControl` holds the actions (each checks the token, then calls the run manager) and builds
+each browser's panel (token field, plant, roll ON/OFF, laps, v_max, real time, Start, Stop,
+E-stop, a message line). The scene that owns it says which track is shown, which run is
+followed, and what to do when a run starts (follow it).
+"""
+
+from __future__ import annotations
+
+import secrets
+from typing import Callable
+
+from controller.plants import PLANTS
+from webui.draw import esc
+
+
+class ControlError(Exception):
+    """A control request refused (wrong token, nothing to stop...); the message says why."""
+
+
+class RunControl:
+    def __init__(self, manager, operator_token: str | None, default_vmax: float, *,
+                 shown_track: Callable[[], int | None], followed_run: Callable[[], int | None],
+                 on_started: Callable[[dict], None]):
+        self.manager = manager
+        self.operator_token = operator_token
+        self.default_vmax = default_vmax
+        self._shown_track, self._followed_run, self._on_started = shown_track, followed_run, on_started
+        self.controls: dict[int, dict] = {}  # client id -> that browser's panel handles
+
+    # --- actions ------------------------------------------------------------------------------
+
+    def check_token(self, given: str | None) -> bool:
+        token = self.operator_token
+        if not token or not given:
+            return False
+        return secrets.compare_digest(str(given).strip().encode(), token.encode())
+
+    def _require(self, token: str | None) -> None:
+        if not self.operator_token:
+            raise ControlError("this server has no operator token: control is disabled")
+        if not self.check_token(token):
+            raise ControlError("operator token missing or wrong")
+
+    def start_run(self, token: str | None, plant: str, roll: bool, laps: int, vmax: float | None = None,
+                  realtime: bool = True, track_id: int | None = None) -> dict:
+        """Start a run on the shown track (RunManager.start); the owner follows it."""
+        self._require(token)
+        tid = track_id if track_id is not None else self._shown_track()
+        if tid is None:
+            raise ControlError("no track selected")
+        run = self.manager.start(tid, plant, bool(roll), int(laps), vmax=vmax, realtime=bool(realtime),
+                                 notes="started from the live view")
+        self._on_started(run)
+        return run
+
+    def stop_run(self, token: str | None, run_id: int | None = None) -> dict:
+        """Stop the followed run (or `run_id`, or the newest active one)."""
+        self._require(token)
+        active = self.manager.active_ids()
+        followed = self._followed_run()
+        rid = run_id if run_id is not None else followed if followed in active else max(active, default=None)
+        if rid is None:
+            raise ControlError("no live run to stop")
+        return self.manager.stop(rid)
+
+    def estop(self, token: str | None) -> list[int]:
+        self._require(token)
+        return self.manager.estop()
+
+    # --- the panel ------------------------------------------------------------------------------
+
+    def add_panel(self, client, folder) -> dict:
+        """This browser's control panel inside `folder`; locked until its token field holds the token."""
+        with folder:
+            g = client.gui
+            c = {
+                "token": g.add_text("Operator token", "", hint="unlocks Start, Stop and E-stop in this browser"),
+                "plant": g.add_dropdown("Plant", list(PLANTS), initial_value="bicycle"),
+                "roll": g.add_checkbox("Roll control ON", True),
+                "laps": g.add_number("Laps", 3, min=1, max=100, step=1),
+                "vmax": g.add_number("v_max [m/s]", round(self.default_vmax, 2), min=0.3, max=6.0, step=0.1),
+                "realtime": g.add_checkbox("Real time (wall clock)", True),
+                "start": g.add_button("Start", disabled=True, color="green", icon=None),
+                "stop": g.add_button("Stop", disabled=True),
+                "estop": g.add_button("E-stop", disabled=True, color="red"),
+                "msg": g.add_markdown("_locked: type the operator token_"),
+            }
+        self.controls[client.client_id] = c
+
+        @c["token"].on_update
+        def _(_event) -> None:
+            ok = self.check_token(c["token"].value)
+            for k in ("start", "stop", "estop"):
+                c[k].disabled = not ok
+            c["msg"].content = "unlocked" if ok else "_locked: type the operator token_"
+
+        def guarded(action):
+            def cb(_event) -> None:
+                try:
+                    c["msg"].content = esc(action())
+                except ControlError as exc:
+                    c["msg"].content = f"**refused:** {esc(str(exc))}"
+                except Exception as exc:  # noqa: BLE001 - a ServiceError or store error, shown to the operator
+                    c["msg"].content = f"**error:** {esc(str(exc))}"
+            return cb
+
+        def do_start() -> str:
+            run = self.start_run(c["token"].value, c["plant"].value, c["roll"].value, int(c["laps"].value),
+                                 float(c["vmax"].value), realtime=c["realtime"].value)
+            return f"started run #{run['id']} ({run['plant']}, roll {'ON' if run['roll'] else 'OFF'})"
+
+        def do_stop() -> str:
+            run = self.stop_run(c["token"].value)
+            return f"run #{run['id']}: {run['status']}"
+
+        def do_estop() -> str:
+            ids = self.estop(c["token"].value)
+            return f"e-stop: stopped {', '.join('#' + str(i) for i in ids) or 'nothing (no live run)'}"
+
+        c["start"].on_click(guarded(do_start))
+        c["stop"].on_click(guarded(do_stop))
+        c["estop"].on_click(guarded(do_estop))
+        return c
+
+    def forget(self, client_id: int) -> None:
+        self.controls.pop(client_id, None)
