@@ -25,13 +25,10 @@ Rules the store keeps (the database enforces the same ones):
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import socket
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from datetime import datetime
 from typing import Any
 
 from sqlalchemy import delete, func, insert, select, text, update
@@ -44,7 +41,6 @@ from server.db.errors import NotFound, StoreConflict, StoreError, StoreUnavailab
 from server.db.migrate import current, upgrade
 from server.db.models import (
     ACTIVE_STATUSES,
-    LAP_METRICS,
     RUN_STATUSES,
     SAMPLE_COLUMNS,
     TERMINAL_STATUSES,
@@ -56,24 +52,15 @@ from server.db.models import (
     Track,
     utcnow,
 )
+from server.db.rows import (
+    finite, lap_dict, lap_values, one_line, raceline_dict, require_dict, require_name, run_dict, sample_columns,
+    track_dict,
+)
 
 STALE_RUN_ERROR = "server stopped during the run"
-LAP_KEYS: tuple[str, ...] = ("lap", "time_s", *LAP_METRICS)
 # What get_samples returns by default, in this order.
 SAMPLE_OUTPUT_COLUMNS: tuple[str, ...] = ("lap", *SAMPLE_COLUMNS, *WHEEL_COLUMNS)
-_SAMPLE_INPUT = frozenset(SAMPLE_COLUMNS) | frozenset(WHEEL_COLUMNS)
 _SAMPLE_TABLE = Sample.__table__
-
-
-def _one_line(exc: BaseException, limit: int = 300) -> str:
-    inner = getattr(exc, "orig", None) or exc
-    lines = str(inner).strip().splitlines() or [type(inner).__name__]
-    line = lines[0].strip()
-    return line if len(line) <= limit else line[: limit - 3] + "..."
-
-
-def _iso(dt: datetime | None) -> str | None:
-    return None if dt is None else dt.isoformat()
 
 
 def _owner() -> str:
@@ -104,125 +91,9 @@ def _owner_alive(owner: str | None) -> bool:
     return host == socket.gethostname() and pid != os.getpid() and _pid_alive(pid)
 
 
-def _finite(value: Any, what: str, *, optional: bool = False) -> float | None:
-    if value is None and optional:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        try:
-            value = float(value)  # numpy scalars
-        except (TypeError, ValueError):
-            raise StoreError(f"{what} must be a number, got {value!r}") from None
-    value = float(value)
-    if not math.isfinite(value):
-        raise StoreError(f"{what} must be finite, got {value!r}")
-    return value
-
-
-def _require_dict(data: Any, what: str) -> dict[str, Any]:
-    if not isinstance(data, Mapping):
-        raise StoreError(f"{what} must be a JSON object, got {type(data).__name__}")
-    try:  # checked here, so both backends refuse the same things (NaN, numpy arrays, ...)
-        json.dumps(data, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise StoreError(f"{what} is not JSON: {_one_line(exc)}") from None
-    return dict(data)
-
-
-def _require_name(name: Any) -> str:
-    if not isinstance(name, str) or not name.strip():
-        raise StoreError("track name must be a non-empty string")
-    name = name.strip()
-    if len(name) > 200:
-        raise StoreError("track name is longer than 200 characters")
-    return name
-
-
-def _track_dict(t: Track) -> dict[str, Any]:
-    return {"id": t.id, "name": t.name, "data": t.data, "created_at": _iso(t.created_at),
-            "updated_at": _iso(t.updated_at)}
-
-
-def _raceline_dict(r: Raceline) -> dict[str, Any]:
-    return {"id": r.id, "track_id": r.track_id, "data": r.data, "lap_time_s": r.lap_time_s,
-            "created_at": _iso(r.created_at)}
-
-
-def _run_dict(r: Run, track_name: str | None, laps_completed: int) -> dict[str, Any]:
-    return {
-        "id": r.id, "track_id": r.track_id, "track_name": track_name, "plant": r.plant, "roll": r.roll,
-        "laps_requested": r.laps_requested, "laps_completed": int(laps_completed or 0), "vmax": r.vmax,
-        "seed": r.seed, "params": r.params, "code_version": r.code_version, "realtime": r.realtime,
-        "status": r.status, "error": r.error, "notes": r.notes, "owner": r.owner,
-        "created_at": _iso(r.created_at), "started_at": _iso(r.started_at),
-        "finished_at": _iso(r.finished_at), "summary": r.summary,
-    }  # fmt: skip
-
-
-def _lap_dict(lap: Lap) -> dict[str, Any]:
-    return {"run_id": lap.run_id, **{k: getattr(lap, k) for k in LAP_KEYS}, "created_at": _iso(lap.created_at)}
-
-
 def _run_query():
     laps_completed = select(func.count(Lap.id)).where(Lap.run_id == Run.id).correlate(Run).scalar_subquery()
     return select(Run, Track.name, laps_completed).join(Track, Track.id == Run.track_id)
-
-
-def _lap_values(lap: Mapping[str, Any]) -> dict[str, Any]:
-    if not isinstance(lap, Mapping):
-        raise StoreError(f"lap must be a mapping, got {type(lap).__name__}")
-    unknown = sorted(set(lap) - set(LAP_KEYS))
-    if unknown:
-        raise StoreError(f"unknown lap field(s): {', '.join(map(str, unknown))}")
-    number = lap.get("lap")
-    if isinstance(number, bool) or not isinstance(number, int) or number < 0:
-        raise StoreError(f"lap number must be a non-negative integer, got {number!r}")
-    values: dict[str, Any] = {"lap": int(number), "time_s": _finite(lap.get("time_s"), "lap time_s")}
-    for key in LAP_METRICS:
-        values[key] = _finite(lap.get(key), f"lap {key}", optional=True)
-    return values
-
-
-def _sample_columns(samples: Mapping[str, Sequence[Any]]) -> tuple[dict[str, list[float | None]], int]:
-    """Validated telemetry columns (every input column, wheel loads NULL where absent) and n.
-
-    Checks: known columns, the required ones present, equal lengths, numbers finite. None in
-    a required column is left to the database's NOT NULL constraint (the whole transaction
-    then rolls back).
-    """
-    if not isinstance(samples, Mapping):
-        raise StoreError(f"samples must be a mapping of column to values, got {type(samples).__name__}")
-    unknown = sorted(set(samples) - _SAMPLE_INPUT)
-    if unknown:
-        raise StoreError(f"unknown sample column(s): {', '.join(map(str, unknown))}")
-    missing = [c for c in SAMPLE_COLUMNS if c not in samples]
-    if missing:
-        raise StoreError(f"samples lack column(s): {', '.join(missing)}")
-    columns: dict[str, list[float | None]] = {}
-    n: int | None = None
-    for name in (*SAMPLE_COLUMNS, *WHEEL_COLUMNS):
-        if name not in samples:
-            continue
-        values = list(samples[name])
-        if n is None:
-            n = len(values)
-        elif len(values) != n:
-            raise StoreError(f"sample column '{name}' has {len(values)} values, expected {n}")
-        out: list[float | None] = []
-        for v in values:
-            if v is None:
-                out.append(None)
-            elif type(v) is float:
-                if not math.isfinite(v):
-                    raise StoreError(f"sample column '{name}' has a non-finite value ({v!r})")
-                out.append(v)
-            else:
-                out.append(_finite(v, f"sample column '{name}'"))
-        columns[name] = out
-    n = n or 0
-    for name in WHEEL_COLUMNS:
-        if name not in columns:
-            columns[name] = [None] * n
-    return columns, n
 
 
 def _insert_samples(s: Session, run_id: int, lap: int, columns: dict[str, list[float | None]], n: int) -> None:
@@ -266,7 +137,7 @@ class Store:
                 upgrade(self.engine)  # a fresh database gets the schema; an old one, new migrations
             except (OperationalError, InterfaceError) as exc:
                 self.engine.dispose()
-                raise StoreUnavailable(f"database {mask_url(self.url)} unavailable: {_one_line(exc)}") from exc
+                raise StoreUnavailable(f"database {mask_url(self.url)} unavailable: {one_line(exc)}") from exc
 
     @property
     def dialect(self) -> str:
@@ -293,11 +164,11 @@ class Store:
         except StoreError:
             raise
         except (OperationalError, InterfaceError) as exc:
-            raise StoreUnavailable(f"database error: {_one_line(exc)}") from exc
+            raise StoreUnavailable(f"database error: {one_line(exc)}") from exc
         except IntegrityError as exc:
-            raise StoreError(f"rejected by the database: {_one_line(exc)}") from exc
+            raise StoreError(f"rejected by the database: {one_line(exc)}") from exc
         except (DBAPIError, StatementError) as exc:
-            raise StoreError(f"database error: {_one_line(exc)}") from exc
+            raise StoreError(f"database error: {one_line(exc)}") from exc
 
     # ------------------------------------------------------------------ health
     def health(self) -> dict[str, Any]:
@@ -308,12 +179,12 @@ class Store:
             out["schema_revision"] = current(self.engine)
             out["ok"] = True
         except Exception as exc:  # noqa: BLE001 - health reports, never raises
-            out["error"] = _one_line(exc)
+            out["error"] = one_line(exc)
         return out
 
     # ------------------------------------------------------------------ tracks
     def create_track(self, name: str, data: Mapping[str, Any]) -> dict[str, Any]:
-        name, data = _require_name(name), _require_dict(data, "track data")
+        name, data = require_name(name), require_dict(data, "track data")
         try:
             with self._tx() as s:
                 if s.scalar(select(Track.id).where(Track.name == name)) is not None:
@@ -322,7 +193,7 @@ class Store:
                 track = Track(name=name, data=data, created_at=now, updated_at=now)
                 s.add(track)
                 s.flush()
-                return _track_dict(track)
+                return track_dict(track)
         except StoreError as exc:
             if isinstance(exc.__cause__, IntegrityError):
                 raise StoreConflict(f"a track named '{name}' already exists") from exc
@@ -330,21 +201,21 @@ class Store:
 
     def list_tracks(self) -> list[dict[str, Any]]:
         with self._tx() as s:
-            return [_track_dict(t) for t in s.scalars(select(Track).order_by(Track.name, Track.id))]
+            return [track_dict(t) for t in s.scalars(select(Track).order_by(Track.name, Track.id))]
 
     def get_track(self, track_id: int) -> dict[str, Any] | None:
         with self._tx() as s:
             track = s.get(Track, track_id)
-            return None if track is None else _track_dict(track)
+            return None if track is None else track_dict(track)
 
     def get_track_by_name(self, name: str) -> dict[str, Any] | None:
         with self._tx() as s:
             track = s.scalar(select(Track).where(Track.name == name.strip()))
-            return None if track is None else _track_dict(track)
+            return None if track is None else track_dict(track)
 
     def update_track(self, track_id: int, name: str, data: Mapping[str, Any]) -> dict[str, Any] | None:
         """Rename and/or replace the data; None when there is no such track."""
-        name, data = _require_name(name), _require_dict(data, "track data")
+        name, data = require_name(name), require_dict(data, "track data")
         try:
             with self._tx() as s:
                 track = s.get(Track, track_id)
@@ -358,7 +229,7 @@ class Store:
                 track.name, track.data = name, data
                 track.updated_at = utcnow()
                 s.flush()
-                return _track_dict(track)
+                return track_dict(track)
         except StoreError as exc:
             if isinstance(exc.__cause__, IntegrityError):
                 raise StoreConflict(f"a track named '{name}' already exists") from exc
@@ -381,8 +252,8 @@ class Store:
     # --------------------------------------------------------------- racelines
     def save_raceline(self, track_id: int, data: Mapping[str, Any], lap_time_s: float | None) -> dict[str, Any]:
         """Store the track's raceline, replacing the one it had."""
-        data = _require_dict(data, "raceline data")
-        lap_time = _finite(lap_time_s, "lap_time_s", optional=True)
+        data = require_dict(data, "raceline data")
+        lap_time = finite(lap_time_s, "lap_time_s", optional=True)
         for attempt in (1, 2):  # a concurrent save of the same track can win the unique key once
             try:
                 with self._tx() as s:
@@ -392,7 +263,7 @@ class Store:
                     raceline = Raceline(track_id=track_id, data=data, lap_time_s=lap_time)
                     s.add(raceline)
                     s.flush()
-                    return _raceline_dict(raceline)
+                    return raceline_dict(raceline)
             except StoreError as exc:
                 if attempt == 2 or not isinstance(exc.__cause__, IntegrityError):
                     raise
@@ -401,7 +272,7 @@ class Store:
     def get_raceline(self, track_id: int) -> dict[str, Any] | None:
         with self._tx() as s:
             raceline = s.scalar(select(Raceline).where(Raceline.track_id == track_id))
-            return None if raceline is None else _raceline_dict(raceline)
+            return None if raceline is None else raceline_dict(raceline)
 
     # -------------------------------------------------------------------- runs
     def create_run(
@@ -426,7 +297,7 @@ class Store:
             raise StoreError(f"seed must be an integer or None, got {seed!r}")
         run = Run(
             track_id=track_id, plant=plant, roll=bool(roll), laps_requested=laps,
-            vmax=_finite(vmax, "vmax", optional=True), seed=seed, params=_require_dict(params, "params"),
+            vmax=finite(vmax, "vmax", optional=True), seed=seed, params=require_dict(params, "params"),
             code_version=str(code_version), realtime=bool(realtime), status="queued", notes=notes or "",
             owner=_owner(),
         )  # fmt: skip
@@ -436,7 +307,7 @@ class Store:
                 raise NotFound(f"no track {track_id}")
             s.add(run)
             s.flush()
-            return _run_dict(run, track.name, 0)
+            return run_dict(run, track.name, 0)
 
     def set_run_status(
         self,
@@ -448,7 +319,7 @@ class Store:
         """Move a run to `status` (running sets started_at, a terminal state finished_at)."""
         if status not in RUN_STATUSES:
             raise StoreError(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
-        summary = None if summary is None else _require_dict(summary, "summary")
+        summary = None if summary is None else require_dict(summary, "summary")
         with self._tx() as s:
             run = s.scalar(select(Run).where(Run.id == run_id).with_for_update())
             if run is None:
@@ -481,12 +352,12 @@ class Store:
         row = s.execute(_run_query().where(Run.id == run_id).execution_options(populate_existing=True)).first()
         if row is None:
             raise NotFound(f"no run {run_id}")
-        return _run_dict(*row)
+        return run_dict(*row)
 
     def get_run(self, run_id: int) -> dict[str, Any] | None:
         with self._tx() as s:
             row = s.execute(_run_query().where(Run.id == run_id)).first()
-            return None if row is None else _run_dict(*row)
+            return None if row is None else run_dict(*row)
 
     def list_runs(
         self,
@@ -512,7 +383,7 @@ class Store:
         if limit is not None:
             q = q.limit(max(0, int(limit)))
         with self._tx() as s:
-            return [_run_dict(*row) for row in s.execute(q)]
+            return [run_dict(*row) for row in s.execute(q)]
 
     def delete_run(self, run_id: int) -> bool:
         """Delete a run with its laps and samples; False when absent; a live run: StoreConflict."""
@@ -551,8 +422,8 @@ class Store:
         NULL); `samples`: column -> values, the controller.loop.SAMPLE_COLUMNS, plus the
         WHEEL_COLUMNS where the plant has them. Returns the stored lap.
         """
-        values = _lap_values(lap)
-        columns, n = _sample_columns(samples)
+        values = lap_values(lap)
+        columns, n = sample_columns(samples)
         with self._tx() as s:
             if s.get(Run, run_id) is None:
                 raise NotFound(f"no run {run_id}")
@@ -563,13 +434,13 @@ class Store:
             except IntegrityError as exc:
                 raise StoreConflict(f"run {run_id} already has lap {values['lap']}") from exc
             _insert_samples(s, run_id, values["lap"], columns, n)
-            return _lap_dict(row)
+            return lap_dict(row)
 
     def add_samples(self, run_id: int, lap: int, samples: Mapping[str, Sequence[Any]]) -> int:
         """Save samples of a lap that did not complete (the tail of a run); returns how many."""
         if isinstance(lap, bool) or not isinstance(lap, int) or lap < 0:
             raise StoreError(f"lap number must be a non-negative integer, got {lap!r}")
-        columns, n = _sample_columns(samples)
+        columns, n = sample_columns(samples)
         with self._tx() as s:
             if s.get(Run, run_id) is None:
                 raise NotFound(f"no run {run_id}")
@@ -582,7 +453,7 @@ class Store:
         with self._tx() as s:
             if s.get(Run, run_id) is None:
                 raise NotFound(f"no run {run_id}")
-            return [_lap_dict(lap) for lap in s.scalars(select(Lap).where(Lap.run_id == run_id).order_by(Lap.lap))]
+            return [lap_dict(lap) for lap in s.scalars(select(Lap).where(Lap.run_id == run_id).order_by(Lap.lap))]
 
     def get_samples(
         self,
