@@ -77,8 +77,34 @@ class Track:
     def _tree(self) -> cKDTree:
         return cKDTree(np.column_stack([self.x, self.y]))
 
+    @cached_property
+    def _closed_lists(self) -> tuple[list[float], ...]:
+        # The same samples as Python floats, with the heading's cos and sin: one point at a time
+        # (the loop's 50 Hz progress) is ~10x cheaper without numpy's per-call overhead.
+        x, y, psi, kappa = self._closed
+        return x.tolist(), y.tolist(), psi.tolist(), kappa.tolist(), np.cos(psi).tolist(), np.sin(psi).tolist()
+
+    def _interp1(self, s: float) -> tuple[float, float, float, float]:
+        """`interp` of one s, in plain floats (the same Hermite formulas)."""
+        x, y, psi, kappa, c, sn = self._closed_lists
+        length, ds = self.length_m, self.ds
+        lap = math.floor(s / length)
+        u = (s - lap * length) / ds
+        i = min(int(u), len(x) - 2)
+        t = u - i
+        t2, t3 = t * t, t * t * t
+        h00, h10 = 2 * t3 - 3 * t2 + 1, (t3 - 2 * t2 + t) * ds
+        h01, h11 = -2 * t3 + 3 * t2, (t3 - t2) * ds
+        px = h00 * x[i] + h10 * c[i] + h01 * x[i + 1] + h11 * c[i + 1]
+        py = h00 * y[i] + h10 * sn[i] + h01 * y[i + 1] + h11 * sn[i + 1]
+        ppsi = psi[i] + t * (psi[i + 1] - psi[i]) + 2 * math.pi * self.turns * lap
+        pk = kappa[i] + t * (kappa[i + 1] - kappa[i])
+        return px, py, ppsi, pk
+
     def interp(self, s):
         """Centerline (x, y, psi, kappa) at any s; psi gains 2 pi turns per lap."""
+        if np.ndim(s) == 0:
+            return self._interp1(float(s))
         s_in = np.asarray(s, dtype=float)
         lap = np.floor(s_in / self.length_m)
         u = (s_in - lap * self.length_m) / self.ds
@@ -121,6 +147,8 @@ class Track:
         j = np.argmin(d2, axis=1)
         rows = np.arange(len(qx))
         s = (cand[rows, j] + t[rows, j]) * self.ds
+        if np.ndim(x) == 0 and np.ndim(y) == 0:
+            return self._refine1(float(qx[0]), float(qy[0]), float(s[0]))
         # Two Newton steps on the smooth curve remove the chord's sagitta from s and e_lat.
         for _ in range(2):
             cx, cy, cpsi, ck = self.interp(s)
@@ -133,6 +161,19 @@ class Track:
         s = np.mod(s, self.length_m)
         s = np.where(s >= self.length_m, 0.0, s)  # mod of a tiny negative rounds up to L
         return _scalar_or_array(s.reshape(shape), x), _scalar_or_array(e.reshape(shape), x)
+
+    def _refine1(self, qx: float, qy: float, s: float) -> tuple[float, float]:
+        """`project`'s Newton steps for one point, in plain floats."""
+        for _ in range(2):
+            cx, cy, cpsi, ck = self._interp1(s)
+            ex, ey = qx - cx, qy - cy
+            e = -math.sin(cpsi) * ex + math.cos(cpsi) * ey
+            step = (math.cos(cpsi) * ex + math.sin(cpsi) * ey) / max(1.0 - ck * e, 0.1)
+            s += min(max(step, -self.ds), self.ds)
+        cx, cy, cpsi, _ = self._interp1(s)
+        e = -math.sin(cpsi) * (qx - cx) + math.cos(cpsi) * (qy - cy)
+        s = s % self.length_m
+        return (0.0 if s >= self.length_m else s), e
 
     def boundaries(self) -> tuple[np.ndarray, np.ndarray]:
         nx, ny = -np.sin(self.psi), np.cos(self.psi)

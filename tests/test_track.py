@@ -339,3 +339,18 @@ def test_cli_errors_one_line_exit_2(tmp_path, content, expect):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and expect in lines[0]
     assert "Traceback" not in res.output
+
+
+def test_one_point_paths_of_interp_and_project_match_the_vectorized_ones(l_track):
+    """interp/project of a single point run in plain floats (the loop's 50 Hz progress)."""
+    rng = np.random.default_rng(3)
+    s = rng.uniform(-5.0, 3 * l_track.length_m, 300)
+    many = np.array(l_track.interp(s)).T
+    one = np.array([l_track.interp(float(v)) for v in s])
+    assert np.allclose(many, one, rtol=0, atol=1e-12)
+    qx, qy = many[:, 0] + rng.normal(0, 0.2, 300), many[:, 1] + rng.normal(0, 0.2, 300)
+    s_many, e_many = l_track.project(qx, qy)
+    for k in range(0, 300, 7):
+        s1, e1 = l_track.project(float(qx[k]), float(qy[k]))
+        assert isinstance(s1, float) and isinstance(e1, float)
+        assert s1 == pytest.approx(s_many[k], abs=1e-12) and e1 == pytest.approx(e_many[k], abs=1e-12)
