@@ -20,8 +20,8 @@ from controller.track import (
     track_from_dict,
     track_from_points,
     track_from_segments,
-    validate_track,
 )
+from controller.track_check import validate_track
 
 L_TRACK = Path(__file__).resolve().parents[1] / "tracks" / "l_track.json"
 

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.track import TrackError, _first_crossing, track_from_dict, track_from_points, validate_track
+from controller.track import TrackError, track_from_dict, track_from_points
+from controller.track_check import first_crossing, validate_track
 from controller.track_io import check_track_dict
 
 CONVERT_SPACING_M = 0.5  # a segments track is edited as control points this far apart
@@ -69,13 +70,13 @@ def analyze(points, width_m: float, robot_width_m: float, name: str = "track") -
     bad_right = narrow | (-trk.kappa * trk.w_right >= 1.0)
     crossings = []
     center = np.column_stack([trk.x, trk.y])
-    hit = _first_crossing([center])
+    hit = first_crossing([center])
     if hit is not None:
         (_, i), (_, j) = hit
         m = len(center)
         crossings.append(_intersection(center[i], center[(i + 1) % m], center[j], center[(j + 1) % m]))
     left, right = trk.boundaries()
-    hit = _first_crossing([left, right])
+    hit = first_crossing([left, right])
     if hit is not None:
         (a, i), (b, j) = hit
         pa, pb = (left, right)[a], (left, right)[b]

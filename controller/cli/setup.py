@@ -31,7 +31,8 @@ def load_params_checked(params_file: Optional[Path], vmax: Optional[float]):
 
 
 def load_track_checked(track_path: Path, params):
-    from controller.track import TrackError, load_track, validate_track
+    from controller.track import TrackError, load_track
+    from controller.track_check import validate_track
 
     try:
         trk = load_track(track_path)

@@ -31,7 +31,8 @@ def validate(track: TrackArg, robot_width_m: Annotated[float | None, typer.Optio
         "--robot-width", help="Robot width [m]; default from the vehicle parameters.")] = None,
         json: JsonOpt = False) -> None:
     """Check that TRACK is closed, does not cross itself and is wide enough for the robot."""
-    from controller.track import TrackError, validate_track
+    from controller.track import TrackError
+    from controller.track_check import validate_track
 
     t = _load(track)
     try:

@@ -7,7 +7,8 @@ from typing import Any
 from fastapi import APIRouter, Body, Depends, HTTPException
 
 from controller.params import Params
-from controller.track import TrackError, track_from_dict, validate_track
+from controller.track import TrackError, track_from_dict
+from controller.track_check import validate_track
 from server.api.deps import AppState, state
 
 router = APIRouter(prefix="/api", tags=["tracks"])

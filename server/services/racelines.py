@@ -15,7 +15,8 @@ from typing import Any, Callable
 from controller.params import Params
 from controller.raceline import RacelineError, optimize_raceline, relevant_params
 from controller.raceline_io import raceline_from_dict, raceline_to_dict
-from controller.track import TrackError, track_from_dict, validate_track
+from controller.track import TrackError, track_from_dict
+from controller.track_check import validate_track
 
 from server.services.errors import InvalidInput, NotFound
 
