@@ -32,6 +32,7 @@ from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, thet
 from controller.mpc import MPC
 from controller.mpc_worker import MPCWorker, Plan
 from controller.params import CHOICES, Params
+from controller.plants.base import PlantError
 from controller.reference import RacelineReference
 
 SAMPLE_COLUMNS = (
@@ -107,6 +108,8 @@ def run_laps(
     """
     if clock not in ("lockstep", "realtime"):
         raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
+    if getattr(plant, "realtime_only", False) and clock != "realtime":
+        raise ValueError(f"the {plant.name} plant drives a robot on the wall clock: use the realtime clock")
     if params.plant.targets not in TARGET_MODES:
         raise ValueError(f"unknown plant.targets {params.plant.targets!r} (use {' or '.join(TARGET_MODES)})")
     rates, mp = params.rates, params.mpc
@@ -118,6 +121,8 @@ def run_laps(
     clk = _Clock(params.plant.dt)
     z0 = _start_state(raceline, roll, params)
     plant.reset(z0)
+    if getattr(plant, "standing_start", False):  # a real robot starts where it stands, at rest
+        z0 = plant.state.copy()
     max_time_s = max_time_s or 3.0 * laps * raceline.lap_time_s + 10.0
 
     rec = _Recorder(track, ref, params, on_sample)
@@ -207,7 +212,12 @@ def run_laps(
                     if n_laps_done >= laps:
                         break
 
-            plant.step(target, clk.dt)
+            try:
+                plant.step(target, clk.dt)
+            except PlantError as exc:
+                events.append({"t": clk.t, "kind": "link_lost", "detail": str(exc)})
+                status = "link_lost"
+                break
             clk.tick += 1
             for ev in plant.pop_events():
                 events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})
@@ -219,6 +229,9 @@ def run_laps(
                 break
     finally:
         worker.close()
+        end = getattr(plant, "end_run", None)
+        if end is not None:
+            end()
 
     samples = {c: np.asarray(v, dtype=float) for c, v in cols.items()}
     lap_list = segment_laps(samples["t"], samples["progress_m"], track.length_m)

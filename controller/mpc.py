@@ -154,6 +154,20 @@ class MPC:
         hi[self._us] = ib.hi
         return lo, hi
 
+    def _speed_bounds(self, v0: float) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds, with eq. (ftocp_vbound) eased where the measured speed is outside it: from
+        rest (a robot's standing start) v_min is reachable only after v_min / a_x_max, and a
+        hard bound on v_{k+1|k} would make every QP infeasible. The eased bound follows 90 % of
+        the fastest speed change the a_x bounds allow until it meets the paper's."""
+        b, dt = self.params.mpc.bounds, self.params.mpc.dt
+        if b.v_min <= v0 <= b.v_max:
+            return self._lo, self._hi
+        steps = dt * np.arange(1, self.n + 1)
+        lo, hi = self._lo.copy(), self._hi.copy()
+        lo[self._xs[:, V]] = np.minimum(b.v_min, v0 + 0.9 * b.a_x_max * steps)
+        hi[self._xs[:, V]] = np.maximum(b.v_max, v0 + 0.9 * b.a_x_min * steps)
+        return lo, hi
+
     def reset(self) -> None:
         self._w = None
 
@@ -200,12 +214,13 @@ class MPC:
             dpsi = z0[2] - w[self._xs[0, 2]]
             w[self._xs[:, 2]] += 2 * np.pi * np.round(dpsi / (2 * np.pi))
         par = np.concatenate([z0, u_prev, ref.T.ravel()])
+        lo, hi = self._speed_bounds(float(z0[V]))
         iters = self.params.mpc.solver.sqp_iters * (4 if cold else 1)
         status, ok, cost = "ok", True, math.nan
         for _ in range(iters):
             h, g, a, b, cost = self._qp_data(w, par)
             try:
-                sol = self._qp(h=h, g=g, a=a, lba=b, uba=b, lbx=self._lo - w, ubx=self._hi - w)
+                sol = self._qp(h=h, g=g, a=a, lba=b, uba=b, lbx=lo - w, ubx=hi - w)
             except RuntimeError as exc:  # ill-posed data (e.g. non-finite linearization)
                 status, ok = f"qp error: {str(exc).splitlines()[-1][:120]}", False
                 break

@@ -38,13 +38,6 @@ class Plan:
         a = s - j
         return (1.0 - a) * self.Z[j] + a * self.Z[j + 1]
 
-    def state_at(self, t: float, dt: float) -> np.ndarray:
-        """The predicted state at time t, linear between the plan's nodes (held past its end)."""
-        s = min(max((t - self.t) / dt, 0.0), len(self.Z) - 1.0)
-        j = min(int(np.floor(s)), len(self.Z) - 2)
-        a = s - j
-        return (1.0 - a) * self.Z[j] + a * self.Z[j + 1]
-
 
 @dataclass
 class SolveStats:

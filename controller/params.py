@@ -344,6 +344,21 @@ class MujocoParams:
 
 
 @dataclass(frozen=True)
+class DDSParams:
+    """The link to the Go2-W over DDS (controller/plants/go2w_dds.py) and `rollrace robot-sim`."""
+
+    domain: int = 0  # DDS domain of the robot (the simulator defaults to 1, see robot-sim)
+    interface: str = ""  # network interface to bind ("" = cyclonedds' choice; "lo" for a local sim)
+    cmd_every: int = 1  # send LowCmd every this many plant steps (1: 500 Hz, as the firmware expects)
+    connect_timeout_s: float = 3.0  # reset waits this long for the first LowState and mocap sample
+    state_timeout_s: float = 0.25  # no LowState / mocap for this long during a run: the link is lost
+    stand_s: float = 1.0  # reset moves the legs from where they are to the stance over this long
+    damping_kd: float = 2.0  # end of run: every joint damped with this Kd (Kp 0), a soft stop
+    damping_s: float = 0.2  # ... sent for this long
+    foot_force_min_n: float = 1.0  # foot_force all below this: the robot reports no wheel loads
+
+
+@dataclass(frozen=True)
 class ModelBasedParams:
     """Model-based low level (controller/lowlevel/model_based.py): joint targets and PD."""
 
@@ -480,6 +495,7 @@ class Params:
     go2w: Go2WModelParams = field(default_factory=Go2WModelParams)
     mujoco: MujocoParams = field(default_factory=MujocoParams)
     model_based: ModelBasedParams = field(default_factory=ModelBasedParams)
+    dds: DDSParams = field(default_factory=DDSParams)
     raceline: RacelineParams = field(default_factory=RacelineParams)
     laps: LapParams = field(default_factory=LapParams)
     rl: RLParams = field(default_factory=RLParams)

@@ -12,6 +12,7 @@ from controller.mpc_baseline import IpoptMPC
 from controller.mpc_problem import STAGE_TERMS, stage_cost_terms
 from controller.mpc_worker import MPCWorker, Plan
 from controller.params import Params
+from controller.reference import RacelineReference
 
 P = Params()
 
@@ -170,3 +171,15 @@ def test_mpcs_and_racelines_can_be_built_from_several_threads_at_once(l_track):
     for t in threads:
         t.join(120)
     assert not errors and len(built) == 4
+
+
+def test_a_standing_start_is_solvable_and_accelerates_at_the_limit(l_raceline):
+    """From rest the paper's v >= v_min at i >= 1 is unreachable; the eased bound keeps the QP
+    feasible and the plan climbs to v_min as fast as a_x_max allows."""
+    ref = RacelineReference.from_raceline(l_raceline)
+    mpc = MPC(P, roll=True)
+    z = np.array([l_raceline.x[0], l_raceline.y[0], l_raceline.psi[0], 0, 0, 0, 0.0, 0])
+    sol = mpc.solve(z, ref.horizon(0.0, P.mpc.n, P.mpc.dt), np.zeros(3))
+    assert sol.ok, sol.status
+    assert sol.U[0, 0] == pytest.approx(P.mpc.bounds.a_x_max)
+    assert np.all(sol.Z[1:, 6] >= np.minimum(P.mpc.bounds.v_min, 0.9 * 2.0 * 0.1 * np.arange(1, P.mpc.n + 1)) - 1e-6)

@@ -20,10 +20,13 @@ def register(app: typer.Typer) -> None:
 
 def _spec(plant: str, robot_model: Optional[Path], seed: int):
     from controller.experiment import PlantSpec
-    from controller.plants import PLANTS
+    from controller.plants import PLANTS, REALTIME_ONLY
 
     if plant not in PLANTS:
         fail(f"unknown plant '{plant}' (available: {', '.join(PLANTS)})")
+    if plant in REALTIME_ONLY:
+        fail(f"experiments run on simulated time; the {plant} plant is the robot: drive it with "
+             f"`rollrace run --plant {plant} --clock realtime`")
     if robot_model is not None:
         if plant != "mujoco":
             fail("--robot-model applies to the mujoco plant only")

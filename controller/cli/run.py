@@ -16,8 +16,8 @@ def register(app: typer.Typer) -> None:
     @app.command("run")
     def run_cmd(
         track: Path = typer.Option(Path("tracks/l_track.json"), "--track", "-t", help="Track JSON/CSV file."),
-        plant: str = typer.Option("bicycle", "--plant", "-p", help="Plant: bicycle, fourwheel or mujoco."),
-        robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant (default: ours)."),
+        plant: str = typer.Option("bicycle", "--plant", "-p", help="Plant: bicycle, fourwheel, mujoco, or go2w (the robot over DDS; --clock realtime)."),
+        robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant, or the go2w plant's geometry (default: ours)."),
         roll: str = typer.Option("on", "--roll", help="Active roll control: on or off."),
         laps: int = typer.Option(10, "--laps", "-n", min=1, max=1000, help="Laps to drive."),
         seed: int = typer.Option(0, "--seed", help="Seed for plant and sensor noise."),
@@ -35,6 +35,7 @@ def register(app: typer.Typer) -> None:
         from controller.runfile import run_document, write_run
 
         from controller.plants import PLANTS
+        from controller.plants.base import PlantError
 
         roll_on = _parse_roll(roll)
         if plant not in PLANTS:
@@ -49,7 +50,10 @@ def register(app: typer.Typer) -> None:
                                    robot_model=str(robot_model) if robot_model else None)
         except ValueError as exc:
             fail(str(exc))
-        result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json)
+        try:
+            result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json)
+        except (PlantError, ValueError) as exc:  # a robot that does not answer, a clock it cannot run on
+            fail(str(exc))
         doc = run_document(result, track=trk, raceline=rl, plant=plant, roll=roll_on, seed=seed, params=params,
                            clock=clock, roll_model=getattr(plant_obj, "roll_model", None))
         if output is not None:

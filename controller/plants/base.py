@@ -26,6 +26,10 @@ class LowLevelCommand:
     psi_dot_target: float = 0.0
 
 
+class PlantError(RuntimeError):
+    """A plant that cannot go on (the robot link is down, ...); the message says why in one line."""
+
+
 @dataclass
 class PlantEvent:
     t: float
@@ -74,3 +78,8 @@ class Plant(Protocol):
 
     @property
     def rolled_over(self) -> bool: ...
+
+    # Optional, for plants that are a real robot (go2w):
+    #   realtime_only = True   -> the loop refuses the lockstep clock;
+    #   standing_start = True  -> the run starts from the measured state, not a flying start;
+    #   end_run()              -> called once when the loop stops, whatever the reason (soft stop).

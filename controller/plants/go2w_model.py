@@ -271,6 +271,20 @@ def _joint_ids(model: mujoco.MjModel) -> np.ndarray:
     return _ids(model, mujoco.mjtObj.mjOBJ_JOINT, JOINT_NAMES, "joint")
 
 
+def torque_limits(model: mujoco.MjModel) -> np.ndarray:
+    """Each of the 16 actuators' torque limit [N m] (SDK order; inf where the model sets none)."""
+    out = np.full(len(ACTUATOR_NAMES), np.inf)
+    for i, a in enumerate(actuator_ids(model)):
+        lims = []
+        if model.actuator_ctrllimited[a]:
+            lims.append(np.max(np.abs(model.actuator_ctrlrange[a])) * abs(model.actuator_gear[a, 0]))
+        if model.actuator_forcelimited[a]:
+            lims.append(np.max(np.abs(model.actuator_forcerange[a])))
+        if lims:
+            out[i] = min(lims)
+    return out
+
+
 def joint_qpos_ids(model: mujoco.MjModel) -> np.ndarray:
     """qpos addresses of the 16 SDK joints, in SDK order."""
     return model.jnt_qposadr[_joint_ids(model)].astype(int)

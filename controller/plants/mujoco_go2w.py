@@ -40,30 +40,10 @@ from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, ltr
 from controller.params import Params
 from controller.plants import go2w_model as gm
 from controller.plants.base import PlantEvent, PlantTelemetry
+from controller.plants.pose import euler_to_quat, quat_to_euler, trunk_state, wrap
 
 WHEELS = ("FR", "FL", "RR", "RL")
 N_LEG = 12
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def quat_to_euler(q) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) ZYX Euler angles of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def euler_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
 
 
 class MujocoGo2WPlant:
@@ -85,7 +65,7 @@ class MujocoGo2WPlant:
         self.base_q = gm.free_joint_qpos_id(m)
         free = int(np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0])
         self.base_v = int(m.jnt_dofadr[free])
-        self.tau_max = self._torque_limits()
+        self.tau_max = gm.torque_limits(m)
         self.geometry = LegGeometry.from_model(m, params.go2w.stance)
         self.mass = float(np.sum(m.body_mass))
         # geom -> wheel index (-1: not a tire); floor = geoms of the world body
@@ -122,18 +102,6 @@ class MujocoGo2WPlant:
                 if mp.soft_tires:
                     m.geom_solimp[g] = mp.tire_solimp
                     m.geom_solref[g] = mp.tire_solref
-
-    def _torque_limits(self) -> np.ndarray:
-        m, out = self.model, np.full(len(self.act), np.inf)
-        for i, a in enumerate(self.act):
-            lims = []
-            if m.actuator_ctrllimited[a]:
-                lims.append(np.max(np.abs(m.actuator_ctrlrange[a])) * abs(m.actuator_gear[a, 0]))
-            if m.actuator_forcelimited[a]:
-                lims.append(np.max(np.abs(m.actuator_forcerange[a])))
-            if lims:
-                out[i] = min(lims)
-        return out
 
     def make_lowlevel(self, params: Params) -> ModelBasedLowLevel:
         return ModelBasedLowLevel(params, self.geometry, self.tau_max)
@@ -215,7 +183,7 @@ class MujocoGo2WPlant:
 
     def _unwrap_psi(self, yaw: float) -> float:
         """Continuous heading: yaw in (-pi, pi] unwrapped against the last value (every step call)."""
-        self._psi += _wrap(yaw - self._psi)
+        self._psi += wrap(yaw - self._psi)
         return self._psi
 
     # ------------------------------------------------------------------ contacts
@@ -293,18 +261,9 @@ class MujocoGo2WPlant:
     def state(self) -> np.ndarray:
         d = self.data
         b, dv = self.base_q, self.base_v
-        roll, pitch, yaw = quat_to_euler(d.qpos[b + 3:b + 7])
-        psi = self._unwrap_psi(yaw)
-        p, q, r = d.qvel[dv + 3:dv + 6]  # body-frame angular velocity
-        sr, cr = math.sin(roll), math.cos(roll)
-        cp = max(math.cos(pitch), 1e-6)
-        psi_dot = (q * sr + r * cr) / cp
-        theta_dot = p + (q * sr + r * cr) * math.tan(pitch)
-        vx, vy = d.qvel[dv], d.qvel[dv + 1]
-        v_long = math.cos(yaw) * vx + math.sin(yaw) * vy
-        v_lat = -math.sin(yaw) * vx + math.cos(yaw) * vy
-        beta = math.atan2(v_lat, v_long) if math.hypot(v_long, v_lat) > 0.05 else 0.0
-        return np.array([d.qpos[b], d.qpos[b + 1], psi, psi_dot, roll, theta_dot, v_long, beta])
+        z = trunk_state(d.qpos[b:b + 3], d.qpos[b + 3:b + 7], d.qvel[dv:dv + 3], d.qvel[dv + 3:dv + 6], self._psi)
+        self._psi = float(z[PSI])
+        return z
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, qd) of the 16 joints in SDK order (wheel q: the continuous angle)."""

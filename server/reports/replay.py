@@ -50,7 +50,7 @@ def replay_html(runs: Sequence[RunView], dom_id: str = "replay") -> str:
     data_runs = []
     vmax = 0.0
     for k, r in enumerate(runs):
-        x, y, psi = r.lap_col("x"), r.lap_col("y"), r.lap_col("psi")
+        x, y = r.lap_col("x"), r.lap_col("y")
         t = r.lap_col("t")
         if x is None or len(x) == 0:
             continue

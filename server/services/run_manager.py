@@ -33,7 +33,7 @@ from controller.laps import Lap, lap_table
 from controller.loop import run_laps
 from controller.mpc import MPC
 from controller.params import Params, ParamsError, to_dict, with_overrides
-from controller.plants import PLANTS, make_plant
+from controller.plants import PLANTS, REALTIME_ONLY, make_plant
 from controller.runfile import code_version
 
 from server.services.errors import InvalidInput, NotFound, ServiceError
@@ -44,7 +44,8 @@ log = logging.getLogger(__name__)
 
 MAX_LAPS = 100
 TERMINAL = ("completed", "stopped", "aborted", "failed")
-RESULT_STATUS = {"completed": "completed", "stopped": "stopped", "rollover": "aborted", "timeout": "aborted"}
+RESULT_STATUS = {"completed": "completed", "stopped": "stopped", "rollover": "aborted", "timeout": "aborted",
+                 "link_lost": "aborted"}
 
 
 def clean(x: Any) -> Any:
@@ -144,6 +145,8 @@ class RunManager:
         if plant not in PLANTS:
             raise InvalidInput(f"unknown plant {plant!r} (available: {', '.join(PLANTS)})")
         roll = _bool(roll, "roll")
+        if plant in REALTIME_ONLY and not _bool(realtime, "realtime"):
+            raise InvalidInput(f"the {plant} plant is the robot itself: it runs on the wall clock (realtime: true)")
         laps = _int(laps, "laps")
         if not 1 <= laps <= MAX_LAPS:
             raise InvalidInput(f"laps must be between 1 and {MAX_LAPS}, got {laps}")
@@ -383,6 +386,9 @@ class RunManager:
                      f"{result.summary.get('sim_time_s', 0.0):.1f} s of simulated time")
         elif result.status == "stopped":
             error = a.reason
+        elif result.status == "link_lost":
+            ev = next((e for e in result.events if e["kind"] == "link_lost"), None)
+            error = ev["detail"] if ev else "robot link lost"
         elif status == "failed":
             error = f"unexpected loop status {result.status!r}"
         if rows and len(next(iter(rows.values()))):
