@@ -83,3 +83,34 @@ class Plant(Protocol):
     #   realtime_only = True   -> the loop refuses the lockstep clock;
     #   standing_start = True  -> the run starts from the measured state, not a flying start;
     #   end_run()              -> called once when the loop stops, whatever the reason (soft stop).
+
+
+class LiftOffWatch:
+    """Wheel lift-off events of a legged robot's four tires (FR, FL, RR, RL): a tire at or below
+    `min_load_n` for `hold_s` while the trunk moves at least `min_speed` is one "lift_off" event,
+    once per wheel and episode (a wheel that touches down and lifts again is not counted again)."""
+
+    WHEELS = ("FR", "FL", "RR", "RL")
+
+    def __init__(self, min_load_n: float, hold_s: float, min_speed: float):
+        self.min_load_n, self.hold_s, self.min_speed = min_load_n, hold_s, min_speed
+        self.reset()
+
+    def reset(self) -> None:
+        self.lifted = [False] * 4
+        self._since: list[float | None] = [None] * 4
+
+    def update(self, t: float, loads, speed: float) -> list[PlantEvent]:
+        out = []
+        moving = speed >= self.min_speed
+        for k in range(4):
+            if loads is not None and loads[k] <= self.min_load_n and moving:
+                if self._since[k] is None:
+                    self._since[k] = t
+                elif not self.lifted[k] and t - self._since[k] >= self.hold_s - 1e-9:
+                    self.lifted[k] = True
+                    out.append(PlantEvent(t, "lift_off", f"{self.WHEELS[k]} wheel"))
+            else:
+                self._since[k] = None
+        return out
+

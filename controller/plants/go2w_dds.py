@@ -35,9 +35,9 @@ from controller.plants.dds import Stream, participant
 from controller.plants.go2w_msgs import (
     LOWCMD_TOPIC, LOWSTATE_TOPIC, MOCAP_TOPIC, LowCmd_, LowState_, MocapState_, damping_cmd, lowcmd_from_targets,
 )
+from controller.plants.mujoco_go2w import lift_off_watch
 from controller.plants.pose import heading_lateral_accel, quat_to_euler, trunk_state
 
-WHEELS = ("FR", "FL", "RR", "RL")
 N_LEG, N_JOINT = 12, 16
 
 
@@ -70,8 +70,7 @@ class Go2WDDSPlant:
     def _reset_episode(self) -> None:
         self._events: list[PlantEvent] = []
         self.rolled_over = False
-        self._lifted = [False] * 4
-        self._air_since: list[float | None] = [None] * 4
+        self._lift = lift_off_watch(self.params)
         self._a_lat = 0.0
         self._steps = 0
         self._target: JointTargets | None = None
@@ -195,17 +194,8 @@ class Go2WDDSPlant:
         if not self.rolled_over and (abs(roll) > mp.rollover_angle_rad or abs(pitch) > mp.rollover_angle_rad):
             self.rolled_over = True
             self._events.append(PlantEvent(self._t, "rollover", f"roll {roll:+.2f} rad, pitch {pitch:+.2f} rad"))
-        loads = self.wheel_loads()
-        moving = math.hypot(self._mocap.velocity[0], self._mocap.velocity[1]) >= mp.lift_off_min_speed
-        for k in range(4):
-            if loads is not None and loads[k] <= mp.lift_off_n and moving:
-                if self._air_since[k] is None:
-                    self._air_since[k] = self._t
-                elif not self._lifted[k] and self._t - self._air_since[k] >= mp.lift_off_s - 1e-9:
-                    self._lifted[k] = True
-                    self._events.append(PlantEvent(self._t, "lift_off", f"{WHEELS[k]} wheel"))
-            else:
-                self._air_since[k] = None
+        speed = math.hypot(self._mocap.velocity[0], self._mocap.velocity[1])
+        self._events += self._lift.update(self._t, self.wheel_loads(), speed)
         a_lat = heading_lateral_accel(self._low.imu_state.quaternion, self._low.imu_state.accelerometer)
         alpha = min(1.0, self.params.plant.dt / max(mp.accel_filter_s, 1e-9))
         self._a_lat += alpha * (a_lat - self._a_lat)

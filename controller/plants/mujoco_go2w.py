@@ -39,11 +39,15 @@ from controller.lowlevel.model_based import LegGeometry, ModelBasedLowLevel, Joi
 from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, ltr
 from controller.params import Params
 from controller.plants import go2w_model as gm
-from controller.plants.base import PlantEvent, PlantTelemetry
+from controller.plants.base import LiftOffWatch, PlantEvent, PlantTelemetry
 from controller.plants.pose import euler_to_quat, quat_to_euler, trunk_state, wrap
 
-WHEELS = ("FR", "FL", "RR", "RL")
 N_LEG = 12
+
+
+def lift_off_watch(params: Params) -> LiftOffWatch:
+    mp = params.mujoco
+    return LiftOffWatch(mp.lift_off_n, mp.lift_off_s, mp.lift_off_min_speed)
 
 
 class MujocoGo2WPlant:
@@ -139,8 +143,7 @@ class MujocoGo2WPlant:
         self._psi = float(z0[PSI])
         self._events = []
         self.rolled_over = False
-        self._lifted = [False] * 4  # reported this episode
-        self._air_since = [None] * 4
+        self._lift = lift_off_watch(self.params)
         self._a_lat = 0.0  # filtered lateral CG acceleration (heading frame)
         self._steps = 0
         self._tau = np.zeros(len(self.act))
@@ -240,16 +243,7 @@ class MujocoGo2WPlant:
                 self.rolled_over = True
                 self._events.append(PlantEvent(self._t, "rollover", why))
         vel = self.data.qvel[self.base_v:self.base_v + 2]
-        moving = math.hypot(vel[0], vel[1]) >= mp.lift_off_min_speed
-        for k in range(4):
-            if self._loads[k] <= mp.lift_off_n and moving:
-                if self._air_since[k] is None:
-                    self._air_since[k] = self._t
-                elif not self._lifted[k] and self._t - self._air_since[k] >= mp.lift_off_s - 1e-9:
-                    self._lifted[k] = True
-                    self._events.append(PlantEvent(self._t, "lift_off", f"{WHEELS[k]} wheel"))
-            else:
-                self._air_since[k] = None
+        self._events += self._lift.update(self._t, self._loads, math.hypot(vel[0], vel[1]))
 
     # ------------------------------------------------------------------ outputs
 
