@@ -24,7 +24,7 @@ def test_every_command_has_help():
                 ["track", "--help"], ["track", "validate", "--help"], ["track", "show", "--help"],
                 ["bench", "--help"], ["bench", "mpc", "--help"], ["bench", "raceline", "--help"], ["bench", "all", "--help"],
                 ["bench", "plants", "--help"], ["experiment", "--help"], ["experiment", "paper-table", "--help"],
-                ["experiment", "sweep", "--help"]):
+                ["experiment", "sweep", "--help"], ["report", "--help"], ["robot-sim", "--help"]):
         res = runner.invoke(app, cmd)
         assert res.exit_code == 0, (cmd, res.output)
         assert "Usage" in res.output
@@ -97,6 +97,24 @@ def test_run_json_and_output_file_then_compare(tmp_path):
     assert cmp["ltr_reduction_max_pct"] > 30  # roll ON leans: less load transfer at the same a_y
     res = _rollrace("compare", str(out_on), str(out_off))
     assert "Mean lap time" in res.stdout and "reduction" in res.stdout
+
+    # reports from the same files: one run's, and A vs B
+    html = tmp_path / "rep" / "on.html"
+    res = _rollrace("report", str(out_on), "-o", str(html), "--track", "tracks/l_track.json")
+    assert res.returncode == 0, res.stderr
+    page = html.read_text()
+    assert page.startswith("<!DOCTYPE html>") and "Mean lap time" in page and "http://" not in page
+    pdf = tmp_path / "cmp.pdf"
+    res = _rollrace("report", str(out_on), str(out_off), "-o", str(pdf))
+    assert res.returncode == 0, res.stderr
+    assert pdf.read_bytes()[:5] == b"%PDF-"
+    res = _rollrace("report", str(out_on), "-o", str(tmp_path / "s.dat"), "--format", "csv")
+    assert res.returncode == 0 and (tmp_path / "s.dat").read_text().count("\n") == len(run["samples"]["t"]) + 1
+    for args, message in ((["-o", str(tmp_path / "x.docx")], "unknown report format 'docx'"),
+                          ([str(out_off), "-o", str(tmp_path / "x.csv")], "unknown comparison report format 'csv'"),
+                          ([str(out_off), str(out_off), "-o", str(tmp_path / "x.pdf")], "not 3")):
+        res = _rollrace("report", str(out_on), *args)
+        assert res.returncode == 2 and res.stderr.startswith("error:") and message in res.stderr, res.stderr
 
 
 def test_params_file_is_applied_and_recorded(tmp_path):

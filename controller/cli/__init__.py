@@ -21,7 +21,7 @@ def _register() -> None:
     # Imported here so `rollrace --help` stays fast and each module owns its commands.
     import importlib
 
-    for name in ("raceline", "track", "run", "compare", "experiment", "model", "robot", "serve", "bench", "demo"):
+    for name in ("raceline", "track", "run", "compare", "experiment", "model", "robot", "report", "serve", "bench", "demo"):
         try:
             module = importlib.import_module(f"controller.cli.{name}")
         except ModuleNotFoundError as exc:
