@@ -1,4 +1,6 @@
-# rollrace image: the controller and CLI (the server and PostgreSQL compose file come with issue 4).
+# rollrace image: the server (and the CLI). Build from the repository root:
+#   docker build -f docker/Dockerfile -t rollrace .
+# Alone it serves on its embedded SQLite in /app/data; docker/compose.yaml adds PostgreSQL.
 FROM python:3.11-slim
 RUN apt-get update && apt-get install -y --no-install-recommends gcc make && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
@@ -8,4 +10,6 @@ COPY server server
 COPY webui webui
 COPY tracks tracks
 RUN pip install --no-cache-dir .
-CMD ["rollrace", "demo"]
+ENV ROLLRACE_HOST=0.0.0.0
+EXPOSE 8000
+CMD ["rollrace", "serve"]
