@@ -12,7 +12,12 @@ Clocks:
     publisher sends whatever plan is newest (the paper's experimental architecture).
 
 Latency: a plan starts driving the plant `params.plant.latency_s` after the state it was
-solved from (communication and low-level delay).
+solved from (communication and low-level delay). Between plans the low level's targets are the
+plan's predicted state, interpolated (`params.plant.targets`).
+
+A run ends "completed", "stopped" (the stop event), "rollover", "timeout" (max_time_s of loop
+time) or "link_lost" (the plant raised PlantError: a robot that stopped answering). A plant
+that is a real robot says so (realtime_only, standing_start) and gets end_run() at the end.
 """
 
 from __future__ import annotations
