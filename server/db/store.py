@@ -185,15 +185,22 @@ class Store:
     # ------------------------------------------------------------------ tracks
     def create_track(self, name: str, data: Mapping[str, Any]) -> dict[str, Any]:
         name, data = require_name(name), require_dict(data, "track data")
+        with self._unique_name(name) as s:
+            if s.scalar(select(Track.id).where(Track.name == name)) is not None:
+                raise StoreConflict(f"a track named '{name}' already exists")
+            now = utcnow()
+            track = Track(name=name, data=data, created_at=now, updated_at=now)
+            s.add(track)
+            s.flush()
+            return track_dict(track)
+
+    @contextmanager
+    def _unique_name(self, name: str) -> Iterator[Session]:
+        """A transaction that writes a track name: a concurrent writer's duplicate (the unique
+        index firing at commit) reads as the same conflict as the one checked up front."""
         try:
             with self._tx() as s:
-                if s.scalar(select(Track.id).where(Track.name == name)) is not None:
-                    raise StoreConflict(f"a track named '{name}' already exists")
-                now = utcnow()
-                track = Track(name=name, data=data, created_at=now, updated_at=now)
-                s.add(track)
-                s.flush()
-                return track_dict(track)
+                yield s
         except StoreError as exc:
             if isinstance(exc.__cause__, IntegrityError):
                 raise StoreConflict(f"a track named '{name}' already exists") from exc
@@ -216,24 +223,19 @@ class Store:
     def update_track(self, track_id: int, name: str, data: Mapping[str, Any]) -> dict[str, Any] | None:
         """Rename and/or replace the data; None when there is no such track."""
         name, data = require_name(name), require_dict(data, "track data")
-        try:
-            with self._tx() as s:
-                track = s.get(Track, track_id)
-                if track is None:
-                    return None
-                clash = s.scalar(select(Track.id).where(Track.name == name, Track.id != track_id))
-                if clash is not None:
-                    raise StoreConflict(f"a track named '{name}' already exists")
-                if data != track.data:
-                    s.execute(delete(Raceline).where(Raceline.track_id == track_id))  # no longer fits
-                track.name, track.data = name, data
-                track.updated_at = utcnow()
-                s.flush()
-                return track_dict(track)
-        except StoreError as exc:
-            if isinstance(exc.__cause__, IntegrityError):
-                raise StoreConflict(f"a track named '{name}' already exists") from exc
-            raise
+        with self._unique_name(name) as s:
+            track = s.get(Track, track_id)
+            if track is None:
+                return None
+            clash = s.scalar(select(Track.id).where(Track.name == name, Track.id != track_id))
+            if clash is not None:
+                raise StoreConflict(f"a track named '{name}' already exists")
+            if data != track.data:
+                s.execute(delete(Raceline).where(Raceline.track_id == track_id))  # no longer fits
+            track.name, track.data = name, data
+            track.updated_at = utcnow()
+            s.flush()
+            return track_dict(track)
 
     def delete_track(self, track_id: int) -> bool:
         """Delete a track and its raceline; False when absent; StoreConflict when it has runs."""
