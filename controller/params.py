@@ -182,10 +182,13 @@ class PlantParams:
     noise_std: float = 0.0  # relative noise on the delivered command
     mocap_noise_std: float = 0.0  # position noise of the 100 Hz pose [m] (angles: the same in rad)
     rollover_s: float = 0.2  # |LTR| >= 1 held this long tips the robot over
-    # What the legs lean to with roll ON: "predicted" = the MPC's theta_{k+1|k} (DESIGN.md);
-    # "theta_star" = the LTR-zero angle -atan(v psi_dot / g) of the MPC's predicted state
-    # z_{k+1|k}, which skips the roll transients the paper's roll equation predicts.
-    lean_source: str = "predicted"
+    # What the legs lean to with roll ON: "theta_star" = the LTR-zero angle -atan(v psi_dot / g)
+    # of the MPC's predicted state; "predicted" = the MPC's predicted roll theta_{k+1|k}
+    # (DESIGN.md). The predicted roll starts from the measured one, so legs that track it partly
+    # track themselves and an over-lean outlives the corner: on the four-wheel plant it gave
+    # roll ON a higher mean |LTR| than roll OFF (0.338 vs 0.201; theta*: 0.055), on MuJoCo a
+    # lean of -0.39 rad at a corner exit where theta* was -0.08.
+    lean_source: str = "theta_star"
     # How a plan becomes the low level's targets (v, psi_dot, theta): "interpolated" = the plan's
     # predicted state target_lead_s ahead of now, linear between its 0.1 s nodes; "step" =
     # z_{k+j+1|k} held over each MPC step (DESIGN.md). Step targets jump at every node and
@@ -380,8 +383,10 @@ class ModelBasedParams:
     traction_share: float = 1.0
     # Low-pass time constant on the lean, speed and yaw-rate targets [s] (0: off): what is left
     # of the plan's 10 Hz replan steps (a new plan starts from the measured state) would jolt
-    # the leg lengths and wheel loads.
-    target_filter_s: float = 0.05
+    # the leg lengths and wheel loads. 0.1 s: the theta* lean follows the yaw rate at once, and
+    # at 0.05 s it lifted a wheel 2-3 times per 10 laps at every v_max >= 2.5 m/s; at 0.1 s none
+    # up to 3.5 m/s.
+    target_filter_s: float = 0.1
     # Skid steer: v_i = v - psi_dot * k_w * y_i, plus PI trims on measured speed and yaw rate.
     skid_width_factor: float = 2.0  # k_w: effective / kinematic track width
     v_kp: float = 0.5

@@ -90,7 +90,8 @@ def test_lean_source_theta_star_leans_to_the_predicted_states_ltr_zero_angle():
 
     z = np.array([0, 0, 0, 1.0, -0.3, 0, 2.0, 0])
     u = np.zeros(3)
-    assert body_command(u, z, roll=True).lean_target == -0.3
+    assert body_command(u, z, roll=True, lean_source="predicted").lean_target == -0.3
+    assert body_command(u, z, roll=True).lean_target == pytest.approx(-np.arctan(2.0 / 9.81))  # the default
     assert body_command(u, z, roll=True, lean_source="theta_star").lean_target == pytest.approx(-np.arctan(2.0 / 9.81))
     assert body_command(u, z, roll=False, lean_source="theta_star").lean_target == 0.0
     with pytest.raises(ValueError, match="unknown lean source"):
@@ -101,7 +102,8 @@ def test_interpolated_targets_move_smoothly_where_step_targets_jump(l_track, l_r
     """plant.targets: the low level's lean/speed/yaw-rate targets between the plan's nodes."""
     jumps = {}
     for mode in ("step", "interpolated"):
-        p = with_overrides(P, {"plant": {"targets": mode}})
+        # the plan's own roll trajectory, so the jumps measured are the targets' (not theta*'s)
+        p = with_overrides(P, {"plant": {"targets": mode, "lean_source": "predicted"}})
         res = run_laps(l_track, l_raceline, BicyclePlant(p), p, roll=True, laps=1, mpc=mpcs[True], max_time_s=4.0)
         lean = res.samples["lean_target"][res.samples["t"] > 0.5]
         jumps[mode] = np.abs(np.diff(lean))

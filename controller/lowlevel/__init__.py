@@ -13,7 +13,7 @@ from controller.plants.base import LowLevelCommand
 LEAN_SOURCES = CHOICES["plant.lean_source"]
 
 
-def body_command(u: np.ndarray, z_next: np.ndarray, roll: bool, lean_source: str = "predicted",
+def body_command(u: np.ndarray, z_next: np.ndarray, roll: bool, lean_source: str = "theta_star",
                  g: float = 9.81) -> LowLevelCommand:
     """The low level's input: the command u_{k+j|k} and the predicted z_{k+j+1|k}.
 

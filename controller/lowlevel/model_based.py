@@ -21,8 +21,8 @@ axis, theta < 0 = lean left) needs axle depths below the thigh joints of
 h_left = h0 + (w/2) tan(theta), h_right = h0 - (w/2) tan(theta), solved by the planar
 2-link IK of each leg (thigh and calf lengths from the model) with the stance's fore-aft axle
 offset kept. If the longer leg would pass the knee's stretch limit both are lowered together,
-so the lean survives and only the ride height drops. The lean target is the MPC's predicted
-theta_{k+1|k} (roll ON) or 0 (roll OFF: level stance); a PI loop on the measured roll removes
+so the lean survives and only the ride height drops. The lean target is theta* of the MPC's
+predicted state or its predicted theta (roll ON, params.plant.lean_source) or 0 (roll OFF); a PI loop on the measured roll removes
 the sag of the compliant (PD) legs under load transfer. The legs' static sag under the robot's
 weight is precompensated in the position targets (q_d = q_ik + tau_g / Kp, what a feedforward
 torque would do on a firmware that takes one) and an integral on the thigh and calf errors

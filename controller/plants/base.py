@@ -12,8 +12,9 @@ import numpy as np
 class LowLevelCommand:
     """The MPC's body-level command and the state it predicts, as the 50 Hz low level gets it.
 
-    lean_target is the roll angle the legs should hold (the MPC's predicted theta_{k+1|k}
-    with roll ON, 0 with roll OFF); plants with their own roll physics use it, the paper's
+    lean_target is the roll angle the legs should hold (with roll ON theta* of the MPC's
+    predicted state, or its predicted theta: params.plant.lean_source; 0 with roll OFF);
+    plants with their own roll physics use it, the paper's
     roll equation uses M_theta instead. v_target and psi_dot_target are the predicted
     v_{k+1|k} and psi_dot_{k+1|k}, which a joint-level controller turns into wheel speeds.
     """

@@ -55,7 +55,7 @@ Roll (leg suspension tracking the low level's lean target, physical signs):
     pendulum); on the robot the CG is above the roll axis, gravity tips it further and the
     centrifugal force rolls it OUTWARD (theta > 0 in a left turn, raising LTR). Roll OFF
     (lean target 0) therefore rolls the body slightly outward; roll ON leans it towards the
-    MPC's predicted theta. M_theta is not applied: the legs' suspension realises the lean.
+    low level's lean target (params.plant.lean_source). M_theta is not applied: the legs' suspension realises the lean.
 Lift-off and rollover: a wheel whose load would be <= 0 carries none (LTR clipped at +-1) and
     a "lift_off" event is reported once per episode. While the inner wheels are off the
     ground the robot pivots about the outer contact line by a tipping angle phi,
