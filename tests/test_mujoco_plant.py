@@ -207,8 +207,9 @@ def test_closed_loop_roll_on_leans_into_the_turns(corner_run):
 
 def test_closed_loop_roll_off_at_v_max_3_holds_the_fast_corner(l_track, l_raceline):
     """Roll OFF at the paper's v_max once rolled over 7.6 s in (the outer rear thigh saturated
-    by its tire's drive force and the leg folded): the traction limit keeps every leg motor
-    below its limit and all four wheels down through the whole first lap."""
+    by its tire's drive force and the leg folded): the low level (traction limit, damped legs,
+    smooth targets) keeps every leg motor below its limit and all four wheels down through the
+    whole first lap."""
     plant = MujocoGo2WPlant(P)
     thigh = []
     res = run_laps(l_track, l_raceline, plant, P, roll=False, laps=1, mpc=MPC(P, roll=False), max_time_s=12.0,
