@@ -37,9 +37,17 @@ MAGIC = {"csv": b"t,", "parquet": b"PAR1", "html": b"<!DOCTYPE html", "pdf": b"%
 PASSIVE_LISTENER = "preventDefault inside passive event listener"
 
 
-def launch(playwright):
-    """Debian's Chromium, headless, with software WebGL."""
-    return playwright.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+@contextmanager
+def chromium(extra_args=()):
+    """Debian's Chromium, headless, with software WebGL, driven by Playwright; closed on exit."""
+    from playwright import sync_api
+
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[*ARGS, *extra_args])
+        try:
+            yield browser
+        finally:
+            browser.close()
 
 
 def wait_until(predicate, timeout: float = 10.0, what: str = "condition", step: float = 0.002) -> float:

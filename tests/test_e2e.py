@@ -34,10 +34,10 @@ import pytest
 
 from browser import (HAVE_CHROMIUM, MAGIC, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Console, app_server,
                      assert_cells_equal, assert_not_blank, camera_ready, canvas_image, changed_fraction, download,
-                     launch, project, wait_until)
+                     chromium, project, wait_until)
 
 pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
+pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "e2e-operator-token"
 TRACK_NAME = "e2e octagon"
@@ -57,10 +57,8 @@ def live(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser():
-    with sync_api.sync_playwright() as p:
-        b = launch(p)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 def _new_viser_client(server, before: set, timeout: float = 30.0):

@@ -16,10 +16,10 @@ import httpx
 import pytest
 
 from browser import (HAVE_CHROMIUM, MAGIC, NO_CHROMIUM, SHOTS, Console, app_server, assert_cells_equal, download,
-                     launch, pixels)
+                     chromium, pixels)
 
 pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
+pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "pages-test-token"
 
@@ -32,10 +32,8 @@ def base_url(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser():
-    with sync_api.sync_playwright() as p:
-        b = launch(p)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 def test_dashboard_run_compare_walkthrough(base_url, browser):

@@ -16,6 +16,7 @@ import pyarrow.parquet as pq
 import pypdf
 import pytest
 
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, chromium
 from controller.laps import METRIC_KEYS, compare
 from controller.loop import run_laps
 from controller.params import Params
@@ -260,9 +261,7 @@ def test_run_html_without_completed_laps_still_builds(doc_on):
 
 # ----------------------------------------------------------------------------- 3D replay (viser)
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-                 "--disable-background-networking", "--allow-file-access-from-files"]
+CHROMIUM_EXTRA = ["--allow-file-access-from-files"]  # the report is opened from disk
 
 
 def _replay3d_page(text: str) -> str:
@@ -373,45 +372,41 @@ def _scene_part(png) -> np.ndarray:
     return img[int(0.3 * h):int(0.88 * h)]
 
 
-@pytest.mark.skipif(not shutil.os.path.exists(CHROMIUM), reason=f"no Chromium at {CHROMIUM}: browser check skipped")
+@pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 def test_saved_run_report_plays_the_3d_replay_from_disk(run_html, tmp_path):
     """Open the saved report from file:// in Chromium: the iframe's scene draws (track lines and
     robot, not a blank or still-fading canvas), moves, logs no errors, and nothing but the file
     itself is requested."""
-    playwright = pytest.importorskip("playwright.sync_api")
+    pytest.importorskip("playwright.sync_api")
     import time
 
     path = tmp_path / "report.html"
     path.write_text(run_html, encoding="utf-8")
     errors: list[str] = []
     requests: list[str] = []
-    with playwright.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1200, "height": 900})
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda exc: errors.append(str(exc)))
-            page.on("request", lambda r: requests.append(r.url))
-            page.goto(path.as_uri(), wait_until="load", timeout=30_000)
-            frame_el = page.locator("iframe.replay3d")
-            frame_el.scroll_into_view_if_needed()
-            page.frame_locator("iframe.replay3d").locator("canvas").first.wait_for(timeout=20_000)
-            box = frame_el.bounding_box()  # clipped page shots: an element shot takes seconds here
-            # viser fades the scene in; software WebGL on a busy machine can take several seconds
-            shots, deadline = [], time.monotonic() + 45.0
-            while True:
-                shot = tmp_path / f"replay3d_{len(shots)}.png"
-                page.screenshot(path=str(shot), clip=box)
-                shots.append(shot)
-                part = _scene_part(shot)
-                if (part.max(axis=2) < 170).mean() > 0.001 or time.monotonic() > deadline:
-                    break
-                page.wait_for_timeout(500)
-            page.wait_for_timeout(1500)
-            later = tmp_path / "replay3d_later.png"
-            page.screenshot(path=str(later), clip=box)
-        finally:
-            browser.close()
+    with chromium(CHROMIUM_EXTRA) as browser:
+        page = browser.new_page(viewport={"width": 1200, "height": 900})
+        page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        page.on("request", lambda r: requests.append(r.url))
+        page.goto(path.as_uri(), wait_until="load", timeout=30_000)
+        frame_el = page.locator("iframe.replay3d")
+        frame_el.scroll_into_view_if_needed()
+        page.frame_locator("iframe.replay3d").locator("canvas").first.wait_for(timeout=20_000)
+        box = frame_el.bounding_box()  # clipped page shots: an element shot takes seconds here
+        # viser fades the scene in; software WebGL on a busy machine can take several seconds
+        shots, deadline = [], time.monotonic() + 45.0
+        while True:
+            shot = tmp_path / f"replay3d_{len(shots)}.png"
+            page.screenshot(path=str(shot), clip=box)
+            shots.append(shot)
+            part = _scene_part(shot)
+            if (part.max(axis=2) < 170).mean() > 0.001 or time.monotonic() > deadline:
+                break
+            page.wait_for_timeout(500)
+        page.wait_for_timeout(1500)
+        later = tmp_path / "replay3d_later.png"
+        page.screenshot(path=str(later), clip=box)
     part = _scene_part(shots[-1])
     dark = float((part.max(axis=2) < 170).mean())  # track boundaries, start line, tires
     assert dark > 0.001, f"the 3D replay looks blank or faded ({dark:.4%} dark pixels)"

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from browser import (HAVE_CHROMIUM, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Console, assert_not_blank, camera_ready,
-                     canvas_image, launch, project, serve, wait_until)
+                     canvas_image, chromium, project, serve, wait_until)
 from controller.raceline_io import raceline_to_dict
 from controller.track import track_from_dict
 from server.db.store import Store
@@ -322,7 +322,7 @@ def test_relay_serves_the_page_and_the_websocket(env, http):
 
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 def test_browser_renders_the_relayed_live_view(env, http):
-    playwright = pytest.importorskip("playwright.sync_api")
+    pytest.importorskip("playwright.sync_api")
     sc = env.scene
     # a lap's worth of telemetry along the stored raceline, |LTR| rising and falling
     rl = env.raceline
@@ -336,41 +336,37 @@ def test_browser_renders_the_relayed_live_view(env, http):
                and sc.latest.get("t") == samples[-1]["t"], timeout=5.0, what="the telemetry")
     n_clients = len(sc.server.get_clients())
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-    with playwright.sync_playwright() as p:
-        browser = launch(p)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            console = Console(page)
-            page.goto(f"http://{http}/viser/", wait_until="load", timeout=30_000)
-            wait_until(lambda: len(sc.server.get_clients()) > n_clients, timeout=20.0,
-                       what="the browser's WebSocket through the relay", step=0.05)
-            page.wait_for_selector("canvas", timeout=20_000)
-            page.wait_for_timeout(4000)
-            canvas = canvas_image(page, SCREENSHOT)
-            # this browser's run control: locked until the operator token is typed
-            cid = next(c for c in sc.server.get_clients() if c in sc.control.controls)
-            controls = sc.control.controls[cid]
-            assert controls["start"].disabled and controls["estop"].disabled
-            token_box = page.get_by_role("textbox").first
-            token_box.fill("not-the-token")
-            token_box.press("Enter")
-            page.wait_for_timeout(500)
-            assert controls["start"].disabled
-            token_box.fill(TOKEN)
-            token_box.press("Enter")
-            wait_until(lambda: not controls["start"].disabled, timeout=5.0, what="Start unlocked", step=0.05)
-            n_runs = len(env.store.list_runs())
-            page.get_by_role("button", name="Start").click()
-            wait_until(lambda: len(env.store.list_runs()) == n_runs + 1, timeout=5.0, what="a run started",
-                       step=0.05)
-            page.get_by_role("button", name="E-stop").click()
-            wait_until(lambda: "e-stop" in controls["msg"].content, timeout=10.0, what="the e-stop", step=0.05)
-            newest = env.store.list_runs()[0]
-            assert newest["notes"] == "started from the live view" and newest["plant"] == "bicycle"
-            wait_until(lambda: env.store.get_run(newest["id"])["status"] == "stopped", timeout=10.0,
-                       what="the e-stopped run", step=0.05)
-        finally:
-            browser.close()
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        console = Console(page)
+        page.goto(f"http://{http}/viser/", wait_until="load", timeout=30_000)
+        wait_until(lambda: len(sc.server.get_clients()) > n_clients, timeout=20.0,
+                   what="the browser's WebSocket through the relay", step=0.05)
+        page.wait_for_selector("canvas", timeout=20_000)
+        page.wait_for_timeout(4000)
+        canvas = canvas_image(page, SCREENSHOT)
+        # this browser's run control: locked until the operator token is typed
+        cid = next(c for c in sc.server.get_clients() if c in sc.control.controls)
+        controls = sc.control.controls[cid]
+        assert controls["start"].disabled and controls["estop"].disabled
+        token_box = page.get_by_role("textbox").first
+        token_box.fill("not-the-token")
+        token_box.press("Enter")
+        page.wait_for_timeout(500)
+        assert controls["start"].disabled
+        token_box.fill(TOKEN)
+        token_box.press("Enter")
+        wait_until(lambda: not controls["start"].disabled, timeout=5.0, what="Start unlocked", step=0.05)
+        n_runs = len(env.store.list_runs())
+        page.get_by_role("button", name="Start").click()
+        wait_until(lambda: len(env.store.list_runs()) == n_runs + 1, timeout=5.0, what="a run started",
+                   step=0.05)
+        page.get_by_role("button", name="E-stop").click()
+        wait_until(lambda: "e-stop" in controls["msg"].content, timeout=10.0, what="the e-stop", step=0.05)
+        newest = env.store.list_runs()[0]
+        assert newest["notes"] == "started from the live view" and newest["plant"] == "bicycle"
+        wait_until(lambda: env.store.get_run(newest["id"])["status"] == "stopped", timeout=10.0,
+                   what="the e-stopped run", step=0.05)
     assert_not_blank(canvas)
     console.check("live view", page_messages=False)
     env.manager.live.publish_final(FAKE_RUN + 1, "completed")
@@ -378,7 +374,7 @@ def test_browser_renders_the_relayed_live_view(env, http):
 
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 def test_browser_edits_a_track_by_mouse(env, http):
-    playwright = pytest.importorskip("playwright.sync_api")
+    pytest.importorskip("playwright.sync_api")
     ed = env.scene.editor
     octagon = env.store.get_track_by_name("octagon")
     if octagon is None:
@@ -386,41 +382,37 @@ def test_browser_edits_a_track_by_mouse(env, http):
     ed.load_track(octagon["id"])
     assert ed.server.scene.get_handle_by_name("/editor/raceline") is not None  # the stored raceline
     before = set(ed.server.get_clients())
-    with playwright.sync_playwright() as p:
-        browser = launch(p)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            # Chromium's notice for the Viser client's own pointer handling during the drag
-            console = Console(page, ignore=(PASSIVE_LISTENER,))
-            page.goto(f"http://{http}/viser/editor/", wait_until="load", timeout=30_000)
-            wait_until(lambda: set(ed.server.get_clients()) - before, timeout=20.0,
-                       what="the editor's WebSocket through the relay", step=0.05)
-            client = ed.server.get_clients()[next(iter(set(ed.server.get_clients()) - before))]
-            wait_until(lambda: camera_ready(client), timeout=20.0, what="the browser's camera", step=0.05)
-            page.wait_for_timeout(3000)
-            page.screenshot(path=str(SCREENSHOT.with_name("track_editor.png")))
-            box = page.locator("canvas").first.bounding_box()
-            ox, oy = box["x"], box["y"]
-            # drag point 4 on the ground from (-3, 0) to (-3.6, 0.6)
-            k = 4
-            (u0, v0), (u1, v1) = project(client.camera, (*ed.points[k], 0.0)), project(client.camera, (-3.6, 0.6, 0.0))
-            page.mouse.move(ox + u0, oy + v0)
-            page.mouse.down()
-            for i in range(1, 16):
-                page.mouse.move(ox + u0 + (u1 - u0) * i / 15, oy + v0 + (v1 - v0) * i / 15)
-                page.wait_for_timeout(40)
-            page.mouse.up()
-            wait_until(lambda: math.hypot(ed.points[k][0] + 3.6, ed.points[k][1] - 0.6) < 0.1, timeout=5.0,
-                       what=f"point {k} dragged to (-3.6, 0.6), at {ed.points[k]}", step=0.05)
-            assert ed.server.scene.get_handle_by_name("/editor/raceline") is None  # outdated by the edit
-            # a click on empty ground adds a point there
-            n = len(ed.points)
-            u, v = project(client.camera, (-1.0, -0.5, 0.0))
-            page.mouse.click(ox + u, oy + v)
-            wait_until(lambda: len(ed.points) == n + 1, timeout=5.0, what="a point added by a click", step=0.05)
-            assert math.hypot(ed.points[-1][0] + 1.0, ed.points[-1][1] + 0.5) < 0.1
-        finally:
-            browser.close()
+    with chromium() as browser:
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        # Chromium's notice for the Viser client's own pointer handling during the drag
+        console = Console(page, ignore=(PASSIVE_LISTENER,))
+        page.goto(f"http://{http}/viser/editor/", wait_until="load", timeout=30_000)
+        wait_until(lambda: set(ed.server.get_clients()) - before, timeout=20.0,
+                   what="the editor's WebSocket through the relay", step=0.05)
+        client = ed.server.get_clients()[next(iter(set(ed.server.get_clients()) - before))]
+        wait_until(lambda: camera_ready(client), timeout=20.0, what="the browser's camera", step=0.05)
+        page.wait_for_timeout(3000)
+        page.screenshot(path=str(SCREENSHOT.with_name("track_editor.png")))
+        box = page.locator("canvas").first.bounding_box()
+        ox, oy = box["x"], box["y"]
+        # drag point 4 on the ground from (-3, 0) to (-3.6, 0.6)
+        k = 4
+        (u0, v0), (u1, v1) = project(client.camera, (*ed.points[k], 0.0)), project(client.camera, (-3.6, 0.6, 0.0))
+        page.mouse.move(ox + u0, oy + v0)
+        page.mouse.down()
+        for i in range(1, 16):
+            page.mouse.move(ox + u0 + (u1 - u0) * i / 15, oy + v0 + (v1 - v0) * i / 15)
+            page.wait_for_timeout(40)
+        page.mouse.up()
+        wait_until(lambda: math.hypot(ed.points[k][0] + 3.6, ed.points[k][1] - 0.6) < 0.1, timeout=5.0,
+                   what=f"point {k} dragged to (-3.6, 0.6), at {ed.points[k]}", step=0.05)
+        assert ed.server.scene.get_handle_by_name("/editor/raceline") is None  # outdated by the edit
+        # a click on empty ground adds a point there
+        n = len(ed.points)
+        u, v = project(client.camera, (-1.0, -0.5, 0.0))
+        page.mouse.click(ox + u, oy + v)
+        wait_until(lambda: len(ed.points) == n + 1, timeout=5.0, what="a point added by a click", step=0.05)
+        assert math.hypot(ed.points[-1][0] + 1.0, ed.points[-1][1] + 0.5) < 0.1
     console.check("track editor", page_messages=False)
 
 
