@@ -63,6 +63,7 @@ class Go2WDDSPlant:
         self._low: LowState_ | None = None
         self._mocap: MocapState_ | None = None
         self._low_at = self._mocap_at = -math.inf  # monotonic time each stream last spoke
+        self._a_alpha = min(1.0, params.plant.dt / max(params.mujoco.accel_filter_s, 1e-9))
         self._t = 0.0
         self._psi = 0.0
         self._reset_episode()
@@ -85,6 +86,9 @@ class Go2WDDSPlant:
         if low is not None:
             self._low, self._low_at = low, now
             self.stats["states"] += 1
+            # the lateral acceleration, low-passed once per IMU sample (the robot streams at 500 Hz)
+            a_lat = heading_lateral_accel(low.imu_state.quaternion, low.imu_state.accelerometer)
+            self._a_lat += self._a_alpha * (a_lat - self._a_lat)
         mocap = self._mocap_in.newest()
         if mocap is not None:
             self._mocap, self._mocap_at = mocap, now
@@ -196,9 +200,6 @@ class Go2WDDSPlant:
             self._events.append(PlantEvent(self._t, "rollover", f"roll {roll:+.2f} rad, pitch {pitch:+.2f} rad"))
         speed = math.hypot(self._mocap.velocity[0], self._mocap.velocity[1])
         self._events += self._lift.update(self._t, self.wheel_loads(), speed)
-        a_lat = heading_lateral_accel(self._low.imu_state.quaternion, self._low.imu_state.accelerometer)
-        alpha = min(1.0, self.params.plant.dt / max(mp.accel_filter_s, 1e-9))
-        self._a_lat += alpha * (a_lat - self._a_lat)
 
     def telemetry(self) -> PlantTelemetry:
         z = self.state

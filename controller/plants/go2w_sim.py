@@ -91,7 +91,7 @@ class Go2WSimServer:
             ms.mode, ms.q, ms.dq, ms.tau_est = MODE_PD, float(q[i]), float(qd[i]), float(p._tau[i])
         b, dv = p.base_q, p.base_v
         quat = d.qpos[b + 3:b + 7]
-        rot = d.xmat[p.model.jnt_bodyid[int(np.flatnonzero(p.model.jnt_type == 0)[0])]].reshape(3, 3)
+        rot = d.xmat[p.trunk_body].reshape(3, 3)
         accel = rot.T @ (d.qacc[dv:dv + 3] - p.model.opt.gravity)  # specific force, body frame
         msg.imu_state.quaternion = [float(c) for c in quat]
         msg.imu_state.gyroscope = [float(w) for w in d.qvel[dv + 3:dv + 6]]

@@ -69,6 +69,7 @@ class MujocoGo2WPlant:
         self.base_q = gm.free_joint_qpos_id(m)
         free = int(np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE)[0])
         self.base_v = int(m.jnt_dofadr[free])
+        self.trunk_body = int(m.jnt_bodyid[free])
         self.tau_max = gm.torque_limits(m)
         self.geometry = LegGeometry.from_model(m, params.go2w.stance)
         self.mass = float(np.sum(m.body_mass))
