@@ -13,10 +13,10 @@ from typing import Callable
 
 from controller.laps import compare, format_compare
 from controller.loop import RunResult, run_laps
-from controller.params import Params, with_overrides
-from controller.plants import make_plant
+from controller.params import Params, with_v_max
+from controller.registry import make_plant
 from controller.plots import ltr_vs_lateral_accel
-from controller.raceline_io import cached_raceline
+from controller.raceline.cache import cached_raceline
 from controller.runfile import run_document, write_run
 
 Progress = Callable[[str], None]
@@ -81,7 +81,7 @@ def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], lap
     rows = []
     best = {"on": None, "off": None}
     for vmax in vmaxes:
-        p = with_overrides(params, {"mpc": {"bounds": {"v_max": vmax}}})
+        p = with_v_max(params, vmax)
         rl = cached_raceline(track, p)
         for roll in (True, False):
             key = "on" if roll else "off"
@@ -89,7 +89,7 @@ def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], lap
             _, doc = _drive(track, rl, spec, p, roll, laps)
             s = doc["summary"]
             clean = _clean_run(doc, laps)
-            rows.append({"vmax": vmax, "roll": key, "clean": clean, "completed_laps": s["completed_laps"],
+            rows.append({"v_max": vmax, "roll": key, "clean": clean, "completed_laps": s["completed_laps"],
                          "lift_offs": s["lift_offs"], "rollovers": s["rollovers"], "off_tracks": s["off_tracks"],
                          "status": doc["meta"]["status"],
                          "mean_lap_time_s": s["mean_lap_time_s"], "fastest_lap_s": s["fastest_lap_s"],
@@ -97,7 +97,7 @@ def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], lap
                          "mean_abs_ltr": s["mean_abs_ltr"], "raceline_lap_time_s": rl.lap_time_s})
             if clean and (best[key] is None or vmax > best[key]):
                 best[key] = vmax
-    result = {"plant": spec.name, "laps": laps, "vmaxes": vmaxes, "highest_clean_vmax": best, "rows": rows}
+    result = {"plant": spec.name, "laps": laps, "v_maxes": vmaxes, "highest_clean_v_max": best, "rows": rows}
     (out_dir / "sweep.json").write_text(json.dumps(result, indent=2, allow_nan=False))
     return result
 
@@ -110,10 +110,10 @@ def format_sweep(result: dict) -> str:
         lap = "-" if r["fastest_lap_s"] is None else f"{r['fastest_lap_s']:.2f}"
         ay = "-" if r["peak_lateral_accel_mps2"] is None else f"{r['peak_lateral_accel_mps2']:.2f}"
         ltr = "-" if r["peak_abs_ltr"] is None else f"{r['peak_abs_ltr']:.2f}"
-        lines.append(f"{r['vmax']:>6.2f} {r['roll']:>4} {r['completed_laps']:>4} {r['lift_offs']:>9} {r['rollovers']:>9} "
+        lines.append(f"{r['v_max']:>6.2f} {r['roll']:>4} {r['completed_laps']:>4} {r['lift_offs']:>9} {r['rollovers']:>9} "
                      f"{r['off_tracks']:>9} "
                      f"{lap:>8} {ay:>8} {ltr:>8}  {'yes' if r['clean'] else 'no'}")
-    b = result["highest_clean_vmax"]
+    b = result["highest_clean_v_max"]
     fmt = lambda v: "none" if v is None else f"{v:.2f} m/s"  # noqa: E731
     lines.append(f"Highest clean v_max: roll ON {fmt(b['on'])}, roll OFF {fmt(b['off'])}")
     return "\n".join(lines)

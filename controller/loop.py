@@ -1,23 +1,36 @@
 """The control hierarchy at the paper's rates, on one clock.
 
 One integer tick counter at the plant rate (500 Hz) owns time; everything else fires on
-multiples of it: motion capture 100 Hz, MPC 10 Hz, low level and telemetry 50 Hz.
+multiples of it: motion capture 100 Hz, MPC 10 Hz, low level and telemetry 50 Hz. `RunLoop`
+holds a run's state between ticks; its `tick` reads like the phases: sense (motion capture),
+plan (the MPC request), publish (the newest plan, after the latency), act (the low level),
+record (telemetry, laps), step_plant.
 
 Clocks:
   * "lockstep": simulated time, as fast as the CPU allows. Each MPC request is solved
-    before simulated time moves on and acts after the latency, so a run is deterministic
-    for a given seed; a solve slower than the deadline counts as a miss and its plan only
-    takes effect after the MPC periods its wall-clock solve time overran.
+    before simulated time moves on and acts after the latency, whatever its wall-clock solve
+    took, so a run is deterministic for a given seed on any machine under any load. A solve
+    slower than the deadline is still counted as a miss and its time reported; a plan that
+    waits for its solve in simulated time is a parameter (`params.plant.solve_time_model`:
+    "measured" is the wall-clock rule, machine-dependent; "fixed" a deliberate solve time).
   * "realtime": paced to the wall clock; the solver thread runs free and the 10 Hz
     publisher sends whatever plan is newest (the paper's experimental architecture).
+
+Timing: realtime runs record each plant tick's lateness (wall clock minus the tick's scheduled
+time, after pacing); both clocks record at each telemetry sample the age of the plan that
+drives (t minus the time of the state it was solved from). The summary's `timing` has their
+p50/p99/max and the deadline misses; `on_timing` gets them per sample, apart from the stored
+telemetry row (the store has fixed sample columns).
 
 Latency: a plan starts driving the plant `params.plant.latency_s` after the state it was
 solved from (communication and low-level delay). Between plans the low level's targets are the
 plan's predicted state, interpolated (`params.plant.targets`).
 
 A run ends "completed", "stopped" (the stop event), "rollover", "timeout" (max_time_s of loop
-time) or "link_lost" (the plant raised PlantError: a robot that stopped answering). A plant
-that is a real robot says so (realtime_only, standing_start) and gets end_run() at the end.
+time), "link_lost" (the plant raised PlantError: a robot that stopped answering) or "failed"
+(the MPC thread crashed; the reason is the "solver_crashed" event's detail). A plant that is a
+real robot says so (realtime_only, standing_start) and gets end_run() at every end (on the
+robot: damping).
 """
 
 from __future__ import annotations
@@ -25,32 +38,29 @@ from __future__ import annotations
 import math
 import threading
 import time
+from array import array
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from controller.laps import Lap, segment_laps, solve_time_stats, summarize
-from controller.lowlevel import body_command
+from controller.laps import Lap, segment_laps, solve_time_stats, summarize, timing_stats
+from controller.lowlevel.command import body_command
 from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, theta_star
-from controller.mpc import MPC
-from controller.mpc_worker import MPCWorker, Plan
-from controller.params import CHOICES, Params
+from controller.mpc.reference import RacelineReference
+from controller.mpc.solver import MPC
+from controller.mpc.worker import MPCWorker, Plan, SolverCrashed
+from controller.params import Params
 from controller.plants.base import PlantError
-from controller.reference import RacelineReference
+from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
 
-SAMPLE_COLUMNS = (
-    "t", "x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta", "a_y", "ltr", "theta_star",
-    "progress_m", "cte", "a_x_cmd", "m_psi_cmd", "m_theta_cmd", "lean_target", "solve_ms",
-)
-TARGET_MODES = CHOICES["plant.targets"]
-WHEEL_COLUMNS = ("load_fr", "load_fl", "load_rr", "load_rl")
+CLOCKS = ("lockstep", "realtime")
 
 
 @dataclass
 class RunResult:
-    status: str  # completed | stopped | rollover | timeout
+    status: str  # completed | stopped | rollover | timeout | link_lost | failed
     samples: dict[str, np.ndarray]
     laps: list[Lap]
     summary: dict
@@ -90,6 +100,241 @@ def _start_state(raceline, roll: bool, params: Params) -> np.ndarray:
     return z
 
 
+def _off_track(track, s: float, offset: float) -> bool:
+    """The CG is beyond a track edge (the robot is at least half off the track)."""
+    i = int(s / track.ds) % len(track.s)
+    return offset > track.w_left[i] or offset < -track.w_right[i]
+
+
+class RunLoop:
+    """One run of `laps` laps: `run()` ticks until an end status; see `run_laps` for the arguments."""
+
+    def __init__(self, track, raceline, plant, params: Params = Params(), roll: bool = True, laps: int = 10,
+                 clock: str = "lockstep", seed: int = 0, mpc: MPC | None = None,
+                 stop: threading.Event | None = None, on_sample: Callable[[dict], None] | None = None,
+                 on_lap: Callable[[Lap], None] | None = None, on_plan: Callable[[Plan], None] | None = None,
+                 max_time_s: float | None = None, on_timing: Callable[[dict], None] | None = None):
+        if clock not in CLOCKS:
+            raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
+        if getattr(plant, "realtime_only", False) and clock != "realtime":
+            raise ValueError(f"the {plant.name} plant drives a robot on the wall clock: use the realtime clock")
+        self.track, self.plant, self.params, self.roll, self.laps = track, plant, params, roll, laps
+        self.realtime = clock == "realtime"
+        self.stop, self.on_lap, self.on_plan, self.on_timing = stop, on_lap, on_plan, on_timing
+        self.ref = RacelineReference.from_raceline(raceline)
+        self.mpc = mpc or MPC(params, roll=roll)
+        self.mpc.reset()
+        self.lowlevel = plant.make_lowlevel(params)
+        self.rng = np.random.default_rng(seed)
+        self.clock = _Clock(params.plant.dt)
+        z0 = _start_state(raceline, roll, params)
+        if stop is not None and hasattr(plant, "bind_stop"):
+            plant.bind_stop(stop)  # the robot's connect and stand-up honour a stop too
+        plant.reset(z0)
+        if getattr(plant, "standing_start", False):  # a real robot starts where it stands, at rest
+            z0 = plant.state.copy()
+        self.max_time_s = max_time_s or 3.0 * laps * raceline.lap_time_s + 10.0
+        self.recorder = _Recorder(track, self.ref, params, on_sample)
+        self.timing = _Timing()
+        self.events: list[dict] = []
+        self.pending: deque[tuple[float, Plan]] = deque()  # plans waiting out the latency
+        self.active: Plan | None = None
+        self.seen_seq = 0
+        s_track, _ = track.project(z0[X], z0[Y])
+        self.progress = s_track if s_track < 0.5 * track.length_m else s_track - track.length_m
+        self.s_ref, _ = self.ref.nearest(z0[X], z0[Y])
+        self.mocap = plant.state
+        self.u_now = np.zeros(3)
+        # Until the first plan acts: hold the start state.
+        self.cmd = body_command(self.u_now, z0, roll, params.plant.lean_source, params.vehicle.g)
+        self.target = None
+        self.last_solve_ms = 0.0  # telemetry shows 0 until the first solve has finished
+        self.laps_done = 0
+        self.was_off = False
+        self.worker: MPCWorker | None = None
+        self.wall0 = time.perf_counter()
+
+    def run(self) -> RunResult:
+        if self.realtime:
+            self.prime()
+        self.wall0 = time.perf_counter()
+        self.worker = MPCWorker(self.mpc, self.params.mpc.solver.deadline_s)
+        status = None
+        try:
+            while status is None:
+                status = self.tick()
+        except SolverCrashed as exc:  # the last plan must not drive on: end now, the robot gets damping
+            self.events.append({"t": self.clock.t, "kind": "solver_crashed", "detail": str(exc)})
+            status = "failed"
+        finally:
+            # Damping first, then join the MPC thread (which may be mid-solve).
+            end = getattr(self.plant, "end_run", None)
+            try:
+                if end is not None:
+                    end()
+            finally:
+                self.worker.close()
+        return self.result(status)
+
+    def prime(self) -> None:
+        """Realtime only: one solve from the start state before the clock starts. A cold solve
+        runs 4x the SQP iterations of a warm one; on the wall clock it would be the run's slowest
+        solve and its plan the latest. Lockstep skips it, so its runs stay as they were."""
+        mp = self.params.mpc
+        self.mpc.solve(self.mocap, self.ref.horizon(self.s_ref, mp.n, mp.dt), self.u_now)
+
+    def tick(self) -> str | None:
+        """One plant tick (2 ms); the run's end status, or None to go on."""
+        clk, rates = self.clock, self.params.rates
+        t = clk.t
+        if self.stop is not None and self.stop.is_set():
+            return "stopped"
+        if self.realtime:
+            self.pace(t)
+        if clk.every(rates.mocap_hz):
+            self.sense()
+        if clk.every(rates.mpc_hz):
+            self.plan(t)
+        self.publish(t)
+        if clk.every(rates.policy_hz):
+            self.follow_progress(t)
+            self.act(t)
+            if self.record(t):
+                return "completed"
+        return self.step_plant()
+
+    def pace(self, t: float) -> None:
+        """Wait for tick time t on the wall clock; how late the tick starts goes to the timing."""
+        now = time.perf_counter() - self.wall0
+        if t > now:
+            time.sleep(t - now)
+            now = time.perf_counter() - self.wall0
+        self.timing.tick(now - t)
+
+    def sense(self) -> None:
+        """Motion capture: the plant's pose, with the noise of params.plant.mocap_noise_std."""
+        self.mocap = self.plant.state
+        std = self.params.plant.mocap_noise_std
+        if std > 0:
+            self.mocap[[X, Y, PSI]] += std * self.rng.standard_normal(3)
+
+    def plan(self, t: float) -> None:
+        """Ask the MPC for a plan from the newest mocap state (lockstep: and wait for it)."""
+        mp = self.params.mpc
+        self.s_ref, _ = self.ref.nearest(self.mocap[X], self.mocap[Y], self.s_ref)
+        horizon = self.ref.horizon(self.s_ref, mp.n, mp.dt)
+        seq = self.worker.submit(t, self.mocap, horizon, self.u_now)
+        if not self.realtime:
+            self.worker.wait(seq)
+
+    def publish(self, t: float) -> None:
+        """Queue a new plan behind the latency; the newest plan whose time has come drives."""
+        plan = self.worker.latest()
+        if plan is not None and plan.seq > self.seen_seq:
+            self.seen_seq = plan.seq
+            if self.on_plan is not None:
+                self.on_plan(plan)
+            self.last_solve_ms = plan.solve_ms
+            delay = max(0.0, t - plan.t) if self.realtime else self.solve_delay(plan)
+            self.pending.append((plan.t + delay + self.params.plant.latency_s, plan))
+        while self.pending and self.pending[0][0] <= t + 1e-9:
+            self.active = self.pending.popleft()[1]
+
+    def solve_delay(self, plan: Plan) -> float:
+        """Lockstep: the simulated time a plan waits for its solve, before the latency.
+
+        "none" (the default) never waits, so the machine's load cannot reach the samples; the
+        other models wait out the MPC periods a solve slower than the deadline overran.
+        """
+        p, mp = self.params.plant, self.params.mpc
+        if p.solve_time_model == "none":
+            return 0.0
+        solve_s = plan.solve_ms / 1e3 if p.solve_time_model == "measured" else p.solve_time_s
+        return math.ceil(solve_s / mp.dt) * mp.dt if solve_s > mp.solver.deadline_s else 0.0
+
+    def follow_progress(self, t: float) -> None:
+        """Arc length driven since the start (laps included), and off-track events on the way."""
+        track, zs = self.track, self.plant.state
+        # 50 Hz: the robot moves <= 6 cm between calls, a 0.25 m window is plenty.
+        s_new, offset = track.project(zs[X], zs[Y], self.progress % track.length_m, window_m=0.25)
+        ds = (s_new - self.progress) % track.length_m
+        self.progress += ds if ds < 0.5 * track.length_m else ds - track.length_m
+        off = _off_track(track, s_new, offset)
+        if off and not self.was_off:
+            self.events.append({"t": t, "kind": "off_track",
+                                "detail": f"{offset:+.2f} m from the centerline at s = {s_new:.2f} m"})
+        self.was_off = off
+
+    def act(self, t: float) -> None:
+        """The active plan's command for now, through the low level: the plant's next target."""
+        p, mp = self.params.plant, self.params.mpc
+        if self.active is not None:
+            self.u_now, z_next = self.active.command_at(t, mp.dt)
+            if p.targets == "interpolated":
+                z_next = self.active.state_at(t + p.target_lead_s, mp.dt)
+            self.cmd = body_command(self.u_now, z_next, self.roll, p.lean_source, self.params.vehicle.g)
+        self.target = self.lowlevel.update(self.cmd, self.plant)
+
+    def record(self, t: float) -> bool:
+        """One telemetry sample (on_timing, then on_sample); on_lap for a lap just completed.
+        True once the last lap is done."""
+        age_ms = 1e3 * (t - self.active.t) if self.active is not None else math.nan
+        late_ms = self.timing.sample(age_ms)
+        if self.on_timing is not None:
+            misses = self.worker.stats.deadline_misses if self.worker is not None else 0
+            self.on_timing({"t": t, "lateness_ms": None if math.isnan(late_ms) else late_ms,
+                            "plan_age_ms": None if math.isnan(age_ms) else age_ms, "deadline_misses": misses})
+        self.recorder.record(self.plant, t, self.progress, self.cmd, self.last_solve_ms)
+        if self.progress < (self.laps_done + 1) * self.track.length_m:
+            return False
+        self.laps_done += 1
+        if self.on_lap is not None:
+            cols = self.recorder.cols
+            done = segment_laps(np.asarray(cols["t"]), np.asarray(cols["progress_m"]), self.track.length_m)
+            if done:
+                self.on_lap(done[-1])
+        return self.laps_done >= self.laps
+
+    def step_plant(self) -> str | None:
+        """Advance the plant one tick; the end status it caused (link lost, rollover, timeout)."""
+        clk = self.clock
+        try:
+            self.plant.step(self.target, clk.dt)
+        except PlantError as exc:
+            self.events.append({"t": clk.t, "kind": "link_lost", "detail": str(exc)})
+            return "link_lost"
+        clk.tick += 1
+        for ev in self.plant.pop_events():
+            self.events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})
+        if self.plant.rolled_over:
+            return "rollover"
+        if clk.t > self.max_time_s:
+            return "timeout"
+        return None
+
+    def result(self, status: str) -> RunResult:
+        samples = {c: np.asarray(v, dtype=float) for c, v in self.recorder.cols.items()}
+        lap_list = segment_laps(samples["t"], samples["progress_m"], self.track.length_m)
+        summary = summarize(samples, lap_list)
+        st, events = self.worker.stats, self.events
+        summary.update(
+            mpc_solve_ms=solve_time_stats(st.solve_ms),
+            deadline_misses=st.deadline_misses,
+            solve_failures=st.failures,
+            solves=st.solves,
+            rollovers=sum(1 for e in events if e["kind"] == "rollover"),
+            lift_offs=sum(1 for e in events if e["kind"] == "lift_off"),
+            off_tracks=sum(1 for e in events if e["kind"] == "off_track"),
+            completed_laps=len(lap_list),
+            status=status,
+            sim_time_s=self.clock.t,
+            wall_time_s=time.perf_counter() - self.wall0,
+            timing=self.timing.summary(st.deadline_misses),
+        )
+        return RunResult(status=status, samples=samples, laps=lap_list, summary=summary, events=events,
+                         solve_ms=list(st.solve_ms))
+
+
 def run_laps(
     track,
     raceline,
@@ -105,164 +350,48 @@ def run_laps(
     on_lap: Callable[[Lap], None] | None = None,
     on_plan: Callable[[Plan], None] | None = None,
     max_time_s: float | None = None,
+    on_timing: Callable[[dict], None] | None = None,
 ) -> RunResult:
     """Drive `laps` laps of `track` along `raceline` on `plant`; returns telemetry and metrics.
 
     Callbacks (called on the loop's thread): on_sample(row) at the telemetry rate, on_lap(lap)
-    as each lap completes, on_plan(plan) for each new valid MPC plan (10 Hz).
+    as each lap completes, on_plan(plan) for each new valid MPC plan (10 Hz), on_timing(timing)
+    just before each on_sample: {"t", "lateness_ms" (realtime: the worst tick since the last
+    sample; None in lockstep), "plan_age_ms" (None before the first plan acts), "deadline_misses"
+    (so far)}. Timing is not a telemetry column: a consumer shows it live, the store never sees it.
     """
-    if clock not in ("lockstep", "realtime"):
-        raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
-    if getattr(plant, "realtime_only", False) and clock != "realtime":
-        raise ValueError(f"the {plant.name} plant drives a robot on the wall clock: use the realtime clock")
-    if params.plant.targets not in TARGET_MODES:
-        raise ValueError(f"unknown plant.targets {params.plant.targets!r} (use {' or '.join(TARGET_MODES)})")
-    rates, mp = params.rates, params.mpc
-    ref = RacelineReference.from_raceline(raceline)
-    mpc = mpc or MPC(params, roll=roll)
-    mpc.reset()
-    lowlevel = plant.make_lowlevel(params)
-    rng = np.random.default_rng(seed)
-    clk = _Clock(params.plant.dt)
-    z0 = _start_state(raceline, roll, params)
-    plant.reset(z0)
-    if getattr(plant, "standing_start", False):  # a real robot starts where it stands, at rest
-        z0 = plant.state.copy()
-    max_time_s = max_time_s or 3.0 * laps * raceline.lap_time_s + 10.0
-
-    rec = _Recorder(track, ref, params, on_sample)
-    cols = rec.cols
-    events: list[dict] = []
-    pending: deque[tuple[float, Plan]] = deque()  # plans waiting out the latency
-    active: Plan | None = None
-    seen_seq = 0
-    s_track, _ = track.project(z0[X], z0[Y])
-    progress = s_track if s_track < 0.5 * track.length_m else s_track - track.length_m
-    s_ref, _ = ref.nearest(z0[X], z0[Y])
-    mocap = plant.state
-    u_now = np.zeros(3)
-    # Until the first plan acts: hold the start state.
-    cmd = body_command(u_now, z0, roll, params.plant.lean_source, params.vehicle.g)
-    last_solve_ms = 0.0  # telemetry shows 0 until the first solve has finished
-    n_laps_done = 0
-    was_off = False
-    status = "completed"
-    wall0 = time.perf_counter()
-
-    worker = MPCWorker(mpc, mp.solver.deadline_s)
-    try:
-        while True:
-            t = clk.t
-            if stop is not None and stop.is_set():
-                status = "stopped"
-                break
-            if clock == "realtime":
-                ahead = t - (time.perf_counter() - wall0)
-                if ahead > 0:
-                    time.sleep(ahead)
-
-            if clk.every(rates.mocap_hz):
-                mocap = plant.state
-                if params.plant.mocap_noise_std > 0:
-                    noise = params.plant.mocap_noise_std * rng.standard_normal(3)
-                    mocap[[X, Y, PSI]] += noise
-
-            if clk.every(rates.mpc_hz):
-                s_ref, _ = ref.nearest(mocap[X], mocap[Y], s_ref)
-                horizon = ref.horizon(s_ref, mp.n, mp.dt)
-                seq = worker.submit(t, mocap, horizon, u_now)
-                if clock == "lockstep":
-                    worker.wait(seq)
-            plan = worker.latest()
-            if plan is not None and plan.seq > seen_seq:
-                seen_seq = plan.seq
-                if on_plan is not None:
-                    on_plan(plan)
-                last_solve_ms = plan.solve_ms
-                if clock == "lockstep":
-                    # Simulated time: a plan within the deadline acts after the latency alone,
-                    # so runs are repeatable; a late plan also waits out the MPC periods its
-                    # solve overran.
-                    over = plan.solve_ms / 1e3 > mp.solver.deadline_s
-                    delay = math.ceil(plan.solve_ms / 1e3 / mp.dt) * mp.dt if over else 0.0
-                else:
-                    delay = max(0.0, t - plan.t)
-                pending.append((plan.t + delay + params.plant.latency_s, plan))
-            while pending and pending[0][0] <= t + 1e-9:
-                active = pending.popleft()[1]
-
-            if clk.every(rates.policy_hz):
-                zs = plant.state
-                # 50 Hz: the robot moves <= 6 cm between calls, a 0.25 m window is plenty.
-                s_new, offset = track.project(zs[X], zs[Y], progress % track.length_m, window_m=0.25)
-                ds = (s_new - progress) % track.length_m
-                progress += ds if ds < 0.5 * track.length_m else ds - track.length_m
-                off = _off_track(track, s_new, offset)
-                if off and not was_off:
-                    events.append({"t": t, "kind": "off_track", "detail": f"{offset:+.2f} m from the centerline at s = {s_new:.2f} m"})
-                was_off = off
-                if active is not None:
-                    u_now, z_next = active.command_at(t, mp.dt)
-                    if params.plant.targets == "interpolated":
-                        z_next = active.state_at(t + params.plant.target_lead_s, mp.dt)
-                    cmd = body_command(u_now, z_next, roll, params.plant.lean_source, params.vehicle.g)
-                target = lowlevel.update(cmd, plant)
-                rec.record(plant, t, progress, cmd, last_solve_ms)
-                if progress >= (n_laps_done + 1) * track.length_m:
-                    n_laps_done += 1
-                    if on_lap is not None:
-                        done = segment_laps(np.asarray(cols["t"]), np.asarray(cols["progress_m"]), track.length_m)
-                        if done:
-                            on_lap(done[-1])
-                    if n_laps_done >= laps:
-                        break
-
-            try:
-                plant.step(target, clk.dt)
-            except PlantError as exc:
-                events.append({"t": clk.t, "kind": "link_lost", "detail": str(exc)})
-                status = "link_lost"
-                break
-            clk.tick += 1
-            for ev in plant.pop_events():
-                events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})
-            if plant.rolled_over:
-                status = "rollover"
-                break
-            if clk.t > max_time_s:
-                status = "timeout"
-                break
-    finally:
-        worker.close()
-        end = getattr(plant, "end_run", None)
-        if end is not None:
-            end()
-
-    samples = {c: np.asarray(v, dtype=float) for c, v in cols.items()}
-    lap_list = segment_laps(samples["t"], samples["progress_m"], track.length_m)
-    summary = summarize(samples, lap_list)
-    st = worker.stats
-    summary.update(
-        mpc_solve_ms=solve_time_stats(st.solve_ms),
-        deadline_misses=st.deadline_misses,
-        solve_failures=st.failures,
-        solves=st.solves,
-        rollovers=sum(1 for e in events if e["kind"] == "rollover"),
-        lift_offs=sum(1 for e in events if e["kind"] == "lift_off"),
-        off_tracks=sum(1 for e in events if e["kind"] == "off_track"),
-        completed_laps=len(lap_list),
-        status=status,
-        sim_time_s=clk.t,
-        wall_time_s=time.perf_counter() - wall0,
-    )
-    return RunResult(status=status, samples=samples, laps=lap_list, summary=summary, events=events,
-                     solve_ms=list(st.solve_ms))
+    return RunLoop(track, raceline, plant, params, roll=roll, laps=laps, clock=clock, seed=seed, mpc=mpc,
+                   stop=stop, on_sample=on_sample, on_lap=on_lap, on_plan=on_plan, max_time_s=max_time_s,
+                   on_timing=on_timing).run()
 
 
-def _off_track(track, s: float, offset: float) -> bool:
-    """The CG is beyond a track edge (the robot is at least half off the track)."""
-    i = int(s / track.ds) % len(track.s)
-    return offset > track.w_left[i] or offset < -track.w_right[i]
+class _Timing:
+    """The realtime clock's lateness per plant tick and the driving plan's age per sample [ms].
+
+    Kept as raw series (a float per tick, 500 Hz) so the summary's percentiles are exact; a
+    run of 10 laps is ~40k ticks.
+    """
+
+    def __init__(self):
+        self.lateness_ms = array("d")
+        self.plan_age_ms = array("d")
+        self._worst = math.nan  # worst lateness since the last sample
+
+    def tick(self, late_s: float) -> None:
+        ms = 1e3 * late_s
+        self.lateness_ms.append(ms)
+        if not ms <= self._worst:  # NaN (a new sample period) too
+            self._worst = ms
+
+    def sample(self, plan_age_ms: float) -> float:
+        """Record a sample's plan age; the worst tick lateness since the last sample (NaN: none)."""
+        self.plan_age_ms.append(plan_age_ms)
+        worst, self._worst = self._worst, math.nan
+        return worst
+
+    def summary(self, deadline_misses: int) -> dict:
+        return {"lateness_ms": timing_stats(self.lateness_ms), "plan_age_ms": timing_stats(self.plan_age_ms),
+                "deadline_misses": deadline_misses}
 
 
 class _Recorder:

@@ -17,6 +17,7 @@ amplifies it below ~3 m/s. `discrete_step` therefore offers
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Sequence
 
 import casadi as ca
@@ -27,8 +28,6 @@ from controller.params import ModelScheme, VehicleParams
 X, Y, PSI, PSI_DOT, THETA, THETA_DOT, V, BETA = range(8)
 A_X, M_PSI, M_THETA = range(3)
 NX, NU = 8, 3
-STATE_NAMES = ("x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta")
-INPUT_NAMES = ("a_x", "M_psi", "M_theta")
 
 
 class _NumpyOps:
@@ -55,6 +54,20 @@ class _CasadiOps:
     @staticmethod
     def vec(items):
         return ca.vertcat(*items)
+
+
+class _MathOps:
+    """Plain Python floats (a low level's command, a cold start's guess): the math module, as
+    those callers computed it inline before; NumPy's arctan may differ in the last bit."""
+
+    sin, cos, arctan = math.sin, math.cos, math.atan
+
+
+def _scalar_ops(*args):
+    # type() and not isinstance: np.float64 is a float subclass and keeps NumPy's functions.
+    if all(type(a) in (float, int) for a in args):
+        return _MathOps
+    return _ops(*args)
 
 
 def _ops(*args):
@@ -104,13 +117,18 @@ def roll_accel(theta, a_y, m_theta, p: VehicleParams):
 
 def ltr(a_y, theta, p: VehicleParams):
     """Load transfer ratio, eq. (ltr): 0 = even left/right load, |1| = wheel lift-off."""
-    o = _ops(a_y, theta)
-    return 2.0 * p.h / p.w * (a_y / p.g * o.cos(theta) + o.sin(theta))
+    return ltr_hw(a_y, theta, p.h, p.w, p.g)
+
+
+def ltr_hw(a_y, theta, h: float, w: float, g: float):
+    """Eq. (ltr) for a body of CG height h and track width w (a plant's own geometry)."""
+    o = _scalar_ops(a_y, theta)
+    return 2.0 * h / w * (a_y / g * o.cos(theta) + o.sin(theta))
 
 
 def theta_star(v, psi_dot, p: VehicleParams):
     """Roll angle that zeroes LTR in steady cornering, eq. (thetastar)."""
-    o = _ops(v, psi_dot)
+    o = _scalar_ops(v, psi_dot)
     return -o.arctan(v * psi_dot / p.g)
 
 

@@ -8,14 +8,11 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import math
 import subprocess
 from importlib import metadata
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-
+from controller.jsonsafe import clean
 from controller.loop import RunResult
 from controller.params import Params, to_dict
 
@@ -34,21 +31,6 @@ def code_version() -> str:
         return "unknown"
 
 
-def _clean(x: Any) -> Any:
-    """JSON-safe: NaN/inf become null (JSON has no NaN), numpy scalars become floats."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def run_document(result: RunResult, *, track, raceline, plant: str, roll: bool, seed: int, params: Params,
                  clock: str, roll_model: str | None = None) -> dict:
     meta = {
@@ -60,14 +42,14 @@ def run_document(result: RunResult, *, track, raceline, plant: str, roll: bool, 
         "roll_model": roll_model,
         "seed": seed,
         "clock": clock,
-        "vmax": params.mpc.bounds.v_max,
+        "v_max": params.mpc.bounds.v_max,
         "raceline_lap_time_s": raceline.lap_time_s,
         "params": to_dict(params),
         "code_version": code_version(),
         "created_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "status": result.status,
     }
-    return _clean({
+    return clean({
         "meta": meta,
         "laps": result.lap_rows(),
         "summary": result.summary,

@@ -8,6 +8,7 @@ COPY pyproject.toml README.md ./
 COPY controller controller
 COPY server server
 COPY webui webui
+COPY rollrace rollrace
 COPY tracks tracks
 RUN pip install --no-cache-dir .
 ENV ROLLRACE_HOST=0.0.0.0

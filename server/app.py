@@ -1,4 +1,8 @@
-"""FastAPI application factory: the services start and stop with the app (lifespan)."""
+"""The API's FastAPI factory: the services start and stop with the app (lifespan).
+
+This is the server layer's app: routes under /api, the store and the services. The app users
+get, with the web UI mounted, is composed one layer up (`rollrace.app.create_app`), which hands
+its start-up hooks in as `extensions`."""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import secrets
 import sys
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Callable, Sequence
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -16,9 +21,7 @@ from fastapi.responses import JSONResponse
 
 from server.api import compare, live, runs, tracks
 from server.api.deps import AppState
-from server.db.errors import NotFound as StoreNotFound
-from server.db.errors import StoreConflict, StoreError, StoreUnavailable
-from server.services.errors import ServiceError
+from server.errors import ServiceError
 from server.settings import Settings, get_settings
 
 log = logging.getLogger("rollrace.server")
@@ -35,14 +38,11 @@ def _seed_tracks(store) -> None:
     store.create_track(name, data)
 
 
-def _detail_handler(status: int):
-    async def handler(request: Request, exc: Exception) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=status)
-
-    return handler
+# Called once the services are up; returns what to call at shutdown (or None).
+Extension = Callable[[FastAPI, AppState], Callable[[], None] | None]
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+def create_api(settings: Settings | None = None, extensions: Sequence[Extension] = ()) -> FastAPI:
     settings = settings or get_settings()
 
     @asynccontextmanager
@@ -61,13 +61,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             print(f"rollrace: operator token for this server (set ROLLRACE_OPERATOR_TOKEN to choose one): {token}",
                   file=sys.stderr, flush=True)
         app.state.rollrace = AppState(settings, store, manager, jobs, token)
-        from webui.scene import LiveScene
-
-        app.state.viser = LiveScene(store, manager, jobs, settings, operator_token=token).start()
+        stops = [ext(app, app.state.rollrace) for ext in extensions]
         try:
             yield
         finally:
-            app.state.viser.stop()
+            for stop in reversed(stops):
+                if stop is not None:
+                    stop()
             jobs.shutdown(wait=False)
             manager.shutdown()
             store.close()
@@ -78,6 +78,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
                            allow_headers=["*"])
 
+    from server.api.limits import BodyLimit  # counts a chunked body too (no Content-Length)
+
+    app.add_middleware(BodyLimit, max_bytes=MAX_BODY_BYTES)
+
     @app.middleware("http")
     async def limit_body(request: Request, call_next):
         length = request.headers.get("content-length")
@@ -87,11 +91,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError):
-        return JSONResponse({"detail": str(exc)}, status_code=exc.status_code or 422)
-
-    # Store errors by kind (most specific class first: handlers match along the MRO).
-    for exc_type, status in ((StoreNotFound, 404), (StoreConflict, 409), (StoreUnavailable, 503), (StoreError, 422)):
-        app.add_exception_handler(exc_type, _detail_handler(status))
+        # Store and service errors are one hierarchy; each class carries its HTTP status.
+        return JSONResponse({"detail": str(exc)}, status_code=exc.status_code)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError):
@@ -104,15 +105,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/api/health", tags=["health"])
     def health(request: Request) -> dict:
-        return {"status": "ok", "db": request.app.state.rollrace.store.health()}
+        # {"status": "ok" | "degraded", "reason", "db", "runs"}: the run manager's last
+        # background probe of the store (<= 1 s old), its writer's backlog, its threads.
+        return request.app.state.rollrace.manager.health()
 
     for module in (tracks, runs, compare, live):
         app.include_router(module.router)
-    # The app is the composition root: the browser pages come with it (webui talks to the
-    # server only over HTTP/WebSocket).
-    from webui import proxy
-    from webui.pages import router as pages_router
-
-    app.include_router(pages_router)
-    app.include_router(proxy.router)  # Viser's live view and editor under /viser/
     return app

@@ -23,10 +23,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(db_url: str, port: int, token: str, timeout_s: float = 60.0) -> subprocess.Popen:
-    """Start the server in its own process group and wait until /api/health answers."""
+def start_server(db_url: str, port: int, token: str, timeout_s: float = 60.0,
+                 env: dict[str, str] | None = None) -> subprocess.Popen:
+    """Start the server in its own process group and wait until /api/health answers.
+
+    env: more environment for the server (e.g. ROLLRACE_EXECUTOR), on top of this process's."""
     exe = Path(sys.executable).with_name("rollrace")
-    env = dict(os.environ, DATABASE_URL=db_url, ROLLRACE_OPERATOR_TOKEN=token)
+    env = dict(os.environ, **(env or {}), DATABASE_URL=db_url, ROLLRACE_OPERATOR_TOKEN=token)
     proc = subprocess.Popen([str(exe), "serve", "--port", str(port)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     t0 = time.monotonic()

@@ -6,6 +6,8 @@
     ROLLRACE_OPERATOR_TOKEN=...      ROLLRACE_PORT=8000          ROLLRACE_HOST=127.0.0.1
     ROLLRACE_MAX_CONCURRENT_RUNS=2   ROLLRACE_CORS_ORIGINS=http://a,http://b   (or a JSON list)
     ROLLRACE_DATA_DIR=data           ROLLRACE_VISER_PORT=8081
+    ROLLRACE_MAX_QUEUED_RUNS=8       ROLLRACE_HEARTBEAT_S=5      ROLLRACE_HEARTBEAT_TIMEOUT_S=30
+    ROLLRACE_EXECUTOR=local          (local: a process per run; thread: on a thread of the server)
 
 Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
 e.g. in tests) or build `Settings(...)` directly and inject it.
@@ -15,7 +17,7 @@ from __future__ import annotations
 
 import json
 from functools import lru_cache
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import AliasChoices, Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -37,13 +39,33 @@ class Settings(BaseSettings):
     )
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=1, le=65535)
-    # Control endpoints (start, stop, e-stop) need it; None: control is refused (reads stay open).
+    # Control endpoints (start, stop, e-stop) need it; None: the server makes one at start and
+    # prints it once to stderr (server.app), so control is never open without a token.
     operator_token: str | None = Field(default=None, repr=False)  # never printed or logged
     max_concurrent_runs: int = Field(default=2, ge=1)
+    # Runs waiting for a worker; past it POST /api/runs answers 429.
+    max_queued_runs: int = Field(default=8, ge=0)
+    # Owners stamp their active runs this often; a run whose stamp is older than the time-out
+    # (and whose owner is not a live local process) is stale to a starting server.
+    heartbeat_s: float = Field(default=5.0, gt=0)
+    heartbeat_timeout_s: float = Field(default=30.0, gt=0)
     # Closed by default: the dashboard is served by the same origin.
     cors_origins: Annotated[list[str], NoDecode] = []
     data_dir: str = "data"
     viser_port: int = Field(default=8081, ge=1, le=65535)
+    # How a wall-clock run's process is scheduled (controller.service.run.raise_priority):
+    # "realtime" asks for SCHED_FIFO (falls back to a higher nice, then to normal, without
+    # privileges), so the robot's loop runs ahead of HTTP, the 3D view and any load on the host.
+    run_priority: Literal["realtime", "normal"] = "realtime"
+    # Where runs execute (server.services.executor): "local", each in its own process (the
+    # default), or "thread", on a thread of the server's process (the old in-process design:
+    # shares the server's GIL; for debugging and the `rollrace bench control` baseline).
+    executor: Literal["local", "thread"] = "local"
+
+    @field_validator("executor", mode="before")
+    @classmethod
+    def _executor_name(cls, value: Any) -> Any:
+        return value.strip().lower() if isinstance(value, str) else value
 
     @field_validator("cors_origins", mode="before")
     @classmethod

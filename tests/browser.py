@@ -12,13 +12,13 @@ import base64
 import io
 import math
 import os
-import time
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from server.process import free_port, serve_in_thread  # noqa: F401 - free_port is used by the tests
+from support import wait_until  # noqa: F401 - the browser tests poll with it too
 
 CHROMIUM = "/usr/bin/chromium"
 HAVE_CHROMIUM = os.path.exists(CHROMIUM)
@@ -50,15 +50,6 @@ def chromium(extra_args=()):
             browser.close()
 
 
-def wait_until(predicate, timeout: float = 10.0, what: str = "condition", step: float = 0.002) -> float:
-    """Poll `predicate` until true; the seconds it took (AssertionError after `timeout`)."""
-    t0 = time.perf_counter()
-    while not predicate():
-        if time.perf_counter() - t0 > timeout:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(step)
-    return time.perf_counter() - t0
-
 
 def serve(app, name: str = "test-server"):
     """Run an ASGI app on uvicorn in a thread (context manager); yields host:port."""
@@ -67,9 +58,9 @@ def serve(app, name: str = "test-server"):
 
 @contextmanager
 def app_server(tmp: Path, token: str):
-    """The whole app (`server.app.create_app`: API, pages, Viser relay) on a temporary SQLite
+    """The whole app (`rollrace.app.create_app`: API, pages, Viser relay) on a temporary SQLite
     database with an operator token; yields (base URL, app)."""
-    from server.app import create_app
+    from rollrace.app import create_app
     from server.settings import Settings
 
     settings = Settings(database_url=f"sqlite:///{tmp / 'ui.db'}", operator_token=token, data_dir=str(tmp / "data"))

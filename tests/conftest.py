@@ -1,9 +1,12 @@
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from controller.reference import RacelineReference
+from controller.mpc.reference import RacelineReference
+
+REPO = Path(__file__).resolve().parents[1]  # paths from here, never from the working directory
 
 
 def circle_reference(radius=1.2, speed=1.2, n=400) -> RacelineReference:
@@ -22,14 +25,36 @@ def circle_ref():
 
 @pytest.fixture(scope="session")
 def l_track():
-    from controller.track import load_track
+    from controller.track.geometry import load_track
 
-    return load_track("tracks/l_track.json")
+    return load_track(REPO / "tracks" / "l_track.json")
 
 
 @pytest.fixture(scope="session")
 def l_raceline(l_track, tmp_path_factory):
     from controller.params import Params
-    from controller.raceline_io import cached_raceline
+    from controller.raceline.cache import cached_raceline
 
     return cached_raceline(l_track, Params(), cache_dir=tmp_path_factory.mktemp("racelines"))
+
+
+@pytest.fixture
+def store(tmp_path):
+    """A real Store on a fresh SQLite file (the run manager's and the lap book's tests)."""
+    from server.db.store import Store
+
+    s = Store(f"sqlite:///{tmp_path}/t.db")
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def track(store, l_raceline):
+    """The L-track, with its raceline already stored, in `store` (a run needs no optimization)."""
+    import json
+
+    from controller.raceline.files import raceline_to_dict
+
+    t = store.create_track("L-track", json.loads((REPO / "tracks" / "l_track.json").read_text()))
+    store.save_raceline(t["id"], raceline_to_dict(l_raceline), l_raceline.lap_time_s)
+    return t["id"]

@@ -7,8 +7,8 @@ import pytest
 
 from controller.model import PSI_DOT, THETA, THETA_DOT, V
 from controller.params import Params, with_overrides
-from controller.plants import make_plant
-from controller.plants.base import LowLevelCommand
+from controller.registry import make_plant
+from controller.lowlevel.command import LowLevelCommand
 from controller.plants.bicycle import BicyclePlant
 
 P = Params()

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from controller.cli import app
+from rollrace.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
@@ -50,11 +50,24 @@ def bad_tracks(tmp_path_factory):
     (["run", "--track", "{d}/eight.json", "--laps", "1"], "crosses itself"),
     (["run", "--track", "{d}/negative.json", "--laps", "1"], "width"),
     (["run", "--plant", "tank", "--laps", "1"], "unknown plant 'tank'"),
-    (["run", "--roll", "sideways", "--laps", "1"], "--roll must be"),
-    (["run", "--vmax", "-1", "--laps", "1"], "--vmax must be"),
+    (["run", "--roll", "sideways", "--laps", "1"], "--roll must be on or off (or true/false), got 'sideways'"),
+    (["run", "--v-max", "-1", "--laps", "1"], "mpc.bounds.v_max (-1.0) must exceed mpc.bounds.v_min (0.3)"),
+    # the API answers the same words for the same value (test_api.test_v_max_at_or_below_v_min_is_refused)
+    (["run", "--v-max", "0.2", "--laps", "1"], "mpc.bounds.v_max (0.2) must exceed mpc.bounds.v_min (0.3)"),
+    (["run", "--vmax", "0.2", "--laps", "1"], "mpc.bounds.v_max (0.2) must exceed mpc.bounds.v_min (0.3)"),
+    (["run", "--v-max", "2", "--vmax", "2", "--laps", "1"], "give --v-max only"),
+    (["run", "--v-max", "6.5", "--laps", "1"], "mpc.bounds.v_max (6.5) must be at most 6.0 m/s for a run"),
+    (["run", "--laps", "0"], "laps must be between 1 and 100, got 0"),
+    (["run", "--laps", "101"], "laps must be between 1 and 100, got 101"),
+    (["run", "--seed", "-1", "--laps", "1"], "seed must be between 0 and"),
+    (["run", "--roll-model", "paper", "--plant", "fourwheel", "--laps", "1"], "roll_model applies to the bicycle plant"),
+    (["run", "--roll-model", "stiff", "--laps", "1"], "unknown roll model 'stiff'"),
     (["raceline", "{d}/open.json", "-o", "{d}/out.json"], "not closed"),
     (["compare", "{d}/missing.json", "{d}/malformed.json"], "not found"),
-    (["run", "--plant", "bicycle", "--robot-model", "{d}/missing.xml", "--laps", "1"], "robot model not found"),
+    (["run", "--plant", "bicycle", "--robot-model", "{d}/missing.xml", "--laps", "1"],
+     "robot_model applies to the mujoco and go2w plants, not to 'bicycle'"),
+    (["run", "--plant", "mujoco", "--robot-model", "{d}/missing.xml", "--laps", "1"], "robot model not found"),
+    (["experiment", "sweep", "--from", "0.3", "--to", "2"], "mpc.bounds.v_max (0.3) must exceed mpc.bounds.v_min (0.3)"),
     (["experiment", "paper-table", "--plant", "tank"], "unknown plant 'tank'"),
     (["experiment", "sweep", "--from", "3", "--to", "2"], "need 0 < --from <= --to"),
 ])
@@ -121,7 +134,7 @@ def test_params_file_is_applied_and_recorded(tmp_path):
     pf = tmp_path / "p.toml"
     pf.write_text("[plant]\nlatency_s = 0.02\n")
     out = tmp_path / "run.json"
-    res = _rollrace("run", "--laps", "1", "--params", str(pf), "--vmax", "2.5", "-o", str(out), "--json")
+    res = _rollrace("run", "--laps", "1", "--params", str(pf), "--v-max", "2.5", "-o", str(out), "--json")
     assert res.returncode == 0, res.stderr
     meta = json.loads(out.read_text())["meta"]
     assert meta["params"]["plant"]["latency_s"] == 0.02

@@ -28,12 +28,12 @@ def test_paper_table_writes_runs_table_and_figures(tmp_path, l_track):
 def test_speed_sweep_reports_the_highest_clean_vmax(tmp_path, l_track):
     res = speed_sweep(l_track, PlantSpec("bicycle"), Params(), [1.0, 2.0], laps=1, out_dir=tmp_path)
     assert len(res["rows"]) == 4
-    clean = {(r["vmax"], r["roll"]) for r in res["rows"] if r["clean"]}
+    clean = {(r["v_max"], r["roll"]) for r in res["rows"] if r["clean"]}
     for key in ("on", "off"):
         expect = max((v for v, k in clean if k == key), default=None)
-        assert res["highest_clean_vmax"][key] == expect
+        assert res["highest_clean_v_max"][key] == expect
     # a higher speed limit gives a faster raceline
-    lap = {r["vmax"]: r["raceline_lap_time_s"] for r in res["rows"]}
+    lap = {r["v_max"]: r["raceline_lap_time_s"] for r in res["rows"]}
     assert lap[2.0] < lap[1.0]
     assert json.loads((tmp_path / "sweep.json").read_text())["rows"] == res["rows"]
     assert "Highest clean v_max" in format_sweep(res)

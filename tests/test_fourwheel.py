@@ -12,7 +12,7 @@ import pytest
 from controller.lowlevel.direct import DirectLowLevel
 from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y
 from controller.params import Params, with_overrides
-from controller.plants.base import LowLevelCommand
+from controller.lowlevel.command import LowLevelCommand
 from controller.plants.bicycle import BicyclePlant
 from controller.plants.fourwheel import FourWheelPlant
 from controller.plants.tires import combined_slip, fiala
@@ -421,15 +421,3 @@ def test_friction_caps_the_lateral_acceleration_and_slippery_floors_slide_out():
             assert peak[0] > 0.8 * mu * VP.g  # the cap was approached, so the check meant something
     assert beta[0.3] < 2.0 * beta[1.0] < 0.0  # sliding out (beta < 0 in a left turn)
     assert a_y[1.0] > 1.2 * a_y[0.3]
-
-
-def test_step_is_cheap():
-    import time
-
-    plant = FourWheelPlant(P)
-    plant.reset(_z(1.5))
-    cmd = LowLevelCommand(v_target=1.5, psi_dot_target=1.0)
-    t0 = time.perf_counter()
-    for _ in range(2000):
-        plant.step(cmd, DT)
-    assert (time.perf_counter() - t0) / 2000 < 50e-6

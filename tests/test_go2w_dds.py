@@ -17,19 +17,25 @@ import numpy as np
 import pytest
 
 from controller.loop import run_laps
-from controller.lowlevel.model_based import lean_leg_angles
-from controller.mpc import MPC
+from controller.robot.legs import lean_leg_angles
+from controller.mpc.solver import MPC
 from controller.params import Params, with_overrides
-from controller.plants import go2w_msgs as msgs
+from controller.link import msgs
 from controller.plants.base import PlantError
-from controller.plants.go2w_dds import Go2WDDSPlant
-from controller.plants.go2w_sim import Go2WSimServer, command_ok, targets_from_lowcmd
+from controller.link.plant import Go2WDDSPlant
+from controller.link.sim import Go2WSimServer, command_ok, targets_from_lowcmd
 
 _DOMAINS = iter(range(41, 90))
 ROOT = Path(__file__).resolve().parents[1]
+# Link time-outs sized for a loaded machine (the product's defaults, 3 s / 0.25 s, are for a
+# robot on a quiet lab network): a busy test machine can leave the plant's thread unscheduled
+# for a good fraction of a second. The link's timing itself is a benchmark: `rollrace bench dds`.
+STATE_TIMEOUT_S = 2.0
+CONNECT_TIMEOUT_S = 20.0
 
 
 def params_on(domain: int, **dds) -> Params:
+    dds = {"state_timeout_s": STATE_TIMEOUT_S, "connect_timeout_s": CONNECT_TIMEOUT_S, **dds}
     return with_overrides(Params(), {"dds": {"domain": domain, "interface": "lo", **dds}})
 
 
@@ -106,11 +112,12 @@ def test_targets_go_through_a_command_unchanged():
 
 
 def test_no_robot_is_a_clear_error_not_a_hang():
-    plant = Go2WDDSPlant(params_on(next(_DOMAINS), connect_timeout_s=0.3))
+    plant = Go2WDDSPlant(params_on(next(_DOMAINS), connect_timeout_s=1.0))
     t0 = time.monotonic()
-    with pytest.raises(PlantError, match="no LowState on rt/lowstate and no mocap .* within 0.3 s"):
+    with pytest.raises(PlantError, match="no LowState on rt/lowstate and no mocap .* within 1.0 s"):
         plant.reset()
-    assert time.monotonic() - t0 < 2.0
+    waited = time.monotonic() - t0
+    assert 1.0 <= waited < 30.0  # waited the time-out, then gave up (the bound only catches a hang)
 
 
 @pytest.fixture()
@@ -164,7 +171,7 @@ def test_end_run_leaves_the_robot_damped(link):
 def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline):
     """The whole hierarchy against `rollrace robot-sim` in its own process, as on the lab network."""
     domain = next(_DOMAINS)
-    p = params_on(domain, connect_timeout_s=20.0)
+    p = params_on(domain)
     exe = str(Path(sys.executable).with_name("rollrace"))
     sim = subprocess.Popen([exe, "robot-sim", "--domain", str(domain), "--duration", "60"], cwd=ROOT,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -189,12 +196,25 @@ def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline):
 
 def test_a_silent_robot_ends_the_run_as_link_lost(link, l_track, l_raceline):
     p, sim, plant = link
-    threading.Timer(1.0, sim.stop).start()
-    res = run_laps(l_track, l_raceline, plant, p, roll=False, laps=1, clock="realtime", mpc=MPC(p, roll=False),
-                   max_time_s=5.0)
-    assert res.status == "link_lost"
+    silenced = []
+
+    def silence_after_half_a_second(row):  # once the run drives (not during reset: that is another error)
+        if not silenced and row["t"] >= 0.5:
+            silenced.append((row["t"], time.monotonic()))
+            threading.Thread(target=sim.stop).start()
+
+    mpc = MPC(p, roll=False)
+    res = run_laps(l_track, l_raceline, plant, p, roll=False, laps=1, clock="realtime", mpc=mpc,
+                   on_sample=silence_after_half_a_second, max_time_s=30.0)
+    assert silenced and res.status == "link_lost", (res.status, res.events)
     ev = [e for e in res.events if e["kind"] == "link_lost"]
-    assert ev and "robot link lost" in ev[0]["detail"] and res.summary["sim_time_s"] < 2.5
+    ended = time.monotonic()
+    assert ev and "robot link lost" in ev[0]["detail"]
+    # The run ended once the silence had lasted the time-out (a load only makes that later), and
+    # long before max_time_s (the generous upper bound only catches a link loss never noticed).
+    (t_silenced, wall_silenced), sim_time = silenced[0], res.summary["sim_time_s"]
+    assert ended - wall_silenced >= STATE_TIMEOUT_S - 0.1
+    assert t_silenced < sim_time < t_silenced + STATE_TIMEOUT_S + 10.0
 
 
 def test_robot_sim_command_serves_and_reports(tmp_path):

@@ -10,11 +10,13 @@ import numpy as np
 import pytest
 
 from controller.params import Go2WModelParams, load_params
-from controller.plants import go2w_model as g
+from controller.robot import go2w_model as g
 
 ROOT = Path(__file__).resolve().parents[1]
 UNITREE = ROOT.parent / "shared" / "models" / "unitree_go2w" / "scene_flat.xml"
-needs_unitree = pytest.mark.skipif(not UNITREE.exists(), reason=f"Unitree Go2-W reference model not found at {UNITREE}")
+NO_UNITREE = (f"missing {UNITREE}: the Unitree Go2-W reference model is the reference copy in ../shared "
+              "(next to the repository, not shipped with it); a fresh clone without ../shared skips this")
+needs_unitree = pytest.mark.skipif(not UNITREE.exists(), reason=NO_UNITREE)
 
 ACT = mujoco.mjtObj.mjOBJ_ACTUATOR
 JNT = mujoco.mjtObj.mjOBJ_JOINT
@@ -28,7 +30,7 @@ def ours():
 @pytest.fixture(scope="module")
 def unitree():
     if not UNITREE.exists():
-        pytest.skip(f"Unitree Go2-W reference model not found at {UNITREE}")
+        pytest.skip(NO_UNITREE)
     return g.load_model(UNITREE)
 
 

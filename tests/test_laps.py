@@ -11,7 +11,7 @@ import typer.core
 import typer.main
 from typer.testing import CliRunner
 
-from controller.cli import app
+from rollrace.cli import app
 from controller.laps import (
     Lap,
     LapsError,

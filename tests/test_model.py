@@ -118,5 +118,6 @@ def test_exact_lateral_solution_matches_fine_integration():
 
 
 def test_unknown_scheme_is_rejected():
-    with pytest.raises(ValueError, match="unknown discretization"):
+    # The scheme's own rule (controller.params CHOICES): refused before any step is taken.
+    with pytest.raises(ValueError, match="must be one of exp-rk4, rk4, got 'euler'"):
         M.discrete_step(np.zeros(8), np.zeros(3), P, 0.1, ModelScheme("euler", 1))

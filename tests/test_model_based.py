@@ -6,14 +6,25 @@ import mujoco
 import numpy as np
 import pytest
 
-from controller.lowlevel.model_based import (
-    LEFT, N_LEG, JointTargets, LegGeometry, ModelBasedLowLevel, gravity_torques, lean_depths,
-    lean_leg_angles, leg_fk, leg_ik, leg_loads, pd_torques, wheel_surface_speeds,
+from controller.lowlevel.model_based import ModelBasedLowLevel
+from controller.robot.legs import (
+    LEFT,
+    N_LEG,
+    JointTargets,
+    LegGeometry,
+    gravity_torques,
+    lean_depths,
+    lean_leg_angles,
+    leg_fk,
+    leg_ik,
+    leg_loads,
+    pd_torques,
+    wheel_surface_speeds,
 )
 from controller.model import PSI_DOT, THETA, V
 from controller.params import Params, with_overrides
-from controller.plants import go2w_model as gm
-from controller.plants.base import LowLevelCommand
+from controller.robot import go2w_model as gm
+from controller.lowlevel.command import LowLevelCommand
 
 P = Params()
 

@@ -1,5 +1,6 @@
 """The MPC: the paper's cost terms, bounds, agreement with IPOPT, failure handling, worker."""
 
+import dataclasses
 import math
 
 import casadi as ca
@@ -7,12 +8,12 @@ import numpy as np
 import pytest
 
 from controller.model import discrete_step
-from controller.mpc import MPC
-from controller.mpc_baseline import IpoptMPC
-from controller.mpc_problem import STAGE_TERMS, stage_cost_terms
-from controller.mpc_worker import MPCWorker, Plan
-from controller.params import Params
-from controller.reference import RacelineReference
+from controller.mpc.solver import MPC
+from controller.mpc.baseline import IpoptMPC
+from controller.mpc.problem import StageTerm, stage_cost_terms, stage_residuals, stage_terms
+from controller.mpc.worker import MPCWorker, Plan, SolverCrashed
+from controller.params import Params, StageWeights, with_overrides
+from controller.mpc.reference import RacelineReference
 
 P = Params()
 
@@ -28,7 +29,51 @@ def mpc_off():
 
 
 def test_the_eight_stage_terms_in_the_papers_order():
-    assert list(STAGE_TERMS) == ["psi", "v", "p", "beta", "psi_dot", "tb", "theta_star", "theta"]
+    terms = stage_terms(P.mpc, P.vehicle)
+    assert list(terms) == ["psi", "v", "p", "beta", "psi_dot", "tb", "theta_star", "theta"]
+    assert list(terms) == [f.name for f in dataclasses.fields(StageWeights)]
+    assert all(isinstance(t, StageTerm) for t in terms.values())
+    assert {k: t.weight for k, t in terms.items()} == dataclasses.asdict(P.mpc.weights)
+    heavier = with_overrides(P, {"mpc": {"weights": {"tb": 1.0}}})
+    assert stage_terms(heavier.mpc, heavier.vehicle)["tb"].weight == 1.0
+
+
+def _paper_residuals(z, zd, mpc, g, two_sided=True):
+    """Eq. (stagecost) written out by hand: sqrt(w_j) * the residuals whose squares make row j."""
+    x, y, psi, psi_dot, theta, _, v, beta = z
+    xd, yd, psid, vd = zd
+    w, s = mpc.weights, mpc.soft
+    pos = lambda r: max(0.0, r)  # noqa: E731
+    e = -math.sin(psid) * (x - xd) + math.cos(psid) * (y - yd)
+    rows = [
+        (w.psi, [math.sqrt(2.0) * math.sin(0.5 * (psi - psid))]),  # 1 - cos = 2 sin^2(d/2)
+        (w.v, [v - vd]),
+        (w.p, [x - xd, y - yd]),
+        (w.beta, [pos(beta - s.beta_max), pos(-beta - s.beta_max)]),
+        (w.psi_dot, [pos(psi_dot - s.psi_dot_max), pos(-psi_dot - s.psi_dot_max)]),
+        (w.tb, [pos(e), pos(-e)] if two_sided else [pos(e)]),
+        (w.theta_star, [v * psi_dot + g * theta]),
+        (w.theta, [pos(theta - s.theta_max), pos(-theta - s.theta_max)]),
+    ]
+    return np.array([math.sqrt(wj) * r for wj, rs in rows for r in rs])
+
+
+@pytest.mark.parametrize("one_sided", [False, True], ids=["tb_two_sided", "tb_one_sided"])
+def test_stage_residuals_are_the_papers_formula_in_order(one_sided):
+    """Same residuals, same order, same sqrt(w) scaling: the Gauss-Newton QP (and its cached C
+    code) depends on all three."""
+    p = with_overrides(P, {"mpc": {"tb_one_sided": one_sided}})
+    z, zd = ca.SX.sym("z", 8), ca.SX.sym("zd", 4)
+    f = ca.Function("r", [z, zd], [stage_residuals(z, zd, p.mpc, p.vehicle)])
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        zi, zdi = rng.normal(size=8) * [2, 2, 3, 2, 1, 1, 2, 0.6], rng.normal(size=4) * [2, 2, 3, 2]
+        want = _paper_residuals(zi, zdi, p.mpc, p.vehicle.g, two_sided=not one_sided)
+        got = np.asarray(f(zi, zdi)).ravel()
+        assert got.shape == want.shape
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+        terms = {k: float(v) for k, v in stage_cost_terms(ca.DM(zi), ca.DM(zdi), p.mpc, p.vehicle).items()}
+        assert sum(terms.values()) == pytest.approx(float(np.sum(want**2)), rel=1e-12)
 
 
 def test_stage_cost_terms_against_hand_values():
@@ -135,6 +180,28 @@ def test_worker_publishes_last_valid_plan_and_counts_failures(circle_ref):
     assert np.array_equal(first.command_at(99.0, 0.1)[0], first.U[-1])
 
 
+class _RaisingMPC:
+    def __init__(self, exc):
+        self.exc = exc
+
+    def solve(self, *args):
+        raise self.exc
+
+
+def test_a_crashed_worker_thread_raises_on_wait_and_on_latest(circle_ref):
+    ref0 = circle_ref.horizon(0.0, P.mpc.n, P.mpc.dt)
+    with MPCWorker(_RaisingMPC(ZeroDivisionError("float division by zero\nsecond line")), 0.1) as worker:
+        assert worker.latest() is None  # nothing solved yet, nothing wrong yet
+        seq = worker.submit(0.0, np.zeros(8), ref0, np.zeros(3))
+        with pytest.raises(SolverCrashed, match=r"^MPC thread crashed: ZeroDivisionError: float division by zero$"):
+            worker.wait(seq, timeout=10)
+        # the realtime loop never waits: latest() must say it too, every time it is asked
+        for _ in range(2):
+            with pytest.raises(SolverCrashed) as info:
+                worker.latest()
+        assert isinstance(info.value.__cause__, ZeroDivisionError)
+
+
 def test_plan_indexing_uses_the_time_of_the_state():
     plan = Plan(t=1.0, U=np.arange(9.0).reshape(3, 3), Z=np.zeros((4, 8)), solve_ms=1.0, seq=1)
     assert plan.command_at(1.0, 0.1)[0][0] == 0.0
@@ -155,7 +222,7 @@ def test_mpcs_and_racelines_can_be_built_from_several_threads_at_once(l_track):
     """CasADi's symbolic core is not thread-safe; the server builds in worker threads."""
     import threading
 
-    from controller.raceline import optimize_raceline
+    from controller.raceline.solve import optimize_raceline
 
     errors, built = [], []
 

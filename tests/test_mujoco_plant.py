@@ -9,15 +9,17 @@ import pytest
 
 from controller.loop import run_laps
 from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y, theta_star
-from controller.mpc import MPC
+from controller.mpc.solver import MPC
 from controller.params import Params
-from controller.plants import go2w_model as gm
-from controller.plants.base import LowLevelCommand
+from controller.robot import go2w_model as gm
+from controller.lowlevel.command import LowLevelCommand
 from controller.plants.mujoco_go2w import MujocoGo2WPlant
 
 P = Params()
 G = 9.81
-UNITREE = Path(__file__).resolve().parents[1] / ".." / "shared" / "models" / "unitree_go2w" / "scene_flat.xml"
+UNITREE = Path(__file__).resolve().parents[2] / "shared" / "models" / "unitree_go2w" / "scene_flat.xml"
+NO_UNITREE = (f"missing {UNITREE}: the Unitree Go2-W reference model is the reference copy in ../shared "
+              "(next to the repository, not shipped with it); a fresh clone without ../shared skips this")
 
 
 def drive(plant, lowlevel, seconds, v=0.0, psi_dot=0.0, lean=0.0, ramp_s=0.0, v0=None):
@@ -219,7 +221,7 @@ def test_closed_loop_roll_off_at_v_max_3_holds_the_fast_corner(l_track, l_raceli
     assert np.max(thigh) < 0.99 * plant.tau_max[1]
 
 
-@pytest.mark.skipif(not UNITREE.is_file(), reason=f"Unitree reference model not found at {UNITREE}")
+@pytest.mark.skipif(not UNITREE.is_file(), reason=NO_UNITREE)
 def test_unitree_reference_model_loads_and_stands():
     plant = MujocoGo2WPlant(P, model_path=str(UNITREE))
     assert plant.model.nu == 16 and plant.model.nq == 23

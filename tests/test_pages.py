@@ -50,6 +50,15 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     page.wait_for_selector("#runs-empty:not([hidden])")
     assert "No runs yet" in page.locator("#runs-empty").inner_text()
     assert page.locator("#compare-btn").is_disabled()
+    # The start form's ranges are the API's run-input limits; the status filter lists the store's statuses.
+    page.wait_for_function("document.querySelector('#f-vmax').getAttribute('max') !== null")
+    limits = page.evaluate("fetch('/api/limits').then((r) => r.json())")
+    vmax_field = page.locator("#f-vmax")
+    assert vmax_field.get_attribute("min") == str(limits["v_max"]["ui_min"]) == "0.4"
+    assert float(vmax_field.get_attribute("max")) == limits["v_max"]["max"] == 6.0
+    assert page.locator("#f-laps").get_attribute("max") == str(limits["laps"]["max"]) == "100"
+    statuses = page.locator("#flt-status option").all_inner_texts()[1:]
+    assert statuses == limits["run_statuses"] and "aborted" in statuses
 
     # A wrong token: the API's 401 as a readable message, no run started.
     page.fill("#token", "not-the-token")
@@ -219,7 +228,10 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     live_page.goto(f"{base_url}/runs/{live_id}")
     live_page.wait_for_selector("#live-panel:not([hidden])")
     live_page.wait_for_function("document.querySelector('#run-live').textContent.includes('v =')", timeout=30_000)
-    live_page.wait_for_timeout(300)
+    for _ in range(100):  # the plot's first frames; a busy machine can take seconds (the bound only catches a hang)
+        if pixels(live_page, "#live-plot canvas")["colored"] > 50:
+            break
+        live_page.wait_for_timeout(300)
     assert pixels(live_page, "#live-plot canvas")["colored"] > 50
     live_console.check("live run page, running")
     live_page.click("#stop-btn")

@@ -10,21 +10,19 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import controller.raceline as raceline_mod
+import controller.raceline.solve as raceline_mod
 from controller.model import lateral_rates
 from controller.params import Params, with_overrides
-from controller.raceline import (
-    Raceline,
-    RacelineError,
-    cached_raceline,
+from controller.raceline.cache import cached_raceline
+from controller.raceline.files import (
     load_raceline_json,
-    optimize_raceline,
     raceline_from_dict,
     raceline_to_dict,
     save_raceline_csv,
     save_raceline_json,
 )
-from controller.track import load_track, track_from_segments
+from controller.raceline.solve import Raceline, RacelineError, optimize_raceline
+from controller.track.geometry import load_track, track_from_segments
 
 REPO = Path(__file__).resolve().parents[1]
 L_TRACK = REPO / "tracks" / "l_track.json"
@@ -39,9 +37,7 @@ def circle(radius: float, width: float):
 
 @pytest.fixture(scope="module")
 def l_track():
-    if not L_TRACK.exists():
-        pytest.skip(f"{L_TRACK.relative_to(REPO)} does not exist yet (written by the track engineer)")
-    return load_track(L_TRACK)
+    return load_track(L_TRACK)  # shipped with the repository (tracks/)
 
 
 @pytest.fixture(scope="module")
@@ -272,7 +268,7 @@ def test_cache_solves_once(tmp_path, monkeypatch):
 
 
 def run_cli(*args):
-    from controller.cli import app
+    from rollrace.cli import app
 
     return CliRunner().invoke(app, ["raceline", *args])
 

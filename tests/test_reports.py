@@ -392,10 +392,10 @@ def test_saved_run_report_plays_the_3d_replay_from_disk(run_html, tmp_path):
         page.goto(path.as_uri(), wait_until="load", timeout=30_000)
         frame_el = page.locator("iframe.replay3d")
         frame_el.scroll_into_view_if_needed()
-        page.frame_locator("iframe.replay3d").locator("canvas").first.wait_for(timeout=20_000)
+        page.frame_locator("iframe.replay3d").locator("canvas").first.wait_for(timeout=60_000)
         box = frame_el.bounding_box()  # clipped page shots: an element shot takes seconds here
         # viser fades the scene in; software WebGL on a busy machine can take several seconds
-        shots, deadline = [], time.monotonic() + 45.0
+        shots, deadline = [], time.monotonic() + 90.0
         while True:
             shot = tmp_path / f"replay3d_{len(shots)}.png"
             page.screenshot(path=str(shot), clip=box)

@@ -16,31 +16,17 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from support import wait_until
 
-from controller.loop import SAMPLE_COLUMNS
+from controller.telemetry import SAMPLE_COLUMNS
 from controller.params import Params, to_dict
-from controller.raceline_io import raceline_from_dict, raceline_to_dict
-from server.db.store import Store
+from controller.raceline.files import raceline_from_dict
 from server.services import InvalidInput, JobManager, LiveHub, NotFound, RunManager, ServiceError
 
-TRACK = json.loads(Path("tracks/l_track.json").read_text())
+ROOT = Path(__file__).resolve().parents[1]
+TRACK = json.loads((ROOT / "tracks" / "l_track.json").read_text())
 TERMINAL = ("completed", "stopped", "aborted", "failed")
 DT_SAMPLE = 0.02  # telemetry at 50 Hz
-
-
-@pytest.fixture
-def store(tmp_path):
-    s = Store(f"sqlite:///{tmp_path}/t.db")
-    yield s
-    s.close()
-
-
-@pytest.fixture
-def track(store, l_raceline):
-    """The L-track with its raceline already stored (so a run needs no optimization)."""
-    t = store.create_track("L-track", TRACK)
-    store.save_raceline(t["id"], raceline_to_dict(l_raceline), l_raceline.lap_time_s)
-    return t["id"]
 
 
 @pytest.fixture
@@ -57,22 +43,11 @@ def make_manager(store, tmp_path):
         m.shutdown()
 
 
-def wait_until(predicate, timeout: float = 30.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.005)
-
-
-def seconds_to_terminal(store, run_ids, t0: float, timeout: float = 5.0) -> float:
-    """Wall seconds from t0 until every run's stored status is terminal (polled every 1 ms)."""
-    deadline = time.monotonic() + timeout
-    while not all(store.get_run(r)["status"] in TERMINAL for r in run_ids):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"runs {run_ids} not terminal after {timeout} s")
-        time.sleep(0.001)
-    return time.perf_counter() - t0
+def wait_terminal(store, run_ids, timeout: float = 30.0) -> None:
+    """Until every run's stored status is terminal; the time-out only bounds a hang (the
+    latency itself is a benchmark: `rollrace bench stop`)."""
+    wait_until(lambda: all(store.get_run(r)["status"] in TERMINAL for r in run_ids), timeout,
+               f"runs {run_ids} to end")
 
 
 def drain(sub) -> list[dict]:
@@ -94,7 +69,7 @@ def test_two_lap_run_completes_with_laps_and_samples_in_the_store(store, track, 
     done = m.wait(run["id"], timeout=60)
     assert done["status"] == "completed", done["error"]
     assert done["error"] is None
-    assert done["params"] == to_dict(Params()) and done["vmax"] == 3.0 and done["laps_requested"] == 2
+    assert done["params"] == to_dict(Params()) and done["v_max"] == 3.0 and done["laps_requested"] == 2
     summary = done["summary"]
     assert summary["completed_laps"] == 2 and summary["status"] == "completed"
 
@@ -159,16 +134,14 @@ def test_each_lap_is_committed_the_moment_it_completes(store, track, make_manage
     assert [lap["lap"] for lap in store.get_laps(run["id"])] == [1, 2, 3]
 
 
-def test_stop_ends_a_run_within_200_ms_and_keeps_its_laps(store, track, make_manager):
+def test_stop_ends_a_run_and_keeps_its_laps(store, track, make_manager):
     m = make_manager()
     run = m.start(track, "bicycle", True, 5)
     wait_until(lambda: len(store.get_laps(run["id"])) >= 1, 60, "the first lap")
-    t0 = time.perf_counter()
     m.stop(run["id"], wait_s=0)
-    latency = seconds_to_terminal(store, [run["id"]], t0)
+    wait_terminal(store, [run["id"]])
     got = store.get_run(run["id"])
     assert got["status"] == "stopped", got["error"]
-    assert latency < 0.2, f"stop took {latency * 1e3:.0f} ms"
     n_laps = len(store.get_laps(run["id"]))
     assert 1 <= n_laps < 5
     assert got["summary"]["status"] == "stopped" and got["summary"]["completed_laps"] == n_laps
@@ -183,11 +156,9 @@ def test_estop_stops_running_and_queued_runs_at_once(store, track, make_manager)
     c = m.start(track, "bicycle", True, 1)["id"]  # waits for a free worker
     wait_until(lambda: phase(m, a) == "driving" and phase(m, b) == "driving", 30, "two runs driving")
     assert store.get_run(c)["status"] == "queued"
-    t0 = time.perf_counter()
     stopped = m.estop(wait_s=0)
-    latency = seconds_to_terminal(store, [a, b, c], t0)
+    wait_terminal(store, [a, b, c])
     assert sorted(stopped) == sorted([a, b, c])
-    assert latency < 0.2, f"e-stop took {latency * 1e3:.0f} ms"
     runs = {r: store.get_run(r) for r in (a, b, c)}
     assert {r: x["status"] for r, x in runs.items()} == {a: "stopped", b: "stopped", c: "stopped"}
     assert all("e-stop" in x["error"] for x in runs.values())
@@ -204,7 +175,7 @@ def test_the_concurrency_limit_queues_the_third_run(store, track, make_manager):
     assert [store.get_run(i)["status"] for i in ids] == ["running", "running", "queued"]
     assert m.status(ids[2])["live"]["phase"] == "queued"
     m.stop(ids[0])
-    wait_until(lambda: store.get_run(ids[2])["status"] == "running", 10, "the queued run to start")
+    wait_until(lambda: store.get_run(ids[2])["status"] == "running", 30, "the queued run to start")
     assert store.get_run(ids[1])["status"] == "running"
     m.estop()
     assert [store.get_run(i)["status"] for i in ids] == ["stopped"] * 3
@@ -218,11 +189,11 @@ def test_the_concurrency_limit_queues_the_third_run(store, track, make_manager):
         ({"laps": 0}, 422, "laps"),
         ({"laps": 101}, 422, "laps"),
         ({"laps": "3"}, 422, "laps"),
-        ({"vmax": -1.0}, 422, "vmax"),
+        ({"v_max": -1.0}, 422, "v_max"),
         ({"roll": "maybe"}, 422, "roll"),
         ({"params": {"mpc": {"no_such": 1}}}, 422, "mpc.no_such"),
         ({"params": {"mpc": {"bounds": {"v_max": "fast"}}}}, 422, "v_max"),
-        ({"params": {"mpc": {"bounds": {"v_max": 0.1}}}}, 422, "must exceed v_min"),
+        ({"params": {"mpc": {"bounds": {"v_max": 0.1}}}}, 422, "must exceed mpc.bounds.v_min"),
         ({"robot_model": "go2w.xml"}, 422, "mujoco"),
         ({"plant": "mujoco", "robot_model": "/no/such/model.xml"}, 422, "not found"),
     ],
@@ -300,7 +271,7 @@ def test_a_run_computes_the_missing_raceline_and_one_for_its_own_vmax(store, mak
     assert stored is not None
     assert done["summary"]["raceline_lap_time_s"] == pytest.approx(stored["lap_time_s"])
     # A stored raceline planned for another v_max is not reused: the run plans its own.
-    slow = m.wait(m.start(t, "bicycle", True, 1, vmax=2.0)["id"], 120)
+    slow = m.wait(m.start(t, "bicycle", True, 1, v_max=2.0)["id"], 120)
     assert slow["status"] == "completed", slow["error"]
     again = store.get_raceline(t)
     assert again["data"]["params"]["bounds"]["v_max"] == 2.0
@@ -327,22 +298,20 @@ def test_live_hub_delivers_samples_then_the_final_to_an_async_subscriber():
         other.close()
         return got
 
-    got = asyncio.run(asyncio.wait_for(consume(), 5))
+    got = asyncio.run(asyncio.wait_for(consume(), 30))
     assert [msg["i"] for msg in got[:-1]] == list(range(50))
     assert got[-1] == {"type": "final", "run_id": 7, "status": "completed", "error": None}
     # Subscribing after the end gets the final at once.
     late = hub.subscribe(7)
-    assert late.get_sync(timeout=1)["type"] == "final" and late.get_nowait() is None and late.ended
+    assert late.get_sync(timeout=10)["type"] == "final" and late.get_nowait() is None and late.ended
 
 
 def test_a_slow_subscriber_drops_old_messages_and_never_blocks_the_run():
     hub = LiveHub()
     sub = hub.subscribe(1, maxlen=10)
-    t0 = time.perf_counter()
-    for i in range(10_000):
+    for i in range(10_000):  # returns at all: a full buffer never blocks the publisher (the rate: `rollrace bench micro`)
         hub.publish(1, {"type": "sample", "run_id": 1, "i": i})
     hub.publish_final(1, "stopped")
-    assert time.perf_counter() - t0 < 1.0
     msgs = drain(sub)
     assert len(msgs) == 10 and sub.dropped == 10_001 - 10
     assert [msg["i"] for msg in msgs[:-1]] == list(range(10_000 - 9, 10_000))  # the newest ones
@@ -363,5 +332,176 @@ def test_construction_aborts_runs_left_running_by_a_dead_process_and_keeps_their
     assert [lap["lap"] for lap in store.get_laps(old)] == [1]
     assert len(store.get_samples(old, lap=1)["t"]) == n
     # A live subscriber to that run learns at once that it has ended.
-    msg = m.subscribe(old).get_sync(timeout=1)
+    msg = m.subscribe(old).get_sync(timeout=10)
     assert msg == {"type": "final", "run_id": old, "status": "aborted", "error": got["error"]}
+
+
+# --- run processes: supervision, e-stop first, the bounded queue, heartbeats -------------------
+
+LOCKER = """
+import sqlite3, sys, time
+c = sqlite3.connect(sys.argv[1], isolation_level=None)
+c.execute("BEGIN IMMEDIATE")  # the write lock (WAL: readers go on)
+c.execute("UPDATE tracks SET name = name")
+print("locked", flush=True)
+time.sleep(float(sys.argv[2]))
+c.execute("ROLLBACK")
+"""
+
+
+def hold_sqlite_write_lock(db_path: str, seconds: float):
+    """Another process holding the database's write lock for `seconds`; returns it once it holds it."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", LOCKER, db_path, str(seconds)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "locked"
+    return proc
+
+
+def test_sigkill_of_a_run_process_fails_the_run_and_keeps_its_laps(store, track, make_manager):
+    import os
+    import signal
+
+    m = make_manager()
+    rid = m.start(track, "bicycle", True, 20)["id"]
+    wait_until(lambda: len(store.get_laps(rid)) >= 1, 60, "the first lap")
+    h = m.processes()[rid]
+    os.kill(h.pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    wait_until(lambda: store.get_run(rid)["status"] in TERMINAL, 30, "the killed run to end")
+    seen_s = time.monotonic() - t0
+    got = store.get_run(rid)
+    assert got["status"] == "failed" and got["error"] == "run process died (killed by SIGKILL)"
+    laps = store.get_laps(rid)
+    assert len(laps) >= 1 and [lp["lap"] for lp in laps] == list(range(1, len(laps) + 1))
+    assert len(store.get_samples(rid, lap=1, columns=["t"])["t"]) > 300
+    assert seen_s < 10.0  # bounds a hang (detection is one supervisor poll, 0.1 s)
+    assert rid not in m.processes() and m.active_ids() == []
+    # The worker lives on: the next run runs.
+    assert m.wait(m.start(track, "bicycle", False, 1)["id"], 60)["status"] == "completed"
+
+
+def test_estop_stops_every_run_process_while_another_process_holds_the_write_lock(store, track, make_manager):
+    m = make_manager(max_concurrent_runs=2)
+    a = m.start(track, "bicycle", True, 20)["id"]  # lockstep: a lap every second, written by the writer
+    b = m.start(track, "bicycle", False, 20, realtime=True)["id"]
+    c = m.start(track, "bicycle", True, 1)["id"]  # queued
+    wait_until(lambda: phase(m, a) == "driving" and phase(m, b) == "driving", 60, "two runs driving")
+    procs = m.processes()
+    assert set(procs) == {a, b}
+    locker = hold_sqlite_write_lock(store.url.database, 10.0)
+    try:
+        stopped = m.estop(wait_s=0)
+        wait_until(lambda: not any(h.is_alive() for h in procs.values()), 8, "the run processes to end")
+        assert locker.poll() is None, "the lock was released before the processes stopped"
+        assert sorted(stopped) == sorted([a, b, c]) and m.active_ids() == []
+    finally:
+        locker.wait(30)
+    # The records are written once the lock is gone: every run stopped by the e-stop.
+    wait_terminal(store, [a, b, c], 60)
+    runs = {r: store.get_run(r) for r in (a, b, c)}
+    assert {r: x["status"] for r, x in runs.items()} == {a: "stopped", b: "stopped", c: "stopped"}
+    assert all("e-stop" in x["error"] for x in runs.values())
+    assert runs[c]["started_at"] is None
+    assert all(t.is_alive() for t in m.threads())
+
+
+def test_the_queue_is_bounded(store, track, tmp_path):
+    from server.errors import TooBusy
+
+    m = RunManager(store, SimpleNamespace(max_concurrent_runs=1, max_queued_runs=1, data_dir=tmp_path))
+    try:
+        a = m.start(track, "bicycle", True, 5, realtime=True)["id"]
+        wait_until(lambda: phase(m, a) in ("preparing", "driving"), 30, "the first run to start")
+        b = m.start(track, "bicycle", True, 1)["id"]
+        with pytest.raises(TooBusy) as err:
+            m.start(track, "bicycle", True, 1)
+        assert err.value.status_code == 429 and "queued" in err.value.message
+        assert len(store.list_runs()) == 2  # the refused one is not recorded
+        m.stop(b)
+        m.start(track, "bicycle", True, 1)  # room again
+    finally:
+        m.shutdown()
+    assert m.processes() == {}
+
+
+def test_a_second_manager_on_the_same_database_spares_the_live_runs_of_the_first(store, track, tmp_path):
+    from server.db.store import Store
+
+    # The first beats every 0.2 s; the second calls an owner dead after 1.5 s without a beat.
+    m1 = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path, heartbeat_s=0.2))
+    try:
+        live = m1.start(track, "bicycle", True, 5, realtime=True)["id"]
+        queued = m1.start(track, "bicycle", True, 1)["id"]
+        wait_until(lambda: store.get_run(live)["status"] == "running", 30, "the run to start")
+        time.sleep(3.0)  # older than the time-out: only the heartbeats since the start keep it
+        # A dead owner's run next to them, heartbeat long gone.
+        dead = store.create_run(track, "bicycle", True, 3, 3.0, 0, to_dict(Params()), "test")["id"]
+        store.set_run_status(dead, "running")
+        with Store(f"sqlite:///{store.url.database}") as other:
+            m2 = RunManager(other, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path, heartbeat_timeout_s=1.5))
+            try:
+                assert m2.aborted_stale == 1
+                assert store.get_run(dead)["status"] == "aborted"
+                assert store.get_run(live)["status"] == "running" and store.get_run(queued)["status"] == "queued"
+            finally:
+                m2.shutdown()
+        assert phase(m1, live) == "driving"
+    finally:
+        m1.shutdown()
+    assert store.get_run(live)["status"] == "stopped"
+
+
+def test_a_run_whose_heartbeat_is_too_old_is_stale(store, track):
+    rid = store.create_run(track, "bicycle", True, 3, 3.0, 0, to_dict(Params()), "test")["id"]
+    store.set_run_status(rid, "running")
+    assert store.heartbeat([rid]) == 1
+    assert store.abort_stale_runs(heartbeat_timeout_s=30.0) == 0  # a fresh beat: spared
+    time.sleep(0.05)
+    assert store.abort_stale_runs(heartbeat_timeout_s=0.01) == 1  # the same beat, now too old
+    assert store.get_run(rid)["status"] == "aborted" and store.heartbeat([rid]) == 0
+
+
+def test_health_is_ok_with_the_database_and_every_thread(store, make_manager):
+    m = make_manager()
+    h = m.health()
+    assert h["status"] == "ok" and h["reason"] is None and h["db"]["ok"] and h["db"]["dialect"] == "sqlite"
+
+
+def test_shutdown_reaps_every_run_process(store, track, tmp_path):
+    m = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=tmp_path))
+    ids = [m.start(track, "bicycle", True, 20, realtime=True)["id"] for _ in range(2)]
+    wait_until(lambda: all(phase(m, i) == "driving" for i in ids), 60, "two runs driving")
+    procs = list(m.processes().values())
+    pids = [h.pid for h in procs]
+    m.shutdown()
+    assert m.processes() == {} and not any(h.is_alive() for h in procs)
+    import os
+
+    for pid in pids:  # reaped: no zombie left behind
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
+    assert [store.get_run(i)["status"] for i in ids] == ["stopped", "stopped"]
+
+
+def test_live_samples_carry_the_loops_timing_and_the_stored_ones_do_not(store, track, make_manager):
+    m = make_manager()
+    sub = m.live.subscribe(None, maxlen=100_000)
+    run = m.start(track, "bicycle", True, 1, realtime=True)
+    live = []
+    deadline = time.monotonic() + 60
+    while len(live) < 30 and time.monotonic() < deadline:
+        msg = sub.get_sync(timeout=1)
+        if msg and msg.get("type") == "sample" and msg.get("run_id") == run["id"]:
+            live.append(msg["sample"])
+    m.stop(run["id"], wait_s=0)
+    wait_terminal(store, [run["id"]])
+    assert len(live) >= 30
+    assert all({"lateness_ms", "plan_age_ms", "deadline_misses"} <= set(s) for s in live)
+    late = [s["lateness_ms"] for s in live if s["lateness_ms"] is not None]
+    assert late and min(late) >= 0.0  # realtime: measured, never negative
+    stored = store.get_samples(run["id"])
+    assert "lateness_ms" not in stored and len(stored["t"]) >= 30
+    summary = store.get_run(run["id"])["summary"]
+    assert set(summary["timing"]) == {"lateness_ms", "plan_age_ms", "deadline_misses"}

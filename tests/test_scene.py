@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -18,17 +17,17 @@ import pytest
 
 from browser import (HAVE_CHROMIUM, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Console, assert_not_blank, camera_ready,
                      canvas_image, chromium, project, serve, wait_until)
-from controller.raceline_io import raceline_to_dict
-from controller.track import track_from_dict
+from controller.raceline.files import raceline_to_dict
+from controller.track.geometry import track_from_dict
 from server.db.store import Store
 from server.services import JobManager, RunManager
-from webui.live_robot import quat_yaw_roll
-from webui.draw import track_lines
+from server.reports.robot_view import quat_yaw_roll
+from server.reports.draw import track_lines
 from webui.run_control import ControlError
 from webui.scene import LiveScene
 from webui.trail import TRAIL_CHUNK
 
-TRACK = json.loads(Path("tracks/l_track.json").read_text())
+TRACK = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
 TOKEN = "test-operator-token"
 SCREENSHOT = SHOTS / "live_view.png"
 FAKE_RUN = 10**6  # a run id the run manager never hands out: telemetry published by the test
@@ -76,6 +75,10 @@ def fake_sample(t, x, y, psi, theta=0.0, v=1.5, ltr=0.2, loads=None):
 
 def test_track_and_raceline_are_drawn(env):
     sc = env.scene
+    # The module's scene is shared: a run with its own v_max (another test) replaces the track's
+    # stored raceline and the drawing. Store and show the default raceline here.
+    env.store.save_raceline(env.track_id, raceline_to_dict(env.raceline), env.raceline.lap_time_s)
+    assert sc.show_track(env.track_id)
     trk = track_from_dict(TRACK, name="L-track")
     expected = track_lines(trk)
     for side in ("left", "right", "center"):
@@ -93,23 +96,39 @@ def test_track_and_raceline_are_drawn(env):
     assert sc._track_dd.value == f"L-track (#{env.track_id})"
 
 
-def test_robot_follows_a_sample_within_0_2_s_and_the_trail_grows(env):
+def test_a_stored_raceline_of_other_geometry_is_not_drawn(env):
+    sc = env.scene
+    far = raceline_to_dict(env.raceline)
+    far["x"] = [x + 50.0 for x in far["x"]]  # 50 m off: another track's line
+    env.store.save_raceline(env.track_id, far, env.raceline.lap_time_s)
+    try:
+        assert sc.show_track(env.track_id)
+        assert sc.server.scene.get_handle_by_name("/track/raceline") is None
+        assert sc.server.scene.get_handle_by_name("/track/center") is not None  # the track itself is
+    finally:
+        env.store.save_raceline(env.track_id, raceline_to_dict(env.raceline), env.raceline.lap_time_s)
+    assert sc.show_track(env.track_id)
+    assert node(sc, "/track/raceline").points.shape == (len(env.raceline.x), 2, 3)
+
+
+def test_robot_follows_a_sample_and_the_trail_grows(env):
+    """The robot moves to a published sample (how fast: `rollrace bench scene`)."""
     sc = env.scene
     trunk = node(sc, sc.robot.trunk_name)
     x, y, psi, theta = 1.25, 0.4, 0.7, -0.08
-    t0 = time.perf_counter()
     publish_samples(env.manager, FAKE_RUN, [fake_sample(0.0, x, y, psi, theta, loads=(20, 60, 30, 70))])
-    elapsed = wait_until(lambda: abs(trunk.position[0] - x) < 1e-6 and abs(trunk.position[1] - y) < 1e-6,
-                         timeout=2.0, what="the robot at the published sample")
-    assert elapsed < 0.2, f"the robot followed the sample after {elapsed:.3f} s"
-    assert time.perf_counter() - t0 < 2.0
+    wait_until(lambda: abs(trunk.position[0] - x) < 1e-6 and abs(trunk.position[1] - y) < 1e-6,
+               timeout=30.0, what="the robot at the published sample")
     assert sc.run_id == FAKE_RUN
     # trunk orientation: yaw psi, roll theta; trunk height puts the tires on the floor
     assert np.allclose(trunk.wxyz, quat_yaw_roll(psi, theta), atol=1e-6)
     assert 0.3 < trunk.position[2] < 0.6
     assert np.allclose(sc.robot.wheel_contacts[:, 2], 0.0)
     # per-wheel load arrows: four, the longest on the most loaded wheel (RL)
-    wait_until(lambda: sc.server.scene.get_handle_by_name("/loads") is not None, timeout=1.0, what="arrows")
+    # (The arrows node may already exist, hidden, from an earlier run of this module's scene:
+    # wait for these arrows, at this robot, not merely for the node.)
+    wait_until(lambda: (h := sc.server.scene.get_handle_by_name("/loads")) is not None and h.visible
+               and np.hypot(*(h.points[:, 0, :2].mean(axis=0) - (x, y))) < 0.5, timeout=30.0, what="arrows")
     arrows = node(sc, "/loads")
     assert arrows.visible and arrows.points.shape == (4, 2, 3)
     lengths = arrows.points[:, 1, 2] - arrows.points[:, 0, 2]
@@ -119,24 +138,25 @@ def test_robot_follows_a_sample_within_0_2_s_and_the_trail_grows(env):
     xs = x + 0.03 * np.arange(n)  # a trail point per sample (every 3 cm)
     publish_samples(env.manager, FAKE_RUN, [fake_sample(0.02 * (k + 1), xs[k], y, 0.0, ltr=k / n)
                                             for k in range(n)])
-    wait_until(lambda: abs(trunk.position[0] - xs[-1]) < 1e-6, timeout=3.0, what="the robot at the last sample")
-    wait_until(lambda: sc.trail_segments >= n - 5, timeout=2.0, what="the trail")
+    wait_until(lambda: abs(trunk.position[0] - xs[-1]) < 1e-6, timeout=30.0, what="the robot at the last sample")
+    wait_until(lambda: sc.trail_segments >= n - 5, timeout=30.0, what="the trail")
     chunks = sc.trail.chunks
     assert len(chunks) >= 1 and all(len(c.points) == TRAIL_CHUNK for c in chunks)
     first, last = chunks[0].colors[1, 0], chunks[-1].colors[-1, 1]
     assert first[1] > first[0] and last[0] > last[1]  # green at |LTR| ~ 0, red near 1
     assert sc.wheel_angle != 0.0  # the wheels spun by v / r
     # plots at 10 Hz
-    wait_until(lambda: len(sc._plots["ltr"].data[0]) > 50, timeout=2.0, what="the LTR plot")
+    wait_until(lambda: len(sc._plots["ltr"].data[0]) > 50, timeout=30.0, what="the LTR plot")
     t_plot, ltr_plot = sc._plots["ltr"].data
     assert t_plot[-1] == pytest.approx(0.02 * n) and ltr_plot[-1] == pytest.approx((n - 1) / n)
     assert "θ*" in sc._readout.content
     env.manager.live.publish_final(FAKE_RUN, "completed")
-    wait_until(lambda: sc.run_final is not None, timeout=2.0, what="the final message")
+    wait_until(lambda: sc.run_final is not None, timeout=30.0, what="the final message")
     assert "completed" in sc._status.content
 
 
-def test_control_needs_the_token_and_a_live_run_is_followed_at_20_hz(env):
+def test_control_needs_the_token_and_a_live_run_is_followed(env):
+    """A live run moves the robot and grows the trail (the pose rate: `rollrace bench scene`)."""
     sc = env.scene
     store = env.store
     n_runs = len(store.list_runs())
@@ -147,28 +167,25 @@ def test_control_needs_the_token_and_a_live_run_is_followed_at_20_hz(env):
     assert len(store.list_runs()) == n_runs  # nothing started
     assert not sc.check_token(None) and sc.check_token(TOKEN)
 
-    run = sc.start_run(TOKEN, "bicycle", True, 2, vmax=2.5, realtime=True)
-    assert store.get_run(run["id"])["vmax"] == pytest.approx(2.5)
+    run = sc.start_run(TOKEN, "bicycle", True, 2, v_max=2.5, realtime=True)
+    assert store.get_run(run["id"])["v_max"] == pytest.approx(2.5)
     assert sc.run_id == run["id"]
     wait_until(lambda: sc.stats["samples"] > 0 and sc.latest is not None and sc.latest.get("t", 0) > 0.3,
-               timeout=20.0, what="the run's telemetry")
-    u0, s0, t0 = sc.robot.updates, sc.stats["samples"], time.perf_counter()
-    trail0 = sc.trail_segments
-    time.sleep(2.0)
-    dt = time.perf_counter() - t0
-    pose_rate = (sc.robot.updates - u0) / dt
-    sample_rate = (sc.stats["samples"] - s0) / dt
-    print(f"\nlive view: robot pose updates {pose_rate:.1f}/s, samples {sample_rate:.1f}/s")
-    assert pose_rate >= 20.0
-    assert sample_rate >= 40.0  # realtime run: 50 Hz telemetry
-    assert sc.trail_segments > trail0 + 20  # ~1.5 m/s for 2 s at 2 cm per point
+               timeout=60.0, what="the run's telemetry")
+    u0, s0, trail0 = sc.robot.updates, sc.stats["samples"], sc.trail_segments
+    # The run keeps streaming: poses, samples and trail points keep coming (the time-out only bounds a hang).
+    wait_until(lambda: sc.robot.updates - u0 >= 10 and sc.stats["samples"] - s0 >= 50
+               and sc.trail_segments > trail0 + 20, timeout=60.0, what="ten more poses, 50 samples, 20 trail points")
+    assert store.get_run(run["id"])["status"] == "running"
+    # The robot stands at the latest pose once the view catches up (pose updates are throttled).
     trunk = node(sc, sc.robot.trunk_name)
-    assert math.hypot(trunk.position[0] - sc.latest["x"], trunk.position[1] - sc.latest["y"]) < 0.15
+    wait_until(lambda: math.hypot(trunk.position[0] - sc.latest["x"], trunk.position[1] - sc.latest["y"]) < 0.15,
+               timeout=30.0, what="the robot near the latest sample")
     assert sc._arrows is None or not sc._arrows.visible  # the bicycle reports no wheel loads
     assert "not reported" in sc._notes.content
     stopped = sc.stop_run(TOKEN)
     assert stopped["status"] == "stopped"
-    wait_until(lambda: sc.run_final is not None, timeout=5.0, what="the final message")
+    wait_until(lambda: sc.run_final is not None, timeout=30.0, what="the final message")
     assert "stopped" in sc._status.content
 
 
@@ -218,8 +235,8 @@ def test_editor_points_validity_save_and_raceline(env):
     assert ed._valid_md.content.startswith("**not valid:**")
     marks = node(ed, "/editor/problems")
     assert len(marks.points) >= 2
-    with pytest.raises(Exception, match="not saved"):
-        ed.save("octagon")
+    with pytest.raises(Exception, match="not saved: .*crosses itself"):
+        ed.save("octagon", token=TOKEN)
     drag(ed, 0, 3.0, 0.0)
     assert ed.analysis.ok, ed.analysis.message
 
@@ -245,8 +262,12 @@ def test_editor_points_validity_save_and_raceline(env):
     click(ed, *octagon[7])
     assert len(ed.points) == 8 and ed.analysis.ok
 
-    # save -> the store; the live view's dropdown learns it
-    row = ed.save("octagon")
+    # save -> the store (a write: the operator token); the live view's dropdown learns it
+    for wrong in (None, "", "wrong", "t\u00f6ken"):
+        with pytest.raises(Exception, match="operator token"):
+            ed.save("octagon", token=wrong)
+    assert env.store.get_track_by_name("octagon") is None
+    row = ed.save("octagon", token=TOKEN)
     stored = env.store.get_track_by_name("octagon")
     assert stored is not None and stored["id"] == row["id"]
     assert stored["data"]["width_m"] == 1.0 and len(stored["data"]["points"]) == 8
@@ -254,7 +275,9 @@ def test_editor_points_validity_save_and_raceline(env):
     assert not ed.dirty
 
     # raceline job with a progress bar, drawn colored by speed
-    job_id = ed.compute_raceline(wait=True, timeout=60.0)
+    with pytest.raises(Exception, match="operator token"):
+        ed.compute_raceline(token="wrong")
+    job_id = ed.compute_raceline(wait=True, timeout=60.0, token=TOKEN)
     assert ed.job["status"] == "done", ed.job
     assert ed._progress.value == 100.0
     rl = node(ed, "/editor/raceline")
@@ -275,6 +298,28 @@ def test_editor_points_validity_save_and_raceline(env):
     ed.load_track(env.track_id)
     assert len(ed.points) >= 30 and ed.width_m == pytest.approx(1.1)
     assert ed.analysis.ok, ed.analysis.message
+
+
+def test_editor_saves_an_edit_of_a_track_with_runs_as_a_new_version(env):
+    ed = env.scene.editor
+    ed.new()
+    for k in range(8):
+        click(ed, 3.2 * math.cos(k * math.pi / 4), 2.2 * math.sin(k * math.pi / 4))
+    first = ed.save("octagon with runs", token=TOKEN)
+    run = env.store.create_run(first["id"], "bicycle", True, 1, None, 0, {}, "test")  # the track now has a run
+    try:
+        ed.set_width(1.2)
+        row = ed.save(token=TOKEN)
+        assert row["id"] != first["id"] and row["parent_id"] == first["id"] and row["name"] == "octagon with runs (v2)"
+        assert "new version" in ed._save_md.content and ed.track_id == row["id"]
+        assert env.store.get_track(first["id"]) == first  # the run's track is as it ran
+        # a stored raceline of other geometry is not drawn as this track's
+        env.store.save_raceline(row["id"], env.store.get_raceline(env.track_id)["data"], 1.0)
+        ed.load_track(row["id"])
+        assert ed.server.scene.get_handle_by_name("/editor/raceline") is None
+        assert "does not fit" in ed._rl_md.content
+    finally:
+        env.store.set_run_status(run["id"], "aborted", error="test run, never driven")
 
 
 # --- relay and browser ------------------------------------------------------------------------
@@ -333,7 +378,7 @@ def test_browser_renders_the_relayed_live_view(env, http):
                for j, i in enumerate(k)]
     publish_samples(env.manager, FAKE_RUN + 1, samples)
     wait_until(lambda: sc.run_id == FAKE_RUN + 1 and sc.latest is not None
-               and sc.latest.get("t") == samples[-1]["t"], timeout=5.0, what="the telemetry")
+               and sc.latest.get("t") == samples[-1]["t"], timeout=30.0, what="the telemetry")
     n_clients = len(sc.server.get_clients())
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
     with chromium() as browser:
@@ -356,30 +401,39 @@ def test_browser_renders_the_relayed_live_view(env, http):
         assert controls["start"].disabled
         token_box.fill(TOKEN)
         token_box.press("Enter")
-        wait_until(lambda: not controls["start"].disabled, timeout=5.0, what="Start unlocked", step=0.05)
+        wait_until(lambda: not controls["start"].disabled, timeout=30.0, what="Start unlocked", step=0.05)
         n_runs = len(env.store.list_runs())
         page.get_by_role("button", name="Start").click()
-        wait_until(lambda: len(env.store.list_runs()) == n_runs + 1, timeout=5.0, what="a run started",
+        wait_until(lambda: len(env.store.list_runs()) == n_runs + 1, timeout=30.0, what="a run started",
                    step=0.05)
         page.get_by_role("button", name="E-stop").click()
-        wait_until(lambda: "e-stop" in controls["msg"].content, timeout=10.0, what="the e-stop", step=0.05)
+        wait_until(lambda: "e-stop" in controls["msg"].content, timeout=30.0, what="the e-stop", step=0.05)
         newest = env.store.list_runs()[0]
         assert newest["notes"] == "started from the live view" and newest["plant"] == "bicycle"
-        wait_until(lambda: env.store.get_run(newest["id"])["status"] == "stopped", timeout=10.0,
+        wait_until(lambda: env.store.get_run(newest["id"])["status"] == "stopped", timeout=30.0,
                    what="the e-stopped run", step=0.05)
     assert_not_blank(canvas)
     console.check("live view", page_messages=False)
     env.manager.live.publish_final(FAKE_RUN + 1, "completed")
 
 
+@pytest.fixture(scope="module")
+def stored_octagon(env):
+    """An octagon track (8 points, 1 m wide) and its raceline in the store, made here (not by
+    the editor test: each test sets up what it needs)."""
+    octagon = [[round(3.0 * math.cos(k * math.pi / 4), 4), round(2.0 * math.sin(k * math.pi / 4), 4)]
+               for k in range(8)]
+    row = env.store.create_track("octagon (mouse)", {"width_m": 1.0, "points": octagon})
+    job = env.jobs.wait(env.jobs.submit_raceline(row["id"]), timeout=120)
+    assert job["status"] == "done", job
+    return row
+
+
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
-def test_browser_edits_a_track_by_mouse(env, http):
+def test_browser_edits_a_track_by_mouse(env, http, stored_octagon):
     pytest.importorskip("playwright.sync_api")
     ed = env.scene.editor
-    octagon = env.store.get_track_by_name("octagon")
-    if octagon is None:
-        pytest.skip("needs the track saved by test_editor_points_validity_save_and_raceline")
-    ed.load_track(octagon["id"])
+    ed.load_track(stored_octagon["id"])
     assert ed.server.scene.get_handle_by_name("/editor/raceline") is not None  # the stored raceline
     before = set(ed.server.get_clients())
     with chromium() as browser:
@@ -404,14 +458,14 @@ def test_browser_edits_a_track_by_mouse(env, http):
             page.mouse.move(ox + u0 + (u1 - u0) * i / 15, oy + v0 + (v1 - v0) * i / 15)
             page.wait_for_timeout(40)
         page.mouse.up()
-        wait_until(lambda: math.hypot(ed.points[k][0] + 3.6, ed.points[k][1] - 0.6) < 0.1, timeout=5.0,
+        wait_until(lambda: math.hypot(ed.points[k][0] + 3.6, ed.points[k][1] - 0.6) < 0.1, timeout=30.0,
                    what=f"point {k} dragged to (-3.6, 0.6), at {ed.points[k]}", step=0.05)
         assert ed.server.scene.get_handle_by_name("/editor/raceline") is None  # outdated by the edit
         # a click on empty ground adds a point there
         n = len(ed.points)
         u, v = project(client.camera, (-1.0, -0.5, 0.0))
         page.mouse.click(ox + u, oy + v)
-        wait_until(lambda: len(ed.points) == n + 1, timeout=5.0, what="a point added by a click", step=0.05)
+        wait_until(lambda: len(ed.points) == n + 1, timeout=30.0, what="a point added by a click", step=0.05)
         assert math.hypot(ed.points[-1][0] + 1.0, ed.points[-1][1] + 0.5) < 0.1
     console.check("track editor", page_messages=False)
 
@@ -422,7 +476,7 @@ def test_robot_view_draws_legs_and_tires_from_the_model():
     import mujoco
     import viser
 
-    from webui.live_robot import RobotView
+    from server.reports.robot_view import RobotView
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:

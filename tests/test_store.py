@@ -29,15 +29,16 @@ from server.db import (
     WHEEL_COLUMNS,
     NotFound,
     Store,
-    StoreConflict,
-    StoreError,
+    Conflict,
+    ServiceError,
     current,
     upgrade,
 )
-from server.db.bench import SAMPLES_PER_LAP, bench_ingest, synthetic_lap
+from rollrace.bench.ingest import SAMPLES_PER_LAP, bench_ingest, synthetic_lap
 from server.db.engine import make_engine, mask_url
 from server.db.migrate import head
 from server.db.models import Base, Lap, Raceline, Sample
+from server.errors import InvalidInput
 from server.settings import Settings, get_settings
 
 PG_DEFAULT_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
@@ -96,7 +97,7 @@ def count(store: Store, model, **where) -> int:
 
 
 def make_run(store: Store, track_id: int, **kw):
-    args = {"plant": "bicycle", "roll": True, "laps": 2, "vmax": 1.8, "seed": 7,
+    args = {"plant": "bicycle", "roll": True, "laps": 2, "v_max": 1.8, "seed": 7,
             "params": {"mpc": {"N": 20, "weights": [1.0, 2.5]}}, "code_version": "abc123"} | kw
     return store.create_run(track_id, **args)
 
@@ -113,10 +114,10 @@ def test_migrations_create_every_table_and_rerun_is_a_noop(db_url):
     try:
         names = set(inspect(store.engine).get_table_names())
         assert TABLES <= names, names
-        assert current(store.engine) == head() == "0001"
+        assert current(store.engine) == head() == "0003"
         upgrade(db_url)  # again: nothing to do, nothing breaks
         upgrade(store.engine)
-        assert current(db_url) == "0001"
+        assert current(db_url) == head()
         assert set(inspect(store.engine).get_table_names()) == names
 
         # The hand-written migration is exactly the models (columns, types, indexes, FKs).
@@ -130,7 +131,7 @@ def test_migrations_create_every_table_and_rerun_is_a_noop(db_url):
         store.close()
     # A second Store on the same, already migrated database opens it as it is.
     with Store(db_url) as again:
-        assert again.health()["schema_revision"] == "0001"
+        assert again.health()["schema_revision"] == head()
 
 
 def test_sqlite_file_is_created_in_wal_mode_with_foreign_keys(tmp_path):
@@ -154,7 +155,7 @@ def test_in_memory_sqlite_works():
 
 
 def test_columns_match_the_controller():
-    from controller import laps, loop
+    from controller import laps, telemetry as loop
 
     assert SAMPLE_COLUMNS == loop.SAMPLE_COLUMNS
     assert WHEEL_COLUMNS == loop.WHEEL_COLUMNS
@@ -174,13 +175,13 @@ def test_track_crud(store):
     assert store.get_track_by_name("nope") is None
     assert store.get_track(track["id"] + 1000) is None
 
-    with pytest.raises(StoreConflict, match="already exists"):
+    with pytest.raises(Conflict, match="already exists"):
         store.create_track("L-track", {"width_m": 2.0, "segments": []})
-    with pytest.raises(StoreError):
+    with pytest.raises(ServiceError):
         store.create_track("  ", L_TRACK)
-    with pytest.raises(StoreError):
+    with pytest.raises(ServiceError):
         store.create_track("bad", [1, 2, 3])
-    with pytest.raises(StoreError):
+    with pytest.raises(ServiceError):
         store.create_track("nan", {"width_m": float("nan")})  # not JSON, on either backend
     assert store.get_track_by_name("nan") is None
 
@@ -194,7 +195,7 @@ def test_track_crud(store):
     assert updated["created_at"] == track["created_at"]
     assert parse_ts(updated["updated_at"]) >= parse_ts(track["updated_at"])
     assert store.get_track(track["id"]) == updated
-    with pytest.raises(StoreConflict):
+    with pytest.raises(Conflict):
         store.update_track(track["id"], "Oval", changed)
     assert store.update_track(10_000, "x", changed) is None
 
@@ -207,7 +208,7 @@ def test_delete_track_with_runs_conflicts(store):
     track = store.create_track("L", L_TRACK)
     store.save_raceline(track["id"], {"s": [0.0, 1.0]}, 8.0)
     run = make_run(store, track["id"])
-    with pytest.raises(StoreConflict, match="run"):
+    with pytest.raises(Conflict, match="run"):
         store.delete_track(track["id"])
     assert store.get_track(track["id"]) is not None
     assert store.get_raceline(track["id"]) is not None
@@ -216,6 +217,102 @@ def test_delete_track_with_runs_conflicts(store):
     assert store.delete_run(run["id"]) is True
     assert store.delete_track(track["id"]) is True
     assert count(store, Raceline) == 0  # its raceline went with it
+
+
+def test_a_track_with_runs_is_immutable_its_edit_is_a_new_version(store):
+    track = store.create_track("L", L_TRACK)
+    assert track["version"] == 1 and track["parent_id"] is None
+    store.save_raceline(track["id"], {"s": [0.0, 1.0]}, 8.0)
+    run = make_run(store, track["id"])
+    wide = dict(L_TRACK, width_m=1.4)
+    v2 = store.update_track(track["id"], "L", wide)
+    assert v2["id"] != track["id"] and v2["name"] == "L (v2)" and v2["version"] == 2
+    assert v2["parent_id"] == track["id"] and v2["data"] == wide
+    assert store.get_track(track["id"]) == track  # untouched: data, name, raceline
+    assert store.get_raceline(track["id"]) is not None and store.get_raceline(v2["id"]) is None
+    assert store.get_run(run["id"])["track_id"] == track["id"]
+    # another edit of the same old track: the next free version; a new name is kept as given
+    v3 = store.update_track(track["id"], "L", dict(L_TRACK, width_m=1.5))
+    assert v3["name"] == "L (v3)" and v3["version"] == 3 and v3["parent_id"] == track["id"]
+    named = store.update_track(track["id"], "L narrow", dict(L_TRACK, width_m=0.9))
+    assert named["name"] == "L narrow" and named["parent_id"] == track["id"]
+    # a rename alone (same data) is done in place; a version without runs changes in place
+    renamed = store.update_track(track["id"], "L original", L_TRACK)
+    assert renamed["id"] == track["id"] and renamed["data"] == L_TRACK
+    same = store.update_track(v2["id"], "L (v2)", dict(wide, width_m=1.3))
+    assert same["id"] == v2["id"] and same["version"] == 2
+    with pytest.raises(Conflict):
+        store.delete_track(track["id"])
+    assert store.delete_track(v2["id"]) is True
+
+
+@pytest.mark.parametrize("text", ["a\x00b", "\x00"])
+def test_nul_characters_are_refused_on_both_backends(store, text):
+    """PostgreSQL cannot store NUL (text or JSON); SQLite could: both refuse it alike."""
+    track = store.create_track("ok", L_TRACK)
+    with pytest.raises(InvalidInput, match="NUL"):
+        store.create_track(f"name {text}", L_TRACK)
+    with pytest.raises(InvalidInput, match="NUL"):
+        store.create_track("desc", dict(L_TRACK, description=text))
+    with pytest.raises(InvalidInput, match="NUL"):
+        store.create_track("key", {**L_TRACK, text: 1})
+    with pytest.raises(InvalidInput, match="NUL"):
+        store.update_track(track["id"], "ok", dict(L_TRACK, description=text))
+    with pytest.raises(InvalidInput, match="NUL"):
+        make_run(store, track["id"], notes=text)
+    with pytest.raises(InvalidInput, match="NUL"):
+        make_run(store, track["id"], params={"note": [text]})
+    run = make_run(store, track["id"])
+    with pytest.raises(InvalidInput, match="NUL"):
+        store.set_run_notes(run["id"], text)
+    with pytest.raises(InvalidInput, match="NUL"):
+        store.save_raceline(track["id"], {"track": text}, 1.0)
+    assert [t["name"] for t in store.list_tracks()] == ["ok"] and store.get_track(track["id"]) == track
+    # a backslash and the letters u0000 are not a NUL
+    kept = store.create_track("escaped", dict(L_TRACK, description="\\u0000"))
+    assert store.get_track(kept["id"])["data"]["description"] == "\\u0000"
+
+
+@pytest.mark.parametrize("big", [2**31, 2**63, 2**64 + 1, -(2**63) - 1])
+def test_ids_beyond_their_column_are_refused_alike_on_both_backends(store, big):
+    track = store.create_track("L", L_TRACK)
+    for call in (lambda: store.get_track(big), lambda: store.get_run(big), lambda: store.list_runs(track_id=big),
+                 lambda: store.get_laps(big), lambda: store.get_samples(big), lambda: store.delete_track(big),
+                 lambda: store.update_track(big, "x", L_TRACK), lambda: store.get_raceline(big),
+                 lambda: store.create_run(big, "bicycle", True, 1, None, 0, {}, "x"),
+                 *([lambda: make_run(store, track["id"], laps=big)] if big > 0 else [])):
+        with pytest.raises(InvalidInput, match="does not fit"):
+            call()
+
+
+def test_seeds_use_all_64_bits_and_no_more(store):
+    track = store.create_track("L", L_TRACK)
+    assert make_run(store, track["id"], seed=2**63 - 1)["seed"] == 2**63 - 1
+    for seed in (2**63, 2**64):
+        with pytest.raises(InvalidInput, match="64-bit"):
+            make_run(store, track["id"], seed=seed)
+    assert len(store.list_runs()) == 1
+
+
+def test_serve_prints_the_database_url_without_its_password(monkeypatch):
+    import uvicorn
+    from typer.testing import CliRunner
+
+    import rollrace.app
+    from rollrace.cli import app
+
+    served = []
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: served.append(kw))
+    monkeypatch.setattr(rollrace.app, "create_app", lambda settings: object())
+    monkeypatch.setenv("DATABASE_URL", "postgresql://rollrace:s3cr3t-pw@db.example:5432/rollrace")
+    get_settings.cache_clear()
+    try:
+        out = CliRunner().invoke(app, ["serve", "--port", "9"])
+    finally:
+        get_settings.cache_clear()
+    assert out.exit_code == 0, out.output
+    assert served and "s3cr3t-pw" not in out.output
+    assert "rollrace:***@db.example" in out.output
 
 
 # ----------------------------------------------------------------- racelines
@@ -249,7 +346,7 @@ def test_run_lifecycle_sets_timestamps(store):
     run = make_run(store, track["id"], plant="fourwheel", roll=False, realtime=True, notes="first try")
     assert run["status"] == "queued" and run["started_at"] is None and run["finished_at"] is None
     assert (run["plant"], run["roll"], run["realtime"], run["notes"]) == ("fourwheel", False, True, "first try")
-    assert (run["laps_requested"], run["vmax"], run["seed"], run["code_version"]) == (2, 1.8, 7, "abc123")
+    assert (run["laps_requested"], run["v_max"], run["seed"], run["code_version"]) == (2, 1.8, 7, "abc123")
     assert run["params"] == {"mpc": {"N": 20, "weights": [1.0, 2.5]}}
     assert run["track_name"] == "L" and run["laps_completed"] == 0 and run["summary"] is None
     created = parse_ts(run["created_at"])
@@ -267,9 +364,9 @@ def test_run_lifecycle_sets_timestamps(store):
     assert parse_ts(done["finished_at"]) >= parse_ts(done["started_at"])
     assert store.get_run(run["id"]) == done
 
-    with pytest.raises(StoreConflict, match="already completed"):
+    with pytest.raises(Conflict, match="already completed"):
         store.set_run_status(run["id"], "running")
-    with pytest.raises(StoreError, match="unknown run status"):
+    with pytest.raises(ServiceError, match="unknown run status"):
         store.set_run_status(run["id"], "exploded")
     with pytest.raises(NotFound):
         store.set_run_status(9999, "running")
@@ -280,7 +377,7 @@ def test_run_lifecycle_sets_timestamps(store):
 
     with pytest.raises(NotFound):
         make_run(store, track["id"] + 1)
-    with pytest.raises(StoreError):
+    with pytest.raises(ServiceError):
         make_run(store, track["id"], params={"gain": float("inf")})
     assert len(store.list_runs()) == 2
 
@@ -310,7 +407,7 @@ def test_list_runs_filters_newest_first(store):
     assert ids(status="running") == [r2["id"]]
     assert ids(plant="mujoco") == []
     assert ids(limit=2) == [r4["id"], r3["id"]]
-    with pytest.raises(StoreError):
+    with pytest.raises(ServiceError):
         store.list_runs(status="nope")
     json.dumps(store.list_runs())
 
@@ -320,7 +417,7 @@ def test_delete_run_cascades_and_refuses_live_runs(store):
     run = make_run(store, track["id"])
     store.set_run_status(run["id"], "running")
     store.add_lap(run["id"], *synthetic_lap(1, wheel_loads=False))
-    with pytest.raises(StoreConflict, match="stop it first"):
+    with pytest.raises(Conflict, match="stop it first"):
         store.delete_run(run["id"])
     store.set_run_status(run["id"], "stopped")
     assert store.delete_run(run["id"]) is True
@@ -360,7 +457,7 @@ def test_laps_and_samples_round_trip(store):
     assert list(lap2) == ["t", "v", "ltr"]
     assert lap2["t"] == sent[1][1]["t"] and lap2["ltr"] == sent[1][1]["ltr"]
     assert store.get_samples(run["id"], lap=3, columns=["t"]) == {"t": []}
-    with pytest.raises(StoreError, match="unknown sample column"):
+    with pytest.raises(ServiceError, match="unknown sample column"):
         store.get_samples(run["id"], columns=["t", "speed"])
     with pytest.raises(NotFound):
         store.get_samples(run["id"] + 99)
@@ -374,7 +471,7 @@ def test_laps_and_samples_round_trip(store):
     got = store.get_samples(fw["id"], columns=["lap", "load_fl", "load_rr"])
     assert got["load_fl"] == cols["load_fl"] + tail["load_fl"]
     assert got["lap"].count(2) == 37 and [lap["lap"] for lap in store.get_laps(fw["id"])] == [1]
-    with pytest.raises(StoreConflict):
+    with pytest.raises(Conflict):
         store.add_samples(fw["id"], 1, tail)  # lap 1 is complete, its samples came with it
 
 
@@ -385,24 +482,24 @@ def test_add_lap_is_all_or_nothing(store):
 
     lap2, cols2 = synthetic_lap(2, wheel_loads=False)
     broken = dict(cols2, v=cols2["v"][:399] + [None])  # the last sample violates NOT NULL
-    with pytest.raises(StoreError):
+    with pytest.raises(ServiceError):
         store.add_lap(run["id"], lap2, broken)  # fails in the database, after the lap row
     assert [lap["lap"] for lap in store.get_laps(run["id"])] == [1]
     assert count(store, Sample) == SAMPLES_PER_LAP and count(store, Lap) == 1
 
-    with pytest.raises(StoreConflict, match="already has lap 1"):
+    with pytest.raises(Conflict, match="already has lap 1"):
         store.add_lap(run["id"], *synthetic_lap(1, wheel_loads=False))
-    with pytest.raises(StoreError, match="unknown sample column"):
+    with pytest.raises(ServiceError, match="unknown sample column"):
         store.add_lap(run["id"], lap2, dict(cols2, speed=cols2["v"]))
-    with pytest.raises(StoreError, match="non-finite"):
+    with pytest.raises(ServiceError, match="non-finite"):
         store.add_lap(run["id"], lap2, dict(cols2, ltr=[math.nan] * SAMPLES_PER_LAP))
-    with pytest.raises(StoreError, match="expected 400"):
+    with pytest.raises(ServiceError, match="expected 400"):
         store.add_lap(run["id"], lap2, dict(cols2, x=cols2["x"][:10]))
-    with pytest.raises(StoreError, match="lack"):
+    with pytest.raises(ServiceError, match="lack"):
         store.add_lap(run["id"], lap2, {k: v for k, v in cols2.items() if k != "cte"})
-    with pytest.raises(StoreError, match="unknown lap field"):
+    with pytest.raises(ServiceError, match="unknown lap field"):
         store.add_lap(run["id"], dict(lap2, bogus=1.0), cols2)
-    with pytest.raises(StoreError, match="time_s"):
+    with pytest.raises(ServiceError, match="time_s"):
         store.add_lap(run["id"], dict(lap2, time_s=math.inf), cols2)
     with pytest.raises(NotFound):
         store.add_lap(run["id"] + 99, lap2, cols2)
@@ -494,7 +591,7 @@ def test_concurrent_add_lap_from_threads(db_url):
 def test_health_reports_and_masks_the_password(store, db_url):
     h = store.health()
     assert h["ok"] is True and h["dialect"] == make_url(db_url).get_backend_name()
-    assert h["schema_revision"] == "0001"
+    assert h["schema_revision"] == head()
     assert mask_url("postgresql://rr:s3cret@db:5432/rollrace") == "postgresql+psycopg://rr:***@db:5432/rollrace"
     down = Store("postgresql://rr:s3cret@127.0.0.1:1/none", migrate=False)
     try:

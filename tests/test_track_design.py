@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,7 +48,7 @@ def test_two_points_are_not_a_track():
 
 
 def test_a_segments_track_converts_to_control_points_along_its_centerline():
-    data = json.load(open("tracks/l_track.json"))
+    data = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
     pts, width, note = points_from_track_data(data, "L")
     assert "converted from" in note and len(pts) >= 8
     assert width == pytest.approx(1.1, abs=0.05)

@@ -9,9 +9,14 @@ spline of `controller.track.track_from_points` at the chosen width; after every 
 is checked with `validate_track` (the server's own check) and the message is shown, with
 the problem spots drawn red: where the centerline or the boundaries cross, and the
 boundary stretches that fold (radius below the half-width) or are too narrow for the robot.
-Save writes it to the store (new, or the loaded track updated); "Compute raceline" runs
+Save writes it to the store (new, or the loaded track updated; a track that has runs is not
+changed: its edit is saved as a new version, the store's rule); "Compute raceline" runs
 `jobs.submit_raceline` with a progress bar and draws the result colored by speed. JSON in
 the track file format imports from a text area or a file and exports to both.
+
+Saving and computing a raceline are writes, so they need the operator token, as over the API
+(`operator_token`, the server's; typed into the panel's "Operator token" field): without a
+token on the server they are disabled. Editing, importing and exporting need none.
 
 Every action is a method (`add_point`, `move_point`, `delete_point`, `set_width`, `save`,
 `compute_raceline`, `import_json`, `export_json`, `load_track`), which the callbacks call.
@@ -23,16 +28,26 @@ import json
 import logging
 import math
 import re
+import secrets
 import threading
 import time
 
 import numpy as np
 
 from controller.params import VehicleParams
-from controller.track import TrackError
-from server.db.errors import StoreError
-from webui.draw import (
-    SPEED_STOPS, TRACK_RGB, decimate, esc, legend_html, polyline_segments, segment_colors, speed_colors, track_lines,
+from controller.track.geometry import TrackError
+from server.errors import ServiceError
+from server.services.racelines import checked_track, stored_raceline_fits
+from server.reports.draw import (
+    SPEED_STOPS,
+    TRACK_RGB,
+    decimate,
+    esc,
+    legend_html,
+    polyline_segments,
+    segment_colors,
+    speed_colors,
+    track_lines,
 )
 from webui.track_design import Analysis, analyze, ground_point, points_from_track_data
 
@@ -57,8 +72,9 @@ def _slug(name: str) -> str:
 
 class TrackEditor:
     def __init__(self, store, jobs=None, settings=None, *, host: str = "127.0.0.1", port: int | None = None,
-                 on_saved=None, robot_width_m: float | None = None):
+                 on_saved=None, robot_width_m: float | None = None, operator_token: str | None = None):
         self.store, self.jobs, self.settings = store, jobs, settings
+        self.operator_token = operator_token if operator_token is not None else getattr(settings, "operator_token", None)
         self.host = host
         self.requested_port = int(port if port is not None else getattr(settings, "viser_port", 8081) + 1)
         self.on_saved = on_saved
@@ -132,6 +148,7 @@ class TrackEditor:
             self._selected_md = gui.add_markdown("_no point selected_")
             self._valid_md = gui.add_markdown("")
         with gui.add_folder("Save"):
+            self._token = gui.add_text("Operator token", "", hint="saving and raceline jobs need the operator token")
             self._save_btn = gui.add_button("Save to database", color="green")
             self._save_new_btn = gui.add_button("Save as a new track")
             self._save_md = gui.add_markdown("_not saved_")
@@ -155,7 +172,7 @@ class TrackEditor:
                     msg = action(event)
                     if msg:
                         target_md.content = esc(msg)
-                except (EditorError, TrackError, StoreError, ValueError) as exc:
+                except (EditorError, TrackError, ServiceError, ValueError) as exc:
                     target_md.content = f"**{esc(str(exc))}**"
                 except Exception as exc:  # noqa: BLE001 - store errors (conflict, unavailable) shown as text
                     log.exception("track editor action failed")
@@ -167,9 +184,10 @@ class TrackEditor:
         self._new_btn.on_click(report(self._io_md, lambda e: self.new()))
         self._delete_btn.on_click(report(self._selected_md, lambda e: self.delete_point(self.selected)
                                          if self.selected is not None else "no point selected"))
-        self._save_btn.on_click(report(self._save_md, lambda e: self._saved_msg(self.save())))
-        self._save_new_btn.on_click(report(self._save_md, lambda e: self._saved_msg(self.save(as_new=True))))
-        self._rl_btn.on_click(report(self._rl_md, lambda e: f"job {self.compute_raceline()} queued"))
+        self._save_btn.on_click(report(self._save_md, lambda e: self._saved_msg(self.save(token=self._token.value))))
+        self._save_new_btn.on_click(report(self._save_md, lambda e: self._saved_msg(
+            self.save(as_new=True, token=self._token.value))))
+        self._rl_btn.on_click(report(self._rl_md, lambda e: f"job {self.compute_raceline(token=self._token.value)} queued"))
         self._import_btn.on_click(report(self._io_md, lambda e: self.import_json(self._json.value)))
         self._export_btn.on_click(report(self._io_md, lambda e: self._export_to_text()))
         self._download_btn.on_click(report(self._io_md, lambda e: self._download(e.client)))
@@ -200,7 +218,22 @@ class TrackEditor:
         self._stored.value = value
 
     def _saved_msg(self, row: dict) -> str:
+        if row.get("parent_id") is not None and row.get("new_version"):
+            return (f"saved as a new version, '{row['name']}' (#{row['id']}): track #{row['parent_id']} has runs, "
+                    "which keep the geometry they ran on")
         return f"saved as '{row['name']}' (#{row['id']})"
+
+    def check_token(self, given: str | None) -> bool:
+        token = self.operator_token
+        if not token or not given:
+            return False
+        return secrets.compare_digest(str(given).strip().encode(), token.encode())
+
+    def _require_token(self, given: str | None, what: str) -> None:
+        if not self.operator_token:
+            raise EditorError(f"{what}: this server has no operator token, so writes are disabled")
+        if not self.check_token(given):
+            raise EditorError(f"{what}: the operator token is missing or wrong (type it under Save)")
 
     # --- editing (every callback ends here) -----------------------------------------------------
 
@@ -463,8 +496,10 @@ class TrackEditor:
 
     # --- store, jobs, files ---------------------------------------------------------------------
 
-    def save(self, name: str | None = None, as_new: bool = False) -> dict:
-        """Save the (valid) track: update the loaded one, or create a new one."""
+    def save(self, name: str | None = None, as_new: bool = False, token: str | None = None) -> dict:
+        """Save the (valid) track: update the loaded one (a new version of it when it has
+        runs: the returned row's id is then another), or create a new one. Needs the token."""
+        self._require_token(token, "not saved")
         with self._lock:
             if not self.analysis.ok:
                 raise EditorError(f"not saved: {self.analysis.message}")
@@ -472,10 +507,15 @@ class TrackEditor:
             if not name:
                 raise EditorError("give the track a name")
             data = self.data()
+            try:  # the gate POST /api/tracks applies, so the editor stores nothing the API would refuse
+                checked_track(data, name, self.robot_width_m)
+            except ServiceError as exc:
+                raise EditorError(f"not saved: {exc}") from None
             existing = self.store.get_track(self.track_id) if self.track_id is not None and not as_new else None
             if existing is not None:
                 kept = {k: v for k, v in existing["data"].items() if k == "description"}
                 row = self.store.update_track(self.track_id, name, {**kept, **data})
+                row = {**row, "new_version": row["id"] != self.track_id}
             else:
                 row = self.store.create_track(name, data)
             self.track_id, self.name, self._saved_data = row["id"], row["name"], data
@@ -490,11 +530,12 @@ class TrackEditor:
                 log.exception("on_saved callback failed")
         return row
 
-    def compute_raceline(self, wait: bool = False, timeout: float = 120.0) -> str:
+    def compute_raceline(self, wait: bool = False, timeout: float = 120.0, token: str | None = None) -> str:
         """Queue the raceline of the saved track; a thread follows the job's progress and draws
-        the result. wait: block until it is drawn (for scripts and tests)."""
+        the result. wait: block until it is drawn (for scripts and tests). Needs the token."""
         if self.jobs is None:
             raise EditorError("no job manager: the raceline cannot be computed here")
+        self._require_token(token, "no raceline job")
         with self._lock:
             if not self.analysis.ok:
                 raise EditorError(f"the track is not valid: {self.analysis.message}")
@@ -553,6 +594,10 @@ class TrackEditor:
                 self._stored.value = label
             self._saved_data = self.data() if "points" in row["data"] and "width_m" in row["data"] else None
             rl = self.store.get_raceline(track_id)
+            if rl is not None and not stored_raceline_fits(row, rl):
+                rl = None  # a stored raceline of other geometry is not drawn as this track's
+                if self.server is not None:
+                    self._rl_md.content = "_the stored raceline does not fit this track: compute it again_"
             if rl is not None and self.server is not None and not self.dirty:
                 self._draw_raceline(rl)
                 self._rl_md.content = "stored raceline"

@@ -11,8 +11,14 @@ from __future__ import annotations
 import secrets
 from typing import Callable
 
-from controller.plants import PLANTS
-from webui.draw import esc
+from controller.registry import PLANTS
+from controller.run_inputs import RUN_LIMITS, ui_v_max_range
+from server.reports.draw import esc
+
+# The panel's fields: the run-input limits every entry checks (controller.run_inputs), with the
+# first v_max step above v_min (v_min itself is refused), and a short default run.
+LAPS_FIELD = {"min": RUN_LIMITS["laps"]["min"], "max": RUN_LIMITS["laps"]["max"], "step": 1, "initial": 3}
+V_MAX_FIELD = dict(zip(("min", "max", "step"), ui_v_max_range()))
 
 
 class ControlError(Exception):
@@ -20,12 +26,12 @@ class ControlError(Exception):
 
 
 class RunControl:
-    def __init__(self, manager, operator_token: str | None, default_vmax: float, *,
+    def __init__(self, manager, operator_token: str | None, default_v_max: float, *,
                  shown_track: Callable[[], int | None], followed_run: Callable[[], int | None],
                  on_started: Callable[[dict], None]):
         self.manager = manager
         self.operator_token = operator_token
-        self.default_vmax = default_vmax
+        self.default_v_max = default_v_max
         self._shown_track, self._followed_run, self._on_started = shown_track, followed_run, on_started
         self.controls: dict[int, dict] = {}  # client id -> that browser's panel handles
 
@@ -43,14 +49,14 @@ class RunControl:
         if not self.check_token(token):
             raise ControlError("operator token missing or wrong")
 
-    def start_run(self, token: str | None, plant: str, roll: bool, laps: int, vmax: float | None = None,
+    def start_run(self, token: str | None, plant: str, roll: bool, laps: int, v_max: float | None = None,
                   realtime: bool = True, track_id: int | None = None) -> dict:
         """Start a run on the shown track (RunManager.start); the owner follows it."""
         self._require(token)
         tid = track_id if track_id is not None else self._shown_track()
         if tid is None:
             raise ControlError("no track selected")
-        run = self.manager.start(tid, plant, bool(roll), int(laps), vmax=vmax, realtime=bool(realtime),
+        run = self.manager.start(tid, plant, bool(roll), int(laps), v_max=v_max, realtime=bool(realtime),
                                  notes="started from the live view")
         self._on_started(run)
         return run
@@ -79,8 +85,10 @@ class RunControl:
                 "token": g.add_text("Operator token", "", hint="unlocks Start, Stop and E-stop in this browser"),
                 "plant": g.add_dropdown("Plant", list(PLANTS), initial_value="bicycle"),
                 "roll": g.add_checkbox("Roll control ON", True),
-                "laps": g.add_number("Laps", 3, min=1, max=100, step=1),
-                "vmax": g.add_number("v_max [m/s]", round(self.default_vmax, 2), min=0.3, max=6.0, step=0.1),
+                "laps": g.add_number("Laps", LAPS_FIELD["initial"], min=LAPS_FIELD["min"], max=LAPS_FIELD["max"],
+                                     step=LAPS_FIELD["step"]),
+                "v_max": g.add_number("v_max [m/s]", round(self.default_v_max, 2), min=V_MAX_FIELD["min"],
+                                      max=V_MAX_FIELD["max"], step=V_MAX_FIELD["step"]),
                 "realtime": g.add_checkbox("Real time (wall clock)", True),
                 "start": g.add_button("Start", disabled=True, color="green", icon=None),
                 "stop": g.add_button("Stop", disabled=True),
@@ -108,7 +116,7 @@ class RunControl:
 
         def do_start() -> str:
             run = self.start_run(c["token"].value, c["plant"].value, c["roll"].value, int(c["laps"].value),
-                                 float(c["vmax"].value), realtime=c["realtime"].value)
+                                 float(c["v_max"].value), realtime=c["realtime"].value)
             return f"started run #{run['id']} ({run['plant']}, roll {'ON' if run['roll'] else 'OFF'})"
 
         def do_stop() -> str:

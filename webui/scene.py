@@ -13,7 +13,7 @@ What is drawn:
 - the selected track (dropdown of stored tracks): centerline, both boundaries, the start
   line; its stored raceline colored by speed, with a legend;
 - the followed run (the newest running one, or one chosen in a dropdown): the Go2-W posed
-  from each sample (`webui.live_robot.RobotView`: base x, y, psi, roll theta, legs leaned,
+  from each sample (`server.reports.robot_view.RobotView`: base x, y, psi, roll theta, legs leaned,
   wheels spun by v / r), a trail colored by |LTR| (line-segment chunks of 200 segments,
   appended in batches), per-wheel load arrows when the plant reports `load_fr..load_rl`,
   the MPC's predicted horizon from the run's `{"type": "plan", "x": [...], "y": [...]}`
@@ -35,10 +35,23 @@ from typing import Any
 import numpy as np
 
 from controller.params import Params, VehicleParams
-from controller.track import TrackError, track_from_dict
-from webui.draw import (
-    CENTER_RGB, HORIZON_RGB, LTR_STOPS, SPEED_STOPS, START_RGB, TRACK_RGB, esc, legend_html, ltr_colors,
-    polyline_segments, segment_colors, speed_colors, track_lines, track_view,
+from controller.track.geometry import TrackError, track_from_dict
+from server.services.racelines import stored_raceline_fits
+from server.reports.draw import (
+    CENTER_RGB,
+    HORIZON_RGB,
+    LTR_STOPS,
+    SPEED_STOPS,
+    START_RGB,
+    TRACK_RGB,
+    esc,
+    legend_html,
+    ltr_colors,
+    polyline_segments,
+    segment_colors,
+    speed_colors,
+    track_lines,
+    track_view,
 )
 from webui.run_control import RunControl
 from webui.trail import LtrTrail
@@ -74,7 +87,7 @@ class LiveScene:
         self.robot = None
         self.port: int | None = None
         self.vehicle = VehicleParams()
-        self.default_vmax = Params().mpc.bounds.v_max
+        self.default_v_max = Params().mpc.bounds.v_max
 
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -108,7 +121,7 @@ class LiveScene:
         self._horizon = None
         self._horizon_pts: np.ndarray | None = None
         self._horizon_dirty = False
-        self.control = RunControl(manager, self.operator_token, self.default_vmax,
+        self.control = RunControl(manager, self.operator_token, self.default_v_max,
                                   shown_track=lambda: self.track_id, followed_run=lambda: self.run_id,
                                   on_started=self._follow_started)
 
@@ -117,7 +130,7 @@ class LiveScene:
     def start(self) -> "LiveScene":
         import viser
 
-        from webui.live_robot import RobotView
+        from server.reports.robot_view import RobotView
 
         self.server = viser.ViserServer(host=self.host, port=self.requested_port, label="rollrace live view",
                                         verbose=False)
@@ -138,7 +151,7 @@ class LiveScene:
 
             editor_port = 0 if self.requested_port == 0 else self.port + 1  # 0: any free port
             self.editor = TrackEditor(self.store, self.jobs, self.settings, host=self.host, port=editor_port,
-                                      on_saved=lambda _t: self._refresh_lists())
+                                      on_saved=lambda _t: self._refresh_lists(), operator_token=self.operator_token)
             self.editor.start()
         self._sub = self.manager.subscribe(None)
         self._stop.clear()
@@ -202,7 +215,7 @@ class LiveScene:
                     series=({"label": "t [s]"}, {"label": title, "stroke": "#2b6cb0", "width": 1.5}),
                     title=title, scales=scales, height=120, aspect=2.5)
         with gui.add_folder("Legend"):
-            self._speed_legend = gui.add_html(legend_html("raceline speed", SPEED_STOPS, 0.0, self.default_vmax, "m/s"))
+            self._speed_legend = gui.add_html(legend_html("raceline speed", SPEED_STOPS, 0.0, self.default_v_max, "m/s"))
             gui.add_html(legend_html("trail |LTR| (1: wheel lift-off)", LTR_STOPS, 0.0, 1.0))
             self._notes = gui.add_markdown(self._notes_md())
 
@@ -242,10 +255,10 @@ class LiveScene:
     def check_token(self, given: str | None) -> bool:
         return self.control.check_token(given)
 
-    def start_run(self, token: str | None, plant: str, roll: bool, laps: int, vmax: float | None = None,
+    def start_run(self, token: str | None, plant: str, roll: bool, laps: int, v_max: float | None = None,
                   realtime: bool = True, track_id: int | None = None) -> dict:
         """Start a run on the shown track and follow it (RunControl.start_run)."""
-        return self.control.start_run(token, plant, roll, laps, vmax, realtime, track_id)
+        return self.control.start_run(token, plant, roll, laps, v_max, realtime, track_id)
 
     def stop_run(self, token: str | None, run_id: int | None = None) -> dict:
         return self.control.stop_run(token, run_id)
@@ -307,11 +320,16 @@ class LiveScene:
         except Exception:  # noqa: BLE001 - a client that has not reported its camera yet
             pass
 
+    def _raceline_fits(self, raceline_row: dict) -> bool:
+        track_row = self.store.get_track(self.track_id)
+        return track_row is not None and stored_raceline_fits(track_row, raceline_row)
+
     def _draw_raceline(self) -> None:
         row = self.store.get_raceline(self.track_id) if self.track_id is not None else None
         scene = self.server.scene
-        if row is None:
-            self._raceline_id = None
+        if row is None or not self._raceline_fits(row):
+            # None, or a raceline of other geometry (the racelines service's check): not drawn.
+            self._raceline_id = None if row is None else row["id"]
             scene.remove_by_name("/track/raceline")
             return
         d = row["data"]
@@ -458,8 +476,8 @@ class LiveScene:
         head = f"**run #{self.run_id}**"
         if r:
             head += f" · {r.get('plant')} · roll {'ON' if r.get('roll') else 'OFF'} · {r.get('laps_requested')} laps"
-            if r.get("vmax"):
-                head += f" · v_max {r['vmax']:.2f} m/s"
+            if r.get("v_max"):
+                head += f" · v_max {r['v_max']:.2f} m/s"
         lines = [head]
         if self.laps:
             last = self.laps[-1]
@@ -551,7 +569,10 @@ class LiveScene:
                 f"<tr><td style='{cell}'>v</td><td>{num('v', '.2f')} m/s</td>"
                 f"<td style='{cell}'>a_y</td><td>{num('a_y', '+.2f')} m/s²</td></tr>"
                 f"<tr><td style='{cell}'>t</td><td>{num('t', '.2f')} s</td>"
-                f"<td style='{cell}'>solve</td><td>{num('solve_ms', '.1f')} ms</td></tr></table>")
+                f"<td style='{cell}'>solve</td><td>{num('solve_ms', '.1f')} ms</td></tr>"
+                # The loop's own timing (controller.loop): how late the tick ran, how old the plan is.
+                f"<tr><td style='{cell}'>late</td><td>{num('lateness_ms', '.2f')} ms</td>"
+                f"<td style='{cell}'>plan age</td><td>{num('plan_age_ms', '.0f')} ms</td></tr></table>")
 
     def update_plots(self) -> bool:
         """uPlot data (the last `plot_window_s` of simulated time, <= 300 points) and readouts."""

@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.track import TrackError, track_from_dict, track_from_points
-from controller.track_check import first_crossing, validate_track
-from controller.track_io import check_track_dict
+from controller.track.geometry import TrackError, track_from_dict, track_from_points
+from controller.track.check import first_crossing, validate_track
+from controller.track.files import check_track_dict
 
 CONVERT_SPACING_M = 0.5  # a segments track is edited as control points this far apart
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from webui.draw import ltr_colors, polyline_segments, segment_colors
+from server.reports.draw import ltr_colors, polyline_segments, segment_colors
 
 TRAIL_CHUNK = 200  # segments per trail node
 TRAIL_MAX_CHUNKS = 60  # oldest chunks are removed beyond this (12 000 segments)

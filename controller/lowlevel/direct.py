@@ -6,7 +6,7 @@ delivery gains), so nothing is left to do at the joint level.
 
 from __future__ import annotations
 
-from controller.plants.base import LowLevelCommand
+from controller.lowlevel.command import LowLevelCommand
 
 
 class DirectLowLevel:

@@ -7,24 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class LowLevelCommand:
-    """The MPC's body-level command and the state it predicts, as the 50 Hz low level gets it.
-
-    lean_target is the roll angle the legs should hold (with roll ON theta* of the MPC's
-    predicted state, or its predicted theta: params.plant.lean_source; 0 with roll OFF);
-    plants with their own roll physics use it, the paper's
-    roll equation uses M_theta instead. v_target and psi_dot_target are the predicted
-    v_{k+1|k} and psi_dot_{k+1|k}, which a joint-level controller turns into wheel speeds.
-    """
-
-    a_x: float = 0.0
-    m_psi: float = 0.0
-    m_theta: float = 0.0
-    lean_target: float = 0.0
-    v_target: float = 0.0
-    psi_dot_target: float = 0.0
+from controller.lowlevel.command import LowLevelCommand
 
 
 class PlantError(RuntimeError):
@@ -96,6 +79,11 @@ class LiftOffWatch:
     def __init__(self, min_load_n: float, hold_s: float, min_speed: float):
         self.min_load_n, self.hold_s, self.min_speed = min_load_n, hold_s, min_speed
         self.reset()
+
+    @classmethod
+    def from_params(cls, mp) -> "LiftOffWatch":
+        """The watch a plant's `MujocoParams` (lift_off_n, lift_off_s, lift_off_min_speed) set up."""
+        return cls(mp.lift_off_n, mp.lift_off_s, mp.lift_off_min_speed)
 
     def reset(self) -> None:
         self.lifted = [False] * 4

@@ -19,7 +19,8 @@ import numpy as np
 from controller.model import PSI_DOT, THETA, THETA_DOT, V, BETA, f, lateral_accel, ltr
 from controller.params import CHOICES, Params
 from controller.lowlevel.direct import DirectLowLevel
-from controller.plants.base import LowLevelCommand, PlantEvent, PlantTelemetry
+from controller.lowlevel.command import LowLevelCommand
+from controller.plants.base import PlantEvent, PlantTelemetry
 
 ROLL_MODELS = CHOICES["plant.roll_model"]
 

@@ -87,7 +87,8 @@ import numpy as np
 
 from controller.lowlevel.direct import DirectLowLevel
 from controller.params import Params
-from controller.plants.base import LowLevelCommand, PlantEvent, PlantTelemetry
+from controller.lowlevel.command import LowLevelCommand
+from controller.plants.base import PlantEvent, PlantTelemetry
 from controller.plants.tires import combined_slip, load_sensitive_mu, quasi_static_loads
 
 WHEELS = ("FR", "FL", "RR", "RL")

@@ -35,19 +35,15 @@ import math
 import mujoco
 import numpy as np
 
-from controller.lowlevel.model_based import LegGeometry, ModelBasedLowLevel, JointTargets, lean_leg_angles, pd_torques
-from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, ltr
+from controller.lowlevel.model_based import ModelBasedLowLevel
+from controller.robot.legs import LegGeometry, JointTargets, lean_leg_angles, pd_torques
+from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, ltr, ltr_hw
 from controller.params import Params
-from controller.plants import go2w_model as gm
+from controller.robot import go2w_model as gm
 from controller.plants.base import LiftOffWatch, PlantEvent, PlantTelemetry
 from controller.plants.pose import euler_to_quat, quat_to_euler, trunk_state, wrap
 
 N_LEG = 12
-
-
-def lift_off_watch(params: Params) -> LiftOffWatch:
-    mp = params.mujoco
-    return LiftOffWatch(mp.lift_off_n, mp.lift_off_s, mp.lift_off_min_speed)
 
 
 class MujocoGo2WPlant:
@@ -144,7 +140,7 @@ class MujocoGo2WPlant:
         self._psi = float(z0[PSI])
         self._events = []
         self.rolled_over = False
-        self._lift = lift_off_watch(self.params)
+        self._lift = LiftOffWatch.from_params(self.params.mujoco)
         self._a_lat = 0.0  # filtered lateral CG acceleration (heading frame)
         self._steps = 0
         self._tau = np.zeros(len(self.act))
@@ -281,7 +277,8 @@ class MujocoGo2WPlant:
         roll, pitch, _ = quat_to_euler(self.data.qpos[self.base_q + 3:self.base_q + 7])
         extra = {
             "ltr_formula": float(ltr(a_y, z[THETA], vp)),
-            "ltr_formula_model": float(2 * geom.cg_height / geom.feet_width * (a_y / vp.g * math.cos(z[THETA]) + math.sin(z[THETA]))),
+            # The same formula with our model's own CG height and feet width (floats: math, as before).
+            "ltr_formula_model": float(ltr_hw(a_y, float(z[THETA]), geom.cg_height, geom.feet_width, vp.g)),
             "load_sum": total,
             "base_height": float(self.data.qpos[self.base_q + 2]),
             "pitch": pitch,

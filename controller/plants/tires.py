@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 
+from controller.model import ltr_hw
+
 
 def quasi_static_loads(a_x: float, a_y: float, theta: float, m: float, g: float, h: float, w: float,
                        l_f: float, l_r: float) -> tuple[float, float, float, float, float]:
@@ -31,7 +33,7 @@ def quasi_static_loads(a_x: float, a_y: float, theta: float, m: float, g: float,
     length = l_f + l_r
     n_f = m * (g * l_r - a_x * h) / length
     n_r = m * (g * l_f + a_x * h) / length
-    ltr = 2.0 * h / w * (a_y / g * math.cos(theta) + math.sin(theta))  # eq. (ltr)
+    ltr = ltr_hw(float(a_y), float(theta), h, w, g)  # floats: math.cos/sin, as this line computed it before
     return 0.5 * n_f * (1.0 + ltr), 0.5 * n_f * (1.0 - ltr), 0.5 * n_r * (1.0 + ltr), 0.5 * n_r * (1.0 - ltr), ltr
 
 

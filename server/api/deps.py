@@ -21,11 +21,24 @@ def state(request: Request) -> AppState:
     return request.app.state.rollrace
 
 
+def token_matches(given: str | None, token: str | None) -> bool:
+    """Whether `given` is the operator token; compared as bytes, so any header (non-ASCII
+    included: Starlette decodes headers as Latin-1) is a plain mismatch, never an error."""
+    if not token or not given:
+        return False
+    try:
+        given_bytes = given.strip().encode("latin-1")
+    except UnicodeEncodeError:  # not from a header: compare its UTF-8
+        given_bytes = given.strip().encode("utf-8")
+    return secrets.compare_digest(given_bytes, token.encode("utf-8"))
+
+
 def require_operator(request: Request) -> None:
-    """Start, stop and e-stop need `Authorization: Bearer <token>`; reads need nothing."""
+    """Writes (runs: start, stop, e-stop; tracks: create, update, delete, raceline jobs) need
+    `Authorization: Bearer <token>`, the one operator token; reads need nothing."""
     token = state(request).operator_token
     header = request.headers.get("authorization", "")
     scheme, _, given = header.partition(" ")
-    if scheme.lower() != "bearer" or not given or not secrets.compare_digest(given.strip(), token):
+    if scheme.lower() != "bearer" or not token_matches(given, token):
         raise HTTPException(status_code=401, detail="operator token missing or wrong (Authorization: Bearer <token>)",
                             headers={"WWW-Authenticate": "Bearer"})

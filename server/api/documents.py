@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 import json
 
-from controller.track import track_from_dict
+from controller.track.geometry import track_from_dict
 
 
 @lru_cache(maxsize=64)
@@ -40,7 +40,7 @@ def run_document(store, run: dict) -> dict:
         "plant": run["plant"],
         "roll": run["roll"],
         "seed": run["seed"],
-        "vmax": run.get("vmax"),
+        "v_max": run.get("v_max"),
         "params": run.get("params"),
         "code_version": run.get("code_version"),
         "status": run["status"],

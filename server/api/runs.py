@@ -5,23 +5,29 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
+from controller.run_inputs import RUN_LIMITS, limits
 from server.api.deps import AppState, require_operator, state
+from server.db.models import RUN_STATUSES
 
 router = APIRouter(prefix="/api", tags=["runs"])
-Status = Literal["queued", "running", "completed", "stopped", "aborted", "failed"]
+Status = Literal[RUN_STATUSES]  # a tuple subscript is the same as listing them
 
 
 class RunIn(BaseModel):
+    """Types only: the ranges are the run manager's (controller.run_inputs, params), so a bad
+    value gets the same message here as from the CLI."""
+
     model_config = ConfigDict(extra="forbid")
 
     track_id: int
     plant: str = "bicycle"
     roll: bool = True
-    laps: int = Field(10, ge=1, le=100)
-    vmax: float | None = Field(None, gt=0, le=10)
-    seed: int = 0
+    laps: int = RUN_LIMITS["laps"]["default"]
+    # "vmax": the field's name before it was spelled like the parameter (deprecated).
+    v_max: float | None = Field(None, validation_alias=AliasChoices("v_max", "vmax"))
+    seed: int = RUN_LIMITS["seed"]["default"]
     params: dict[str, Any] | None = None
     realtime: bool = False
     notes: str = Field("", max_length=2000)
@@ -36,8 +42,14 @@ def _run(st: AppState, run_id: int) -> dict:
 
 @router.post("/runs", status_code=202, dependencies=[Depends(require_operator)])
 def start_run(body: RunIn, st: AppState = Depends(state)) -> dict:
-    return st.manager.start(body.track_id, body.plant, body.roll, body.laps, vmax=body.vmax, seed=body.seed,
+    return st.manager.start(body.track_id, body.plant, body.roll, body.laps, v_max=body.v_max, seed=body.seed,
                             params=body.params, realtime=body.realtime, notes=body.notes)
+
+
+@router.get("/limits")
+def get_limits() -> dict:
+    """What a run may ask for (laps, v_max, seed) and the run statuses: the forms' ranges."""
+    return {**limits(), "run_statuses": list(RUN_STATUSES)}
 
 
 @router.post("/runs/{run_id}/stop", dependencies=[Depends(require_operator)])

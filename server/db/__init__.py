@@ -5,9 +5,10 @@
     store.abort_stale_runs()   # once, when the server starts
 """
 
-from server.db.errors import NotFound, StoreConflict, StoreError, StoreUnavailable
+from server.errors import NotFound, Conflict, ServiceError, Unavailable
 from server.db.migrate import current, upgrade
-from server.db.models import LAP_METRICS, RUN_STATUSES, SAMPLE_COLUMNS, TERMINAL_STATUSES, WHEEL_COLUMNS
+from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
+from server.db.models import LAP_METRICS, RUN_STATUSES, TERMINAL_STATUSES
 from server.db.store import SAMPLE_OUTPUT_COLUMNS, STALE_RUN_ERROR, Store
 
 __all__ = [
@@ -20,9 +21,9 @@ __all__ = [
     "WHEEL_COLUMNS",
     "NotFound",
     "Store",
-    "StoreConflict",
-    "StoreError",
-    "StoreUnavailable",
+    "Conflict",
+    "ServiceError",
+    "Unavailable",
     "current",
     "upgrade",
 ]

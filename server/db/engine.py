@@ -26,8 +26,12 @@ def normalize_url(url: str | URL) -> URL:
 
 
 def mask_url(url: str | URL) -> str:
-    """The URL with its password replaced by ***, safe to log and to show."""
-    return normalize_url(url).render_as_string(hide_password=True)
+    """The URL with its password replaced by ***, safe to log and to show (a URL that does not
+    parse is not shown at all: it may hold a password where the parser did not find one)."""
+    try:
+        return normalize_url(url).render_as_string(hide_password=True)
+    except Exception:  # noqa: BLE001 - ArgumentError, ValueError: anything unparsable
+        return "<unparsable database URL>"
 
 
 def is_sqlite_memory(u: URL) -> bool:

@@ -16,7 +16,7 @@ from datetime import datetime, timezone
 from typing import Any
 
 import controller.laps as _laps
-import controller.loop as _loop
+import controller.telemetry as _telemetry
 from sqlalchemy import (
     JSON,
     BigInteger,
@@ -38,16 +38,16 @@ from sqlalchemy.types import TypeDecorator
 
 # Run states; the last four are terminal (a run in one never changes again).
 RUN_STATUSES: tuple[str, ...] = ("queued", "running", "completed", "stopped", "aborted", "failed")
-ACTIVE_STATUSES: tuple[str, ...] = ("queued", "running")
-TERMINAL_STATUSES: tuple[str, ...] = ("completed", "stopped", "aborted", "failed")
+ACTIVE_STATUSES: tuple[str, ...] = RUN_STATUSES[:2]
+TERMINAL_STATUSES: tuple[str, ...] = RUN_STATUSES[2:]
 
 # One source of truth: the controller defines the per-lap metrics (the paper's results table)
 # and the telemetry columns; the tables below are built from them. The migration spells
 # them out, and a test checks that it matches these models.
 LAP_METRICS: tuple[str, ...] = tuple(row[0] for row in _laps.SAMPLE_METRICS)
-SAMPLE_COLUMNS: tuple[str, ...] = tuple(_loop.SAMPLE_COLUMNS)
+SAMPLE_COLUMNS: tuple[str, ...] = tuple(_telemetry.SAMPLE_COLUMNS)
 # Per-wheel normal loads [N]; NULL where the plant has none (bicycle).
-WHEEL_COLUMNS: tuple[str, ...] = tuple(_loop.WHEEL_COLUMNS)
+WHEEL_COLUMNS: tuple[str, ...] = tuple(_telemetry.WHEEL_COLUMNS)
 
 # Deterministic constraint names, so migrations name things the same on every backend.
 NAMING_CONVENTION = {
@@ -90,6 +90,33 @@ class UTCDateTime(TypeDecorator[datetime]):
         return value.astimezone(timezone.utc)
 
 
+class OutOfRange(ValueError):
+    """An integer the column cannot hold: refused before the driver sees it, so SQLite
+    (which would raise OverflowError beyond 2^63) and PostgreSQL (int4) answer alike."""
+
+
+class CheckedInteger(TypeDecorator[int]):
+    """INTEGER (32 bits, as PostgreSQL's `integer`), range-checked on bind."""
+
+    impl = Integer
+    cache_ok = True
+    bits = 32
+
+    def process_bind_param(self, value: Any, dialect: Any) -> Any:
+        if isinstance(value, int) and not -(2 ** (self.bits - 1)) <= value < 2 ** (self.bits - 1):
+            raise OutOfRange(f"{value} does not fit a {self.bits}-bit integer column (at most "
+                             f"{2 ** (self.bits - 1) - 1}): no such id, or a number out of range")
+        return value
+
+
+class CheckedBigInteger(CheckedInteger):
+    """BIGINT (64 bits), range-checked on bind."""
+
+    impl = BigInteger
+    cache_ok = True
+    bits = 64
+
+
 def utcnow() -> datetime:
     return datetime.now(timezone.utc)
 
@@ -103,9 +130,13 @@ class Track(Base):
 
     __tablename__ = "tracks"
 
-    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
     data: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    # Tracks with runs are immutable: an edit of their geometry is a new track, version + 1,
+    # whose parent is the edited one (migration 0003). A first version has no parent.
+    version: Mapped[int] = mapped_column(CheckedInteger, default=1, server_default="1")
+    parent_id: Mapped[int | None] = mapped_column(ForeignKey("tracks.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
 
@@ -115,9 +146,9 @@ class Raceline(Base):
 
     __tablename__ = "racelines"
 
-    id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    track_id: Mapped[int] = mapped_column(ForeignKey("tracks.id", ondelete="CASCADE"), unique=True)
-    # The raceline JSON: s, x, y, psi, v, kappa, t, ... (controller.raceline_io).
+    id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)
+    track_id: Mapped[int] = mapped_column(CheckedInteger, ForeignKey("tracks.id", ondelete="CASCADE"), unique=True)
+    # The raceline JSON: s, x, y, psi, v, kappa, t, ... (controller.raceline.files).
     data: Mapped[dict[str, Any]] = mapped_column(JSONType)
     lap_time_s: Mapped[float | None] = mapped_column(Double)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
@@ -136,13 +167,14 @@ class Run(Base):
         Index("ix_runs_status", "status"),
     )
 
-    id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    track_id: Mapped[int] = mapped_column(ForeignKey("tracks.id", ondelete="RESTRICT"))
+    id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)
+    track_id: Mapped[int] = mapped_column(CheckedInteger, ForeignKey("tracks.id", ondelete="RESTRICT"))
     plant: Mapped[str] = mapped_column(String(50))
     roll: Mapped[bool] = mapped_column(Boolean)
-    laps_requested: Mapped[int] = mapped_column(Integer)
-    vmax: Mapped[float | None] = mapped_column(Double)
-    seed: Mapped[int | None] = mapped_column(BigInteger)
+    laps_requested: Mapped[int] = mapped_column(CheckedInteger)
+    # The column keeps migration 0001's name; Python and JSON spell it like the parameter.
+    v_max: Mapped[float | None] = mapped_column("vmax", Double)
+    seed: Mapped[int | None] = mapped_column(CheckedBigInteger)
     params: Mapped[dict[str, Any]] = mapped_column(JSONType)  # the exact parameters used
     code_version: Mapped[str] = mapped_column(String(100))
     realtime: Mapped[bool] = mapped_column(Boolean, default=False)
@@ -151,6 +183,8 @@ class Run(Base):
     notes: Mapped[str] = mapped_column(Text, default="")
     # "host:pid" of the process that created the run: abort_stale_runs spares live local owners.
     owner: Mapped[str | None] = mapped_column(String(300))
+    # The owner's last sign of life while the run is active (migration 0002).
+    heartbeat_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
@@ -163,9 +197,9 @@ class Lap(Base):
     __tablename__ = "laps"
     __table_args__ = (UniqueConstraint("run_id", "lap"),)
 
-    id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
-    lap: Mapped[int] = mapped_column(Integer)  # 1-based
+    id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)
+    run_id: Mapped[int] = mapped_column(CheckedInteger, ForeignKey("runs.id", ondelete="CASCADE"))
+    lap: Mapped[int] = mapped_column(CheckedInteger)  # 1-based
     time_s: Mapped[float] = mapped_column(Double)
     mean_speed_mps: Mapped[float | None] = mapped_column(Double)
     peak_speed_mps: Mapped[float | None] = mapped_column(Double)
@@ -186,8 +220,8 @@ class Sample(Base):
     __table_args__ = (Index("ix_samples_run_id_lap_t", "run_id", "lap", "t"),)
 
     id: Mapped[int] = mapped_column(BigIntId, primary_key=True)
-    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
-    lap: Mapped[int] = mapped_column(Integer)
+    run_id: Mapped[int] = mapped_column(CheckedInteger, ForeignKey("runs.id", ondelete="CASCADE"))
+    lap: Mapped[int] = mapped_column(CheckedInteger)
     t: Mapped[float] = mapped_column(Double)  # run time [s]
     x: Mapped[float] = mapped_column(Double)
     y: Mapped[float] = mapped_column(Double)

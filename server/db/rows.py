@@ -1,4 +1,4 @@
-"""Rows in and out of the store: input checks with one-line messages (StoreError) and the
+"""Rows in and out of the store: input checks with one-line messages (ServiceError) and the
 ORM rows as the JSON-ready dicts the store returns. No sessions here.
 """
 
@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from datetime import datetime
 from typing import Any
 
-from server.db.errors import StoreError
-from server.db.models import LAP_METRICS, SAMPLE_COLUMNS, WHEEL_COLUMNS, Lap, Raceline, Run, Track
+from server.errors import InvalidInput
+from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
+from server.db.models import LAP_METRICS, Lap, Raceline, Run, Track
 
 LAP_KEYS: tuple[str, ...] = ("lap", "time_s", *LAP_METRICS)
 SAMPLE_INPUT = frozenset(SAMPLE_COLUMNS) | frozenset(WHEEL_COLUMNS)
@@ -35,35 +37,59 @@ def finite(value: Any, what: str, *, optional: bool = False) -> float | None:
         try:
             value = float(value)  # numpy scalars
         except (TypeError, ValueError):
-            raise StoreError(f"{what} must be a number, got {value!r}") from None
+            raise InvalidInput(f"{what} must be a number, got {value!r}") from None
     value = float(value)
     if not math.isfinite(value):
-        raise StoreError(f"{what} must be finite, got {value!r}")
+        raise InvalidInput(f"{what} must be finite, got {value!r}")
     return value
+
+
+# A NUL in the JSON text: \u0000 after an even number of backslashes (an odd number would
+# make it an escaped backslash followed by the letters u0000).
+_JSON_NUL = re.compile(r"(?<!\\)(?:\\\\)*\\u0000")
+
+
+def no_nul(text: str, what: str) -> str:
+    """`text` unless it holds a NUL character, which PostgreSQL cannot store (in text or JSON)
+    and SQLite would: refused on both, so a row is accepted by both or by neither."""
+    if "\x00" in text:
+        raise InvalidInput(f"{what} contains a NUL character (\\u0000), which cannot be stored")
+    return text
 
 
 def require_dict(data: Any, what: str) -> dict[str, Any]:
     if not isinstance(data, Mapping):
-        raise StoreError(f"{what} must be a JSON object, got {type(data).__name__}")
-    try:  # checked here, so both backends refuse the same things (NaN, numpy arrays, ...)
-        json.dumps(data, allow_nan=False)
+        raise InvalidInput(f"{what} must be a JSON object, got {type(data).__name__}")
+    try:  # checked here, so both backends refuse the same things (NaN, numpy arrays, NUL, ...)
+        text = json.dumps(data, allow_nan=False)
     except (TypeError, ValueError) as exc:
-        raise StoreError(f"{what} is not JSON: {one_line(exc)}") from None
+        raise InvalidInput(f"{what} is not JSON: {one_line(exc)}") from None
+    if "\\u0000" in text and _JSON_NUL.search(text):
+        raise InvalidInput(f"{what} contains a NUL character (\\u0000) in a string, which cannot be stored")
     return dict(data)
+
+
+def require_text(value: Any, what: str) -> str:
+    """A stored free text (run notes): a string (None: empty) without NUL."""
+    if value is None:
+        return ""
+    if not isinstance(value, str):
+        raise InvalidInput(f"{what} must be a string, got {type(value).__name__}")
+    return no_nul(value, what)
 
 
 def require_name(name: Any) -> str:
     if not isinstance(name, str) or not name.strip():
-        raise StoreError("track name must be a non-empty string")
-    name = name.strip()
+        raise InvalidInput("track name must be a non-empty string")
+    name = no_nul(name.strip(), "track name")
     if len(name) > 200:
-        raise StoreError("track name is longer than 200 characters")
+        raise InvalidInput("track name is longer than 200 characters")
     return name
 
 
 def track_dict(t: Track) -> dict[str, Any]:
-    return {"id": t.id, "name": t.name, "data": t.data, "created_at": iso(t.created_at),
-            "updated_at": iso(t.updated_at)}
+    return {"id": t.id, "name": t.name, "data": t.data, "version": t.version, "parent_id": t.parent_id,
+            "created_at": iso(t.created_at), "updated_at": iso(t.updated_at)}
 
 
 def raceline_dict(r: Raceline) -> dict[str, Any]:
@@ -74,7 +100,7 @@ def raceline_dict(r: Raceline) -> dict[str, Any]:
 def run_dict(r: Run, track_name: str | None, laps_completed: int) -> dict[str, Any]:
     return {
         "id": r.id, "track_id": r.track_id, "track_name": track_name, "plant": r.plant, "roll": r.roll,
-        "laps_requested": r.laps_requested, "laps_completed": int(laps_completed or 0), "vmax": r.vmax,
+        "laps_requested": r.laps_requested, "laps_completed": int(laps_completed or 0), "v_max": r.v_max,
         "seed": r.seed, "params": r.params, "code_version": r.code_version, "realtime": r.realtime,
         "status": r.status, "error": r.error, "notes": r.notes, "owner": r.owner,
         "created_at": iso(r.created_at), "started_at": iso(r.started_at),
@@ -88,13 +114,13 @@ def lap_dict(lap: Lap) -> dict[str, Any]:
 
 def lap_values(lap: Mapping[str, Any]) -> dict[str, Any]:
     if not isinstance(lap, Mapping):
-        raise StoreError(f"lap must be a mapping, got {type(lap).__name__}")
+        raise InvalidInput(f"lap must be a mapping, got {type(lap).__name__}")
     unknown = sorted(set(lap) - set(LAP_KEYS))
     if unknown:
-        raise StoreError(f"unknown lap field(s): {', '.join(map(str, unknown))}")
+        raise InvalidInput(f"unknown lap field(s): {', '.join(map(str, unknown))}")
     number = lap.get("lap")
     if isinstance(number, bool) or not isinstance(number, int) or number < 0:
-        raise StoreError(f"lap number must be a non-negative integer, got {number!r}")
+        raise InvalidInput(f"lap number must be a non-negative integer, got {number!r}")
     values: dict[str, Any] = {"lap": int(number), "time_s": finite(lap.get("time_s"), "lap time_s")}
     for key in LAP_METRICS:
         values[key] = finite(lap.get(key), f"lap {key}", optional=True)
@@ -109,13 +135,13 @@ def sample_columns(samples: Mapping[str, Sequence[Any]]) -> tuple[dict[str, list
     then rolls back).
     """
     if not isinstance(samples, Mapping):
-        raise StoreError(f"samples must be a mapping of column to values, got {type(samples).__name__}")
+        raise InvalidInput(f"samples must be a mapping of column to values, got {type(samples).__name__}")
     unknown = sorted(set(samples) - SAMPLE_INPUT)
     if unknown:
-        raise StoreError(f"unknown sample column(s): {', '.join(map(str, unknown))}")
+        raise InvalidInput(f"unknown sample column(s): {', '.join(map(str, unknown))}")
     missing = [c for c in SAMPLE_COLUMNS if c not in samples]
     if missing:
-        raise StoreError(f"samples lack column(s): {', '.join(missing)}")
+        raise InvalidInput(f"samples lack column(s): {', '.join(missing)}")
     columns: dict[str, list[float | None]] = {}
     n: int | None = None
     for name in (*SAMPLE_COLUMNS, *WHEEL_COLUMNS):
@@ -125,14 +151,14 @@ def sample_columns(samples: Mapping[str, Sequence[Any]]) -> tuple[dict[str, list
         if n is None:
             n = len(values)
         elif len(values) != n:
-            raise StoreError(f"sample column '{name}' has {len(values)} values, expected {n}")
+            raise InvalidInput(f"sample column '{name}' has {len(values)} values, expected {n}")
         out: list[float | None] = []
         for v in values:
             if v is None:
                 out.append(None)
             elif type(v) is float:
                 if not math.isfinite(v):
-                    raise StoreError(f"sample column '{name}' has a non-finite value ({v!r})")
+                    raise InvalidInput(f"sample column '{name}' has a non-finite value ({v!r})")
                 out.append(v)
             else:
                 out.append(finite(v, f"sample column '{name}'"))

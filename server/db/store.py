@@ -2,31 +2,38 @@
 
 Every method opens its own session and transaction and closes it before returning, so one
 `Store` can be shared by all threads (the run manager's loops, the API's workers). Results
-are JSON-ready dicts (datetimes as ISO 8601 UTC strings). Failures raise `StoreError`
-subclasses with one-line messages: `NotFound` (404), `StoreConflict` (409), `StoreUnavailable`
-(503), `StoreError` itself for refused input (400/422).
+are JSON-ready dicts (datetimes as ISO 8601 UTC strings). Failures raise `ServiceError`
+subclasses with one-line messages: `NotFound` (404), `Conflict` (409), `Unavailable`
+(503), `ServiceError` itself for refused input (400/422).
 
 A missing track, raceline or run reads as None (`get_*`), or False (`delete_*`); asking for
 the children of a missing run (laps, samples) or writing to it raises NotFound.
 
 Rules the store keeps (the database enforces the same ones):
-  * a track with runs cannot be deleted (StoreConflict): runs must stay reproducible;
-    deleting a track deletes its raceline; changing a track's data drops its raceline,
-    which no longer fits it.
+  * a track with runs cannot be deleted (Conflict) nor its data changed: runs must stay
+    reproducible, so new data for it makes a new track (version + 1, parent_id = the old one);
+    deleting a track deletes its raceline; changing the data of a track without runs drops
+    its raceline, which no longer fits it.
+  * text and JSON strings with a NUL character are refused (PostgreSQL cannot store them);
+    integers beyond their column (ids, laps: 32 bits; seed: 64 bits) are refused (InvalidInput).
   * run status: queued -> running -> completed | stopped | aborted | failed (queued may end
-    directly); a run in a terminal state never changes again (StoreConflict).
+    directly); a run in a terminal state never changes again (Conflict).
   * `add_lap` writes the lap row and all of its samples in one transaction: a crash or kill
     loses at most the lap in progress. `add_samples` saves the tail of a run (the lap in
     progress when it ended, e.g. a rollover) without a lap row.
   * `abort_stale_runs` (call it once when the server starts) marks runs left queued/running by
     a dead process as aborted and keeps their laps. It does not run on its own in __init__:
     other processes (the CLI, a second server) may open the same database while runs are live.
+    Owners hold a heartbeat (`heartbeat`: `runs.heartbeat_at`, stamped every few seconds by the
+    run manager), and a run whose owner beats, or is a live process on this host, is spared.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import socket
+from datetime import timezone
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -37,15 +44,15 @@ from sqlalchemy.exc import DBAPIError, IntegrityError, InterfaceError, Operation
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.db.engine import make_engine, mask_url, normalize_url
-from server.db.errors import NotFound, StoreConflict, StoreError, StoreUnavailable
+from server.errors import Conflict, InvalidInput, NotFound, ServiceError, Unavailable
 from server.db.migrate import current, upgrade
+from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
 from server.db.models import (
     ACTIVE_STATUSES,
     RUN_STATUSES,
-    SAMPLE_COLUMNS,
     TERMINAL_STATUSES,
-    WHEEL_COLUMNS,
     Lap,
+    OutOfRange,
     Raceline,
     Run,
     Sample,
@@ -53,11 +60,12 @@ from server.db.models import (
     utcnow,
 )
 from server.db.rows import (
-    finite, lap_dict, lap_values, one_line, raceline_dict, require_dict, require_name, run_dict, sample_columns,
-    track_dict,
+    finite, lap_dict, lap_values, no_nul, one_line, raceline_dict, require_dict, require_name, require_text, run_dict,
+    sample_columns, track_dict,
 )
 
 STALE_RUN_ERROR = "server stopped during the run"
+HEARTBEAT_TIMEOUT_S = 30.0  # an owner's heartbeat older than this: the owner is gone
 # What get_samples returns by default, in this order.
 SAMPLE_OUTPUT_COLUMNS: tuple[str, ...] = ("lap", *SAMPLE_COLUMNS, *WHEEL_COLUMNS)
 _SAMPLE_TABLE = Sample.__table__
@@ -79,16 +87,22 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _owner_alive(owner: str | None) -> bool:
-    """Whether `owner` ("host:pid") is another process that is alive on this host."""
+def _local_pid(owner: str | None) -> int | None:
+    """The pid of `owner` ("host:pid") when it is a process on this host, else None."""
     if not owner or ":" not in owner:
-        return False
+        return None
     host, _, pid_text = owner.rpartition(":")
     try:
         pid = int(pid_text)
     except ValueError:
-        return False
-    return host == socket.gethostname() and pid != os.getpid() and _pid_alive(pid)
+        return None
+    return pid if host == socket.gethostname() else None
+
+
+def _owner_alive(owner: str | None) -> bool:
+    """Whether `owner` ("host:pid") is another process that is alive on this host."""
+    pid = _local_pid(owner)
+    return pid is not None and pid != os.getpid() and _pid_alive(pid)
 
 
 def _run_query():
@@ -137,7 +151,7 @@ class Store:
                 upgrade(self.engine)  # a fresh database gets the schema; an old one, new migrations
             except (OperationalError, InterfaceError) as exc:
                 self.engine.dispose()
-                raise StoreUnavailable(f"database {mask_url(self.url)} unavailable: {one_line(exc)}") from exc
+                raise Unavailable(f"database {mask_url(self.url)} unavailable: {one_line(exc)}") from exc
 
     @property
     def dialect(self) -> str:
@@ -161,14 +175,16 @@ class Store:
         try:
             with self._sessions.begin() as session:
                 yield session
-        except StoreError:
+        except ServiceError:
             raise
         except (OperationalError, InterfaceError) as exc:
-            raise StoreUnavailable(f"database error: {one_line(exc)}") from exc
+            raise Unavailable(f"database error: {one_line(exc)}") from exc
         except IntegrityError as exc:
-            raise StoreError(f"rejected by the database: {one_line(exc)}") from exc
+            raise InvalidInput(f"rejected by the database: {one_line(exc)}") from exc
         except (DBAPIError, StatementError) as exc:
-            raise StoreError(f"database error: {one_line(exc)}") from exc
+            if isinstance(getattr(exc, "orig", None), OutOfRange):  # an id or seed beyond its column
+                raise InvalidInput(str(exc.orig)) from exc
+            raise InvalidInput(f"database error: {one_line(exc)}") from exc
 
     # ------------------------------------------------------------------ health
     def health(self) -> dict[str, Any]:
@@ -187,7 +203,7 @@ class Store:
         name, data = require_name(name), require_dict(data, "track data")
         with self._unique_name(name) as s:
             if s.scalar(select(Track.id).where(Track.name == name)) is not None:
-                raise StoreConflict(f"a track named '{name}' already exists")
+                raise Conflict(f"a track named '{name}' already exists")
             now = utcnow()
             track = Track(name=name, data=data, created_at=now, updated_at=now)
             s.add(track)
@@ -201,9 +217,9 @@ class Store:
         try:
             with self._tx() as s:
                 yield s
-        except StoreError as exc:
+        except ServiceError as exc:
             if isinstance(exc.__cause__, IntegrityError):
-                raise StoreConflict(f"a track named '{name}' already exists") from exc
+                raise Conflict(f"a track named '{name}' already exists") from exc
             raise
 
     def list_tracks(self) -> list[dict[str, Any]]:
@@ -221,15 +237,26 @@ class Store:
             return None if track is None else track_dict(track)
 
     def update_track(self, track_id: int, name: str, data: Mapping[str, Any]) -> dict[str, Any] | None:
-        """Rename and/or replace the data; None when there is no such track."""
+        """Rename and/or replace the data; None when there is no such track.
+
+        A track with runs is immutable (its runs keep the geometry they ran on): new data for
+        it makes a new track, one version up, whose parent is this one, named `name`, or
+        "<name> (vN)" when `name` is this track's own; this track stays as it was, with its
+        runs and its raceline. The returned row is the new track then (another id). Renaming a
+        track with runs, its data unchanged, renames it in place.
+        """
         name, data = require_name(name), require_dict(data, "track data")
         with self._unique_name(name) as s:
-            track = s.get(Track, track_id)
+            # FOR UPDATE: a run being created on this track (its FK's KEY SHARE lock) waits.
+            track = s.scalar(select(Track).where(Track.id == track_id).with_for_update())
             if track is None:
                 return None
             clash = s.scalar(select(Track.id).where(Track.name == name, Track.id != track_id))
             if clash is not None:
-                raise StoreConflict(f"a track named '{name}' already exists")
+                raise Conflict(f"a track named '{name}' already exists")
+            has_runs = s.scalar(select(func.count(Run.id)).where(Run.track_id == track_id)) > 0
+            if data != track.data and has_runs:
+                return self._new_version(s, track, name, data)
             if data != track.data:
                 s.execute(delete(Raceline).where(Raceline.track_id == track_id))  # no longer fits
             track.name, track.data = name, data
@@ -237,16 +264,32 @@ class Store:
             s.flush()
             return track_dict(track)
 
+    @staticmethod
+    def _new_version(s: Session, parent: Track, name: str, data: dict[str, Any]) -> dict[str, Any]:
+        version = parent.version + 1
+        if name == parent.name:
+            base = re.sub(r" \(v\d+\)$", "", name)
+            while True:
+                name = f"{base[: 200 - len(f' (v{version})')]} (v{version})"
+                if s.scalar(select(Track.id).where(Track.name == name)) is None:
+                    break
+                version += 1
+        now = utcnow()
+        track = Track(name=name, data=data, version=version, parent_id=parent.id, created_at=now, updated_at=now)
+        s.add(track)
+        s.flush()
+        return track_dict(track)
+
     def delete_track(self, track_id: int) -> bool:
-        """Delete a track and its raceline; False when absent; StoreConflict when it has runs."""
-        conflict = StoreConflict(f"track {track_id} has runs; delete them first")
+        """Delete a track and its raceline; False when absent; Conflict when it has runs."""
+        conflict = Conflict(f"track {track_id} has runs; delete them first")
         try:
             with self._tx() as s:
                 n_runs = s.scalar(select(func.count(Run.id)).where(Run.track_id == track_id))
                 if n_runs:
-                    raise StoreConflict(f"track {track_id} has {n_runs} run(s); delete them first")
+                    raise Conflict(f"track {track_id} has {n_runs} run(s); delete them first")
                 return s.execute(delete(Track).where(Track.id == track_id)).rowcount > 0
-        except StoreError as exc:
+        except ServiceError as exc:
             if isinstance(exc.__cause__, IntegrityError):  # a run was added meanwhile (RESTRICT)
                 raise conflict from exc
             raise
@@ -266,7 +309,7 @@ class Store:
                     s.add(raceline)
                     s.flush()
                     return raceline_dict(raceline)
-            except StoreError as exc:
+            except ServiceError as exc:
                 if attempt == 2 or not isinstance(exc.__cause__, IntegrityError):
                     raise
         raise AssertionError("unreachable")
@@ -283,7 +326,7 @@ class Store:
         plant: str,
         roll: bool,
         laps: int,
-        vmax: float | None,
+        v_max: float | None,
         seed: int | None,
         params: Mapping[str, Any],
         code_version: str,
@@ -292,14 +335,16 @@ class Store:
     ) -> dict[str, Any]:
         """A new run, status `queued`, owned by this process."""
         if not isinstance(plant, str) or not plant:
-            raise StoreError("plant must be a non-empty string")
+            raise InvalidInput("plant must be a non-empty string")
         if isinstance(laps, bool) or not isinstance(laps, int) or laps < 0:
-            raise StoreError(f"laps must be a non-negative integer, got {laps!r}")
+            raise InvalidInput(f"laps must be a non-negative integer, got {laps!r}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
-            raise StoreError(f"seed must be an integer or None, got {seed!r}")
+            raise InvalidInput(f"seed must be an integer or None, got {seed!r}")
+        no_nul(plant, "plant")
+        notes = require_text(notes, "notes")
         run = Run(
             track_id=track_id, plant=plant, roll=bool(roll), laps_requested=laps,
-            vmax=finite(vmax, "vmax", optional=True), seed=seed, params=require_dict(params, "params"),
+            v_max=finite(v_max, "v_max", optional=True), seed=seed, params=require_dict(params, "params"),
             code_version=str(code_version), realtime=bool(realtime), status="queued", notes=notes or "",
             owner=_owner(),
         )  # fmt: skip
@@ -320,16 +365,16 @@ class Store:
     ) -> dict[str, Any]:
         """Move a run to `status` (running sets started_at, a terminal state finished_at)."""
         if status not in RUN_STATUSES:
-            raise StoreError(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
+            raise InvalidInput(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
         summary = None if summary is None else require_dict(summary, "summary")
         with self._tx() as s:
             run = s.scalar(select(Run).where(Run.id == run_id).with_for_update())
             if run is None:
                 raise NotFound(f"no run {run_id}")
             if run.status in TERMINAL_STATUSES:
-                raise StoreConflict(f"run {run_id} is already {run.status}")
+                raise Conflict(f"run {run_id} is already {run.status}")
             if status == "queued" and run.status != "queued":
-                raise StoreConflict(f"run {run_id} is {run.status}; it cannot be queued again")
+                raise Conflict(f"run {run_id} is {run.status}; it cannot be queued again")
             now = utcnow()
             if status == "running" and run.started_at is None:
                 run.started_at = now
@@ -345,7 +390,8 @@ class Store:
 
     def set_run_notes(self, run_id: int, notes: str) -> dict[str, Any]:
         with self._tx() as s:
-            if s.execute(update(Run).where(Run.id == run_id).values(notes=notes or "")).rowcount == 0:
+            notes = require_text(notes, "notes")
+            if s.execute(update(Run).where(Run.id == run_id).values(notes=notes)).rowcount == 0:
                 raise NotFound(f"no run {run_id}")
             return self._run_in(s, run_id)
 
@@ -379,7 +425,7 @@ class Store:
             q = q.where(Run.roll == bool(roll))
         if status is not None:
             if status not in RUN_STATUSES:
-                raise StoreError(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
+                raise InvalidInput(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
             q = q.where(Run.status == status)
         q = q.order_by(Run.created_at.desc(), Run.id.desc())
         if limit is not None:
@@ -388,25 +434,44 @@ class Store:
             return [run_dict(*row) for row in s.execute(q)]
 
     def delete_run(self, run_id: int) -> bool:
-        """Delete a run with its laps and samples; False when absent; a live run: StoreConflict."""
+        """Delete a run with its laps and samples; False when absent; a live run: Conflict."""
         with self._tx() as s:
             status = s.scalar(select(Run.status).where(Run.id == run_id))
             if status is None:
                 return False
             if status in ACTIVE_STATUSES:
-                raise StoreConflict(f"run {run_id} is {status}; stop it first")
+                raise Conflict(f"run {run_id} is {status}; stop it first")
             s.execute(delete(Run).where(Run.id == run_id))  # laps, samples: ON DELETE CASCADE
             return True
 
-    def abort_stale_runs(self, *, spare_live_local: bool = True) -> int:
-        """Mark runs left queued/running as aborted (their laps stay); returns how many.
+    def abort_stale_runs(self, *, spare_live_local: bool = True,
+                         heartbeat_timeout_s: float | None = HEARTBEAT_TIMEOUT_S) -> int:
+        """Mark runs left queued/running by a dead owner as aborted (their laps stay); how many.
 
-        A run is spared when its owner is another live process on this host (the CLI or a
-        second server writing to the same database); every other active run is stale.
+        An owner that is another process on this host is alive while that process is (the
+        CLI, a second server; one that was killed is dead at once, whatever its heartbeat).
+        Any other owner (another host, or this process: a second manager in it) is alive while
+        it holds a heartbeat: `heartbeat_at` newer than `heartbeat_timeout_s` (see
+        `heartbeat`). Runs of dead owners, or with neither, are stale. spare_live_local False:
+        local processes are not asked; heartbeat_timeout_s None: heartbeats are ignored.
         """
+        now = utcnow()
         with self._tx() as s:
-            active = s.execute(select(Run.id, Run.owner).where(Run.status.in_(ACTIVE_STATUSES))).all()
-            stale = [rid for rid, owner in active if not (spare_live_local and _owner_alive(owner))]
+            active = s.execute(
+                select(Run.id, Run.owner, Run.heartbeat_at).where(Run.status.in_(ACTIVE_STATUSES))
+            ).all()
+
+            def alive(owner, beat) -> bool:
+                pid = _local_pid(owner)
+                if pid is not None and pid != os.getpid():
+                    return spare_live_local and _pid_alive(pid)
+                if heartbeat_timeout_s is None or beat is None:
+                    return False
+                if beat.tzinfo is None:
+                    beat = beat.replace(tzinfo=timezone.utc)
+                return (now - beat).total_seconds() < heartbeat_timeout_s
+
+            stale = [rid for rid, owner, beat in active if not alive(owner, beat)]
             if not stale:
                 return 0
             result = s.execute(
@@ -415,6 +480,16 @@ class Store:
                 .values(status="aborted", error=STALE_RUN_ERROR, finished_at=utcnow())
             )
             return result.rowcount
+
+    def heartbeat(self, run_ids: Sequence[int]) -> int:
+        """The owner's sign of life: stamp `heartbeat_at` of its runs that are still active."""
+        ids = [int(r) for r in run_ids]
+        if not ids:
+            return 0
+        with self._tx() as s:
+            return s.execute(
+                update(Run).where(Run.id.in_(ids), Run.status.in_(ACTIVE_STATUSES)).values(heartbeat_at=utcnow())
+            ).rowcount
 
     # ------------------------------------------------------- laps and samples
     def add_lap(self, run_id: int, lap: Mapping[str, Any], samples: Mapping[str, Sequence[Any]]) -> dict[str, Any]:
@@ -434,20 +509,20 @@ class Store:
             try:
                 s.flush()
             except IntegrityError as exc:
-                raise StoreConflict(f"run {run_id} already has lap {values['lap']}") from exc
+                raise Conflict(f"run {run_id} already has lap {values['lap']}") from exc
             _insert_samples(s, run_id, values["lap"], columns, n)
             return lap_dict(row)
 
     def add_samples(self, run_id: int, lap: int, samples: Mapping[str, Sequence[Any]]) -> int:
         """Save samples of a lap that did not complete (the tail of a run); returns how many."""
         if isinstance(lap, bool) or not isinstance(lap, int) or lap < 0:
-            raise StoreError(f"lap number must be a non-negative integer, got {lap!r}")
+            raise InvalidInput(f"lap number must be a non-negative integer, got {lap!r}")
         columns, n = sample_columns(samples)
         with self._tx() as s:
             if s.get(Run, run_id) is None:
                 raise NotFound(f"no run {run_id}")
             if s.scalar(select(Lap.id).where(Lap.run_id == run_id, Lap.lap == lap)) is not None:
-                raise StoreConflict(f"run {run_id} lap {lap} is complete; its samples came with it")
+                raise Conflict(f"run {run_id} lap {lap} is complete; its samples came with it")
             _insert_samples(s, run_id, lap, columns, n)
             return n
 
@@ -467,7 +542,7 @@ class Store:
         names = list(SAMPLE_OUTPUT_COLUMNS if columns is None else columns)
         unknown = [c for c in names if c not in SAMPLE_OUTPUT_COLUMNS]
         if unknown or not names:
-            raise StoreError(
+            raise InvalidInput(
                 f"unknown sample column(s): {', '.join(map(str, unknown))}" if unknown else "no columns requested"
             )
         table = _SAMPLE_TABLE

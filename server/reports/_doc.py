@@ -205,7 +205,7 @@ def param_summary(m: Mapping[str, Any]) -> list[tuple[str, Any]]:
 def track_geometry(doc: Mapping[str, Any], track: Any = None):
     """A controller.track.Track for the map: the `track` argument (Track or track dict), else
     doc['track'] (a track dict as Track.to_dict() writes), else None (the map shows the path only)."""
-    from controller.track import Track, track_from_dict
+    from controller.track.geometry import Track, track_from_dict
 
     src = track if track is not None else doc.get("track")
     if src is None:

@@ -7,7 +7,7 @@ base64 in it), for reports that must open from disk.
 - the track: centerline, both boundaries, the start line, a ground grid;
 - each run's fastest lap (the whole run when none completed) as line segments colored by |LTR|
   on the report's viridis scale (0 .. the largest |LTR| of the runs shown, like the track map);
-- the Go2-W (webui.live_robot.RobotView: the MJCF's primitives, legs leaned by MuJoCo kinematics
+- the Go2-W (server.reports.robot_view.RobotView: the MJCF's primitives, legs leaned by MuJoCo kinematics
   for the roll theta, wheels spun by v / r) per run, with a marker in the run's color on the trunk.
 Then it records up to MAX_FRAMES poses at `fps` (fewer on long laps: the frame interval grows),
 `insert_sleep(dt)` between frames, sending only poses (geometry goes once, in the first snapshot).
@@ -31,7 +31,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from server.reports.figures import COLOR_A, COLOR_B, RunView, run_view
-from webui.draw import polyline_segments
+from server.reports.draw import polyline_segments
 
 log = logging.getLogger("rollrace.reports")
 
@@ -141,7 +141,7 @@ def replay3d_html(runs: Sequence[RunView], fps: float = 20.0, max_frames: int = 
     try:
         import viser
 
-        from webui.live_robot import RobotView
+        from server.reports.robot_view import RobotView
     except Exception as exc:  # noqa: BLE001 - no viser / MuJoCo: the report keeps its 2D replay
         log.info("3D replay skipped: %s", exc)
         return None

@@ -5,21 +5,24 @@
 "message", "error", "result", "created_at", "finished_at"}. Progress comes from
 `optimize_raceline`'s callback (per phase and per IPOPT iteration) and never goes back.
 Jobs live in memory (the newest `keep`); their results (racelines) are in the store.
+Job ids are "job-" and 12 random hex digits: unique across restarts and servers, so an id a
+client kept from an earlier process never names another job.
 """
 
 from __future__ import annotations
 
-import itertools
 import logging
 import threading
 import time
+import uuid
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from controller.params import Params, ParamsError, with_overrides
+from controller.params import Params, ParamsError, with_overrides, with_v_max
+from controller.run_inputs import check_run_params
 
-from server.services.errors import InvalidInput, NotFound
+from server.errors import InvalidInput, NotFound
 from server.services.racelines import Racelines
 
 log = logging.getLogger(__name__)
@@ -33,27 +36,26 @@ class JobManager:
         self._lock = threading.Lock()
         self._jobs: OrderedDict[str, dict[str, Any]] = OrderedDict()
         self._done: dict[str, threading.Event] = {}
-        self._ids = itertools.count(1)
         self._keep = keep
 
-    def submit_raceline(self, track_id: int, params: dict | None = None, vmax: float | None = None,
+    def submit_raceline(self, track_id: int, params: dict | None = None, v_max: float | None = None,
                         force: bool = True) -> str:
         """Queue the raceline optimization of a stored track; the job id.
 
         force: recompute even if a stored raceline fits the parameters (the default: asking
         for a job means asking for a computation)."""
-        overrides = dict(params or {})
         try:
-            p = with_overrides(Params(), overrides)
-            if vmax is not None:
-                if isinstance(vmax, bool) or not isinstance(vmax, (int, float)) or not vmax > 0:
-                    raise InvalidInput(f"vmax must be a positive speed in m/s, got {vmax!r}")
-                p = with_overrides(p, {"mpc": {"bounds": {"v_max": float(vmax)}}})
+            p = with_overrides(Params(), params)
+            if v_max is not None:
+                p = with_v_max(p, v_max)
+            check_run_params(p)  # a raceline is computed for runs: the same speed limit
         except ParamsError as exc:
             raise InvalidInput(str(exc)) from None
         self.racelines.track(track_id, p)  # NotFound / InvalidInput now, not in the job
         with self._lock:
-            job_id = f"job-{next(self._ids)}"
+            job_id = f"job-{uuid.uuid4().hex[:12]}"
+            while job_id in self._jobs:  # 48 random bits: a repeat is not expected, but cheap to rule out
+                job_id = f"job-{uuid.uuid4().hex[:12]}"
             self._jobs[job_id] = {
                 "id": job_id, "kind": "raceline", "track_id": track_id, "status": "queued", "progress": 0.0,
                 "message": "queued", "error": None, "result": None, "created_at": time.time(), "finished_at": None,

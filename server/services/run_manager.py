@@ -1,64 +1,74 @@
-"""The run manager: owns the controller loops of the server's runs.
+"""The run manager: owns the server's runs and supervises their run processes.
 
-A run goes queued -> running -> completed | stopped | aborted | failed, and the store always
-has its current status. `max_concurrent_runs` worker threads take queued runs in order;
-each prepares the run (track, raceline from the store or optimized and saved, plant, MPC)
-and drives `controller.loop.run_laps`. Every lap is committed with its samples (one store
-transaction) the moment it completes, so a crash loses at most the lap in progress, and a
-run's terminal status is written only after all its laps.
+A run goes queued -> running -> completed | stopped | aborted | failed, and the store has its
+status. `max_concurrent_runs` worker threads take queued runs in order (at most
+`max_queued_runs` wait: past that `start` raises TooBusy, 429). A worker prepares the run
+(track, raceline from the store or optimized and saved), starts it on the executor (by
+default, `settings.executor` "local", `LocalProcessExecutor`: each run, its loop, MPC thread,
+low level and plant, in its own OS process running `controller.service.run_process`;
+"thread": `ThreadExecutor`, the same on a thread of the server's process), and then
+supervises it: it reads the process's messages (live samples and plans to `self.live`; laps
+with their samples, the tail and the terminal status to the store writer) and notices at
+once (<= 0.1 s) when the process dies: the run ends `failed` with the exit code or signal,
+its committed laps stay.
 
-Stopping: `stop`/`estop` set the run's stop event, which `run_laps` checks every plant tick
-(2 ms simulated); a queued run, or one still preparing, is marked stopped at once. Ends of
-`run_laps` map to run statuses: completed -> completed, stopped -> stopped, rollover and
-timeout -> aborted (with the reason as the error text).
+Database writes happen on one writer thread (`server.services.writer.StoreWriter`), in order
+(a run's laps before its terminal status), so neither a run process nor stop / e-stop ever
+waits for the database. While the database is unavailable writes wait in the writer's buffer
+and are retried until it is back (nothing is dropped); queued runs wait for it too, then
+start; `health()` says `degraded` with the reason. Nothing here lets a database error kill a
+thread.
+
+Stopping: `stop`/`estop` signal the run process first (no lock, no database: the process's
+loop ends at its next plant tick and the plant gets end_run, the robot damping), then do the
+bookkeeping; a queued run, or one still preparing, is marked stopped at once. A process that
+does not end within STOP_GRACE_S of a stop is killed. Ends of `run_laps` map to run statuses
+(RESULT_STATUS; the store's list is server.db.models.RUN_STATUSES): completed -> completed,
+stopped -> stopped, rollover, timeout and link_lost -> aborted (with the reason as the error
+text), failed (the MPC thread crashed) -> failed with the reason.
+
+Owners hold a heartbeat: every `heartbeat_s` this manager stamps `runs.heartbeat_at` of its
+active runs, and `Store.abort_stale_runs` (at construction) aborts only runs whose heartbeat
+is older than `heartbeat_timeout_s` (or absent) and whose owner is not a live local process,
+so two servers on one database do not abort each other's live runs.
 
 Live telemetry goes to `self.live` (a `LiveHub`): {"type": "status" | "sample" | "lap" |
-"final", "run_id", ...}.
+"plan" | "final", "run_id", ...}.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import math
-import os
 import queue
 import threading
 import time
 import traceback
 from dataclasses import dataclass, field
-from typing import Any
+from types import SimpleNamespace
 
-from controller.laps import Lap, lap_table
-from controller.loop import run_laps
-from controller.mpc import MPC
-from controller.params import Params, ParamsError, to_dict, with_overrides
-from controller.plants import PLANTS, REALTIME_ONLY, make_plant
+from controller.jsonsafe import clean
+from controller.params import Params, ParamsError, to_dict, with_overrides, with_v_max
+from controller.raceline.files import raceline_to_dict
+from controller.registry import REALTIME_ONLY, check_plant_options
+from controller.run_inputs import check_int, check_run_params, parse_on_off
 from controller.runfile import code_version
+from controller.service import RunSpec
 
-from server.services.errors import InvalidInput, NotFound, ServiceError
+from server.db.models import ACTIVE_STATUSES, RUN_STATUSES, TERMINAL_STATUSES  # noqa: F401 - the lifecycle, for webui
+from server.errors import InvalidInput, NotFound, ServiceError, TooBusy, Unavailable
+from server.services.executor import Executor, RunHandle, exit_reason, make_executor
+from server.services.run_end import RESULT_STATUS, run_error
 from server.services.live import LiveHub
 from server.services.racelines import Racelines
+from server.services.writer import StoreWriter
 
 log = logging.getLogger(__name__)
 
-MAX_LAPS = 100
-TERMINAL = ("completed", "stopped", "aborted", "failed")
-RESULT_STATUS = {"completed": "completed", "stopped": "stopped", "rollover": "aborted", "timeout": "aborted",
-                 "link_lost": "aborted"}
+STOP_GRACE_S = 15.0  # a run process still there this long after a stop is killed
+POLL_S = 0.1  # the supervisor's read time-out: a dead process is seen within this
+DB_RETRY_S = 1.0  # a queued run waiting for the database looks again this often
+HEALTH_EVERY_S = 1.0  # the background store probe behind health()
 
-
-def clean(x: Any) -> Any:
-    """JSON-safe: NaN/inf -> None, numpy scalars and arrays -> Python numbers and lists."""
-    if isinstance(x, dict):
-        return {str(k): clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [clean(v) for v in x]
-    if hasattr(x, "tolist"):  # numpy array or scalar
-        return clean(x.tolist())
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    return x
 
 
 @dataclass(frozen=True)
@@ -78,7 +88,7 @@ class RunRequest:
 
 @dataclass
 class _Active:
-    """A run this process owns (queued or running); dropped once its status is terminal."""
+    """A run this manager owns (queued or running); dropped once its status is terminal."""
 
     run_id: int
     req: RunRequest
@@ -89,107 +99,123 @@ class _Active:
     laps_done: int = 0
     sim_time_s: float = 0.0
     reason: str = "stopped by the operator"
-
-
-def _bool(value: Any, name: str) -> bool:
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, str) and value.strip().lower() in ("on", "true", "1", "yes", "off", "false", "0", "no"):
-        return value.strip().lower() in ("on", "true", "1", "yes")
-    raise InvalidInput(f"{name} must be true or false (or 'on'/'off'), got {value!r}")
-
-
-def _int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        raise InvalidInput(f"{name} must be an integer, got {value!r}")
-    return value
+    estop: bool = False
+    stop_at: float | None = None
+    handle: RunHandle | None = None
 
 
 class RunManager:
     def __init__(self, store, settings=None, live: LiveHub | None = None, racelines: Racelines | None = None,
-                 sample_every: int = 1):
-        """`settings`: anything with `max_concurrent_runs` (default 2) and `data_dir`.
+                 sample_every: int = 1, executor: Executor | None = None, mpc_factory: str | None = None):
+        """`settings`: anything with `max_concurrent_runs` (default 2), `data_dir`, and optionally
+        `max_queued_runs` (8), `heartbeat_s` (5), `heartbeat_timeout_s` (30).
 
         sample_every: publish every n-th telemetry sample live (1: all, 50 Hz simulated).
+        executor: where runs execute (default: the one `settings.executor` names, "local": a
+        LocalProcessExecutor, a process per run; "thread": a ThreadExecutor, in this process).
+        mpc_factory: "module:callable(params, roll=...)" the run processes build their MPC with
+        (default controller.mpc.solver.MPC); for experiments and tests.
         """
         self.store = store
         self.max_concurrent_runs = max(1, int(getattr(settings, "max_concurrent_runs", 2) or 1))
+        self.max_queued_runs = max(0, int(getattr(settings, "max_queued_runs", 8)))
+        self.heartbeat_s = float(getattr(settings, "heartbeat_s", 5.0))
+        self.heartbeat_timeout_s = float(getattr(settings, "heartbeat_timeout_s", 30.0))
         self.data_dir = getattr(settings, "data_dir", "data")
         self.live = live or LiveHub()
         self.racelines = racelines or Racelines(store)
         self.sample_every = max(1, int(sample_every))
+        self.mpc_factory = mpc_factory
+        self.run_priority = str(getattr(settings, "run_priority", "realtime"))
+        self.executor = executor or make_executor(getattr(settings, "executor", "local"))
         self.code_version = code_version()
         self._lock = threading.RLock()
         self._active: dict[int, _Active] = {}
+        self._handles: dict[int, RunHandle] = {}  # every run process not yet reaped
+        self._reserved = 0  # start() calls between the queue check and the queue
         self._queue: queue.Queue[int | None] = queue.Queue()
         self._closed = False
-        # Runs a dead process left queued or running can never finish: mark them aborted.
-        self.aborted_stale = self.store.abort_stale_runs()
+        # Runs a dead process left queued or running can never finish: mark them aborted
+        # (runs with a fresh heartbeat belong to a live owner, e.g. another server: spared).
+        self.aborted_stale = self.store.abort_stale_runs(heartbeat_timeout_s=self.heartbeat_timeout_s)
+        self.writer = StoreWriter(store)
+        self._probe: tuple[float, dict] = (time.monotonic(), self._probe_store())
+        self._hk_stop = threading.Event()
+        self._housekeeper = threading.Thread(target=self._housekeeping, name="run-housekeeping", daemon=True)
         self._workers = [
             threading.Thread(target=self._worker, name=f"run-worker-{i}", daemon=True)
             for i in range(self.max_concurrent_runs)
         ]
         for w in self._workers:
             w.start()
+        self._housekeeper.start()
 
     # --- requests -----------------------------------------------------------------------------
 
-    def validate(self, track_id, plant, roll, laps, vmax=None, seed=0, params=None, realtime=False,
+    def validate(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
                  robot_model=None, roll_model=None) -> RunRequest:
-        """A RunRequest, or ServiceError: NotFound (404) for the track, InvalidInput (422) else."""
-        track_id = _int(track_id, "track_id")
+        """A RunRequest, or ServiceError: NotFound (404) for the track, InvalidInput (422) else.
+
+        Every rule is controller's (run_inputs, params, registry): the CLI says the same words."""
+        if isinstance(track_id, bool) or not isinstance(track_id, int):
+            raise InvalidInput(f"track_id must be an integer, got {track_id!r}")
         if self.store.get_track(track_id) is None:
             raise NotFound(f"track {track_id} not found")
-        if plant not in PLANTS:
-            raise InvalidInput(f"unknown plant {plant!r} (available: {', '.join(PLANTS)})")
-        roll = _bool(roll, "roll")
-        if plant in REALTIME_ONLY and not _bool(realtime, "realtime"):
-            raise InvalidInput(f"the {plant} plant is the robot itself: it runs on the wall clock (realtime: true)")
-        laps = _int(laps, "laps")
-        if not 1 <= laps <= MAX_LAPS:
-            raise InvalidInput(f"laps must be between 1 and {MAX_LAPS}, got {laps}")
-        seed = _int(seed, "seed")
-        realtime = _bool(realtime, "realtime")
-        if params is not None and not isinstance(params, dict):
-            raise InvalidInput(f"params must be an object of parameter overrides, got {type(params).__name__}")
         try:
+            check_plant_options(plant, roll_model, robot_model)
+            roll = parse_on_off(roll, "roll")
+            realtime = parse_on_off(realtime, "realtime")
+            if plant in REALTIME_ONLY and not realtime:
+                raise ParamsError(f"the {plant} plant is the robot itself: it runs on the wall clock (realtime: true)")
+            laps = check_int(laps, "laps")
+            seed = check_int(seed, "seed")
+            if params is not None and not isinstance(params, dict):
+                raise ParamsError(f"params must be an object of parameter overrides, got {type(params).__name__}")
             p = with_overrides(Params(), params)
+            if v_max is not None:
+                p = with_v_max(p, v_max)
+            check_run_params(p)
         except ParamsError as exc:
             raise InvalidInput(str(exc)) from None
-        if vmax is not None:
-            if isinstance(vmax, bool) or not isinstance(vmax, (int, float)) or not math.isfinite(vmax) or vmax <= 0:
-                raise InvalidInput(f"vmax must be a positive speed in m/s, got {vmax!r}")
-            p = with_overrides(p, {"mpc": {"bounds": {"v_max": float(vmax)}}})
-        b = p.mpc.bounds
-        if b.v_max <= b.v_min:
-            raise InvalidInput(f"v_max ({b.v_max} m/s) must exceed v_min ({b.v_min} m/s)")
-        if robot_model is not None and plant != "mujoco":
-            raise InvalidInput(f"robot_model applies to the mujoco plant, not to {plant!r}")
-        if roll_model is not None and plant != "bicycle":
-            raise InvalidInput(f"roll_model applies to the bicycle plant, not to {plant!r}")
-        if robot_model is not None:
-            if not os.path.isfile(str(robot_model)):
-                raise InvalidInput(f"robot model not found: {robot_model}")
         self.racelines.track(track_id, p)  # InvalidInput if the stored track cannot be raced
         return RunRequest(track_id, plant, roll, laps, seed, p, realtime,
                           str(robot_model) if robot_model is not None else None, roll_model)
 
-    def start(self, track_id, plant, roll, laps, vmax=None, seed=0, params=None, realtime=False,
+    def start(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
               robot_model=None, roll_model=None, notes: str = "") -> dict:
-        """Validate, record the run (status queued, the exact parameters) and queue it."""
-        req = self.validate(track_id, plant, roll, laps, vmax, seed, params, realtime, robot_model, roll_model)
+        """Validate, record the run (status queued, the exact parameters) and queue it.
+
+        TooBusy (429) when max_queued_runs runs are already waiting for a worker."""
+        req = self.validate(track_id, plant, roll, laps, v_max, seed, params, realtime, robot_model, roll_model)
         with self._lock:
             if self._closed:
                 raise ServiceError("the run manager is shut down", 503)
+            waiting = self._reserved + sum(1 for a in self._active.values() if a.phase == "queued" and not a.final)
+            if waiting >= self.max_queued_runs:
+                raise TooBusy(f"{waiting} runs are already queued (the limit, ROLLRACE_MAX_QUEUED_RUNS, is "
+                              f"{self.max_queued_runs}); try again when one has started")
+            self._reserved += 1
+        try:  # the store outside the lock: a slow database never holds up stop or e-stop
             if self.store.get_track(req.track_id) is None:  # deleted since validate
                 raise NotFound(f"track {req.track_id} not found")
             run = self.store.create_run(req.track_id, req.plant, req.roll, req.laps, req.params.mpc.bounds.v_max,
                                         req.seed, to_dict(req.params), self.code_version, realtime=req.realtime,
                                         notes=notes)
-            self._active[run["id"]] = _Active(run["id"], req)
-            self._queue.put(run["id"])
+        finally:
+            with self._lock:
+                self._reserved -= 1
+        try:
+            self.store.heartbeat([run["id"]])  # owned and alive from the start
+        except ServiceError:
+            pass  # the housekeeper's next beat
+        a = _Active(run["id"], req)
+        with self._lock:
+            closed = self._closed
+            self._active[a.run_id] = a
+            if not closed:
+                self._queue.put(a.run_id)
+        if closed:
+            self._finish(a, "stopped", error="server shut down (before it started driving)")
         return run
 
     def get(self, run_id: int) -> dict:
@@ -219,25 +245,40 @@ class RunManager:
                 owned = run_id in self._active
             if not owned:
                 run = self.get(run_id)
-                if run["status"] in TERMINAL:
+                if run["status"] in TERMINAL_STATUSES:
                     self.live.publish_final(run_id, run["status"], run.get("error"))
         return sub
 
+
     # --- stopping -----------------------------------------------------------------------------
 
-    def _request_stop(self, a: _Active, reason: str) -> None:
-        """Set the stop event; a run not yet driving is marked stopped right away."""
+    @staticmethod
+    def _signal(h: RunHandle | None, estop: bool) -> None:
+        if h is None:
+            return
+        try:
+            h.estop() if estop else h.stop()
+        except Exception:  # noqa: BLE001 - a handle that cannot be signalled is killed by its supervisor
+            log.exception("could not signal run process %s", getattr(h, "run_id", "?"))
+
+    def _request_stop(self, a: _Active, reason: str, estop: bool = False) -> None:
+        """Signal the run process (first), then the bookkeeping: a run not yet driving is
+        marked stopped right away."""
+        self._signal(a.handle, estop)
         with self._lock:
             if not a.stop.is_set():
                 a.reason = reason
+                a.stop_at = time.monotonic()
+            a.estop = a.estop or estop
             a.stop.set()
+            h = a.handle  # registered meanwhile: the worker signals it too, twice is harmless
             if a.phase in ("queued", "preparing"):
                 self._finish(a, "stopped", error=f"{reason} (before it started driving)")
+        self._signal(h, estop)
 
     def stop(self, run_id: int, wait_s: float = 1.0) -> dict:
         """Stop one run (queued: cancelled; running: ends within ~ms); the run dict after it."""
-        with self._lock:
-            a = self._active.get(run_id)
+        a = self._active.get(run_id)  # no lock before the signal
         if a is None:
             return self.get(run_id)  # not ours or already ended: nothing to stop
         self._request_stop(a, "stopped by the operator")
@@ -245,57 +286,125 @@ class RunManager:
         return self.get(run_id)
 
     def estop(self, wait_s: float = 1.0) -> list[int]:
-        """Emergency stop: every queued and running run at once; the ids it stopped."""
-        with self._lock:
-            targets = [a for a in self._active.values() if not a.final]
-            for a in targets:  # every loop first, then the store writes for queued runs
-                a.reason = "e-stop"
-                a.stop.set()
-            for a in targets:
-                self._request_stop(a, "e-stop")
+        """Emergency stop: every run process is signalled before any lock or database access;
+        then queued runs are cancelled and the records written (by the writer). Waits up to
+        wait_s for the processes to end and the records to be stored; the ids it stopped."""
+        handles = list(self._handles.values())
+        for h in handles:  # every process first: no lock, no database
+            self._signal(h, True)
+        targets = [a for a in list(self._active.values()) if not a.final]
+        for a in targets:
+            self._request_stop(a, "e-stop", estop=True)
         deadline = time.monotonic() + wait_s
+        for h in handles:
+            h.join(max(0.0, deadline - time.monotonic()))
         for a in targets:
             a.done.wait(max(0.0, deadline - time.monotonic()))
         return [a.run_id for a in targets]
 
     def wait(self, run_id: int, timeout: float | None = None) -> dict:
-        """Block until the run is terminal (or timeout); the stored run."""
-        with self._lock:
-            a = self._active.get(run_id)
+        """Block until the run is terminal and recorded (or timeout); the stored run."""
+        a = self._active.get(run_id)
         if a is not None:
             a.done.wait(timeout)
         return self.get(run_id)
 
+    def processes(self) -> dict[int, RunHandle]:
+        """The run processes not yet reaped, by run id."""
+        return dict(self._handles)
+
+    def threads(self) -> list[threading.Thread]:
+        """The manager's own threads (workers, the store writer, the housekeeper)."""
+        return [*self._workers, self.writer._thread, self._housekeeper]
+
     def shutdown(self, timeout: float = 10.0) -> None:
-        """Stop every run, mark queued ones stopped, and join the worker threads."""
+        """Stop every run, mark queued ones stopped, join the workers, reap every run process,
+        and write what the writer still holds (for at most the time left)."""
+        deadline = time.monotonic() + timeout
         with self._lock:
             self._closed = True
-            targets = [a for a in self._active.values() if not a.final]
-            for a in targets:
-                a.reason = "server shut down"
-                a.stop.set()
-            for a in targets:
-                self._request_stop(a, "server shut down")
+        for h in list(self._handles.values()):
+            self._signal(h, False)
+        for a in [a for a in list(self._active.values()) if not a.final]:
+            self._request_stop(a, "server shut down")
         for _ in self._workers:
             self._queue.put(None)
-        deadline = time.monotonic() + timeout
         for w in self._workers:
             w.join(max(0.0, deadline - time.monotonic()))
+        for rid, h in list(self._handles.items()):  # a worker that did not end: no process outlives us
+            h.kill()
+            h.close()
+            self._handles.pop(rid, None)
+        self._hk_stop.set()
+        self._housekeeper.join(5)
+        self.writer.close(max(1.0, deadline - time.monotonic()))
+
+    # --- health and heartbeat -----------------------------------------------------------------
+
+    def _probe_store(self) -> dict:
+        try:
+            return self.store.health()
+        except Exception as exc:  # noqa: BLE001 - health reports, never raises
+            return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
+
+    def health(self) -> dict:
+        """{"status": "ok" | "degraded", "reason", "db", "runs"}: from the last background probe
+        of the store (<= HEALTH_EVERY_S old), the writer's backlog and the threads; no query."""
+        at, db = self._probe
+        reasons = []
+        age = time.monotonic() - at
+        if not db.get("ok"):
+            reasons.append(f"database unavailable: {db.get('error', 'no answer')}")
+        elif age > 5 * HEALTH_EVERY_S + 5.0:
+            reasons.append(f"database probe has not answered for {age:.0f} s")
+        if self.writer.outage is not None:
+            reasons.append(f"{self.writer.pending()} write(s) waiting for the database: {self.writer.outage}")
+        if not self._closed:
+            dead = [t.name for t in self.threads() if not t.is_alive()]
+            if dead:
+                reasons.append(f"dead threads: {', '.join(dead)}")
+        return {"status": "degraded" if reasons else "ok", "reason": "; ".join(reasons) or None, "db": db,
+                "runs": {"active": len(self.active_ids()), "processes": len(self._handles),
+                         "writes_pending": self.writer.pending()}}
+
+    def _housekeeping(self) -> None:
+        next_beat = time.monotonic() + self.heartbeat_s
+        while not self._hk_stop.wait(min(HEALTH_EVERY_S, self.heartbeat_s)):
+            try:
+                self._probe = (time.monotonic(), self._probe_store())
+                if time.monotonic() >= next_beat:
+                    next_beat = time.monotonic() + self.heartbeat_s
+                    ids = self.active_ids()
+                    if ids:
+                        self.store.heartbeat(ids)
+            except ServiceError as exc:
+                log.debug("heartbeat not written: %s", exc)
+            except Exception:  # noqa: BLE001 - the housekeeper never dies
+                log.exception("run manager housekeeping failed")
 
     # --- the worker ---------------------------------------------------------------------------
 
     def _finish(self, a: _Active, status: str, error: str | None = None, summary: dict | None = None) -> bool:
-        """Write the terminal status once (whoever comes first: the worker or a stop)."""
+        """Record the terminal status once (whoever comes first: the supervisor or a stop).
+
+        The writer stores it after the run's laps; then the final goes out live and `done` is set."""
         with self._lock:
             if a.final:
                 return False
             a.final = True
-            try:
-                self.store.set_run_status(a.run_id, status, error=error, summary=clean(summary) if summary else None)
-            finally:
-                self._active.pop(a.run_id, None)
-                a.done.set()
-        self.live.publish_final(a.run_id, status, error)
+            self._active.pop(a.run_id, None)
+        summary = clean(summary) if summary else None
+
+        def write():
+            return self.store.set_run_status(a.run_id, status, error=error, summary=summary)
+
+        def recorded(_result, exc):
+            if exc is not None:
+                log.error("run %s: terminal status %s not stored: %s", a.run_id, status, exc)
+            self.live.publish_final(a.run_id, status, error)
+            a.done.set()
+
+        self.writer.submit(f"run {a.run_id} -> {status}", write, recorded)
         return True
 
     def _worker(self) -> None:
@@ -303,103 +412,145 @@ class RunManager:
             run_id = self._queue.get()
             if run_id is None:
                 return
-            with self._lock:
-                a = self._active.get(run_id)
-                if a is None or a.final or a.stop.is_set():
-                    continue
-                a.phase = "preparing"
-                self.store.set_run_status(run_id, "running")
-            self.live.publish(run_id, {"type": "status", "run_id": run_id, "status": "running"})
             try:
-                self._execute(a)
-            except Exception as exc:  # noqa: BLE001 - any failure ends the run as failed
-                log.error("run %s failed:\n%s", run_id, traceback.format_exc())
-                try:
-                    self._finish(a, "failed", error=f"{type(exc).__name__}: {exc}")
-                except Exception:  # noqa: BLE001 - the store itself failed; keep the worker alive
-                    log.exception("could not record the failure of run %s", run_id)
-                    with self._lock:
-                        a.final = True
-                        self._active.pop(run_id, None)
-                        a.done.set()
+                self._take(run_id)
+            except Exception:  # noqa: BLE001 - a worker never dies
+                log.exception("run worker: run %s", run_id)
 
-    def _execute(self, a: _Active) -> None:
-        req, run_id = a.req, a.run_id
-        trk, rl, _ = self.racelines.ensure(req.track_id, req.params)
-        if a.stop.is_set():
-            return
-        plant = make_plant(req.plant, req.params, seed=req.seed, roll_model=req.roll_model,
-                           robot_model=req.robot_model)
-        mpc = MPC(req.params, roll=req.roll)
-        with self._lock:  # from here on a stop is the loop's to honor (it keeps completed laps)
-            if a.stop.is_set() or a.final:
+    def _take(self, run_id: int) -> None:
+        with self._lock:
+            a = self._active.get(run_id)
+            if a is None or a.final or a.stop.is_set():
                 return
-            a.phase = "driving"
+            a.phase = "preparing"
+        self.writer.submit(f"run {run_id} -> running", lambda: self.store.set_run_status(run_id, "running"))
+        self.live.publish(run_id, {"type": "status", "run_id": run_id, "status": "running"})
+        try:
+            prepared = self._prepare(a)
+            if prepared is None:
+                return  # stopped while preparing (already recorded)
+            spec, trk, rl = prepared
+            handle = self.executor.start(spec)
+        except Exception as exc:  # noqa: BLE001 - any failure ends the run as failed
+            log.error("run %s failed:\n%s", run_id, traceback.format_exc())
+            self._finish(a, "failed", error=" ".join(f"{type(exc).__name__}: {exc}".split()))
+            return
+        with self._lock:
+            self._handles[run_id] = handle
+            a.handle = handle
+            stopped = a.stop.is_set()
+        if stopped:
+            self._signal(handle, a.estop)
+        try:
+            self._supervise(a, handle, trk, rl)
+        finally:
+            self._handles.pop(run_id, None)
+            handle.close()
 
-        rows: dict[str, list[float]] = {}
-        base = 0  # global sample index of rows[...][0]: committed laps' samples are dropped
-        count = 0
-        live, every = self.live, self.sample_every
-
-        def on_sample(row: dict) -> None:
-            nonlocal count
-            for k, v in row.items():
-                col = rows.get(k)
-                if col is None:
-                    col = rows[k] = [None] * (count - base)  # a column that appears late
-                col.append(v)
-            if count % every == 0 and live.has_subscribers(run_id):
-                live.publish(run_id, {"type": "sample", "run_id": run_id, "lap": a.laps_done + 1,
-                                      "sample": clean(row)})
-            count += 1
-            a.sim_time_s = row["t"]
-
-        def on_lap(lap: Lap) -> None:
-            nonlocal base
-            i0, i1 = lap.i_start - base, lap.i_end - base
-            cols = {k: v[i0:i1] for k, v in rows.items()}
-            local = dataclasses.replace(lap, i_start=0, i_end=i1 - i0)
-            row = clean(lap_table(cols, [local])[0])
-            self.store.add_lap(run_id, row, cols)  # one transaction: the lap row and its samples
-            for v in rows.values():
-                del v[:i1]
-            base = lap.i_end
-            a.laps_done = lap.lap
-            live.publish(run_id, {"type": "lap", "run_id": run_id, "lap": row})
-
-        def on_plan(plan) -> None:
-            # The MPC's predicted path z_{k..k+N|k} for the live view (not stored).
-            if live.has_subscribers(run_id):
-                live.publish(run_id, {"type": "plan", "run_id": run_id, "t": plan.t,
-                                      "x": clean(plan.Z[:, 0]), "y": clean(plan.Z[:, 1])})
-
-        result = run_laps(trk, rl, plant, req.params, roll=req.roll, laps=req.laps,
-                          clock="realtime" if req.realtime else "lockstep", seed=req.seed, mpc=mpc,
-                          stop=a.stop, on_sample=on_sample, on_lap=on_lap, on_plan=on_plan)
-        status = RESULT_STATUS.get(result.status, "failed")
-        error = None
-        if result.status == "rollover":
-            ev = next((e for e in result.events if e["kind"] == "rollover"), None)
-            error = "rollover" + (f" at t = {ev['t']:.2f} s: {ev['detail']}" if ev else "")
-        elif result.status == "timeout":
-            error = (f"timeout: {len(result.laps)} of {req.laps} laps in "
-                     f"{result.summary.get('sim_time_s', 0.0):.1f} s of simulated time")
-        elif result.status == "stopped":
-            error = a.reason
-        elif result.status == "link_lost":
-            ev = next((e for e in result.events if e["kind"] == "link_lost"), None)
-            error = ev["detail"] if ev else "robot link lost"
-        elif status == "failed":
-            error = f"unexpected loop status {result.status!r}"
-        if rows and len(next(iter(rows.values()))):
-            # Samples after the last committed lap, with no lap row: the lap in progress when
-            # the run ended (stop, rollover, timeout), or a completed run's finish-line sample,
-            # without which the last lap's crossing is not in the stored telemetry.
+    def _prepare(self, a: _Active):
+        """(RunSpec, track, raceline), or None when the run was stopped meanwhile. While the
+        database is unavailable the run waits (it stays queued in the store) and looks again."""
+        req = a.req
+        while True:
+            if a.stop.is_set() or a.final:
+                return None
             try:
-                self.store.add_samples(run_id, a.laps_done + 1, rows)
-            except Exception:  # noqa: BLE001 - the completed laps and the status matter more
-                log.exception("could not save the last samples of run %s", run_id)
-        summary = dict(result.summary)
-        summary.update(raceline_lap_time_s=rl.lap_time_s, track_length_m=trk.length_m,
-                       events=result.events[:200], n_events=len(result.events))
-        self._finish(a, status, error=error, summary=summary)
+                row = self.racelines.track_row(req.track_id)
+                trk, rl, _ = self.racelines.ensure(req.track_id, req.params)
+                break
+            except Unavailable as exc:
+                log.warning("run %s waits for the database: %s", a.run_id, exc)
+                a.stop.wait(DB_RETRY_S)
+        spec = RunSpec(run_id=a.run_id, track=row["data"], track_name=row["name"], raceline=raceline_to_dict(rl),
+                       params=to_dict(req.params), plant=req.plant, roll=req.roll, laps=req.laps,
+                       clock="realtime" if req.realtime else "lockstep", seed=req.seed,
+                       robot_model=req.robot_model, roll_model=req.roll_model, sample_every=self.sample_every,
+                       mpc_factory=self.mpc_factory, priority=self.run_priority)
+        if a.stop.is_set() or a.final:
+            return None
+        return spec, trk, rl
+
+    def _supervise(self, a: _Active, h: RunHandle, trk, rl) -> None:
+        """Relay the process's messages until it ends; then record how the run ended."""
+        outcome: dict | None = None
+        dead_since: float | None = None
+        while True:
+            try:
+                msg = h.recv(POLL_S)
+            except (EOFError, OSError):
+                break  # the process has ended and everything it sent is read
+            except Exception:  # noqa: BLE001 - a message that cannot be read: the run cannot be trusted
+                log.exception("run %s: unreadable message from the run process", a.run_id)
+                h.kill()
+                continue
+            if msg is None:
+                now = time.monotonic()
+                if not h.is_alive():
+                    dead_since = dead_since or now
+                    if now - dead_since > 1.0:
+                        break
+                elif a.stop_at is not None and now - a.stop_at > STOP_GRACE_S:
+                    log.error("run %s: the process did not end %.0f s after the stop: killed", a.run_id, STOP_GRACE_S)
+                    h.kill()
+                continue
+            try:
+                if self._on_message(a, msg):
+                    outcome = msg
+                    break
+            except Exception:  # noqa: BLE001 - the relay goes on
+                log.exception("run %s: message %s", a.run_id, msg.get("type") if isinstance(msg, dict) else msg)
+        if not h.join(5.0):  # after its result the process only closes down
+            h.kill()
+            h.join(5.0)
+        code = h.exitcode
+        if outcome is None:
+            self._finish(a, "failed", error=f"run process died ({exit_reason(code)})")
+        elif outcome["type"] == "error":
+            log.error("run %s failed in its process:\n%s", a.run_id, outcome.get("traceback", ""))
+            self._finish(a, "failed", error=outcome["error"])
+        else:
+            result = SimpleNamespace(status=outcome["status"], events=outcome.get("events", []),
+                                     laps=[None] * int(outcome.get("n_laps", 0)), summary=outcome.get("summary", {}))
+            status = RESULT_STATUS.get(result.status, "failed")
+            error = run_error(result, a.req.laps, "e-stop" if a.estop else a.reason)
+            summary = dict(result.summary)
+            summary.update(raceline_lap_time_s=rl.lap_time_s, track_length_m=trk.length_m, events=result.events,
+                           n_events=outcome.get("n_events", len(result.events)),
+                           live_dropped=outcome.get("live_dropped", 0))
+            self._finish(a, status, error=error, summary=summary)
+
+    def _on_message(self, a: _Active, msg: dict) -> bool:
+        """Relay one message; True for the last one (result or error)."""
+        kind, run_id = msg.get("type"), a.run_id
+        if kind == "samples":
+            rows = msg["rows"]
+            if rows:
+                a.sim_time_s = rows[-1]["t"]
+            if self.live.has_subscribers(run_id):
+                for row in rows:
+                    self.live.publish(run_id, {"type": "sample", "run_id": run_id, "lap": msg["lap"], "sample": row})
+        elif kind == "plan":
+            if self.live.has_subscribers(run_id):
+                self.live.publish(run_id, {"type": "plan", "run_id": run_id, "t": msg["t"], "x": msg["x"],
+                                           "y": msg["y"]})
+        elif kind == "lap":
+            row, cols = msg["lap"], msg["samples"]
+            a.laps_done = row["lap"]
+
+            def lap_stored(stored, exc, row=row):
+                # A retried write whose first try did commit reads as a conflict: stored all the same.
+                if exc is None or "already has lap" in str(exc):
+                    self.live.publish(run_id, {"type": "lap", "run_id": run_id, "lap": row})
+
+            self.writer.submit(f"run {run_id} lap {row['lap']}", lambda: self.store.add_lap(run_id, row, cols),
+                               lap_stored)
+        elif kind == "tail":
+            lap, cols = msg["lap"], msg["samples"]
+            self.writer.submit(f"run {run_id} last samples", lambda: self.store.add_samples(run_id, lap, cols))
+        elif kind == "driving":
+            with self._lock:
+                if not a.final:
+                    a.phase = "driving"
+        elif kind in ("result", "error"):
+            return True
+        return False

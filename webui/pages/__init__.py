@@ -20,7 +20,8 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from controller.laps import LAP_TIME_METRICS, METRIC_KEYS, METRIC_LABELS, SAMPLE_METRICS
-from controller.plants import PLANTS
+from controller.registry import PLANTS
+from server.services.run_manager import ACTIVE_STATUSES, RUN_STATUSES, TERMINAL_STATUSES
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -28,10 +29,14 @@ TEMPLATES = Path(__file__).resolve().parent / "templates"
 router = APIRouter(tags=["pages"], include_in_schema=False)
 router.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
 
-# What the pages' JavaScript needs that no API route returns: plant names and the labels of
-# the paper's table rows, in the paper's order (compare() and summarize() keys).
+# What the pages' JavaScript needs before its first request: plant names, run statuses and the
+# labels of the paper's table rows, in the paper's order (compare() and summarize() keys). The
+# start form's ranges come from GET /api/limits.
 CONFIG = {
     "plants": list(PLANTS),
+    "run_statuses": list(RUN_STATUSES),
+    "live_statuses": list(ACTIVE_STATUSES),
+    "terminal_statuses": list(TERMINAL_STATUSES),
     "metric_keys": list(METRIC_KEYS),
     "metric_labels": dict(METRIC_LABELS),
     "lap_metric_keys": [r[0] for r in SAMPLE_METRICS],

@@ -1,8 +1,8 @@
 // Shared helpers of the dashboard pages: the API client, the operator token, formatting, DOM.
 
 export const CONFIG = JSON.parse(document.getElementById("rollrace-config").textContent);
-export const TERMINAL = ["completed", "stopped", "aborted", "failed"];
-export const LIVE = ["queued", "running"];
+export const TERMINAL = CONFIG.terminal_statuses;
+export const LIVE = CONFIG.live_statuses;
 const TOKEN_KEY = "rollrace.operatorToken";
 
 export class ApiError extends Error {

@@ -87,7 +87,7 @@ function row(r) {
     el("td", {}, el("span", { class: r.roll ? "roll-on" : "roll-off" }, rollText(r.roll))),
     el("td", { class: "status-cell", title: r.error || "" }, badge(r.status), r.error ? el("span", { class: "err-note" }, " ⚠") : null),
     el("td", { class: "num" }, `${r.laps_completed}/${r.laps_requested}`),
-    el("td", { class: "num" }, num(r.vmax, 2)),
+    el("td", { class: "num" }, num(r.v_max, 2)),
     el("td", { class: "num" }, num(summary.fastest_lap_s, 2)),
     el("td", { class: "num" }, num(summary.mean_abs_ltr, 3)),
     el("td", { class: "small" }, when(r.created_at)),
@@ -146,7 +146,7 @@ async function startRun(e) {
     seed: Number(f.seed.value || 0),
     realtime: f.realtime.checked,
   };
-  if (f.vmax.value !== "") body.vmax = Number(f.vmax.value);
+  if (f.v_max.value !== "") body.v_max = Number(f.v_max.value);
   if (!Number.isInteger(body.track_id)) { showMsg($("control-msg"), "Choose a track first."); return; }
   const btn = $("start-btn");
   btn.disabled = true;
@@ -172,10 +172,26 @@ async function estop() {
   refresh();
 }
 
+// The start form's ranges are the server's run-input limits (controller/run_inputs.py), so the
+// browser refuses what the server would and offers everything it accepts.
+async function loadLimits() {
+  try {
+    const lim = await api("/api/limits");
+    const set = (input, attrs) => { for (const [k, v] of Object.entries(attrs)) input.setAttribute(k, String(v)); };
+    set($("f-laps"), { min: lim.laps.min, max: lim.laps.max, step: lim.laps.step });
+    set($("f-vmax"), { min: lim.v_max.ui_min, max: lim.v_max.max, step: lim.v_max.step, placeholder: lim.v_max.default.toFixed(1) });
+    set($("f-seed"), { min: lim.seed.min, max: lim.seed.max, step: lim.seed.step });
+  } catch (err) {
+    showMsg($("control-msg"), `Could not load the run limits: ${errorText(err)}`);
+  }
+}
+
 function init() {
   const plants = CONFIG.plants.map((p) => el("option", { value: p }, p));
   $("f-plant").replaceChildren(...plants);
   $("flt-plant").append(...CONFIG.plants.map((p) => el("option", { value: p }, p)));
+  $("flt-status").append(...CONFIG.run_statuses.map((s) => el("option", { value: s }, s)));
+  loadLimits();
   restoreFilters();
   tokenState();
   $("token-form").addEventListener("submit", (e) => {

@@ -19,7 +19,7 @@ function renderHead() {
   st.className = `badge st-${run.status}`;
   const parts = [
     `track ${run.track_name || run.track_id}`, `${run.laps_completed}/${run.laps_requested} laps`,
-    `v_max ${num(run.vmax, 2)} m/s`, `seed ${run.seed}`, run.realtime ? "real-time clock" : "lockstep clock",
+    `v_max ${num(run.v_max, 2)} m/s`, `seed ${run.seed}`, run.realtime ? "real-time clock" : "lockstep clock",
     `created ${when(run.created_at)}`,
   ];
   if (run.finished_at) parts.push(`finished ${when(run.finished_at)}`);

@@ -1,0 +1,69 @@
+"""The parameters' rules: one error type, the word choices, and the checks the dataclasses'
+`__post_init__` use. A broken rule names its parameter by its dotted path (mpc.bounds.v_max)."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any
+
+
+class ParamsError(ValueError):
+    """A parameter file or override that cannot be applied."""
+
+
+class _RuleError(ParamsError):
+    """A dataclass's own rule broken; `template` has "{at}" where the dotted prefix goes.
+
+    A dataclass does not know where it sits in Params (mpc.bounds, plant.suspension), so it
+    leaves the place open and `with_overrides` fills it in: one message names the full path.
+    """
+
+    def __init__(self, template: str):
+        self.template = template
+        super().__init__(template.replace("{at}", ""))
+
+
+# Parameters that take one of a few words: anything else is refused when the dataclass is built
+# (the modules that use them take their lists from here).
+CHOICES: dict[str, tuple[str, ...]] = {
+    "plant.roll_model": ("suspension", "paper"),
+    "plant.lean_source": ("predicted", "theta_star"),
+    "plant.targets": ("interpolated", "step"),
+    "plant.solve_time_model": ("none", "measured", "fixed"),
+    "mpc.scheme.name": ("exp-rk4", "rk4"),
+    "mpc.solver.hpipm_mode": ("speed", "balance", "robust"),
+}
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not v > 0:  # NaN fails too
+            raise _RuleError(f"{{at}}{n} ({v!r}) must be positive")
+
+
+def _non_negative(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not v >= 0:
+            raise _RuleError(f"{{at}}{n} ({v!r}) must be zero or positive")
+
+
+def _at_least_one(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not v >= 1:
+            raise _RuleError(f"{{at}}{n} ({v!r}) must be at least 1")
+
+
+def _choice(obj: Any, section: str, name: str) -> None:
+    allowed = CHOICES[f"{section}.{name}"]
+    v = getattr(obj, name)
+    if v not in allowed:
+        raise _RuleError(f"parameter '{{at}}{name}' must be one of {', '.join(allowed)}, got {v!r}")
+
+
+def _numbers(obj: Any) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(obj) if f.type in ("float", "int"))
+
+

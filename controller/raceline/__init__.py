@@ -1,0 +1,1 @@
+"""The offline minimum-lap-time raceline: the solver, its files and its cache."""

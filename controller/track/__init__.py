@@ -1,0 +1,2 @@
+"""Tracks: geometry (centerline, curvature, width, Frenet projection), files (JSON segments or
+control points, CSV) and the validity check."""

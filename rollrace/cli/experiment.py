@@ -1,0 +1,94 @@
+"""`rollrace experiment`: the paper's roll ON vs OFF table on a plant, and a speed-limit sweep."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from rollrace.cli.common import fail, print_json
+from rollrace.cli.setup import load_params_checked, load_track_checked, run_counts, v_max_option
+
+experiment_app = typer.Typer(help="Experiments: roll ON vs OFF (the paper's table), speed-limit sweep.",
+                             no_args_is_help=True)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(experiment_app, name="experiment")
+
+
+def _spec(plant: str, robot_model: Optional[Path], seed: int):
+    from controller.experiment import PlantSpec
+    from controller.params import ParamsError
+    from controller.registry import REALTIME_ONLY, check_plant_options
+
+    try:
+        check_plant_options(plant, robot_model=str(robot_model) if robot_model else None)
+    except ParamsError as exc:
+        fail(str(exc))
+    if plant in REALTIME_ONLY:
+        fail(f"experiments run on simulated time; the {plant} plant is the robot: drive it with "
+             f"`rollrace run --plant {plant} --clock realtime`")
+    return PlantSpec(plant, str(robot_model) if robot_model else None, seed)
+
+
+@experiment_app.command("paper-table")
+def paper_table_cmd(
+    plant: str = typer.Option("fourwheel", "--plant", "-p", help="bicycle, fourwheel or mujoco."),
+    laps: int = typer.Option(10, "--laps", "-n", help="Laps per run (1-100)."),
+    out: Path = typer.Option(Path("data/experiments/paper-table"), "--output", "-o", help="Output directory."),
+    track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track file."),
+    v_max: Optional[float] = typer.Option(None, "--v-max", help="v_max [m/s] (default 3.0, the paper's)."),
+    v_max_old: Optional[float] = typer.Option(None, "--vmax", hidden=True),
+    params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
+    robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant."),
+    seed: int = typer.Option(0, "--seed", help="Seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
+) -> None:
+    """Roll OFF and roll ON runs, the comparison in the paper's layout and the LTR vs a_y figure."""
+    from controller.experiment import paper_table
+
+    laps, seed = run_counts(laps, seed)
+    spec = _spec(plant, robot_model, seed)
+    params = load_params_checked(params_file, v_max_option(v_max, v_max_old))
+    trk = load_track_checked(track, params)
+    say = None if as_json else (lambda msg: typer.echo(msg, err=True))
+    result = paper_table(trk, spec, params, laps, out, progress=say)
+    if as_json:
+        print_json(result["compare"])
+    else:
+        typer.echo(result["table"])
+        typer.echo(f"runs, table.txt, compare.json and figures ({', '.join(result['figures'])}) in {out}")
+
+
+@experiment_app.command("sweep")
+def sweep_cmd(
+    plant: str = typer.Option("fourwheel", "--plant", "-p", help="bicycle, fourwheel or mujoco."),
+    vmax_from: float = typer.Option(2.0, "--from", help="First v_max [m/s]."),
+    vmax_to: float = typer.Option(4.0, "--to", help="Last v_max [m/s]."),
+    step: float = typer.Option(0.25, "--step", help="v_max step [m/s]."),
+    laps: int = typer.Option(10, "--laps", "-n", help="Laps per run (1-100)."),
+    out: Path = typer.Option(Path("data/experiments/sweep"), "--output", "-o", help="Output directory."),
+    track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track file."),
+    params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
+    robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant."),
+    seed: int = typer.Option(0, "--seed", help="Seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Raise v_max step by step; report, for roll ON and OFF, the highest v_max that stays clean."""
+    from controller.experiment import format_sweep, speed_sweep
+
+    if not (0 < vmax_from <= vmax_to) or step <= 0:
+        fail("need 0 < --from <= --to and --step > 0")
+    laps, seed = run_counts(laps, seed)
+    spec = _spec(plant, robot_model, seed)
+    params = load_params_checked(params_file, None)
+    trk = load_track_checked(track, params)
+    n = int(round((vmax_to - vmax_from) / step)) + 1
+    vmaxes = [round(vmax_from + i * step, 6) for i in range(n) if vmax_from + i * step <= vmax_to + 1e-9]
+    for v in (vmaxes[0], vmaxes[-1]):  # the sweep's ends: the same rules as one run's --v-max
+        load_params_checked(params_file, v)
+    say = None if as_json else (lambda msg: typer.echo(msg, err=True))
+    result = speed_sweep(trk, spec, params, vmaxes, laps, out, progress=say)
+    print_json(result) if as_json else typer.echo(format_sweep(result))

@@ -1,0 +1,88 @@
+"""`rollrace run`: drive laps on a plant with roll ON or OFF and report the paper's metrics."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from rollrace.cli.common import fail, print_json
+from rollrace.cli.setup import load_inputs, run_counts, summary_table, v_max_option
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("run")
+    def run_cmd(
+        track: Path = typer.Option(Path("tracks/l_track.json"), "--track", "-t", help="Track JSON/CSV file."),
+        plant: str = typer.Option("bicycle", "--plant", "-p", help="Plant: bicycle, fourwheel, mujoco, or go2w (the robot over DDS; --clock realtime)."),
+        robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant, or the go2w plant's geometry (default: ours)."),
+        roll: str = typer.Option("on", "--roll", help="Active roll control: on or off."),
+        laps: int = typer.Option(10, "--laps", "-n", help="Laps to drive (1-100)."),
+        seed: int = typer.Option(0, "--seed", help="Seed for plant and sensor noise."),
+        v_max: Optional[float] = typer.Option(None, "--v-max", help="Speed limit v_max [m/s] (default: params, 3.0)."),
+        v_max_old: Optional[float] = typer.Option(None, "--vmax", hidden=True),
+        params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
+        raceline_file: Optional[Path] = typer.Option(None, "--raceline", help="Raceline JSON (default: computed and cached)."),
+        roll_model: Optional[str] = typer.Option(None, "--roll-model", help="Bicycle plant roll: suspension (default) or paper."),
+        clock: str = typer.Option("lockstep", "--clock", help="lockstep (as fast as possible) or realtime."),
+        output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write the full run (samples included) here."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
+    ) -> None:
+        """Drive LAPS laps of TRACK on PLANT, roll ON or OFF, and print lap times and metrics."""
+        from controller.loop import run_laps
+        from controller.registry import make_plant
+        from controller.runfile import run_document, write_run
+
+        from controller.params import ParamsError
+        from controller.plants.base import PlantError
+        from controller.registry import check_plant_options
+        from controller.run_inputs import parse_on_off
+
+        try:
+            roll_on = parse_on_off(roll, "--roll")
+            check_plant_options(plant, roll_model, str(robot_model) if robot_model else None)
+        except ParamsError as exc:
+            fail(str(exc))
+        laps, seed = run_counts(laps, seed)
+        if clock not in ("lockstep", "realtime"):
+            fail(f"unknown clock '{clock}' (use lockstep or realtime)")
+        params, trk, rl = load_inputs(track, params_file, v_max_option(v_max, v_max_old), raceline_file,
+                                      quiet=as_json)
+        try:
+            plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
+                                   robot_model=str(robot_model) if robot_model else None)
+        except ValueError as exc:
+            fail(str(exc))
+        try:
+            result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json)
+        except (PlantError, ValueError) as exc:  # a robot that does not answer, a clock it cannot run on
+            fail(str(exc))
+        doc = run_document(result, track=trk, raceline=rl, plant=plant, roll=roll_on, seed=seed, params=params,
+                           clock=clock, roll_model=getattr(plant_obj, "roll_model", None))
+        if output is not None:
+            try:
+                write_run(doc, output)
+            except OSError as exc:
+                fail(f"cannot write {output}: {exc.strerror}")
+        if as_json:
+            print_json({"laps": doc["laps"], "summary": doc["summary"], "status": result.status})
+        else:
+            typer.echo(summary_table(doc))
+            if output is not None:
+                typer.echo(f"run written to {output}")
+        if result.status not in ("completed",):
+            raise typer.Exit(1)
+
+
+def _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet: bool):
+    if quiet or not sys.stderr.isatty():
+        return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]laps"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeElapsedColumn(), transient=True) as bar:
+        task = bar.add_task("laps", total=laps)
+        return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed,
+                        on_lap=lambda lap: bar.update(task, completed=lap.lap))

@@ -1,0 +1,222 @@
+"""The house's map: every import points down, and no module imports itself back in a cycle.
+
+Layers, lowest first (README "Layout"): controller <- server <- webui <- rollrace. Inside
+`controller` the units are ranked too (CONTROLLER_RANKS); a module may import its own unit
+or a unit of a strictly lower rank, never a sibling of the same rank. Imports are read from
+the source (AST), lazy ones inside functions included, so a deferred upward import or a
+cycle broken only by import order still fails here.
+"""
+
+from __future__ import annotations
+
+import ast
+import textwrap
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = ("controller", "server", "webui", "rollrace")
+
+# Lowest first. A unit is a controller sub-package or top-level module.
+CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
+    ("params", "telemetry", "symbolic", "plots", "jsonsafe"),
+    ("model", "robot", "laps", "run_inputs"),
+    ("track", "lowlevel"),
+    ("raceline", "mpc", "plants"),
+    ("link",),
+    ("registry",),
+    ("loop",),
+    ("runfile",),
+    ("experiment",),
+    ("service",),
+)
+# The same for the server: the store knows nothing of the services, the services nothing of
+# the routes. `errors`, `settings` and `process` are leaves everything may use.
+SERVER_RANKS: tuple[tuple[str, ...], ...] = (
+    ("errors", "settings", "process"),
+    ("db", "reports"),
+    ("services",),
+    ("api",),
+    ("app",),
+)
+# webui talks to the server's services, never to its database.
+FORBIDDEN = {"webui": ("server.db",)}
+
+
+def module_files(root: Path) -> dict[str, Path]:
+    out = {}
+    for pkg in LAYERS:
+        for path in (root / pkg).rglob("*.py"):
+            name = ".".join(path.relative_to(root).with_suffix("").parts)
+            out[name.removesuffix(".__init__")] = path
+    return out
+
+
+def _resolve(module: str | None, level: int, here: str, is_pkg: bool) -> str:
+    if not level:
+        return module or ""
+    parts = here.split(".") if is_pkg else here.split(".")[:-1]
+    parts = parts[: len(parts) - (level - 1)]
+    return ".".join(parts + ([module] if module else []))
+
+
+def import_graph(root: Path) -> dict[str, set[str]]:
+    """module -> the project modules it imports (anywhere in its body)."""
+    mods = module_files(root)
+    graph: dict[str, set[str]] = {}
+    for name, path in mods.items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        is_pkg = path.name == "__init__.py"
+        targets: set[str] = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                targets.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = _resolve(node.module, node.level, name, is_pkg)
+                for a in node.names:  # `from pkg import submodule` imports the submodule
+                    sub = f"{base}.{a.name}"
+                    targets.add(sub if sub in mods else base)
+            elif (isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"
+                  and node.args and isinstance(node.args[0], ast.Constant)):
+                targets.add(node.args[0].value)
+            elif (isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"
+                  and node.args and isinstance(node.args[0], ast.JoinedStr)):
+                # f"pkg.sub.{name}": counts as importing the package it names
+                head = node.args[0].values[0]
+                if isinstance(head, ast.Constant):
+                    targets.add(str(head.value).rstrip("."))
+        resolved = set()
+        for t in targets:
+            while t and t not in mods:
+                t = t.rpartition(".")[0]
+            if t and t != name:
+                resolved.add(t)
+        graph[name] = resolved
+    return graph
+
+
+def _unit(module: str, ranks) -> tuple[str, int] | None:
+    parts = module.split(".")
+    if len(parts) < 2:
+        return None
+    for rank, units in enumerate(ranks):
+        if parts[1] in units:
+            return parts[1], rank
+    return None
+
+
+def violations(graph: dict[str, set[str]]) -> list[str]:
+    """Every upward import, sideways import between same-rank units, forbidden edge and cycle."""
+    bad = []
+    for mod, targets in sorted(graph.items()):
+        top = mod.split(".")[0]
+        for t in sorted(targets):
+            ttop = t.split(".")[0]
+            if LAYERS.index(ttop) > LAYERS.index(top):
+                bad.append(f"upward import: {mod} -> {t} ({top} is below {ttop})")
+                continue
+            for prefix in FORBIDDEN.get(top, ()):
+                if t == prefix or t.startswith(prefix + "."):
+                    bad.append(f"forbidden import: {mod} -> {t}")
+            if ttop != top or top not in ("controller", "server"):
+                continue
+            ranks = CONTROLLER_RANKS if top == "controller" else SERVER_RANKS
+            here, there = _unit(mod, ranks), _unit(t, ranks)
+            if mod.count(".") == 0 or t.count(".") == 0:
+                continue  # the package's own __init__
+            if here is None or there is None:
+                bad.append(f"unranked unit: {mod if here is None else t} (add it to the ranks in tests/test_layers.py)")
+            elif here[0] != there[0] and there[1] >= here[1]:
+                bad.append(f"upward import inside {top}: {mod} (rank {here[1]}) -> {t} (rank {there[1]})")
+    bad += [f"import cycle: {' -> '.join(c)}" for c in cycles(graph)]
+    return bad
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan), each as a sorted list."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_repository_imports_only_downward_and_has_no_cycles():
+    graph = import_graph(ROOT)
+    assert len(graph) > 100  # the walk found the packages
+    assert violations(graph) == []
+
+
+def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        p = tmp_path / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(textwrap.dedent(text))
+    for pkg in LAYERS:
+        (tmp_path / pkg).mkdir(exist_ok=True)
+        (tmp_path / pkg / "__init__.py").touch()
+    return tmp_path
+
+
+def test_the_check_fails_on_a_planted_upward_import(tmp_path):
+    root = _tree(tmp_path, {
+        "controller/model.py": "import numpy\n",
+        "controller/mpc/__init__.py": "",
+        "controller/mpc/solver.py": "from controller.model import f\n",
+        # lazy, inside a function: still an import
+        "controller/loop.py": "def run():\n    from server.app import create_api\n",
+        "server/app.py": "from webui.scene import LiveScene\n",
+        "webui/scene.py": "from server.db.store import Store\n",
+        "server/db/__init__.py": "",
+        "server/db/store.py": "",
+    })
+    bad = violations(import_graph(root))
+    assert "upward import: controller.loop -> server.app (controller is below server)" in bad
+    assert "upward import: server.app -> webui.scene (server is below webui)" in bad
+    assert "forbidden import: webui.scene -> server.db.store" in bad
+    assert not any("controller.mpc.solver" in b for b in bad)  # mpc -> model points down
+
+
+def test_the_check_fails_on_sideways_imports_and_cycles(tmp_path):
+    root = _tree(tmp_path, {
+        "controller/raceline/__init__.py": "",
+        "controller/raceline/solve.py": "from controller.raceline import files\n",
+        "controller/raceline/files.py": "def load():\n    from controller.raceline.solve import Raceline\n",
+        "controller/mpc/__init__.py": "",
+        "controller/mpc/solver.py": "from controller.plants.base import Plant\n",  # same rank: sideways
+        "controller/plants/__init__.py": "",
+        "controller/plants/base.py": "",
+        "controller/params.py": "from controller.model import f\n",  # rank 0 -> rank 1
+        "controller/model.py": "",
+    })
+    bad = violations(import_graph(root))
+    assert "import cycle: controller.raceline.files -> controller.raceline.solve" in bad
+    assert any(b.startswith("upward import inside controller: controller.mpc.solver") for b in bad)
+    assert any(b.startswith("upward import inside controller: controller.params") for b in bad)
