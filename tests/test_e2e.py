@@ -186,7 +186,8 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
     page.fill("#f-laps", "2")
     page.fill("#f-vmax", str(VMAX))
 
-    def start(roll: str, realtime: bool) -> dict:
+    def start(roll: str, realtime: bool, laps: int = 2) -> dict:
+        page.fill("#f-laps", str(laps))
         page.check(f"input[name=roll][value={roll}]")
         page.set_checked("#f-realtime", realtime)
         page.click("#start-btn")
@@ -194,7 +195,7 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
                                arg=f"roll {roll.upper()}")
         run = max(api.get("/api/runs").json(), key=lambda r: r["id"])
         assert (run["roll"], run["realtime"], run["track_id"], run["laps_requested"], run["plant"]) == \
-            (roll == "on", realtime, track_id, 2, "bicycle"), run
+            (roll == "on", realtime, track_id, laps, "bicycle"), run
         assert run["v_max"] == pytest.approx(VMAX)
         return run
 
@@ -217,7 +218,9 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
         boxes[p] = p.locator("canvas").first.bounding_box()
         assert_not_blank(canvas_image(p, box=boxes[p]), f"live view {n} before the run")
     page.wait_for_selector(f"#runs-body tr[data-run-id='{off_id}'][data-status=completed]", timeout=60_000)
-    on_id = start("on", realtime=True)["id"]
+    # Five real-time laps (~50 s): the live views are checked while it drives, and on a busy
+    # machine each page capture alone can take several seconds.
+    on_id = start("on", realtime=True, laps=5)["id"]
     t_on = time.perf_counter()
     console.check("dashboard, runs started")
     # Wait without asking the pages (a page busy with the streaming scene answers slowly).

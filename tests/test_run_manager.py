@@ -395,7 +395,9 @@ def test_estop_stops_every_run_process_while_another_process_holds_the_write_loc
         stopped = m.estop(wait_s=0)
         wait_until(lambda: not any(h.is_alive() for h in procs.values()), 8, "the run processes to end")
         assert locker.poll() is None, "the lock was released before the processes stopped"
-        assert sorted(stopped) == sorted([a, b, c]) and m.active_ids() == []
+        assert sorted(stopped) == sorted([a, b, c])
+        # The supervisors note the ends on their own threads (no lock, no database): soon, not at once.
+        wait_until(lambda: m.active_ids() == [], 5, "no active run left")
     finally:
         locker.wait(30)
     # The records are written once the lock is gone: every run stopped by the e-stop.
