@@ -1,15 +1,22 @@
-"""Plants by name: the one place that maps a name to a plant (the simulators in controller.plants, the robot in controller.link)."""
+"""Plants by name: the one place that maps a name to a plant (the simulators in controller.plants, the robot in controller.link),
+and that says which plants take which low level (params.lowlevel)."""
 
 from __future__ import annotations
 
 import os
 
-from controller.params import CHOICES, Params, ParamsError
+from typing import Any
+
+from controller.params import CHOICES, LowLevelParams, Params, ParamsError
 
 PLANTS = ("bicycle", "fourwheel", "mujoco", "go2w")  # go2w: the real robot over DDS
 REALTIME_ONLY = ("go2w",)  # plants that run on the wall clock only (the loop checks it too)
 ROBOT_MODEL_PLANTS = ("mujoco", "go2w")  # take an MJCF (robot_model): the simulated and the real Go2-W
 ROLL_MODEL_PLANTS = ("bicycle",)  # take a roll model (plant.roll_model's words)
+# Joint-level plants: the MPC's u goes through a 50 Hz low level to 16 joint targets, the
+# model-based one or a policy (params.lowlevel). The bicycle and four-wheel plants realise u
+# themselves, so a policy there would be silently ignored.
+LOWLEVEL_PLANTS = ("mujoco", "go2w")
 
 
 def check_plant_options(name: str, roll_model: str | None = None, robot_model: str | None = None) -> None:
@@ -29,12 +36,56 @@ def check_plant_options(name: str, roll_model: str | None = None, robot_model: s
             raise ParamsError(f"unknown roll model {roll_model!r} (use one of {', '.join(allowed)})")
 
 
+def check_lowlevel(name: str, params: Params) -> str | None:
+    """The policy file a run on plant `name` drives with (None: the model-based low level).
+
+    ParamsError, one line, for a policy on a plant without joints, a policy that is neither a
+    shipped name nor a file, or a file that does not load (controller.policy.files's words)."""
+    lowlevel = params.lowlevel
+    if lowlevel.kind != "policy":
+        return None
+    if name not in LOWLEVEL_PLANTS:
+        raise ParamsError(f"lowlevel.kind 'policy' applies to the {' and '.join(LOWLEVEL_PLANTS)} plants "
+                          f"(joint level), not to {name!r}")
+    policy_file = _policy_file()
+    path = policy_file.resolve_policy(lowlevel.policy)  # "" = the default shipped policy
+    try:
+        policy_file.check_policy_file(path)
+    except ImportError as exc:  # the file's runtime (onnxruntime for .onnx, torch for .pt) is missing
+        raise ParamsError(f"{path}: its runtime is not installed here ({exc})") from None
+    return str(path)
+
+
+def _policy_file():
+    # Imported only for a policy run: a machine without the policy runtime (onnxruntime,
+    # torch) still runs the model-based low level.
+    try:
+        from controller.policy import files as policy_file
+    except ImportError as exc:
+        raise ParamsError(f"the policy low level is not available here: {exc}") from None
+    return policy_file
+
+
+def lowlevel_choices() -> dict[str, Any]:
+    """What a run may choose as its low level, for GET /api/limits and the UIs' selects:
+    the kinds, the default, the plants that take one, and the shipped policies' names."""
+    try:
+        policy_file = _policy_file()
+        policies, default_policy = list(policy_file.available_policies()), policy_file.DEFAULT_POLICY
+    except ParamsError:  # no policy runtime: no policy to offer
+        policies, default_policy = [], None
+    return {"lowlevel": {"choices": list(CHOICES["lowlevel.kind"]), "default": LowLevelParams().kind,
+                         "plants": list(LOWLEVEL_PLANTS), "default_policy": default_policy},
+            "policies": policies}
+
+
 def make_plant(name: str, params: Params, seed: int = 0, roll_model: str | None = None,
                robot_model: str | None = None):
     """A fresh plant. roll_model: bicycle only; robot_model: an MJCF path, mujoco and go2w only.
 
-    Raises ParamsError (a ValueError) for a plant or option that does not fit."""
+    Raises ParamsError (a ValueError) for a plant, option or low level that does not fit."""
     check_plant_options(name, roll_model, robot_model)
+    check_lowlevel(name, params)
     if name == "bicycle":
         from controller.plants.bicycle import BicyclePlant
 

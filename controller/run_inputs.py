@@ -1,7 +1,9 @@
 """What a run may be asked for: the limits of its inputs and the one parser of each.
 
 Every entry (the CLI, the API, the dashboard, the live view, the jobs service) checks a run's
-laps, seed, speed limit and roll switch here, so one input gets one rule and one message; the
+laps, seed, speed limit and roll switch here, and turns its low-level choice (--lowlevel and
+--policy, the API's `lowlevel` and `policy`) into parameters here, so one input gets one rule
+and one message; the
 API serves `limits()` at GET /api/limits and the UIs take their ranges from it (or, in
 Python, from `RUN_LIMITS`). The parameters' own rules (v_min < v_max, dt > 0, ...) live in
 their dataclasses (controller.params); these are the extra limits of a run request.
@@ -116,6 +118,37 @@ def check_int(value: Any, name: str) -> int:
     if not lim["min"] <= value <= lim["max"]:
         raise ParamsError(f"{name} must be between {lim['min']} and {lim['max']}, got {value}")
     return value
+
+
+def lowlevel_override(lowlevel: str | None, policy: str | None) -> dict[str, str] | None:
+    """A run's low-level choice as the `lowlevel` parameters' override (None: nothing chosen).
+
+    A policy alone means the policy low level; the model-based one clears any policy a
+    parameter file named, since a policy it does not run would be silently ignored (the
+    parameters refuse one: controller.params.sim.LowLevelParams)."""
+    if lowlevel is None and policy is None:
+        return None
+    kind = "policy" if lowlevel is None else lowlevel
+    out = {"kind": kind}
+    if policy is not None:
+        out["policy"] = policy
+    elif kind == "model":
+        out["policy"] = ""
+    return out
+
+
+def with_lowlevel(overrides: dict[str, Any] | None, lowlevel: str | None,
+                  policy: str | None) -> dict[str, Any] | None:
+    """A run request's parameter overrides with its low-level choice merged in (the choice wins
+    over a `lowlevel` table in `overrides`); anything but a table is left for with_overrides
+    to refuse with its own message."""
+    choice = lowlevel_override(lowlevel, policy)
+    if choice is None or not (overrides is None or isinstance(overrides, dict)):
+        return overrides
+    out = dict(overrides or {})
+    table = out.get("lowlevel")
+    out["lowlevel"] = {**table, **choice} if isinstance(table, dict) else choice
+    return out
 
 
 def _value(params: Params, dotted: str) -> Any:

@@ -231,12 +231,13 @@ def test_sigkill_during_a_run_keeps_its_completed_laps(tmp_path):
 # --- one rule per input: the run-input limits, served and applied -----------------------------
 
 def test_limits_route_serves_the_table_the_uis_use(client):
+    from controller.registry import lowlevel_choices
     from controller.run_inputs import limits
     from server.db.models import RUN_STATUSES
     from webui.run_control import LAPS_FIELD, V_MAX_FIELD
 
     body = client.get("/api/limits").json()
-    assert body == json.loads(json.dumps({**limits(), "run_statuses": list(RUN_STATUSES)}))
+    assert body == json.loads(json.dumps({**limits(), **lowlevel_choices(), "run_statuses": list(RUN_STATUSES)}))
     assert body["laps"]["min"] == 1 and body["laps"]["max"] == 100
     assert body["v_max"]["min_exclusive"] == 0.3 and body["v_max"]["max"] == 6.0 and body["v_max"]["ui_min"] == 0.4
     # The Viser panel's fields are the same numbers (from Python, not from the route).

@@ -20,14 +20,15 @@ LAYERS = ("controller", "server", "webui", "rollrace")
 CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("params", "telemetry", "symbolic", "plots", "jsonsafe"),
     ("model", "robot", "laps", "run_inputs"),
-    ("track", "lowlevel"),
+    ("track", "policy"),
+    ("lowlevel",),
     ("raceline", "mpc", "plants"),
     ("link",),
     ("registry",),
     ("loop",),
     ("runfile",),
     ("experiment",),
-    ("service",),
+    ("service", "rl"),
 )
 # The same for the server: the store knows nothing of the services, the services nothing of
 # the routes. `errors`, `settings` and `process` are leaves everything may use.

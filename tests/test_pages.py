@@ -59,6 +59,14 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     assert page.locator("#f-laps").get_attribute("max") == str(limits["laps"]["max"]) == "100"
     statuses = page.locator("#flt-status option").all_inner_texts()[1:]
     assert statuses == limits["run_statuses"] and "aborted" in statuses
+    # The low level: its choices and the shipped policies are the API's; the policy select
+    # applies to the policy low level only.
+    page.wait_for_function("document.querySelectorAll('#f-lowlevel option').length > 1")
+    assert page.locator("#f-lowlevel option").all_inner_texts() == limits["lowlevel"]["choices"]
+    policies = [o.get_attribute("value") for o in page.locator("#f-policy option").all()]
+    assert policies == ["", *limits["policies"]] and page.locator("#f-policy").is_disabled()
+    page.select_option("#f-lowlevel", "policy")
+    assert page.locator("#f-policy").is_enabled()
 
     # A wrong token: the API's 401 as a readable message, no run started.
     page.fill("#token", "not-the-token")
@@ -71,11 +79,18 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     assert api.get("/api/runs").json() == []
     console.take_expected("status of 401", 1)
 
-    # The right token, kept in localStorage; a roll ON and a roll OFF 2-lap bicycle run.
+    # The right token, kept in localStorage; the policy low level on the bicycle: the API's
+    # one line (422), no run started.
     page.fill("#token", TOKEN)
     page.click("#token-save")
     assert page.evaluate("localStorage.getItem('rollrace.operatorToken')") == TOKEN
     page.select_option("#f-plant", "bicycle")
+    page.click("#start-btn")
+    page.wait_for_function("document.querySelector('#control-msg.error')?.textContent.includes('joint level')")
+    assert api.get("/api/runs").json() == []
+    console.take_expected("status of 422", 1)
+    # a roll ON and a roll OFF 2-lap bicycle run on the model-based low level
+    page.select_option("#f-lowlevel", "model")
     for roll in ("on", "off"):
         page.check(f"input[name=roll][value={roll}]")
         page.click("#start-btn")

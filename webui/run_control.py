@@ -1,8 +1,8 @@
 """Run control in the live view: start, stop and e-stop, unlocked per browser by the operator token.
 
 `RunControl` holds the actions (each checks the token, then calls the run manager) and builds
-each browser's panel (token field, plant, roll ON/OFF, laps, v_max, real time, Start, Stop,
-E-stop, a message line). The scene that owns it says which track is shown, which run is
+each browser's panel (token field, plant, roll ON/OFF, laps, v_max, real time, low level and
+policy, Start, Stop, E-stop, a message line). The scene that owns it says which track is shown, which run is
 followed, and what to do when a run starts (follow it).
 """
 
@@ -11,14 +11,16 @@ from __future__ import annotations
 import secrets
 from typing import Callable
 
-from controller.registry import PLANTS
-from controller.run_inputs import RUN_LIMITS, ui_v_max_range
+from controller.params import ParamsError, Params, with_overrides
+from controller.registry import PLANTS, check_lowlevel, lowlevel_choices
+from controller.run_inputs import RUN_LIMITS, ui_v_max_range, with_lowlevel
 from server.reports.draw import esc
 
 # The panel's fields: the run-input limits every entry checks (controller.run_inputs), with the
 # first v_max step above v_min (v_min itself is refused), and a short default run.
 LAPS_FIELD = {"min": RUN_LIMITS["laps"]["min"], "max": RUN_LIMITS["laps"]["max"], "step": 1, "initial": 3}
 V_MAX_FIELD = dict(zip(("min", "max", "step"), ui_v_max_range()))
+DEFAULT_POLICY_OPTION = "default"  # the policy dropdown's entry for params.lowlevel.policy "" (the default policy)
 
 
 class ControlError(Exception):
@@ -50,14 +52,24 @@ class RunControl:
             raise ControlError("operator token missing or wrong")
 
     def start_run(self, token: str | None, plant: str, roll: bool, laps: int, v_max: float | None = None,
-                  realtime: bool = True, track_id: int | None = None) -> dict:
-        """Start a run on the shown track (RunManager.start); the owner follows it."""
+                  realtime: bool = True, track_id: int | None = None, *, lowlevel: str | None = None,
+                  policy: str | None = None) -> dict:
+        """Start a run on the shown track (RunManager.start); the owner follows it.
+
+        lowlevel, policy: as the API's (controller.run_inputs.with_lowlevel), checked against
+        the plant (controller.registry.check_lowlevel) before the run is queued."""
         self._require(token)
         tid = track_id if track_id is not None else self._shown_track()
         if tid is None:
             raise ControlError("no track selected")
+        params = with_lowlevel(None, lowlevel, policy)
+        if params is not None:
+            try:
+                check_lowlevel(plant, with_overrides(Params(), params))
+            except ParamsError as exc:
+                raise ControlError(str(exc)) from None
         run = self.manager.start(tid, plant, bool(roll), int(laps), v_max=v_max, realtime=bool(realtime),
-                                 notes="started from the live view")
+                                 params=params, notes="started from the live view")
         self._on_started(run)
         return run
 
@@ -79,6 +91,7 @@ class RunControl:
 
     def add_panel(self, client, folder) -> dict:
         """This browser's control panel inside `folder`; locked until its token field holds the token."""
+        choices = lowlevel_choices()  # what GET /api/limits serves the dashboard
         with folder:
             g = client.gui
             c = {
@@ -90,6 +103,12 @@ class RunControl:
                 "v_max": g.add_number("v_max [m/s]", round(self.default_v_max, 2), min=V_MAX_FIELD["min"],
                                       max=V_MAX_FIELD["max"], step=V_MAX_FIELD["step"]),
                 "realtime": g.add_checkbox("Real time (wall clock)", True),
+                "lowlevel": g.add_dropdown("Low level", choices["lowlevel"]["choices"],
+                                           initial_value=choices["lowlevel"]["default"],
+                                           hint="mujoco and go2w plants: model-based or the RL policy"),
+                "policy": g.add_dropdown("Policy", [DEFAULT_POLICY_OPTION, *choices["policies"]],
+                                         initial_value=DEFAULT_POLICY_OPTION, disabled=True,
+                                         hint=f"default: {choices['lowlevel']['default_policy'] or 'none shipped'}"),
                 "start": g.add_button("Start", disabled=True, color="green", icon=None),
                 "stop": g.add_button("Stop", disabled=True),
                 "estop": g.add_button("E-stop", disabled=True, color="red"),
@@ -104,6 +123,10 @@ class RunControl:
                 c[k].disabled = not ok
             c["msg"].content = "unlocked" if ok else "_locked: type the operator token_"
 
+        @c["lowlevel"].on_update
+        def _(_event) -> None:
+            c["policy"].disabled = c["lowlevel"].value != "policy"
+
         def guarded(action):
             def cb(_event) -> None:
                 try:
@@ -115,8 +138,11 @@ class RunControl:
             return cb
 
         def do_start() -> str:
+            kind = c["lowlevel"].value
+            policy = c["policy"].value if kind == "policy" and c["policy"].value != DEFAULT_POLICY_OPTION else None
             run = self.start_run(c["token"].value, c["plant"].value, c["roll"].value, int(c["laps"].value),
-                                 float(c["v_max"].value), realtime=c["realtime"].value)
+                                 float(c["v_max"].value), realtime=c["realtime"].value, lowlevel=kind,
+                                 policy=policy)
             return f"started run #{run['id']} ({run['plant']}, roll {'ON' if run['roll'] else 'OFF'})"
 
         def do_stop() -> str:

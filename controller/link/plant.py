@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from controller.lowlevel.model_based import ModelBasedLowLevel
+from controller.lowlevel.factory import LowLevel, make_lowlevel
 from controller.robot.legs import N_LEG, N_JOINT, JointTargets, LegGeometry, lean_leg_angles
 from controller.model import ltr
 from controller.params import Params
@@ -56,6 +56,7 @@ from controller.link.msgs import (
     lowcmd_from_targets,
 )
 from controller.plants.pose import heading_lateral_accel, quat_to_euler, trunk_state
+from controller.policy.sensing import rotate_into_body
 from controller.run_inputs import SAFETY_RANGES
 
 
@@ -218,8 +219,8 @@ class Go2WDDSPlant:
 
     # ------------------------------------------------------------------ the plant interface
 
-    def make_lowlevel(self, params: Params) -> ModelBasedLowLevel:
-        return ModelBasedLowLevel(params, self.geometry, self.tau_max)
+    def make_lowlevel(self, params: Params) -> LowLevel:
+        return make_lowlevel(params, self.geometry, self.tau_max)
 
     def reset(self, z0=None) -> None:
         """Wait for the robot's streams, then stand it at the level stance (z0 is not used: a
@@ -315,6 +316,13 @@ class Go2WDDSPlant:
         ms = self._low.motor_state
         return (np.array([ms[i].q for i in range(N_JOINT)], dtype=float),
                 np.array([ms[i].dq for i in range(N_JOINT)], dtype=float))
+
+    def body_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lin_vel_b, ang_vel_b) of the trunk in its own frame: the mocap's world velocity
+        rotated by the mocap orientation, and the IMU's gyro (body frame)."""
+        m = self._mocap
+        gyro = np.asarray(self._low.imu_state.gyroscope, dtype=float)
+        return rotate_into_body(m.quaternion, m.velocity), gyro
 
     def wheel_loads(self) -> np.ndarray | None:
         f = np.asarray(self._low.foot_force, dtype=float)

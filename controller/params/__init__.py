@@ -47,6 +47,7 @@ from controller.params.sim import (  # noqa: F401
     MujocoParams,
     DDSParams,
     ModelBasedParams,
+    LowLevelParams,
     RacelineParams,
     LapParams,
 )
@@ -63,6 +64,7 @@ class Params:
     go2w: Go2WModelParams = field(default_factory=Go2WModelParams)
     mujoco: MujocoParams = field(default_factory=MujocoParams)
     model_based: ModelBasedParams = field(default_factory=ModelBasedParams)
+    lowlevel: LowLevelParams = field(default_factory=LowLevelParams)
     dds: DDSParams = field(default_factory=DDSParams)
     raceline: RacelineParams = field(default_factory=RacelineParams)
     laps: LapParams = field(default_factory=LapParams)

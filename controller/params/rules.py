@@ -32,6 +32,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "plant.solve_time_model": ("none", "measured", "fixed"),
     "mpc.scheme.name": ("exp-rk4", "rk4"),
     "mpc.solver.hpipm_mode": ("speed", "balance", "robust"),
+    "lowlevel.kind": ("model", "policy"),
 }
 
 

@@ -1,6 +1,6 @@
 """What the paper does not give and our plants, robot model and low level need: plant settings,
-the four-wheel, MuJoCo and DDS plants, our Go2-W model's facts, the model-based low level, the
-raceline and lap metrics."""
+the four-wheel, MuJoCo and DDS plants, our Go2-W model's facts, the model-based low level, which
+low level a run uses, the raceline and lap metrics."""
 
 from __future__ import annotations
 
@@ -323,6 +323,28 @@ class ModelBasedParams:
     def __post_init__(self) -> None:
         # Every entry is a gain, a limit or a time constant, where 0 means off.
         _non_negative(self, *_numbers(self))
+
+
+@dataclass(frozen=True)
+class LowLevelParams:
+    """Which 50 Hz low level turns the MPC's u = [a_x, M_psi, M_theta] into joint targets.
+
+    "model": the model-based low level (controller/lowlevel/model_based.py); "policy": the
+    paper's RL low level, a policy network (controller/lowlevel/policy.py). Only the joint-level
+    plants (mujoco, go2w) take a low level; controller.run_inputs refuses "policy" on the others.
+    """
+
+    kind: str = "model"
+    # A shipped policy's name (controller/policy/shipped/<name>/) or a policy file's path; "" with
+    # kind "policy": the default shipped policy. Resolved and checked when a run starts, not
+    # here: a parameter file must load on a machine without the policy's runtime.
+    policy: str = ""
+
+    def __post_init__(self) -> None:
+        _choice(self, "lowlevel", "kind")
+        if self.policy and self.kind != "policy":
+            # a policy the model-based low level never runs would be silently ignored
+            raise _RuleError(f"{{at}}policy ({self.policy!r}) applies to kind 'policy', not {self.kind!r}")
 
 
 @dataclass(frozen=True)

@@ -35,13 +35,14 @@ import math
 import mujoco
 import numpy as np
 
-from controller.lowlevel.model_based import ModelBasedLowLevel
+from controller.lowlevel.factory import LowLevel, make_lowlevel
 from controller.robot.legs import LegGeometry, JointTargets, lean_leg_angles, pd_torques
 from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, ltr, ltr_hw
 from controller.params import Params
 from controller.robot import go2w_model as gm
 from controller.plants.base import LiftOffWatch, PlantEvent, PlantTelemetry
 from controller.plants.pose import euler_to_quat, quat_to_euler, trunk_state, wrap
+from controller.policy.sensing import rotate_into_body
 
 N_LEG = 12
 
@@ -104,8 +105,8 @@ class MujocoGo2WPlant:
                     m.geom_solimp[g] = mp.tire_solimp
                     m.geom_solref[g] = mp.tire_solref
 
-    def make_lowlevel(self, params: Params) -> ModelBasedLowLevel:
-        return ModelBasedLowLevel(params, self.geometry, self.tau_max)
+    def make_lowlevel(self, params: Params) -> LowLevel:
+        return make_lowlevel(params, self.geometry, self.tau_max)
 
     def reset(self, z0) -> None:
         """Stand at (x, y, psi) of z0 on the stance (leaning at z0's theta), tires on the floor,
@@ -259,6 +260,12 @@ class MujocoGo2WPlant:
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q, qd) of the 16 joints in SDK order (wheel q: the continuous angle)."""
         return self.data.qpos[self.qadr].copy(), self.data.qvel[self.vadr].copy()
+
+    def body_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lin_vel_b, ang_vel_b) of the trunk in its own frame: the free joint's qvel holds the
+        linear velocity in the world frame (rotated here) and the angular one in the body frame."""
+        b, dv = self.base_q, self.base_v
+        return rotate_into_body(self.data.qpos[b + 3:b + 7], self.data.qvel[dv:dv + 3]), self.data.qvel[dv + 3:dv + 6].copy()
 
     def wheel_loads(self) -> np.ndarray:
         """Normal force on each tire (FR, FL, RR, RL) [N] now."""

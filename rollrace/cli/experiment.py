@@ -8,7 +8,8 @@ from typing import Optional
 import typer
 
 from rollrace.cli.common import fail, print_json
-from rollrace.cli.setup import load_params_checked, load_track_checked, run_counts, v_max_option
+from rollrace.cli.setup import (LOWLEVEL_HELP, POLICY_HELP, load_params_checked, load_track_checked, run_counts,
+                                v_max_option)
 
 experiment_app = typer.Typer(help="Experiments: roll ON vs OFF (the paper's table), speed-limit sweep.",
                              no_args_is_help=True)
@@ -43,6 +44,8 @@ def paper_table_cmd(
     v_max_old: Optional[float] = typer.Option(None, "--vmax", hidden=True),
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
     robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant."),
+    lowlevel: Optional[str] = typer.Option(None, "--lowlevel", help=LOWLEVEL_HELP),
+    policy: Optional[str] = typer.Option(None, "--policy", help=POLICY_HELP),
     seed: int = typer.Option(0, "--seed", help="Seed."),
     as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
 ) -> None:
@@ -51,7 +54,7 @@ def paper_table_cmd(
 
     laps, seed = run_counts(laps, seed)
     spec = _spec(plant, robot_model, seed)
-    params = load_params_checked(params_file, v_max_option(v_max, v_max_old))
+    params = load_params_checked(params_file, v_max_option(v_max, v_max_old), plant, lowlevel, policy)
     trk = load_track_checked(track, params)
     say = None if as_json else (lambda msg: typer.echo(msg, err=True))
     result = paper_table(trk, spec, params, laps, out, progress=say)
@@ -73,6 +76,8 @@ def sweep_cmd(
     track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track file."),
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
     robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant."),
+    lowlevel: Optional[str] = typer.Option(None, "--lowlevel", help=LOWLEVEL_HELP),
+    policy: Optional[str] = typer.Option(None, "--policy", help=POLICY_HELP),
     seed: int = typer.Option(0, "--seed", help="Seed."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
@@ -83,12 +88,12 @@ def sweep_cmd(
         fail("need 0 < --from <= --to and --step > 0")
     laps, seed = run_counts(laps, seed)
     spec = _spec(plant, robot_model, seed)
-    params = load_params_checked(params_file, None)
+    params = load_params_checked(params_file, None, plant, lowlevel, policy)
     trk = load_track_checked(track, params)
     n = int(round((vmax_to - vmax_from) / step)) + 1
     vmaxes = [round(vmax_from + i * step, 6) for i in range(n) if vmax_from + i * step <= vmax_to + 1e-9]
     for v in (vmaxes[0], vmaxes[-1]):  # the sweep's ends: the same rules as one run's --v-max
-        load_params_checked(params_file, v)
+        load_params_checked(params_file, v, None, lowlevel, policy)
     say = None if as_json else (lambda msg: typer.echo(msg, err=True))
     result = speed_sweep(trk, spec, params, vmaxes, laps, out, progress=say)
     print_json(result) if as_json else typer.echo(format_sweep(result))

@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from rollrace.cli.common import fail, print_json
-from rollrace.cli.setup import load_inputs, run_counts, summary_table, v_max_option
+from rollrace.cli.setup import LOWLEVEL_HELP, POLICY_HELP, load_inputs, run_counts, summary_table, v_max_option
 
 
 def register(app: typer.Typer) -> None:
@@ -26,6 +26,8 @@ def register(app: typer.Typer) -> None:
         params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
         raceline_file: Optional[Path] = typer.Option(None, "--raceline", help="Raceline JSON (default: computed and cached)."),
         roll_model: Optional[str] = typer.Option(None, "--roll-model", help="Bicycle plant roll: suspension (default) or paper."),
+        lowlevel: Optional[str] = typer.Option(None, "--lowlevel", help=LOWLEVEL_HELP),
+        policy: Optional[str] = typer.Option(None, "--policy", help=POLICY_HELP),
         clock: str = typer.Option("lockstep", "--clock", help="lockstep (as fast as possible) or realtime."),
         output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write the full run (samples included) here."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
@@ -49,7 +51,7 @@ def register(app: typer.Typer) -> None:
         if clock not in ("lockstep", "realtime"):
             fail(f"unknown clock '{clock}' (use lockstep or realtime)")
         params, trk, rl = load_inputs(track, params_file, v_max_option(v_max, v_max_old), raceline_file,
-                                      quiet=as_json)
+                                      quiet=as_json, plant=plant, lowlevel=lowlevel, policy=policy)
         try:
             plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
                                    robot_model=str(robot_model) if robot_model else None)

@@ -29,16 +29,29 @@ def run_counts(laps: int, seed: int) -> tuple[int, int]:
         fail(str(exc))
 
 
-def load_params_checked(params_file: Optional[Path], v_max: Optional[float]):
-    """Defaults, the file, then --v-max; the same rules and messages as the API's."""
-    from controller.params import ParamsError, load_params, with_v_max
-    from controller.run_inputs import check_run_params
+LOWLEVEL_HELP = "Low level on the mujoco and go2w plants: model (model-based, the default) or policy (RL)."
+POLICY_HELP = "Policy of the policy low level: a shipped policy's name or a .onnx/.pt file (alone: implies --lowlevel policy)."
+
+
+def load_params_checked(params_file: Optional[Path], v_max: Optional[float], plant: Optional[str] = None,
+                        lowlevel: Optional[str] = None, policy: Optional[str] = None):
+    """Defaults, the file, then --v-max, --lowlevel and --policy; the same rules and messages as
+    the API's. With `plant`: the low level checked against it (and its policy file loaded)."""
+    from controller.params import ParamsError, load_params, with_overrides, with_v_max
+    from controller.registry import check_lowlevel
+    from controller.run_inputs import check_run_params, lowlevel_override
 
     try:
         params = load_params(params_file)
         if v_max is not None:
             params = with_v_max(params, v_max)
-        return check_run_params(params)
+        choice = lowlevel_override(lowlevel, policy)
+        if choice is not None:
+            params = with_overrides(params, {"lowlevel": choice})
+        params = check_run_params(params)
+        if plant is not None:
+            check_lowlevel(plant, params)
+        return params
     except ParamsError as exc:
         fail(str(exc))
 
@@ -55,13 +68,15 @@ def load_track_checked(track_path: Path, params):
 
 
 def load_inputs(track_path: Path, params_file: Optional[Path], v_max: Optional[float],
-                raceline_file: Optional[Path], quiet: bool):
-    """(params, track, raceline): the raceline from a file, or computed once and cached."""
+                raceline_file: Optional[Path], quiet: bool, plant: Optional[str] = None,
+                lowlevel: Optional[str] = None, policy: Optional[str] = None):
+    """(params, track, raceline): the raceline from a file, or computed once and cached; the
+    parameters as load_params_checked gives them."""
     from controller.raceline.solve import RacelineError
     from controller.raceline.cache import cached_raceline
     from controller.raceline.files import load_raceline_json
 
-    params = load_params_checked(params_file, v_max)
+    params = load_params_checked(params_file, v_max, plant, lowlevel, policy)
     trk = load_track_checked(track_path, params)
     try:
         if raceline_file is not None:

@@ -7,7 +7,8 @@ from typing import Any, Literal
 from fastapi import APIRouter, Depends, HTTPException, Query
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
-from controller.run_inputs import RUN_LIMITS, limits
+from controller.registry import lowlevel_choices
+from controller.run_inputs import RUN_LIMITS, limits, with_lowlevel
 from server.api.deps import AppState, require_operator, state
 from server.db.models import RUN_STATUSES
 
@@ -29,6 +30,10 @@ class RunIn(BaseModel):
     v_max: float | None = Field(None, validation_alias=AliasChoices("v_max", "vmax"))
     seed: int = RUN_LIMITS["seed"]["default"]
     params: dict[str, Any] | None = None
+    # The low level on the joint-level plants: "model" or "policy" (params.lowlevel.kind); policy:
+    # a shipped policy's name or a policy file (params.lowlevel.policy; alone it means "policy").
+    lowlevel: str | None = None
+    policy: str | None = None
     realtime: bool = False
     notes: str = Field("", max_length=2000)
 
@@ -42,14 +47,17 @@ def _run(st: AppState, run_id: int) -> dict:
 
 @router.post("/runs", status_code=202, dependencies=[Depends(require_operator)])
 def start_run(body: RunIn, st: AppState = Depends(state)) -> dict:
+    # The low level rides in the params (params.lowlevel); the manager checks it with the rest.
+    params = with_lowlevel(body.params, body.lowlevel, body.policy)
     return st.manager.start(body.track_id, body.plant, body.roll, body.laps, v_max=body.v_max, seed=body.seed,
-                            params=body.params, realtime=body.realtime, notes=body.notes)
+                            params=params, realtime=body.realtime, notes=body.notes)
 
 
 @router.get("/limits")
 def get_limits() -> dict:
-    """What a run may ask for (laps, v_max, seed) and the run statuses: the forms' ranges."""
-    return {**limits(), "run_statuses": list(RUN_STATUSES)}
+    """What a run may ask for (laps, v_max, seed, low level and shipped policies) and the run
+    statuses: the forms' ranges and choices."""
+    return {**limits(), **lowlevel_choices(), "run_statuses": list(RUN_STATUSES)}
 
 
 @router.post("/runs/{run_id}/stop", dependencies=[Depends(require_operator)])

@@ -147,6 +147,9 @@ async function startRun(e) {
     realtime: f.realtime.checked,
   };
   if (f.v_max.value !== "") body.v_max = Number(f.v_max.value);
+  // The model-based low level is the server's default; a policy is sent only with its kind.
+  if (f.lowlevel.value !== "model") body.lowlevel = f.lowlevel.value;
+  if (f.lowlevel.value === "policy" && f.policy.value !== "") body.policy = f.policy.value;
   if (!Number.isInteger(body.track_id)) { showMsg($("control-msg"), "Choose a track first."); return; }
   const btn = $("start-btn");
   btn.disabled = true;
@@ -181,9 +184,19 @@ async function loadLimits() {
     set($("f-laps"), { min: lim.laps.min, max: lim.laps.max, step: lim.laps.step });
     set($("f-vmax"), { min: lim.v_max.ui_min, max: lim.v_max.max, step: lim.v_max.step, placeholder: lim.v_max.default.toFixed(1) });
     set($("f-seed"), { min: lim.seed.min, max: lim.seed.max, step: lim.seed.step });
+    $("f-lowlevel").replaceChildren(...lim.lowlevel.choices.map((k) => el("option", { value: k }, k)));
+    $("f-lowlevel").value = lim.lowlevel.default;
+    const dflt = lim.lowlevel.default_policy ? `default (${lim.lowlevel.default_policy})` : "default";
+    $("f-policy").replaceChildren(el("option", { value: "" }, dflt), ...lim.policies.map((p) => el("option", { value: p }, p)));
+    lowlevelState();
   } catch (err) {
     showMsg($("control-msg"), `Could not load the run limits: ${errorText(err)}`);
   }
+}
+
+// The policy select applies to the policy low level only.
+function lowlevelState() {
+  $("f-policy").disabled = $("f-lowlevel").value !== "policy";
 }
 
 function init() {
@@ -205,6 +218,7 @@ function init() {
   });
   $("token-clear").addEventListener("click", () => { setToken(""); tokenState(); showMsg($("control-msg"), "Operator token forgotten.", "info"); });
   $("start-form").addEventListener("submit", startRun);
+  $("f-lowlevel").addEventListener("change", lowlevelState);
   $("estop-btn").addEventListener("click", estop);
   $("filters").addEventListener("change", () => {
     const q = filterParams().toString();
