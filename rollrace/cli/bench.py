@@ -224,6 +224,30 @@ def bench_control_cmd(
     print_json(r) if as_json else _print_control(r)
 
 
+def _policy(calls: int = 2000, num_envs: int = 256, seconds: float = 5.0) -> dict:
+    from rollrace.bench.policy import bench_policy
+
+    return bench_policy(calls=calls, num_envs=num_envs, seconds=seconds)
+
+
+def _print_policy(r: dict) -> None:
+    from rollrace.bench.policy import format_policy
+
+    typer.echo(f"policy: not measured ({r['error']})" if "error" in r else format_policy(r))
+
+
+@bench_app.command("policy")
+def bench_policy_cmd(
+    calls: int = typer.Option(2000, "--calls", min=100, help="Timed inference and low-level calls."),
+    num_envs: int = typer.Option(256, "--num-envs", min=1, help="Training envs stepped together."),
+    seconds: float = typer.Option(5.0, "--seconds", min=0.5, help="Measuring window per env variant."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """RL low level: ONNX inference per 50 Hz step vs the model-based update, training env steps/s, shipped training."""
+    r = _policy(calls, num_envs, seconds)
+    print_json(r) if as_json else _print_policy(r)
+
+
 @bench_app.command("all")
 def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Every benchmark (what `make bench` runs)."""
@@ -236,6 +260,10 @@ def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON."))
             r[name] = _latency(name)
         except Exception as exc:  # noqa: BLE001 - e.g. no cyclonedds here: the other numbers still count
             r[name] = {"error": f"{type(exc).__name__}: {exc}"}
+    try:
+        r["policy"] = _policy()
+    except Exception as exc:  # noqa: BLE001 - e.g. no onnxruntime here: the other numbers still count
+        r["policy"] = {"error": f"{type(exc).__name__}: {exc}"}
     try:
         r["live"] = _live(10.0)
     except Exception as exc:  # noqa: BLE001 - no Chromium or Playwright here: the other numbers still count
@@ -253,5 +281,6 @@ def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON."))
     _print_server(r["server"])
     for name in ("stop", "scene", "dds", "micro"):
         _print_latency(name, r[name])
+    _print_policy(r["policy"])
     _print_live(r["live"])
     _print_control(r["control"])

@@ -1,0 +1,1 @@
+"""Training the paper's RL low level: the batched MuJoCo env, rewards, randomization, commands, the teacher, PPO, evaluation."""
