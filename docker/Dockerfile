@@ -10,7 +10,8 @@ COPY server server
 COPY webui webui
 COPY rollrace rollrace
 COPY tracks tracks
-RUN pip install --no-cache-dir .
+# torch==2.13.0 from PyTorch's CPU index: PyPI's build of the same version carries CUDA (GBs).
+RUN pip install --no-cache-dir --extra-index-url https://download.pytorch.org/whl/cpu .
 ENV ROLLRACE_HOST=0.0.0.0
 EXPOSE 8000
 CMD ["rollrace", "serve"]

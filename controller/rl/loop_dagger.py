@@ -54,6 +54,11 @@ class LoopDaggerConfig:
     lr: float = 1e-3
     obs_noise: bool = True
     decorrelate_last_action: bool = True
+    # The teacher's PI integrators (speed, yaw rate, roll, leg joints, warp) hold up to 0.5 m/s,
+    # 1.5 rad/s and 0.3 rad of state that no observation shows, so a clone averages over them.
+    # Without them the model-based low level still laps (MuJoCo, v_max 3, 2 laps: roll ON 9.59 s,
+    # OFF 9.78 s against 8.56 s with them) and its targets are a function of what the policy sees.
+    teacher_integrators: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -101,6 +106,18 @@ class MixedLowLevel:
         self.last_action = np.asarray(action, dtype=float)
         q_des, qd_des, kp, kd = action_to_joint(self.last_action, self.spec)
         return JointTargets(q_des=q_des, qd_des=qd_des, kp=kp, kd=kd)
+
+
+TEACHER_INTEGRATORS = ("v_ki", "yaw_ki", "roll_ki", "leg_ki", "warp_ki")
+
+
+def teacher_params(params: Params, integrators: bool) -> Params:
+    """The teacher's parameters: the run's, with the PI integrators off unless asked for."""
+    if integrators:
+        return params
+    from controller.params import with_overrides
+
+    return with_overrides(params, {"model_based": {k: 0.0 for k in TEACHER_INTEGRATORS}})
 
 
 def noise_vector(spec: PolicySpec, params: Params) -> np.ndarray:
@@ -217,7 +234,8 @@ def collect(track, raceline_for: Callable[[float], object], params: Params, spec
         for roll in (True, False):
             plant = MujocoGo2WPlant(p, model_path=model_path, seed=cfg.seed + k)
             loop = RunLoop(track, raceline_for(v_max), plant, p, roll=roll, laps=cfg.laps, seed=cfg.seed + k)
-            mixed = MixedLowLevel(ModelBasedLowLevel(p, plant.geometry, plant.tau_max), _student_fn(actor), spec,
+            teacher = ModelBasedLowLevel(teacher_params(p, cfg.teacher_integrators), plant.geometry, plant.tau_max)
+            mixed = MixedLowLevel(teacher, _student_fn(actor), spec,
                                   beta, rng, noise)
             loop.lowlevel = mixed
             result = loop.run()
@@ -230,10 +248,12 @@ def collect(track, raceline_for: Callable[[float], object], params: Params, spec
 
 def loop_dagger(track, raceline_for: Callable[[float], object], params: Params, spec: PolicySpec,
                 cfg: LoopDaggerConfig = LoopDaggerConfig(), log: Callable[[str], None] = print,
-                model_path=None) -> tuple[NormalizedActor, list[RoundResult]]:
+                model_path=None, on_round: Callable[[int, NormalizedActor, RoundResult], None] | None = None,
+                ) -> tuple[NormalizedActor, list[RoundResult]]:
     """Round 0: the teacher's own laps; rounds 1..iterations: the mixed low level with beta
     decaying to 0; the actor refit on all data after every round. Returns the last actor and
-    each round's runs (status and laps: how far the policy itself got)."""
+    each round's runs (status and laps: how far the policy itself got); on_round(k, actor,
+    result) after each refit."""
     all_obs: list[np.ndarray] = []
     all_labels: list[np.ndarray] = []
     actor = None
@@ -247,6 +267,8 @@ def loop_dagger(track, raceline_for: Callable[[float], object], params: Params, 
         runs = ", ".join(f"{'ON' if r['roll'] else 'OFF'}@{r['v_max']:g}: {r['status']} {r['laps']} laps" for r in res.runs)
         log(f"round {k} (beta {res.beta:.2f}): {res.samples} samples in {time.perf_counter() - t0:.0f} s; {runs}")
         actor = fit(np.concatenate(all_obs), np.concatenate(all_labels), params, cfg, init=actor, log=log)
+        if on_round is not None:
+            on_round(k, actor, res)  # e.g. keep each round's policy: the last is not always the best
     return actor, rounds
 
 
