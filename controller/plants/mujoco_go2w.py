@@ -38,13 +38,33 @@ import numpy as np
 from controller.lowlevel.factory import LowLevel, make_lowlevel
 from controller.robot.legs import LegGeometry, JointTargets, lean_leg_angles, pd_torques
 from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, ltr, ltr_hw
-from controller.params import Params
+from controller.params import MujocoParams, Params
 from controller.robot import go2w_model as gm
 from controller.plants.base import LiftOffWatch, PlantEvent, PlantTelemetry
 from controller.plants.pose import euler_to_quat, quat_to_euler, trunk_state, wrap
 from controller.policy.sensing import rotate_into_body
 
 N_LEG = 12
+
+
+def tire_overrides(model: mujoco.MjModel, mp: MujocoParams) -> None:
+    """params.mujoco's contact options on every tire geom of `model` (the plant's and the
+    training env's robot alike). A tire geom gets priority >= 1 (its own friction, solref and
+    solimp win over the floor's) and condim >= 3 (Unitree's model has a second, condim-1 tire
+    mesh that would otherwise turn frictionless)."""
+    if mp.impratio > 0:
+        model.opt.impratio = mp.impratio
+    if not (mp.wheel_friction > 0 or mp.soft_tires):
+        return
+    for gs in gm.wheel_geom_ids(model):
+        for g in gs:
+            model.geom_priority[g] = max(int(model.geom_priority[g]), 1)
+            model.geom_condim[g] = max(int(model.geom_condim[g]), 3)
+            if mp.wheel_friction > 0:
+                model.geom_friction[g, 0] = mp.wheel_friction
+            if mp.soft_tires:
+                model.geom_solimp[g] = mp.tire_solimp
+                model.geom_solref[g] = mp.tire_solref
 
 
 class MujocoGo2WPlant:
@@ -58,7 +78,7 @@ class MujocoGo2WPlant:
         m = self.model
         m.opt.timestep = mp.timestep_s
         self.wheel_geoms = gm.wheel_geom_ids(m)
-        self._tire_overrides()
+        tire_overrides(m, params.mujoco)
         self.data = mujoco.MjData(m)
         self.act = gm.actuator_ids(m)
         self.qadr = gm.joint_qpos_ids(m)
@@ -85,25 +105,6 @@ class MujocoGo2WPlant:
         self.reset(np.zeros(8))
 
     # ------------------------------------------------------------------ setup
-
-    def _tire_overrides(self) -> None:
-        """Contact options of params.mujoco on every tire geom. A tire geom gets priority >= 1
-        (its own friction, solref and solimp win over the floor's) and condim >= 3 (Unitree's
-        model has a second, condim-1 tire mesh that would otherwise turn frictionless)."""
-        m, mp = self.model, self.params.mujoco
-        if mp.impratio > 0:
-            m.opt.impratio = mp.impratio
-        if not (mp.wheel_friction > 0 or mp.soft_tires):
-            return
-        for gs in self.wheel_geoms:
-            for g in gs:
-                m.geom_priority[g] = max(int(m.geom_priority[g]), 1)
-                m.geom_condim[g] = max(int(m.geom_condim[g]), 3)
-                if mp.wheel_friction > 0:
-                    m.geom_friction[g, 0] = mp.wheel_friction
-                if mp.soft_tires:
-                    m.geom_solimp[g] = mp.tire_solimp
-                    m.geom_solref[g] = mp.tire_solref
 
     def make_lowlevel(self, params: Params) -> LowLevel:
         return make_lowlevel(params, self.geometry, self.tau_max)

@@ -41,6 +41,7 @@ from controller.rl.events import ModelDefaults, apply_reset_sample, nominal_even
 from controller.policy.observation import build_observation
 from controller.rl.rewards import RewardState, reward_terms, total_reward
 from controller.policy.spec import ACTION_DIM, OBS_DIM, PolicySpec, default_spec
+from controller.plants.mujoco_go2w import tire_overrides
 from controller.robot import go2w_model as gm
 from controller.robot.legs import N_JOINT, N_LEG, JointTargets, LegGeometry
 
@@ -79,25 +80,6 @@ def _contact_sensor(spec: mujoco.MjSpec, name: str, body: str, data_bits: int) -
     s.objtype, s.objname = mujoco.mjtObj.mjOBJ_BODY, body
     s.reftype, s.refname = mujoco.mjtObj.mjOBJ_BODY, "world"  # the floor: geoms of the world body
     s.intprm[0], s.intprm[1], s.intprm[2] = data_bits, 3, 1  # data, reduce = net force, num = 1
-
-
-def tire_overrides(model: mujoco.MjModel, params: Params) -> None:
-    """params.mujoco's contact options on the tires, exactly as MujocoGo2WPlant._tire_overrides
-    sets them (priority >= 1, condim >= 3, sliding friction, soft solimp/solref), so the env's
-    robot is the plant's (tests/test_rl_env.py compares the two models)."""
-    mp = params.mujoco
-    if mp.impratio > 0:
-        model.opt.impratio = mp.impratio
-    if not (mp.wheel_friction > 0 or mp.soft_tires):
-        return
-    for g in (g for gs in gm.wheel_geom_ids(model) for g in gs):
-        model.geom_priority[g] = max(int(model.geom_priority[g]), 1)
-        model.geom_condim[g] = max(int(model.geom_condim[g]), 3)
-        if mp.wheel_friction > 0:
-            model.geom_friction[g, 0] = mp.wheel_friction
-        if mp.soft_tires:
-            model.geom_solimp[g] = mp.tire_solimp
-            model.geom_solref[g] = mp.tire_solref
 
 
 def set_pd_gains(model: mujoco.MjModel, robot: RobotModel, kp, kd) -> None:
@@ -157,7 +139,7 @@ def build_robot_model(params: Params, config: EnvConfig) -> RobotModel:
         m.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{config.integrator.upper()}")
     if config.cone:
         m.opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{config.cone.upper()}")
-    tire_overrides(m, params)
+    tire_overrides(m, params.mujoco)  # the plant's own: the env's robot is the plant's
     tau_max = gm.torque_limits(m)  # before the actuators turn into PDs (their ctrlrange goes)
     act = gm.actuator_ids(m)
     gear = m.actuator_gear[act, 0].copy()
