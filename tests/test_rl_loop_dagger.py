@@ -94,3 +94,22 @@ def test_the_mixed_low_level_labels_with_the_teacher_and_executes_by_beta(tmp_pa
     with torch.no_grad():
         want = actor(torch.as_tensor(obs, dtype=torch.float32)[None])[0].numpy()
     np.testing.assert_allclose(load_policy(path).act(obs), want, atol=1e-5)
+
+
+def test_one_round_on_real_mpc_laps(l_track, l_raceline, tmp_path):
+    """Round 0 drives the teacher's own laps (roll ON and OFF) and labels every 50 Hz step; round 1
+    runs the fitted policy alone (beta 0) and its states are labelled too."""
+    from controller.rl.loop_dagger import loop_dagger, plot_rounds
+
+    params = Params()
+    seen = []
+    cfg = LoopDaggerConfig(iterations=1, laps=1, v_max=(params.mpc.bounds.v_max,), epochs=5)
+    actor, rounds = loop_dagger(l_track, lambda v: l_raceline, params, default_spec(params), cfg,
+                                log=lambda _: None, on_round=lambda k, a, r: seen.append(k))
+    assert seen == [0, 1] and [r.beta for r in rounds] == [1.0, 0.0]
+    teacher = rounds[0]
+    assert [(r["roll"], r["status"], r["laps"]) for r in teacher.runs] == [(True, "completed", 1), (False, "completed", 1)]
+    # one sample per 50 Hz step of two ~8.5 s laps
+    assert 700 < teacher.samples < 1100, teacher.samples
+    assert rounds[1].samples > 0 and all(np.isfinite(r.fit_mse) for r in rounds)
+    assert plot_rounds(rounds, tmp_path / "curve.png").stat().st_size > 10_000

@@ -193,8 +193,8 @@ def fit(obs: np.ndarray, labels: np.ndarray, params: Params, cfg: LoopDaggerConf
             loss.backward()
             opt.step()
             total += float(loss.detach()) * len(idx)
-        if epoch == cfg.epochs - 1:
-            log(f"  fit: {n} samples, action MSE {total / n:.4f}")
+        actor.fit_mse = total / n
+    log(f"  fit: {n} samples, action MSE {actor.fit_mse:.4f}")
     return actor
 
 
@@ -215,6 +215,7 @@ class RoundResult:
     beta: float
     samples: int
     runs: list[dict] = field(default_factory=list)
+    fit_mse: float | None = None  # the refit after this round, on all data so far
 
 
 def collect(track, raceline_for: Callable[[float], object], params: Params, spec: PolicySpec, cfg: LoopDaggerConfig,
@@ -267,6 +268,7 @@ def loop_dagger(track, raceline_for: Callable[[float], object], params: Params, 
         runs = ", ".join(f"{'ON' if r['roll'] else 'OFF'}@{r['v_max']:g}: {r['status']} {r['laps']} laps" for r in res.runs)
         log(f"round {k} (beta {res.beta:.2f}): {res.samples} samples in {time.perf_counter() - t0:.0f} s; {runs}")
         actor = fit(np.concatenate(all_obs), np.concatenate(all_labels), params, cfg, init=actor, log=log)
+        res.fit_mse = actor.fit_mse
         if on_round is not None:
             on_round(k, actor, res)  # e.g. keep each round's policy: the last is not always the best
     return actor, rounds
@@ -277,3 +279,30 @@ def export_loop_policy(actor: NormalizedActor, spec: PolicySpec, path) -> Path:
     from controller.policy.export import export_onnx
 
     return export_onnx(actor.folded(), spec, Path(path))
+
+
+def plot_rounds(rounds: list[RoundResult], path) -> Path:
+    """Laps completed per round (of all runs' laps) against beta, and the fit's action MSE."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = [r.k for r in rounds]
+    asked = [sum(1 for _ in r.runs) for r in rounds]
+    done = [sum(run["laps"] for run in r.runs) / max(1, n) for r, n in zip(rounds, asked)]
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    ax.plot(k, done, "o-", color="tab:blue", label="laps completed per run")
+    ax.plot(k, [r.beta * max(done + [1]) for r in rounds], "--", color="tab:gray", label="teacher share (beta, scaled)")
+    ax.set_xlabel("round (0: the teacher's laps)")
+    ax.set_ylabel("laps per run", color="tab:blue")
+    ax2 = ax.twinx()
+    ax2.semilogy(k, [r.fit_mse for r in rounds], "s-", color="tab:red")
+    ax2.set_ylabel("fit: action MSE", color="tab:red")
+    ax.legend(loc="lower left")
+    ax.set_title("Go2-W RL low level: closed-loop DAgger on MPC laps (MuJoCo)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

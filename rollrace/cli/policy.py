@@ -67,7 +67,7 @@ def train_cmd(
 
 @policy_app.command("dagger")
 def dagger_cmd(
-    out: Path = typer.Option(..., "--out", "-o", help="Folder: policy.onnx + policy.toml, rounds.json, dagger.toml."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder: policy.onnx + policy.toml, rounds.json, dagger.toml, curve.png."),
     track: Path = typer.Option(Path("tracks/l_track.json"), "--track", "-t", help="Track the laps are driven on."),
     iterations: int = typer.Option(6, "--iterations", help="Rounds after the teacher's own laps (beta decays to 0)."),
     laps: int = typer.Option(2, "--laps", help="Laps per run; each round drives roll ON and OFF at every v_max."),
@@ -90,7 +90,7 @@ def dagger_cmd(
     from controller.policy.spec import default_spec
     from controller.raceline.cache import cached_raceline
     from controller.raceline.solve import RacelineError
-    from controller.rl.loop_dagger import LoopDaggerConfig, export_loop_policy, loop_dagger
+    from controller.rl.loop_dagger import LoopDaggerConfig, export_loop_policy, loop_dagger, plot_rounds
     from controller.robot.go2w_model import ModelError
     from rollrace.cli.setup import load_track_checked
 
@@ -126,6 +126,7 @@ def dagger_cmd(
         fail(str(exc))
     out.mkdir(parents=True, exist_ok=True)
     path = export_loop_policy(actor, spec, out / "policy.onnx")
+    plot_rounds(rounds, out / "curve.png")
     wall = time.perf_counter() - t0
     samples = sum(r.samples for r in rounds)
     (out / "rounds.json").write_text(json.dumps(_clean({"wall_s": wall, "samples": samples,
