@@ -83,6 +83,35 @@ def delivered_of_trace(zs: np.ndarray, dt: float, params: Params) -> np.ndarray:
     return delivered_command(zs[:-2], zs[1:-1], zs[2:], a_y, dt, params.vehicle)
 
 
+STATE_COLUMNS = ("x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta")  # z, as the telemetry names it
+COMMAND_COLUMNS = ("a_x_cmd", "m_psi_cmd", "m_theta_cmd")
+
+
+def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4) -> dict:
+    """The paper's identification (sec. MPC Gain Tuning) on a run's own 50 Hz telemetry: per
+    input the delay and the delivery gain of delivered vs commanded, from laps, as the paper
+    fit them on its experimental laps. Samples below the MPC's v_min are left out (the model's
+    beta and psi_dot equations divide by v). {input: {"gain", "delay_s", "rmse", "n"}}."""
+    zs = np.stack([np.asarray(samples[c], dtype=float) for c in STATE_COLUMNS], axis=-1)
+    cmd = np.stack([np.asarray(samples[c], dtype=float) for c in COMMAND_COLUMNS], axis=-1)[1:-1]
+    t = np.asarray(samples["t"], dtype=float)
+    dt = float(np.median(np.diff(t)))
+    delivered = delivered_of_trace(zs, dt, params)
+    keep = (zs[1:-1, V] >= params.mpc.bounds.v_min) & np.all(np.isfinite(delivered), axis=-1)
+    out = {}
+    for i, name in enumerate(INPUTS):
+        c = np.where(keep, cmd[:, i], 0.0)
+        d = np.where(keep, delivered[:, i], 0.0)
+        if not np.any(np.abs(c) > 1e-9):
+            out[name] = {"gain": math.nan, "delay_s": math.nan, "rmse": math.nan, "n": int(keep.sum())}
+            continue
+        delay, gain = fit_delay_gain([(c, d)], dt, max_delay_s)
+        k = int(round(delay / dt))
+        rmse = float(np.sqrt(np.mean((d[k:] - c[: len(c) - k]) ** 2)))
+        out[name] = {"gain": gain, "delay_s": delay, "rmse": rmse, "n": int(keep.sum())}
+    return out
+
+
 def _amplitudes(name: str, sweep: SweepConfig, params: Params) -> list[float]:
     b = params.mpc.bounds
     top = {"a_x": b.a_x_max, "m_psi": sweep.m_psi_scale_nm, "m_theta": b.m_theta_max}[name]

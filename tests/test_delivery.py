@@ -1,0 +1,51 @@
+"""The paper's delivery identification (sec. MPC Gain Tuning) on a run's own telemetry
+(controller.rl.evaluate.delivery_of_samples): delay by cross-correlation, gain through the origin."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.model import V, discrete_step
+from controller.params import Params
+from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+
+P = Params()
+
+
+def _commands(n: int, dt: float) -> np.ndarray:
+    """Random commands held 0.3 s each (seeded). Smooth sinusoids would not do: their broad
+    autocorrelation lets the lag's argmax slide by steps. Each level change costs the gain a
+    half-step edge (a sample is the mean of the two commands around it): at 0.3 s ~3 %."""
+    rng = np.random.default_rng(3)
+    hold = int(round(0.3 / dt))
+    levels = rng.uniform(-1.0, 1.0, size=(n // hold + 1, 3)) * [0.4, 8.0, 6.0]
+    return np.repeat(levels, hold, axis=0)[:n]
+
+
+@pytest.mark.parametrize("gains,delay_steps", [((0.95, 0.76, 1.05), 3), ((0.6, 1.2, 0.8), 6)])
+def test_delay_and_gain_are_recovered_from_a_run_of_the_papers_model(gains, delay_steps):
+    """The paper's own model driven by a scaled, delayed copy of the command, recorded at 50 Hz as
+    the loop records it: the identification gives the delay and the gains back."""
+    dt, n = 1.0 / P.rates.policy_hz, 1500
+    cmds = _commands(n, dt)
+    z = np.zeros(8)
+    z[V] = 2.0
+    zs = [z]
+    for k in range(n - 1):
+        applied = np.asarray(gains) * (cmds[k - delay_steps] if k >= delay_steps else np.zeros(3))
+        zs.append(np.asarray(discrete_step(zs[-1], applied, P.vehicle, dt, P.mpc.scheme), dtype=float))
+    zs = np.array(zs)
+    assert zs[:, V].min() > P.mpc.bounds.v_min  # every sample counts
+    samples = {"t": np.arange(n) * dt, **{c: zs[:, i] for i, c in enumerate(STATE_COLUMNS)},
+               **{c: cmds[:, i] for i, c in enumerate(COMMAND_COLUMNS)}}
+    got = delivery_of_samples(samples, P)
+    for name, g in zip(("a_x", "m_psi", "m_theta"), gains):
+        # a sample is the motion over [t_k-1, t_k+1]: half a step after the command it holds
+        assert got[name]["delay_s"] == pytest.approx((delay_steps + 0.5) * dt, abs=0.5 * dt + 1e-9), (name, got[name])
+        assert got[name]["gain"] == pytest.approx(g, rel=0.06), (name, got[name])
+    # roll OFF: no M_theta commanded, nothing to fit
+    samples["m_theta_cmd"] = np.zeros(n)
+    assert math.isnan(delivery_of_samples(samples, P)["m_theta"]["gain"])
