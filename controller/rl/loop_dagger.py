@@ -44,11 +44,14 @@ from controller.robot.legs import JointTargets
 class LoopDaggerConfig:
     """Closed-loop DAgger settings (not in the paper)."""
 
-    iterations: int = 6  # data collection + refit rounds after the teacher's own laps
+    iterations: int = 12  # data collection + refit rounds after the teacher's own laps
     laps: int = 2  # per run; each round drives roll ON and roll OFF at every v_max
     v_max: tuple[float, ...] = (3.0, 2.5)
-    beta_start: float = 0.6  # share of teacher steps in the first policy round (round 0: teacher only)
-    beta_decay: float = 0.5  # beta_k = beta_start * decay^(k-1); the last round runs the policy alone
+    beta_start: float = 0.7  # share of teacher steps in the first policy round (round 0: teacher only)
+    beta_decay: float = 0.75  # beta_k = beta_start * decay^(k-1); the last round runs the policy alone
+    # (0.6 and 0.5 over 6 rounds: the teacher's share fell faster than the policy learned, and
+    # from beta 0.3 on the roll ON runs rolled over)
+    candidates: int = 4  # the last rounds' policies, each driven alone; the best is the result
     epochs: int = 40
     batch_size: int = 1024
     lr: float = 1e-3
@@ -64,6 +67,8 @@ class LoopDaggerConfig:
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.laps < 1 or not self.v_max:
             raise ParamsError("loop DAgger needs iterations >= 1, laps >= 1 and at least one v_max")
+        if self.candidates < 1:
+            raise ParamsError(f"loop DAgger candidates must be >= 1, got {self.candidates}")
         if not 0.0 <= self.beta_start <= 1.0 or not 0.0 <= self.beta_decay <= 1.0:
             raise ParamsError("loop DAgger beta_start and beta_decay must lie in [0, 1]")
 
@@ -272,6 +277,22 @@ def loop_dagger(track, raceline_for: Callable[[float], object], params: Params, 
         if on_round is not None:
             on_round(k, actor, res)  # e.g. keep each round's policy: the last is not always the best
     return actor, rounds
+
+
+def pick_best(track, raceline_for, params: Params, spec: PolicySpec, cfg: LoopDaggerConfig,
+              actors: dict[int, NormalizedActor], log: Callable[[str], None] = print, model_path=None,
+              ) -> tuple[int, dict[int, dict]]:
+    """Each candidate's policy alone (beta 0) on the rounds' runs (roll ON and OFF at every
+    v_max); the best completes the most runs, then the most laps, then is the later round.
+    DAgger's last refit is not always its best policy, and the task decides, not the fit error."""
+    scores: dict[int, dict] = {}
+    for k, actor in actors.items():
+        _, _, res = collect(track, raceline_for, params, spec, cfg, actor, cfg.iterations, model_path)
+        scores[k] = {"completed": sum(r["status"] == "completed" for r in res.runs),
+                     "laps": sum(r["laps"] for r in res.runs), "runs": res.runs}
+        log(f"candidate round {k}: {scores[k]['completed']}/{len(res.runs)} runs completed, {scores[k]['laps']} laps")
+    best = max(scores, key=lambda k: (scores[k]["completed"], scores[k]["laps"], k))
+    return best, scores
 
 
 def export_loop_policy(actor: NormalizedActor, spec: PolicySpec, path) -> Path:

@@ -69,7 +69,10 @@ def train_cmd(
 def dagger_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Folder: policy.onnx + policy.toml, rounds.json, dagger.toml, curve.png."),
     track: Path = typer.Option(Path("tracks/l_track.json"), "--track", "-t", help="Track the laps are driven on."),
-    iterations: int = typer.Option(6, "--iterations", help="Rounds after the teacher's own laps (beta decays to 0)."),
+    iterations: int = typer.Option(12, "--iterations", help="Rounds after the teacher's own laps (beta decays to 0)."),
+    beta_start: float = typer.Option(0.7, "--beta-start", help="Teacher share of the first policy round."),
+    beta_decay: float = typer.Option(0.75, "--beta-decay", help="Teacher share factor per round."),
+    candidates: int = typer.Option(4, "--candidates", help="The last rounds' policies driven alone; the best is kept."),
     laps: int = typer.Option(2, "--laps", help="Laps per run; each round drives roll ON and OFF at every v_max."),
     v_max: str = typer.Option("3.0,2.5", "--v-max", help="Speed limits of the rounds' runs in m/s, comma separated."),
     epochs: int = typer.Option(40, "--epochs", help="Fit epochs per round."),
@@ -80,7 +83,7 @@ def dagger_cmd(
     """Closed-loop DAgger on MPC laps (MuJoCo): the policy learns the model-based low level's
     targets on the states of real laps, roll ON and OFF (controller/rl/loop_dagger.py).
 
-    About 1 minute per round on 2 CPU cores with the defaults.
+    About 1 to 1.5 minutes per round on 2 CPU cores with the defaults (20 min in all).
     """
     import time
 
@@ -90,7 +93,7 @@ def dagger_cmd(
     from controller.policy.spec import default_spec
     from controller.raceline.cache import cached_raceline
     from controller.raceline.solve import RacelineError
-    from controller.rl.loop_dagger import LoopDaggerConfig, export_loop_policy, loop_dagger, plot_rounds
+    from controller.rl.loop_dagger import LoopDaggerConfig, export_loop_policy, loop_dagger, pick_best, plot_rounds
     from controller.robot.go2w_model import ModelError
     from rollrace.cli.setup import load_track_checked
 
@@ -100,7 +103,8 @@ def dagger_cmd(
     except ValueError:
         fail(f"--v-max must be numbers separated by commas, got {v_max!r}")
     try:
-        cfg = LoopDaggerConfig(iterations=iterations, laps=laps, v_max=speeds, epochs=epochs, seed=seed)
+        cfg = LoopDaggerConfig(iterations=iterations, laps=laps, v_max=speeds, epochs=epochs, seed=seed,
+                               beta_start=beta_start, beta_decay=beta_decay, candidates=candidates)
         for v in speeds:
             with_v_max(params, v)
     except ParamsError as exc:
@@ -120,21 +124,33 @@ def dagger_cmd(
         for v in speeds:
             raceline_for(v)
         spec = default_spec(params)
-        actor, rounds = loop_dagger(trk, raceline_for, params, spec, cfg, log=typer.echo,
-                                    model_path=str(robot_model) if robot_model else None)
+        import copy
+
+        model = str(robot_model) if robot_model else None
+        kept: dict[int, object] = {}
+
+        def keep(k, actor, _res):
+            if k > cfg.iterations - cfg.candidates:
+                kept[k] = copy.deepcopy(actor)
+                export_loop_policy(actor, spec, out / "rounds" / f"{k}" / "policy.onnx")
+
+        _, rounds = loop_dagger(trk, raceline_for, params, spec, cfg, log=typer.echo, model_path=model, on_round=keep)
+        best, scores = pick_best(trk, raceline_for, params, spec, cfg, kept, log=typer.echo, model_path=model)
     except (ParamsError, RacelineError, ModelError) as exc:
         fail(str(exc))
     out.mkdir(parents=True, exist_ok=True)
-    path = export_loop_policy(actor, spec, out / "policy.onnx")
+    path = export_loop_policy(kept[best], spec, out / "policy.onnx")
     plot_rounds(rounds, out / "curve.png")
     wall = time.perf_counter() - t0
     samples = sum(r.samples for r in rounds)
-    (out / "rounds.json").write_text(json.dumps(_clean({"wall_s": wall, "samples": samples,
+    (out / "rounds.json").write_text(json.dumps(_clean({"wall_s": wall, "samples": samples, "selected_round": best,
+                                                        "candidates": scores,
                                                         "rounds": [r.__dict__ for r in rounds]}), indent=2))
     (out / "dagger.toml").write_text("# rollrace policy dagger (controller/rl/loop_dagger.py)\n" + tomli_w.dumps(
         {"track": str(track), "iterations": iterations, "laps": laps, "v_max": list(speeds), "epochs": epochs,
-         "seed": seed}))
-    typer.echo(f"{len(rounds)} rounds, {samples} samples (50 Hz steps) in {wall / 60:.1f} min; policy: {path}")
+         "beta_start": beta_start, "beta_decay": beta_decay, "candidates": candidates, "seed": seed}))
+    typer.echo(f"{len(rounds)} rounds, {samples} samples (50 Hz steps) in {wall / 60:.1f} min; "
+               f"policy of round {best}: {path}")
 
 
 @policy_app.command("export")
