@@ -16,7 +16,7 @@ import numpy as np
 from controller.params import ParamsError
 from controller.policy.spec import PolicySpec, load_spec, spec_for_policy
 
-POLICY_DIR = Path(__file__).resolve().parent / "shipped"  # shipped: policies/<name>/policy.onnx + .toml
+POLICY_DIR = Path(__file__).resolve().parent / "shipped"  # shipped/<name>/policy.onnx + policy.toml
 DEFAULT_POLICY = "go2w_rl"
 EXTENSIONS = (".onnx", ".pt")
 

@@ -153,6 +153,42 @@ def dagger_cmd(
                f"policy of round {best}: {path}")
 
 
+@policy_app.command("delivery")
+def delivery_cmd(
+    runs: list[Path] = typer.Argument(..., help="Run files (rollrace run -o, experiment paper-table -o)."),
+    params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides (the model)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Delivered vs commanded [a_x, M_psi, M_theta] over a run's laps: the paper's identification
+    (sec. MPC Gain Tuning: delay by cross-correlation, gain through the origin), per run."""
+    from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+
+    params = _params(params_file)
+    rows = {}
+    for path in runs:
+        try:
+            doc = json.loads(path.read_text())
+            samples = doc["samples"]
+            missing = [c for c in ("t", *STATE_COLUMNS, *COMMAND_COLUMNS) if c not in samples]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            fail(f"{path}: not a run file ({exc})")
+        if missing:
+            fail(f"{path}: the samples lack {', '.join(missing)}")
+        if len(samples["t"]) < 50:
+            fail(f"{path}: {len(samples['t'])} samples: too short to identify anything")
+        rows[str(path)] = delivery_of_samples(samples, params)
+    if as_json:
+        print_json(_clean(rows))
+        return
+    paper = params.delivery
+    typer.echo("| run | a_x gain / delay | M_psi gain / delay | M_theta gain / delay |\n|---|---|---|---|")
+    for name, r in rows.items():
+        cells = [f"{r[k]['gain']:.2f} / {r[k]['delay_s']:.2f} s" if r[k]["gain"] == r[k]["gain"] else "-"
+                 for k in ("a_x", "m_psi", "m_theta")]
+        typer.echo(f"| {name} | " + " | ".join(cells) + " |")
+    typer.echo(f"| paper (hardware) | {paper.a_x:.2f} | {paper.m_psi:.2f} | {paper.m_theta:.2f} |")
+
+
 @policy_app.command("export")
 def export_cmd(
     checkpoint: Path = typer.Argument(..., help="A training checkpoint: OUT/ppo/model_<it>.pt (rsl-rl) or OUT/bc.pt."),
