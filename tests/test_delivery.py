@@ -49,3 +49,32 @@ def test_delay_and_gain_are_recovered_from_a_run_of_the_papers_model(gains, dela
     # roll OFF: no M_theta commanded, nothing to fit
     samples["m_theta_cmd"] = np.zeros(n)
     assert math.isnan(delivery_of_samples(samples, P)["m_theta"]["gain"])
+
+
+def test_the_delivery_command_reads_run_files(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from rollrace.cli import app
+
+    dt, n = 1.0 / P.rates.policy_hz, 600
+    cmds = _commands(n, dt)
+    z = np.zeros(8)
+    z[V] = 2.0
+    zs = [z]
+    for k in range(n - 1):
+        applied = 0.8 * (cmds[k - 2] if k >= 2 else np.zeros(3))
+        zs.append(np.asarray(discrete_step(zs[-1], applied, P.vehicle, dt, P.mpc.scheme), dtype=float))
+    zs = np.array(zs)
+    samples = {"t": (np.arange(n) * dt).tolist(), **{c: zs[:, i].tolist() for i, c in enumerate(STATE_COLUMNS)},
+               **{c: cmds[:, i].tolist() for i, c in enumerate(COMMAND_COLUMNS)}}
+    run = tmp_path / "run.json"
+    run.write_text(json.dumps({"samples": samples}))
+    out = CliRunner().invoke(app, ["policy", "delivery", str(run), "--json"])
+    assert out.exit_code == 0, out.output
+    got = json.loads(out.output)[str(run)]
+    assert all(got[k]["gain"] == pytest.approx(0.8, rel=0.06) for k in ("a_x", "m_psi", "m_theta")), got
+    (tmp_path / "bad.json").write_text("{}")
+    bad = CliRunner().invoke(app, ["policy", "delivery", str(tmp_path / "bad.json")])
+    assert bad.exit_code == 2 and "not a run file" in bad.output and "Traceback" not in bad.output
