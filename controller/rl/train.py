@@ -17,12 +17,10 @@ tensorboard event files), metrics.csv (one row per iteration of either phase), r
 from __future__ import annotations
 
 import contextlib
-import csv
 import json
 import math
 import os
 import re
-import sys
 import time
 from collections import deque
 from dataclasses import replace
@@ -35,14 +33,13 @@ from tensordict import TensorDict
 
 from controller.params import Params, ParamsError, dump_params
 from controller.policy.spec import OBS_DIM, default_spec, dump_spec, load_spec
+from controller.rl.train_log import Metrics, Progress, plot_curve
 from controller.rl.train_config import (
     TrainConfig, dump_train_config, load_train_config, rsl_rl_cfg, train_config_to_dict,
 )
 
 METRICS = "metrics.csv"
 _LENGTHS = ("bc.iterations", "ppo.max_iterations")  # what a resumed run may change: it can be lengthened
-_BASE_COLUMNS = ("phase", "iteration", "env_steps", "wall_s", "reward_per_step", "episode_length_s", "falls",
-                 "bc_loss", "beta", "value_loss", "surrogate_loss", "noise_std", "learning_rate")
 
 
 # --------------------------------------------------------------------------- env metering
@@ -161,77 +158,6 @@ def _freeze(module: torch.nn.Module, frozen: bool) -> None:
         p.requires_grad_(not frozen)
 
 
-# --------------------------------------------------------------------------- bookkeeping
-
-
-class Metrics:
-    """metrics.csv: one row per iteration; columns fixed by the first write."""
-
-    def __init__(self, path: Path, term_names: list[str]):
-        self.path = path
-        self.columns = list(_BASE_COLUMNS) + [f"r_{n}" for n in term_names]
-
-    def rows(self) -> list[dict]:
-        if not self.path.is_file():
-            return []
-        with self.path.open() as fh:
-            return list(csv.DictReader(fh))
-
-    def keep(self, phase: str, last_iteration: int) -> None:
-        """Drop rows past a checkpoint (a resumed phase writes them again)."""
-        rows = [r for r in self.rows() if not (r["phase"] == phase and int(r["iteration"]) > last_iteration)]
-        if phase == "bc":
-            rows = [r for r in rows if r["phase"] == "bc"]
-        self._write(rows)
-
-    def _write(self, rows: list[dict]) -> None:
-        with self.path.open("w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
-            w.writeheader()
-            w.writerows(rows)
-
-    def add(self, row: dict) -> None:
-        new = not self.path.is_file()
-        with self.path.open("a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
-            if new:
-                w.writeheader()
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-
-    def totals(self) -> tuple[int, float]:
-        """(env steps, wall seconds) of the rows kept."""
-        rows = self.rows()
-        return (int(float(rows[-1]["env_steps"])), float(rows[-1]["wall_s"])) if rows else (0, 0.0)
-
-
-class _Progress:
-    """A rich progress bar over both phases (or nothing)."""
-
-    def __init__(self, enabled: bool, total: int, done: int):
-        self.bar = None
-        if enabled:
-            from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-            self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                                TimeRemainingColumn(), console=Console(file=sys.stderr))
-            self.task = self.bar.add_task("training", total=max(total, 1), completed=done)
-            self.bar.start()
-
-    def update(self, row: dict) -> None:
-        if self.bar is None:
-            return
-        main = " ".join(f"{k}={row.get('r_' + k, math.nan):.3f}" for k in ("a_x_tracking", "m_psi_tracking", "m_theta_tracking"))
-        extra = f"loss={row['bc_loss']:.4f} beta={row['beta']:.2f}" if row["phase"] == "bc" else f"std={row['noise_std']:.3f}"
-        self.bar.update(self.task, advance=1, description=(
-            f"{row['phase']} {row['iteration']:>4} r/step={row['reward_per_step']:.4f} ep={row['episode_length_s']:.1f}s "
-            f"falls={row['falls']} {main} {extra}"))
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-
 def _prepare(config: TrainConfig, out: Path, resume: bool, params: Params):
     """out_dir set up (fresh) or checked (resume); returns the spec."""
     stored = out / "train.toml"
@@ -271,7 +197,7 @@ def _device(config: TrainConfig) -> str:
 # --------------------------------------------------------------------------- phase 1: DAgger
 
 
-def _bc_phase(config: TrainConfig, out: Path, params: Params, spec, metrics: Metrics, bar: _Progress,
+def _bc_phase(config: TrainConfig, out: Path, params: Params, spec, metrics: Metrics, bar: Progress,
               log) -> dict:
     from controller.rl.teacher import Teacher
 
@@ -363,7 +289,7 @@ def _latest_model(folder: Path) -> Path | None:
 
 
 def _ppo_phase(config: TrainConfig, out: Path, params: Params, spec, bc_state: dict | None, metrics: Metrics,
-               bar: _Progress, log):
+               bar: Progress, log):
     from rsl_rl.runners import OnPolicyRunner
 
     p, device = config.ppo, _device(config)
@@ -427,33 +353,6 @@ def export_actor(actor, spec, path: Path) -> Path:
     return export_onnx(actor.as_onnx(), spec, path)
 
 
-def plot_curve(rows: list[dict], path: Path) -> Path:
-    """curve.png: reward per step and the BC loss per iteration, both phases on one axis."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    x = np.arange(len(rows))
-    reward = np.array([float(r["reward_per_step"]) for r in rows]) if rows else np.zeros(0)
-    loss = np.array([float(r["bc_loss"]) if r.get("bc_loss") not in ("", None) else math.nan for r in rows])
-    n_bc = sum(r["phase"] == "bc" for r in rows)
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    ax.plot(x, reward, color="tab:blue", label="reward per policy step")
-    ax.set_xlabel("iteration (behaviour cloning, then PPO)")
-    ax.set_ylabel("mean reward per step", color="tab:blue")
-    if n_bc:
-        ax.axvline(n_bc - 0.5, color="grey", ls="--", lw=1)
-        ax2 = ax.twinx()
-        ax2.semilogy(x[:n_bc], loss[:n_bc], color="tab:red", label="BC loss (MSE)")
-        ax2.set_ylabel("BC loss (action MSE)", color="tab:red")
-    ax.set_title("Go2-W RL low level: DAgger of the model-based teacher, then PPO")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def train(config: TrainConfig, out_dir, resume: bool = False, progress: bool = True,
           params: Params | None = None) -> dict:
     """Run (or resume) a training into out_dir; returns meta.json's content."""
@@ -468,7 +367,7 @@ def train(config: TrainConfig, out_dir, resume: bool = False, progress: bool = T
     terms = [t.name for t in _term_names(params, config)]
     metrics = Metrics(out / METRICS, terms)
     done_before = len(metrics.rows())
-    bar = _Progress(progress, config.bc.iterations + config.ppo.max_iterations, done_before)
+    bar = Progress(progress, config.bc.iterations + config.ppo.max_iterations, done_before)
     try:
         with (out / "rsl_rl.log").open("a") as log:
             ppo_started = _latest_model(out / "ppo") is not None
