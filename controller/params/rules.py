@@ -11,6 +11,21 @@ class ParamsError(ValueError):
     """A parameter file or override that cannot be applied."""
 
 
+def read_toml(path, what: str) -> dict[str, Any]:
+    """A TOML file's table; a missing, unreadable or invalid file is one ParamsError line naming
+    it ("{what} not found: ..." or "...: not a readable TOML {what} (...)")."""
+    import tomllib
+    from pathlib import Path
+
+    p = Path(path)
+    if not p.is_file():
+        raise ParamsError(f"{what} not found: {p}")
+    try:
+        return tomllib.loads(p.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
+        raise ParamsError(f"{p}: not a readable TOML {what} ({str(exc).splitlines()[0]})") from None
+
+
 class _RuleError(ParamsError):
     """A dataclass's own rule broken; `template` has "{at}" where the dotted prefix goes.
 

@@ -9,7 +9,6 @@ network our robot's state. Layout of the observation (53) and action (16) is the
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -18,6 +17,7 @@ import numpy as np
 import tomli_w
 
 from controller.params import ModelBasedParams, Params, ParamsError
+from controller.params.rules import read_toml
 from controller.robot.go2w_model import ACTUATOR_NAMES
 from controller.robot.legs import N_JOINT, N_LEG
 
@@ -230,17 +230,11 @@ def spec_from_dict(d: dict) -> PolicySpec:
 
 def load_spec(path) -> PolicySpec:
     """Read a spec TOML; every problem is one ParamsError line naming the file."""
-    path = Path(path)
-    if not path.is_file():
-        raise ParamsError(f"{path}: no policy spec file")
-    try:
-        d = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
-        raise ParamsError(f"{path}: not a readable TOML spec ({str(exc).splitlines()[0]})") from None
+    d = read_toml(path, "policy spec")
     try:
         return spec_from_dict(d)
     except ParamsError as exc:
-        raise ParamsError(f"{path}: {exc}") from None
+        raise ParamsError(f"{Path(path)}: {exc}") from None
 
 
 def dump_spec(spec: PolicySpec, path) -> Path:

@@ -9,7 +9,6 @@ live only in controller/params/paper.py (see `command_ranges`, `speed_range`, `t
 from __future__ import annotations
 
 import math
-import tomllib
 import typing
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from controller.params import Params, ParamsError
+from controller.params.rules import read_toml
 from controller.policy.spec import M_PSI_SCALE_NM
 
 Pair = tuple[float, float]
@@ -181,17 +181,11 @@ def env_config_from_dict(data: dict[str, Any] | None, base: EnvConfig = EnvConfi
 
 def load_env_config(path: str | Path) -> EnvConfig:
     """EnvConfig from a TOML file (its top level, or its [env] table)."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except OSError as exc:
-        raise ParamsError(f"cannot read env config {p}: {exc.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParamsError(f"env config {p} is not valid TOML: {str(exc).splitlines()[0]}") from None
+    data = read_toml(path, "env config")
     try:
         return env_config_from_dict(data.get("env", data) if isinstance(data.get("env"), dict) else data)
     except ParamsError as exc:
-        raise ParamsError(f"{p}: {exc}") from None
+        raise ParamsError(f"{Path(path)}: {exc}") from None
 
 
 def env_config_to_dict(config: EnvConfig) -> dict[str, Any]:

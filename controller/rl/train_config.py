@@ -10,7 +10,6 @@ models/mlp_model.py); the actor and critic widths default to the paper's network
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from typing import Any
 import tomli_w
 
 from controller.params import Params, ParamsError
+from controller.params.rules import read_toml
 from controller.rl.env_config import EnvConfig, env_config_from_dict
 
 _ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "softplus", "gelu", "swish", "mish")
@@ -265,17 +265,11 @@ def train_config_from_dict(data: dict[str, Any]) -> TrainConfig:
 
 def load_train_config(path: str | Path) -> TrainConfig:
     """Read a train config TOML; every problem is one ParamsError line naming the file."""
-    p = Path(path)
-    if not p.is_file():
-        raise ParamsError(f"train config not found: {p}")
-    try:
-        data = tomllib.loads(p.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
-        raise ParamsError(f"{p}: not a readable TOML file ({str(exc).splitlines()[0]})") from None
+    data = read_toml(path, "train config")
     try:
         return train_config_from_dict(data)
     except ParamsError as exc:
-        raise ParamsError(f"{p}: {exc}") from None
+        raise ParamsError(f"{Path(path)}: {exc}") from None
 
 
 def train_config_to_dict(cfg: TrainConfig) -> dict[str, Any]:
