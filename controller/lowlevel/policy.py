@@ -15,9 +15,8 @@ import numpy as np
 from controller.lowlevel.command import LowLevelCommand
 from controller.params import Params
 from controller.policy.action import action_to_joint
-from controller.policy.observation import build_observation
 from controller.policy.files import load_policy, resolve_policy
-from controller.policy.sensing import body_twist
+from controller.policy.sensing import observe
 from controller.robot.legs import JointTargets, LegGeometry, N_JOINT
 
 
@@ -45,10 +44,7 @@ class PolicyLowLevel:
 
     def observe(self, cmd: LowLevelCommand, plant) -> np.ndarray:
         """The observation of this step (53,)."""
-        q, qd = plant.joint_state()
-        lin, ang = body_twist(plant)
-        command = np.array([cmd.a_x, cmd.m_psi, cmd.m_theta], dtype=float)
-        return build_observation(lin, ang, command, q, qd, self.last_action, self.spec)
+        return observe(plant, cmd, self.last_action, self.spec)
 
     def update(self, cmd: LowLevelCommand, plant) -> JointTargets:
         obs = self.observe(cmd, plant)

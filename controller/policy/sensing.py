@@ -1,5 +1,6 @@
 """The body-frame twist the policy observes (sec. Policy Architecture: linear and angular
-velocity in the body frame), from whatever the plant measures."""
+velocity in the body frame), from whatever the plant measures; and the whole observation of a
+plant, as the runner and the trainers that drive a plant build it."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import math
 import numpy as np
 
 from controller.model import BETA, PSI_DOT, THETA_DOT, V
+from controller.policy.observation import build_observation
+from controller.policy.spec import PolicySpec
 
 
 def rotate_into_body(quaternion, v_world) -> np.ndarray:
@@ -40,3 +43,12 @@ def body_twist(plant) -> tuple[np.ndarray, np.ndarray]:
         lin, ang = measure()
         return np.asarray(lin, dtype=float), np.asarray(ang, dtype=float)
     return twist_from_state(plant.state)
+
+
+def observe(plant, cmd, last_action, spec: PolicySpec) -> np.ndarray:
+    """The 53-vector of this 50 Hz step: the plant's body twist and joint state, the command's
+    [a_x, M_psi, M_theta] (a LowLevelCommand) and the previous action."""
+    q, qd = plant.joint_state()
+    lin, ang = body_twist(plant)
+    command = np.array([cmd.a_x, cmd.m_psi, cmd.m_theta], dtype=float)
+    return build_observation(lin, ang, command, q, qd, last_action, spec)

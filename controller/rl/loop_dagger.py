@@ -33,8 +33,8 @@ from controller.lowlevel.model_based import ModelBasedLowLevel
 from controller.params import Params, ParamsError
 from controller.policy.action import action_to_joint
 from controller.policy.export import mlp_actor
-from controller.policy.observation import OBS_SLICES, build_observation
-from controller.policy.sensing import body_twist
+from controller.policy.observation import OBS_SLICES
+from controller.policy.sensing import observe
 from controller.policy.spec import PolicySpec
 from controller.rl.teacher import teacher_action
 from controller.robot.legs import JointTargets
@@ -98,10 +98,7 @@ class MixedLowLevel:
         self.last: dict = {}
 
     def update(self, cmd: LowLevelCommand, plant) -> JointTargets:
-        q, qd = plant.joint_state()
-        lin, ang = body_twist(plant)
-        u = np.array([cmd.a_x, cmd.m_psi, cmd.m_theta], dtype=float)
-        obs = build_observation(lin, ang, u, q, qd, self.last_action, self.spec)
+        obs = observe(plant, cmd, self.last_action, self.spec)
         label = teacher_action(self.teacher.update(cmd, plant), self.spec)
         stored = obs if self.noise is None else obs + self.rng.uniform(-1.0, 1.0, obs.shape) * self.noise
         self.obs.append(stored)
@@ -203,9 +200,9 @@ def fit(obs: np.ndarray, labels: np.ndarray, params: Params, cfg: LoopDaggerConf
     return actor
 
 
-def _student_fn(actor: NormalizedActor | None) -> Callable[[np.ndarray], np.ndarray]:
+def _student_fn(actor: NormalizedActor | None, action_dim: int) -> Callable[[np.ndarray], np.ndarray]:
     if actor is None:
-        return lambda obs: np.zeros(16)
+        return lambda obs: np.zeros(action_dim)
     actor.eval()
 
     def act(obs: np.ndarray) -> np.ndarray:
@@ -241,7 +238,7 @@ def collect(track, raceline_for: Callable[[float], object], params: Params, spec
             plant = MujocoGo2WPlant(p, model_path=model_path, seed=cfg.seed + k)
             loop = RunLoop(track, raceline_for(v_max), plant, p, roll=roll, laps=cfg.laps, seed=cfg.seed + k)
             teacher = ModelBasedLowLevel(teacher_params(p, cfg.teacher_integrators), plant.geometry, plant.tau_max)
-            mixed = MixedLowLevel(teacher, _student_fn(actor), spec,
+            mixed = MixedLowLevel(teacher, _student_fn(actor, spec.action_dim), spec,
                                   beta, rng, noise)
             loop.lowlevel = mixed
             result = loop.run()
@@ -310,8 +307,7 @@ def plot_rounds(rounds: list[RoundResult], path) -> Path:
     import matplotlib.pyplot as plt
 
     k = [r.k for r in rounds]
-    asked = [sum(1 for _ in r.runs) for r in rounds]
-    done = [sum(run["laps"] for run in r.runs) / max(1, n) for r, n in zip(rounds, asked)]
+    done = [sum(run["laps"] for run in r.runs) / max(1, len(r.runs)) for r in rounds]
     fig, ax = plt.subplots(figsize=(8, 4.2))
     ax.plot(k, done, "o-", color="tab:blue", label="laps completed per run")
     ax.plot(k, [r.beta * max(done + [1]) for r in rounds], "--", color="tab:gray", label="teacher share (beta, scaled)")
