@@ -8,6 +8,7 @@ from typing import Optional
 
 import typer
 
+from controller.jsonsafe import clean
 from rollrace.cli.common import fail, print_json
 
 policy_app = typer.Typer(
@@ -143,7 +144,7 @@ def dagger_cmd(
     plot_rounds(rounds, out / "curve.png")
     wall = time.perf_counter() - t0
     samples = sum(r.samples for r in rounds)
-    (out / "rounds.json").write_text(json.dumps(_clean({"wall_s": wall, "samples": samples, "selected_round": best,
+    (out / "rounds.json").write_text(json.dumps(clean({"wall_s": wall, "samples": samples, "selected_round": best,
                                                         "candidates": scores,
                                                         "rounds": [r.__dict__ for r in rounds]}), indent=2))
     (out / "dagger.toml").write_text("# rollrace policy dagger (controller/rl/loop_dagger.py)\n" + tomli_w.dumps(
@@ -178,7 +179,7 @@ def delivery_cmd(
             fail(f"{path}: {len(samples['t'])} samples: too short to identify anything")
         rows[str(path)] = delivery_of_samples(samples, params)
     if as_json:
-        print_json(_clean(rows))
+        print_json(clean(rows))
         return
     paper = params.delivery
     typer.echo("| run | a_x gain / delay | M_psi gain / delay | M_theta gain / delay |\n|---|---|---|---|")
@@ -251,11 +252,5 @@ def eval_cmd(
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.md").write_text(f"# Delivered command of {path}\n\n" + table)
-        (out / "eval.json").write_text(json.dumps(_clean(result), indent=2, allow_nan=False))
-    print_json(_clean(result)) if as_json else typer.echo(table)
-
-
-def _clean(x):
-    from controller.jsonsafe import clean
-
-    return clean(x)
+        (out / "eval.json").write_text(json.dumps(clean(result), indent=2, allow_nan=False))
+    print_json(clean(result)) if as_json else typer.echo(table)
