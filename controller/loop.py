@@ -85,14 +85,21 @@ class _Clock:
         return self.tick % period == 0
 
 
-def _start_state(raceline, roll: bool, params: Params) -> np.ndarray:
-    """Flying start on the raceline's first point, at its speed, slip and yaw rate.
+STARTS = ("flying", "standing")
 
-    The body starts as the low level would hold it there: leaning at theta* with roll ON,
-    level with roll OFF (otherwise the first sample is an artificial LTR spike).
-    """
+
+def _start_state(raceline, roll: bool, params: Params, start: str = "flying") -> np.ndarray:
+    """On the raceline's first point, heading along it. Flying: at the raceline's speed, slip
+    and yaw rate, the body as the low level would hold it there (leaning at theta* with roll ON,
+    level with roll OFF; otherwise the first sample is an artificial LTR spike). Standing: at
+    rest and level."""
+    if start not in STARTS:
+        raise ValueError(f"start must be one of {', '.join(STARTS)}, got {start!r}")
     z = np.zeros(8)
-    z[X], z[Y], z[PSI], z[V] = raceline.x[0], raceline.y[0], raceline.psi[0], raceline.v[0]
+    z[X], z[Y], z[PSI] = raceline.x[0], raceline.y[0], raceline.psi[0]
+    if start == "standing":
+        return z
+    z[V] = raceline.v[0]
     z[PSI_DOT] = getattr(raceline, "psi_dot", np.zeros(1))[0]
     z[BETA] = getattr(raceline, "beta", np.zeros(1))[0]
     if roll:
@@ -113,7 +120,8 @@ class RunLoop:
                  clock: str = "lockstep", seed: int = 0, mpc: MPC | None = None,
                  stop: threading.Event | None = None, on_sample: Callable[[dict], None] | None = None,
                  on_lap: Callable[[Lap], None] | None = None, on_plan: Callable[[Plan], None] | None = None,
-                 max_time_s: float | None = None, on_timing: Callable[[dict], None] | None = None):
+                 max_time_s: float | None = None, on_timing: Callable[[dict], None] | None = None,
+                 start: str = "flying"):
         if clock not in CLOCKS:
             raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
         if getattr(plant, "realtime_only", False) and clock != "realtime":
@@ -127,7 +135,7 @@ class RunLoop:
         self.lowlevel = plant.make_lowlevel(params)
         self.rng = np.random.default_rng(seed)
         self.clock = _Clock(params.plant.dt)
-        z0 = _start_state(raceline, roll, params)
+        z0 = _start_state(raceline, roll, params, start)
         if stop is not None and hasattr(plant, "bind_stop"):
             plant.bind_stop(stop)  # the robot's connect and stand-up honour a stop too
         plant.reset(z0)
@@ -351,6 +359,7 @@ def run_laps(
     on_plan: Callable[[Plan], None] | None = None,
     max_time_s: float | None = None,
     on_timing: Callable[[dict], None] | None = None,
+    start: str = "flying",
 ) -> RunResult:
     """Drive `laps` laps of `track` along `raceline` on `plant`; returns telemetry and metrics.
 
@@ -362,7 +371,7 @@ def run_laps(
     """
     return RunLoop(track, raceline, plant, params, roll=roll, laps=laps, clock=clock, seed=seed, mpc=mpc,
                    stop=stop, on_sample=on_sample, on_lap=on_lap, on_plan=on_plan, max_time_s=max_time_s,
-                   on_timing=on_timing).run()
+                   on_timing=on_timing, start=start).run()
 
 
 class _Timing:

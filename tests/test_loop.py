@@ -36,6 +36,19 @@ def test_telemetry_is_at_50_hz_and_laps_are_segmented(l_track, l_raceline, mpcs)
         assert np.all(np.isfinite(res.samples[col])), col
 
 
+def test_a_standing_start_begins_at_rest_and_level_and_still_laps(l_track, l_raceline, mpcs):
+    res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1, mpc=mpcs[True], start="standing")
+    s = res.samples
+    assert s["v"][0] == 0.0 and s["psi_dot"][0] == 0.0 and s["theta"][0] == 0.0
+    assert s["v"][0] < 0.1 * l_raceline.v[0]  # the flying start is at the raceline's speed
+    assert res.status == "completed" and len(res.laps) == 1
+    flying = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1, mpc=mpcs[True])
+    assert flying.samples["v"][0] == pytest.approx(l_raceline.v[0], abs=0.05)
+    assert res.laps[0].time_s > flying.laps[0].time_s  # it had to get up to speed
+    with pytest.raises(ValueError, match="start must be one of flying, standing"):
+        RunLoop(l_track, l_raceline, BicyclePlant(P), P, start="rolling")
+
+
 def test_lockstep_runs_are_deterministic(l_track, l_raceline, mpcs):
     noisy = with_overrides(P, {"plant": {"noise_std": 0.05, "mocap_noise_std": 0.002}})
     a = run_laps(l_track, l_raceline, BicyclePlant(noisy, seed=3), noisy, roll=True, laps=1, seed=3, mpc=mpcs[True],

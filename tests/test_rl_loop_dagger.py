@@ -24,6 +24,8 @@ def test_beta_starts_with_the_teacher_alone_and_ends_with_the_policy_alone():
         LoopDaggerConfig(iterations=0)
     with pytest.raises(ParamsError, match=r"\[0, 1\]"):
         LoopDaggerConfig(beta_start=1.5)
+    with pytest.raises(ParamsError, match="starts must be some of flying, standing, got rolling"):
+        LoopDaggerConfig(starts=("flying", "rolling"))
 
 
 def test_the_folded_network_is_the_normalized_one():

@@ -173,6 +173,79 @@ def test_tiny_run_checkpoints_resumes_and_exports(tmp_path):
         export_checkpoint(tmp_path / "junk.pt", tmp_path / "x.onnx")
 
 
+def test_read_onnx_mlp_gives_back_the_exported_network_and_refuses_other_files(tmp_path):
+    import torch
+
+    from controller.policy.export import export_onnx, mlp_actor, read_onnx_mlp
+    from controller.policy.files import load_policy
+
+    spec = default_spec(Params())
+    path = export_onnx(mlp_actor((24, 12), "tanh", seed=3), spec, tmp_path / "p.onnx")
+    layers, activation = read_onnx_mlp(path)
+    assert activation == "tanh" and [tuple(w.shape) for w, _ in layers] == [(24, 53), (12, 24), (16, 12)]
+    obs = np.random.default_rng(1).normal(size=(5, 53)).astype(np.float32)
+    x = torch.as_tensor(obs)
+    for k, (w, b) in enumerate(layers):
+        x = x @ w.T + b
+        x = torch.tanh(x) if k < len(layers) - 1 else x
+    np.testing.assert_allclose(x.numpy(), load_policy(path).act(obs), atol=1e-5)
+    (tmp_path / "junk.onnx").write_bytes(b"not onnx at all")
+    with pytest.raises(ParamsError, match="not an ONNX file"):
+        read_onnx_mlp(tmp_path / "junk.onnx")
+
+
+def test_finetune_config_starts_ppo_from_the_shipped_policys_weights(tmp_path):
+    """init_policy: the PPO actor holds go2w_rl's weights (its actions are the ONNX file's), the
+    actor has no normalizer of its own (the file's is folded in), and a short run trains on."""
+    from controller.policy.files import load_policy, resolve_policy
+    from controller.rl.train import actor_from_policy, build_actor, make_env, raw_env, train
+    from controller.rl.train_config import resolve_train_config, shipped_configs
+
+    assert "finetune" in shipped_configs()
+    cfg = resolve_train_config("finetune")
+    assert cfg.init_policy == "go2w_rl" and cfg.bc.iterations == 0
+    assert rsl_rl_cfg(cfg)["actor"]["obs_normalization"] is False
+    assert rsl_rl_cfg(cfg)["critic"]["obs_normalization"] is cfg.ppo.obs_normalization
+    spec = default_spec(Params())
+    small = replace(cfg, env=replace(cfg.env, num_envs=2, threads=1, trace_share=0.0, trace_dir=""),
+                    ppo=replace(cfg.ppo, max_iterations=1, num_steps_per_env=4, critic_warmup_iterations=1,
+                                num_mini_batches=1, num_learning_epochs=1),
+                    bc=replace(cfg.bc, score_steps=0))
+    env = make_env(small, Params(), spec, 2)
+    try:
+        actor = build_actor(env.get_observations(), small, env.num_actions)
+        actor.load_state_dict(actor_from_policy(small, env.get_observations(), env.num_actions, spec))
+    finally:
+        raw_env(env).close()
+    import torch
+    obs = np.random.default_rng(2).normal(size=(6, 53)).astype(np.float32)
+    from tensordict import TensorDict
+    with torch.no_grad():
+        mine = actor(TensorDict({"policy": torch.as_tensor(obs), "critic": torch.as_tensor(obs)}, batch_size=[6]))
+    np.testing.assert_allclose(mine.numpy(), load_policy(resolve_policy("go2w_rl")).act(obs), atol=1e-4)
+    meta = train(small, tmp_path / "ft", progress=False)
+    assert meta["ppo"]["iterations"] == 1 and meta["bc"]["iterations"] == 0
+    assert load_policy(tmp_path / "ft" / "policy.onnx").act(obs).shape == (6, 16)
+
+
+@pytest.mark.parametrize("data, words", [
+    ({"init_policy": "go2w_rl"}, "set bc.iterations = 0"),  # the default config clones first
+    ({"init_policy": "no_such_policy", "bc": {"iterations": 0}, "ppo": {"max_iterations": 0}}, "neither a shipped policy"),
+])
+def test_init_policy_refuses_what_it_cannot_start_from(tmp_path, data, words):
+    from controller.rl.train import train
+
+    with pytest.raises(ParamsError, match=words):
+        train(train_config_from_dict(data), tmp_path / "r", progress=False)
+
+
+def test_unknown_train_config_name_is_one_line():
+    from controller.rl.train_config import resolve_train_config
+
+    with pytest.raises(ParamsError, match="neither a shipped config .*finetune"):
+        resolve_train_config("fine-tune")
+
+
 # --------------------------------------------------------------------------- identification
 
 

@@ -75,3 +75,43 @@ def export_torchscript(actor: torch.nn.Module, spec: PolicySpec, path) -> Path:
             torch.jit.trace(actor, x).save(str(path))
     dump_spec(spec, spec_for_policy(path))
     return path
+
+
+_ONNX_ACTIVATIONS = {"Elu": "elu", "Relu": "relu", "Tanh": "tanh"}
+
+
+def read_onnx_mlp(path) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], str]:
+    """([(W (out, in), b (out,)) per layer], activation) of an ONNX MLP as export_onnx writes it
+    (Gemm / activation / ... / Gemm, any normalization folded into the first layer), so that a
+    policy can be trained further from its file. Anything else is one ParamsError line."""
+    import onnx
+    from onnx import numpy_helper
+
+    path = Path(path)
+    try:
+        model = onnx.load(str(path))
+    except Exception as exc:  # onnx raises DecodeError and others for a file that is not ONNX
+        raise ParamsError(f"{path}: not an ONNX file ({' '.join(str(exc).split()) or type(exc).__name__})") from None
+    weights = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    layers, acts = [], set()
+    for node in model.graph.node:
+        if node.op_type == "Gemm":
+            attrs = {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
+            if attrs.get("transB", 0) != 1 or attrs.get("transA", 0) != 0 or len(node.input) != 3 \
+                    or attrs.get("alpha", 1.0) != 1.0 or attrs.get("beta", 1.0) != 1.0:
+                raise ParamsError(f"{path}: a Gemm node that is not a plain linear layer (x W^T + b)")
+            try:
+                w, b = weights[node.input[1]], weights[node.input[2]]
+            except KeyError:
+                raise ParamsError(f"{path}: a Gemm node whose weights are not constants") from None
+            layers.append((torch.as_tensor(w.copy(), dtype=torch.float32), torch.as_tensor(b.copy(), dtype=torch.float32)))
+        elif node.op_type in _ONNX_ACTIVATIONS:
+            acts.add(_ONNX_ACTIVATIONS[node.op_type])
+        else:
+            raise ParamsError(f"{path}: node {node.op_type} is not part of a plain MLP (Gemm and {'/'.join(_ONNX_ACTIVATIONS)})")
+    if not layers or len(acts) > 1 or (len(layers) > 1 and not acts):
+        raise ParamsError(f"{path}: not a plain MLP ({len(layers)} linear layers, activations {sorted(acts) or 'none'})")
+    for (w0, _), (w1, _) in zip(layers, layers[1:]):
+        if w1.shape[1] != w0.shape[0]:
+            raise ParamsError(f"{path}: layer widths do not chain ({tuple(w0.shape)} then {tuple(w1.shape)})")
+    return layers, acts.pop() if acts else "elu"

@@ -47,6 +47,10 @@ class LoopDaggerConfig:
     iterations: int = 12  # data collection + refit rounds after the teacher's own laps
     laps: int = 2  # per run; each round drives roll ON and roll OFF at every v_max
     v_max: tuple[float, ...] = (3.0, 2.5)
+    # Start of each run (controller.loop.STARTS), every v_max driven from each. A policy taught
+    # on flying starts only rolled the robot over from rest: the MPC asks for a_x_max for a second
+    # or more there, a state flying laps never visit (and the robot over DDS starts at rest).
+    starts: tuple[str, ...] = ("flying",)
     beta_start: float = 0.7  # share of teacher steps in the first policy round (round 0: teacher only)
     beta_decay: float = 0.75  # beta_k = beta_start * decay^(k-1); the last round runs the policy alone
     # (0.6 and 0.5 over 6 rounds: the teacher's share fell faster than the policy learned, and
@@ -67,6 +71,11 @@ class LoopDaggerConfig:
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.laps < 1 or not self.v_max:
             raise ParamsError("loop DAgger needs iterations >= 1, laps >= 1 and at least one v_max")
+        from controller.loop import STARTS
+
+        bad = [s for s in self.starts if s not in STARTS]
+        if not self.starts or bad:
+            raise ParamsError(f"loop DAgger starts must be some of {', '.join(STARTS)}, got {', '.join(bad) or 'none'}")
         if self.candidates < 1:
             raise ParamsError(f"loop DAgger candidates must be >= 1, got {self.candidates}")
         if not 0.0 <= self.beta_start <= 1.0 or not 0.0 <= self.beta_decay <= 1.0:
@@ -222,7 +231,7 @@ class RoundResult:
 
 def collect(track, raceline_for: Callable[[float], object], params: Params, spec: PolicySpec, cfg: LoopDaggerConfig,
             actor: NormalizedActor | None, k: int, model_path=None) -> tuple[np.ndarray, np.ndarray, RoundResult]:
-    """One round: roll ON and OFF runs at every v_max with the mixed low level; (obs, labels)."""
+    """One round: roll ON and OFF runs at every v_max and start with the mixed low level; (obs, labels)."""
     from controller.loop import RunLoop
     from controller.params import with_v_max
     from controller.plants.mujoco_go2w import MujocoGo2WPlant
@@ -232,19 +241,20 @@ def collect(track, raceline_for: Callable[[float], object], params: Params, spec
     noise = noise_vector(spec, params) if cfg.obs_noise else None
     obs, labels = [], []
     res = RoundResult(k, beta, 0)
-    for v_max in cfg.v_max:
+    for v_max, start, roll in ((v, s, r) for v in cfg.v_max for s in cfg.starts for r in (True, False)):
         p = with_v_max(params, v_max)
-        for roll in (True, False):
-            plant = MujocoGo2WPlant(p, model_path=model_path, seed=cfg.seed + k)
-            loop = RunLoop(track, raceline_for(v_max), plant, p, roll=roll, laps=cfg.laps, seed=cfg.seed + k)
-            teacher = ModelBasedLowLevel(teacher_params(p, cfg.teacher_integrators), plant.geometry, plant.tau_max)
-            mixed = MixedLowLevel(teacher, _student_fn(actor, spec.action_dim), spec,
-                                  beta, rng, noise)
-            loop.lowlevel = mixed
-            result = loop.run()
-            obs += mixed.obs
-            labels += mixed.labels
-            res.runs.append({"v_max": v_max, "roll": roll, "status": result.status, "laps": len(result.laps)})
+        plant = MujocoGo2WPlant(p, model_path=model_path, seed=cfg.seed + k)
+        loop = RunLoop(track, raceline_for(v_max), plant, p, roll=roll, laps=cfg.laps, seed=cfg.seed + k,
+                       start=start)
+        teacher = ModelBasedLowLevel(teacher_params(p, cfg.teacher_integrators), plant.geometry, plant.tau_max)
+        mixed = MixedLowLevel(teacher, _student_fn(actor, spec.action_dim), spec,
+                              beta, rng, noise)
+        loop.lowlevel = mixed
+        result = loop.run()
+        obs += mixed.obs
+        labels += mixed.labels
+        res.runs.append({"v_max": v_max, "start": start, "roll": roll, "status": result.status,
+                         "laps": len(result.laps)})
     res.samples = len(obs)
     return np.asarray(obs), np.asarray(labels), res
 
@@ -267,7 +277,8 @@ def loop_dagger(track, raceline_for: Callable[[float], object], params: Params, 
         all_obs.append(o)
         all_labels.append(y)
         rounds.append(res)
-        runs = ", ".join(f"{'ON' if r['roll'] else 'OFF'}@{r['v_max']:g}: {r['status']} {r['laps']} laps" for r in res.runs)
+        runs = ", ".join(f"{'ON' if r['roll'] else 'OFF'}@{r['v_max']:g}{' standing' if r['start'] == 'standing' else ''}: "
+                         f"{r['status']} {r['laps']} laps" for r in res.runs)
         log(f"round {k} (beta {res.beta:.2f}): {res.samples} samples in {time.perf_counter() - t0:.0f} s; {runs}")
         actor = fit(np.concatenate(all_obs), np.concatenate(all_labels), params, cfg, init=actor, log=log)
         res.fit_mse = actor.fit_mse

@@ -149,6 +149,33 @@ def actor_from_state_dict(state: dict, activation: str = "elu", obs_normalizatio
     return actor
 
 
+def actor_from_policy(config: TrainConfig, obs: TensorDict, num_actions: int, spec) -> dict:
+    """The state dict of the run's actor (build_actor) holding config.init_policy's weights."""
+    from controller.policy.export import read_onnx_mlp
+    from controller.policy.files import resolve_policy
+    from controller.policy.spec import spec_for_policy
+
+    path = resolve_policy(config.init_policy)
+    if path.suffix.lower() != ".onnx":
+        raise ParamsError(f"init_policy {config.init_policy!r}: PPO starts from ONNX files only, got {path.name}")
+    if load_spec(spec_for_policy(path)) != spec:
+        raise ParamsError(f"init_policy {config.init_policy!r}: its spec ({spec_for_policy(path).name}) is not the run's "
+                          "(default_spec): its actions would mean other joints or scales here")
+    layers, activation = read_onnx_mlp(path)
+    actor = build_actor(obs, config, num_actions)
+    linears = [m for m in actor.mlp if isinstance(m, torch.nn.Linear)]
+    want = [tuple(m.weight.shape) for m in linears]
+    got = [tuple(w.shape) for w, _ in layers]
+    if want != got or activation != config.ppo.activation:
+        raise ParamsError(f"init_policy {config.init_policy!r}: its network ({got}, {activation}) is not the config's "
+                          f"actor ({want}, {config.ppo.activation}); set ppo.actor_hidden and ppo.activation to match")
+    with torch.no_grad():
+        for m, (w, b) in zip(linears, layers):
+            m.weight.copy_(w)
+            m.bias.copy_(b)
+    return actor.state_dict()
+
+
 def _latent(actor, obs: TensorDict) -> torch.Tensor:
     return torch.cat([obs[g] for g in actor.obs_groups], dim=-1)
 
@@ -372,7 +399,11 @@ def train(config: TrainConfig, out_dir, resume: bool = False, progress: bool = T
         with (out / "rsl_rl.log").open("a") as log:
             ppo_started = _latest_model(out / "ppo") is not None
             bc_state = None
-            if config.bc.iterations > 0 and not ppo_started:
+            if config.init_policy and not ppo_started:
+                env = make_env(config, params, spec, 1)
+                bc_state = actor_from_policy(config, env.get_observations(), env.num_actions, spec)
+                raw_env(env).close()
+            elif config.bc.iterations > 0 and not ppo_started:
                 bc_state = _bc_phase(config, out, params, spec, metrics, bar, log)
             runner = _ppo_phase(config, out, params, spec, bc_state, metrics, bar, log)
     finally:

@@ -161,8 +161,15 @@ class TrainConfig:
     # torch's intra-op threads (0: torch's default). 1 on a small CPU: the env's MuJoCo threads
     # run between the network's calls, and two torch threads on two busy cores were slower.
     torch_threads: int = 1
+    # PPO from a trained policy instead of the clone: a shipped policy's name (e.g. "go2w_rl") or
+    # an ONNX file that export_onnx wrote (a plain MLP, normalization folded into its first
+    # layer, so the actor runs without rsl-rl's observation normalizer; the critic keeps it).
+    # Its spec must be the run's (default_spec): the weights mean nothing under another.
+    init_policy: str = ""
 
     def __post_init__(self) -> None:
+        if self.init_policy and self.bc.iterations > 0:
+            raise ParamsError("train config 'init_policy' starts PPO from a trained policy: set bc.iterations = 0")
         if self.device not in ("cpu", "cuda"):
             raise ParamsError(f"{_name(self, 'device')} must be 'cpu' or 'cuda', got {self.device!r}")
         _at_least(self, 0, "seed", "torch_threads")
@@ -198,7 +205,7 @@ def rsl_rl_cfg(cfg: TrainConfig) -> dict[str, Any]:
             "class_name": "MLPModel",
             "hidden_dims": list(p.actor_hidden),
             "activation": p.activation,
-            "obs_normalization": p.obs_normalization,
+            "obs_normalization": p.obs_normalization and not cfg.init_policy,
             "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": p.init_noise_std,
                                  "std_type": "scalar"},
         },
@@ -261,6 +268,26 @@ def train_config_from_dict(data: dict[str, Any]) -> TrainConfig:
     env_data = data.pop("env", {})
     env = env_config_from_dict(env_data)
     return replace(_apply(TrainConfig(), data, ""), env=env)
+
+
+CONFIG_DIR = Path(__file__).parent / "configs"  # the shipped train configs, by name
+
+
+def shipped_configs() -> list[str]:
+    return ["default"] + sorted(p.stem for p in CONFIG_DIR.glob("*.toml"))
+
+
+def resolve_train_config(name_or_path: str | Path) -> TrainConfig:
+    """'default' (TrainConfig()), a shipped config's name (controller/rl/configs/NAME.toml) or a
+    TOML file; ParamsError (one line) otherwise."""
+    text = str(name_or_path).strip()
+    if text == "default":
+        return TrainConfig()
+    if (CONFIG_DIR / f"{text}.toml").is_file() and not Path(text).exists():
+        return load_train_config(CONFIG_DIR / f"{text}.toml")
+    if not Path(text).is_file():
+        raise ParamsError(f"train config {text!r}: neither a shipped config ({', '.join(shipped_configs())}) nor a file")
+    return load_train_config(text)
 
 
 def load_train_config(path: str | Path) -> TrainConfig:

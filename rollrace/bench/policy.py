@@ -5,7 +5,8 @@
   in the same run on the same MuJoCo plant state, PolicyLowLevel.update (observation, network,
   action map) and the baseline ModelBasedLowLevel.update, with their ratio.
 * Training env: policy steps/s of all envs with random actions (controller.rl bench_env, the
-  paper's 500 Hz PD and the coarse 200 Hz variant; goal >= 5000).
+  plant's 500 Hz PD, Isaac Lab's 200 Hz rates, and those with pyramidal cones, the physics the
+  fine-tuning trains in; goal >= 5000 for the physics trained in).
 * The shipped training: wall time and env steps from its meta.json.
 """
 
@@ -113,8 +114,10 @@ def format_policy(r: dict) -> str:
     for key, row in env.items():
         if isinstance(row, dict) and "policy_steps_per_s" in row:
             lines.append(f"training env {key} ({env['num_envs']} envs, {env['threads']} threads): "
-                         f"{row['policy_steps_per_s']:.0f} policy steps/s (goal >= {env['goal_policy_steps_per_s']:.0f}), "
-                         f"{row['physics_steps_per_s']:.0f} physics steps/s, x{row['vs_bare_physics']:.2f} bare MuJoCo "
+                         f"{row['policy_steps_per_s']:.0f} policy steps/s"
+                         + (f" (trained in; goal >= {env['goal_policy_steps_per_s']:.0f}: "
+                            f"{'PASS' if row['meets_goal'] else 'MISS'}), " if row.get("trains_here") else ", ")
+                         + f"{row['physics_steps_per_s']:.0f} physics steps/s, x{row['vs_bare_physics']:.2f} bare MuJoCo "
                          "on one core in the same run")
     t = r["training"]
     if "error" in t:

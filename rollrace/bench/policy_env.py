@@ -1,9 +1,12 @@
 """Training env speed (controller.rl.env): policy steps per second of all envs with random actions.
 
-Variants, all at the paper's 50 Hz policy: the paper's rates (physics 0.002 s, decimation 10:
-PD at 500 Hz, the model's Euler integrator, as the MuJoCo plant); a coarse one (0.005 s, 4: PD at
-200 Hz, "implicitfast", which the explicit PD needs at that step); and the coarse one with
-pyramidal friction cones (a cheaper contact solve, but another friction model than the plant's).
+Variants, all at the paper's 50 Hz policy: the MuJoCo plant's physics (0.002 s, decimation 10:
+the firmware's 500 Hz PD, Euler, elliptic cones: what the robot runs and what judges a policy);
+Isaac Lab's locomotion rates, which the paper trains in (0.005 s, 4: a 200 Hz PD, taken
+implicitly with "implicitfast"); and those with pyramidal friction cones (a cheaper contact
+solve; PhysX's friction is not an elliptic cone either). The last is the physics that
+`rollrace policy train finetune` trains in (controller/rl/configs/finetune.toml): the goal
+applies to it (`trains_here`), and its policies are judged on the plant.
 The baseline, measured in the same run, is bare MuJoCo: one robot of the variant rolling
 straight on its stance, stepped in a Python loop (the physics at its cheapest, one core);
 `vs_bare_physics` is the env's physics-step rate over it. Random actions make the contact solve
@@ -33,6 +36,13 @@ ACTION_RANGE = 0.5  # random actions uniform in +-this (legs +-0.125 rad, wheels
 # moving brake hard and many fall (heavy contact physics, many resets: an untrained policy);
 # "rolling": the same noise around wheels rolling at each robot's speed (a policy that drives).
 MODES = ("random", "rolling")
+
+
+def _is_training_physics(dt: float, dec: int, integrator: str, cone: str) -> bool:
+    from controller.rl.train_config import resolve_train_config
+
+    e = resolve_train_config("finetune").env
+    return (e.physics_dt, e.decimation, e.integrator, e.cone) == (dt, dec, integrator, cone)
 
 
 def _actions(env: Go2WTrainEnv, rng: np.random.Generator, mode: str) -> np.ndarray:
@@ -99,5 +109,6 @@ def bench_env(num_envs: int = 256, seconds: float = 10.0, threads: int = 0, para
             "policy_steps_per_s": rate, "physics_steps_per_s": rate * dec,
             "policy_steps_per_cpu_s": steps * num_envs / cpu,  # per core-second this process got
             "bare_physics_steps_per_s": bare, "vs_bare_physics": rate * dec / bare, "cpu_cores_used": cpu / wall,
-            "resets_per_s": resets / wall, "meets_goal": rate >= GOAL_POLICY_STEPS_PER_S}
+            "resets_per_s": resets / wall, "meets_goal": rate >= GOAL_POLICY_STEPS_PER_S,
+            "trains_here": _is_training_physics(dt, dec, integrator, cone)}
     return out

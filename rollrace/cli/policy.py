@@ -33,7 +33,7 @@ def _params(params_file: Optional[Path]):
 @policy_app.command("train")
 def train_cmd(
     config: str = typer.Argument(..., help="Train config TOML (tables env, bc, ppo; controller/rl/train_config.py), "
-                                           "or 'default' for the default config."),
+                                           "or a shipped config's name: 'default' (DAgger then PPO) or 'finetune' (PPO from go2w_rl)."),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder: checkpoints, metrics.csv, tensorboard logs, "
                                                       "curve.png, policy.onnx + policy.toml, meta.json."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its newest checkpoint "
@@ -49,13 +49,13 @@ def train_cmd(
     from dataclasses import replace
 
     from controller.params import ParamsError
-    from controller.rl.train_config import TrainConfig, load_train_config
+    from controller.rl.train_config import resolve_train_config
 
     if device is not None and device not in ("cpu", "cuda"):
         fail(f"--device must be cpu or cuda, got {device!r}")
     params = _params(params_file)
     try:
-        cfg = TrainConfig() if config == "default" else load_train_config(config)
+        cfg = resolve_train_config(config)
         if device is not None:
             cfg = replace(cfg, device=device)
         from controller.rl.train import train
@@ -76,6 +76,8 @@ def dagger_cmd(
     candidates: int = typer.Option(4, "--candidates", help="The last rounds' policies driven alone; the best is kept."),
     laps: int = typer.Option(2, "--laps", help="Laps per run; each round drives roll ON and OFF at every v_max."),
     v_max: str = typer.Option("3.0,2.5", "--v-max", help="Speed limits of the rounds' runs in m/s, comma separated."),
+    starts: str = typer.Option("flying", "--starts", help="Starts of the rounds' runs, comma separated: flying, standing "
+                                                          "(every v_max from each)."),
     epochs: int = typer.Option(40, "--epochs", help="Fit epochs per round."),
     robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF (default: ours)."),
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
@@ -105,6 +107,7 @@ def dagger_cmd(
         fail(f"--v-max must be numbers separated by commas, got {v_max!r}")
     try:
         cfg = LoopDaggerConfig(iterations=iterations, laps=laps, v_max=speeds, epochs=epochs, seed=seed,
+                               starts=tuple(x.strip() for x in starts.split(",") if x.strip()),
                                beta_start=beta_start, beta_decay=beta_decay, candidates=candidates)
         for v in speeds:
             with_v_max(params, v)
@@ -148,7 +151,8 @@ def dagger_cmd(
                                                         "candidates": scores,
                                                         "rounds": [r.__dict__ for r in rounds]}), indent=2))
     (out / "dagger.toml").write_text("# rollrace policy dagger (controller/rl/loop_dagger.py)\n" + tomli_w.dumps(
-        {"track": str(track), "iterations": iterations, "laps": laps, "v_max": list(speeds), "epochs": epochs,
+        {"track": str(track), "iterations": iterations, "laps": laps, "v_max": list(speeds),
+         "starts": list(cfg.starts), "epochs": epochs,
          "beta_start": beta_start, "beta_decay": beta_decay, "candidates": candidates, "seed": seed}))
     typer.echo(f"{len(rounds)} rounds, {samples} samples (50 Hz steps) in {wall / 60:.1f} min; "
                f"policy of round {best}: {path}")
