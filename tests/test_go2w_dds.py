@@ -168,15 +168,19 @@ def test_end_run_leaves_the_robot_damped(link):
     assert not sim._target.kp.any() and sim._target.kd.all()  # the last command: damping only
 
 
-def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline):
-    """The whole hierarchy against `rollrace robot-sim` in its own process, as on the lab network."""
+@pytest.mark.parametrize("lowlevel", ["model", "policy"])
+def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline, lowlevel):
+    """The whole hierarchy against `rollrace robot-sim` in its own process, as on the lab network,
+    with either low level (policy: the shipped go2w_rl, taught standing starts for this)."""
     domain = next(_DOMAINS)
-    p = params_on(domain)
+    p = with_overrides(params_on(domain), {"lowlevel": {"kind": lowlevel}})
     exe = str(Path(sys.executable).with_name("rollrace"))
     sim = subprocess.Popen([exe, "robot-sim", "--domain", str(domain), "--duration", "60"], cwd=ROOT,
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         plant = Go2WDDSPlant(p)
+        from controller.lowlevel.policy import PolicyLowLevel
+        assert isinstance(plant.make_lowlevel(p), PolicyLowLevel) == (lowlevel == "policy")
         with pytest.raises(ValueError, match="wall clock"):
             run_laps(l_track, l_raceline, plant, p, laps=1, clock="lockstep")
         res = run_laps(l_track, l_raceline, plant, p, roll=True, laps=1, clock="realtime", mpc=MPC(p, roll=True),

@@ -105,7 +105,7 @@ def test_one_round_on_real_mpc_laps(l_track, l_raceline, tmp_path):
 
     params = Params()
     seen = []
-    cfg = LoopDaggerConfig(iterations=1, laps=1, v_max=(params.mpc.bounds.v_max,), epochs=5)
+    cfg = LoopDaggerConfig(iterations=1, laps=1, v_max=(params.mpc.bounds.v_max,), starts=("flying",), epochs=5)
     actor, rounds = loop_dagger(l_track, lambda v: l_raceline, params, default_spec(params), cfg,
                                 log=lambda _: None, on_round=lambda k, a, r: seen.append(k))
     assert seen == [0, 1] and [r.beta for r in rounds] == [1.0, 0.0]

@@ -46,11 +46,13 @@ class LoopDaggerConfig:
 
     iterations: int = 12  # data collection + refit rounds after the teacher's own laps
     laps: int = 2  # per run; each round drives roll ON and roll OFF at every v_max
-    v_max: tuple[float, ...] = (3.0, 2.5)
+    # (3.0 and 2.5 with flying starts made the first shipped policy; 3.0 alone with both starts
+    # then lapped at v_max 2.5 and 2.0 too, flying and standing)
+    v_max: tuple[float, ...] = (3.0,)
     # Start of each run (controller.loop.STARTS), every v_max driven from each. A policy taught
     # on flying starts only rolled the robot over from rest: the MPC asks for a_x_max for a second
     # or more there, a state flying laps never visit (and the robot over DDS starts at rest).
-    starts: tuple[str, ...] = ("flying",)
+    starts: tuple[str, ...] = ("flying", "standing")
     beta_start: float = 0.7  # share of teacher steps in the first policy round (round 0: teacher only)
     beta_decay: float = 0.75  # beta_k = beta_start * decay^(k-1); the last round runs the policy alone
     # (0.6 and 0.5 over 6 rounds: the teacher's share fell faster than the policy learned, and

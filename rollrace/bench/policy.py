@@ -84,14 +84,19 @@ def bench_inference(calls: int = 2000) -> dict:
 
 
 def shipped_training() -> dict:
-    from controller.policy.files import DEFAULT_POLICY, POLICY_DIR
+    """{policy name: its training's wall time and env steps (meta.json)} for every shipped policy."""
+    from controller.policy.files import POLICY_DIR, available_policies
 
-    meta = POLICY_DIR / DEFAULT_POLICY / "meta.json"
-    if not meta.is_file():
-        return {"error": f"no {meta}"}
-    m = json.loads(meta.read_text())
-    return {"wall_s": m.get("wall_s"), "wall_clock_s": m.get("wall_clock_s"), "env_steps": m.get("env_steps"),
-            "bc": m.get("bc"), "ppo": m.get("ppo"), "num_envs": m.get("num_envs"), "cpus": m.get("cpus")}
+    out = {}
+    for name in available_policies():
+        meta = POLICY_DIR / name / "meta.json"
+        if not meta.is_file():
+            out[name] = {"error": f"no {meta}"}
+            continue
+        m = json.loads(meta.read_text())
+        out[name] = {"wall_s": m.get("wall_s"), "wall_clock_s": m.get("wall_clock_s"), "env_steps": m.get("env_steps"),
+                     "bc": m.get("bc"), "ppo": m.get("ppo"), "num_envs": m.get("num_envs"), "cpus": m.get("cpus")}
+    return out
 
 
 def bench_policy(calls: int = 2000, num_envs: int = 256, seconds: float = 5.0) -> dict:
@@ -119,11 +124,11 @@ def format_policy(r: dict) -> str:
                             f"{'PASS' if row['meets_goal'] else 'MISS'}), " if row.get("trains_here") else ", ")
                          + f"{row['physics_steps_per_s']:.0f} physics steps/s, x{row['vs_bare_physics']:.2f} bare MuJoCo "
                          "on one core in the same run")
-    t = r["training"]
-    if "error" in t:
-        lines.append(f"shipped training: not known ({t['error']})")
-    else:
+    for name, t in r["training"].items():
+        if "error" in t:
+            lines.append(f"shipped {name} training: not known ({t['error']})")
+            continue
         clock = f", {t['wall_clock_s'] / 60:.1f} min for the whole command" if t.get("wall_clock_s") else ""
-        lines.append(f"shipped training: {t['wall_s'] / 60:.1f} min of training iterations{clock}, {t['env_steps']} env steps "
-                     f"on {t.get('cpus')} CPU cores")
+        lines.append(f"shipped {name} training: {t['wall_s'] / 60:.1f} min of training iterations{clock}, "
+                     f"{t['env_steps']} env steps on {t.get('cpus')} CPU cores")
     return "\n".join(lines)

@@ -75,8 +75,8 @@ def dagger_cmd(
     beta_decay: float = typer.Option(0.75, "--beta-decay", help="Teacher share factor per round."),
     candidates: int = typer.Option(4, "--candidates", help="The last rounds' policies driven alone; the best is kept."),
     laps: int = typer.Option(2, "--laps", help="Laps per run; each round drives roll ON and OFF at every v_max."),
-    v_max: str = typer.Option("3.0,2.5", "--v-max", help="Speed limits of the rounds' runs in m/s, comma separated."),
-    starts: str = typer.Option("flying", "--starts", help="Starts of the rounds' runs, comma separated: flying, standing "
+    v_max: str = typer.Option("3.0", "--v-max", help="Speed limits of the rounds' runs in m/s, comma separated."),
+    starts: str = typer.Option("flying,standing", "--starts", help="Starts of the rounds' runs, comma separated: flying, standing "
                                                           "(every v_max from each)."),
     epochs: int = typer.Option(40, "--epochs", help="Fit epochs per round."),
     robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF (default: ours)."),
@@ -86,7 +86,8 @@ def dagger_cmd(
     """Closed-loop DAgger on MPC laps (MuJoCo): the policy learns the model-based low level's
     targets on the states of real laps, roll ON and OFF (controller/rl/loop_dagger.py).
 
-    About 1 to 1.5 minutes per round on 2 CPU cores with the defaults (20 min in all).
+    About 20 s of driving and up to a minute of fitting per round on 2 CPU cores with the
+    defaults (9 min in all).
     """
     import time
 
