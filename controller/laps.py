@@ -88,13 +88,15 @@ def _columns(samples: Mapping[str, Any], names: Sequence[str]) -> dict[str, np.n
     return {name: _column(samples, name, n) for name in names}
 
 
-def segment_laps(t: np.ndarray, progress_m: np.ndarray, length_m: float) -> list[Lap]:
-    """Completed laps: lap k ends when progress first reaches k * length_m.
+def segment_laps(t: np.ndarray, progress_m: np.ndarray, length_m: float, out_laps: int = 0) -> list[Lap]:
+    """Completed timed laps: lap k ends when progress first reaches (out_laps + k) * length_m.
 
     Progress is unwrapped arc length from the start/finish line, so the run starts at
-    progress 0 and lap 1 starts at t[0]. Noise can make progress dip backwards; the running
-    maximum counts each crossing once, the first time. The crossing time is interpolated
-    linearly between the two samples around it, so lap times are not quantized to 20 ms.
+    progress 0 and the first lap (the out-lap when out_laps is 1) starts at t[0]; out-laps are
+    driven but not returned, and timed laps are numbered from 1. Noise can make progress dip
+    backwards; the running maximum counts each crossing once, the first time. The crossing time
+    is interpolated linearly between the two samples around it, so lap times are not quantized
+    to 20 ms.
     """
     t = np.asarray(t, dtype=float)
     p = np.asarray(progress_m, dtype=float)
@@ -104,6 +106,8 @@ def segment_laps(t: np.ndarray, progress_m: np.ndarray, length_m: float) -> list
         raise LapsError("t and progress_m must be finite")
     if not (isinstance(length_m, (int, float)) and math.isfinite(length_m) and length_m > 0):
         raise LapsError(f"track length must be a positive number, got {length_m!r}")
+    if isinstance(out_laps, bool) or not isinstance(out_laps, int) or out_laps < 0:
+        raise LapsError(f"out_laps must be a non-negative integer, got {out_laps!r}")
     if len(t) == 0:
         return []
     if np.any(np.diff(t) <= 0):
@@ -125,11 +129,11 @@ def segment_laps(t: np.ndarray, progress_m: np.ndarray, length_m: float) -> list
         crossings.append(float(t[j - 1] + frac * (t[j] - t[j - 1])))
 
     laps = []
-    for k in range(1, n_laps + 1):
+    for k in range(out_laps + 1, n_laps + 1):
         t_start, t_end = crossings[k - 1], crossings[k]
         laps.append(
             Lap(
-                lap=k,
+                lap=k - out_laps,
                 t_start=t_start,
                 t_end=t_end,
                 time_s=t_end - t_start,
@@ -290,6 +294,14 @@ def _run_samples(run: Any, name: str) -> tuple[dict[str, np.ndarray], float, dic
     return samples, float(length), dict(meta)
 
 
+def _out_laps(meta: Mapping[str, Any], name: str) -> int:
+    """The untimed laps a run file says it started with (meta.out_laps; 0 for older files)."""
+    n = meta.get("out_laps", 0)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise LapsError(f"run {name}: meta.out_laps must be a non-negative integer, got {n!r}")
+    return n
+
+
 def _run_label(meta: Mapping[str, Any]) -> str:
     """A short name for the run: meta 'label' if given, else roll mode and plant."""
     if isinstance(meta.get("label"), str) and meta["label"]:
@@ -314,8 +326,8 @@ def compare(run_a: Mapping[str, Any], run_b: Mapping[str, Any], lap_params: LapP
     """
     samples_a, length_a, meta_a = _run_samples(run_a, "A")
     samples_b, length_b, meta_b = _run_samples(run_b, "B")
-    laps_a = segment_laps(samples_a["t"], samples_a["progress_m"], length_a)
-    laps_b = segment_laps(samples_b["t"], samples_b["progress_m"], length_b)
+    laps_a = segment_laps(samples_a["t"], samples_a["progress_m"], length_a, _out_laps(meta_a, "A"))
+    laps_b = segment_laps(samples_b["t"], samples_b["progress_m"], length_b, _out_laps(meta_b, "B"))
     summary_a = summarize(samples_a, laps_a)
     summary_b = summarize(samples_b, laps_b)
     metrics = {

@@ -40,7 +40,7 @@ import threading
 import time
 from array import array
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -121,7 +121,7 @@ class RunLoop:
                  stop: threading.Event | None = None, on_sample: Callable[[dict], None] | None = None,
                  on_lap: Callable[[Lap], None] | None = None, on_plan: Callable[[Plan], None] | None = None,
                  max_time_s: float | None = None, on_timing: Callable[[dict], None] | None = None,
-                 start: str = "flying"):
+                 start: str | None = None):
         if clock not in CLOCKS:
             raise ValueError(f"unknown clock {clock!r} (use lockstep or realtime)")
         if getattr(plant, "realtime_only", False) and clock != "realtime":
@@ -135,13 +135,15 @@ class RunLoop:
         self.lowlevel = plant.make_lowlevel(params)
         self.rng = np.random.default_rng(seed)
         self.clock = _Clock(params.plant.dt)
-        z0 = _start_state(raceline, roll, params, start)
+        self.start = start or params.laps.start
+        self.out_laps = params.laps.out_laps  # untimed laps before the `laps` timed ones
+        z0 = _start_state(raceline, roll, params, self.start)
         if stop is not None and hasattr(plant, "bind_stop"):
             plant.bind_stop(stop)  # the robot's connect and stand-up honour a stop too
         plant.reset(z0)
         if getattr(plant, "standing_start", False):  # a real robot starts where it stands, at rest
             z0 = plant.state.copy()
-        self.max_time_s = max_time_s or 3.0 * laps * raceline.lap_time_s + 10.0
+        self.max_time_s = max_time_s or 3.0 * (laps + self.out_laps) * raceline.lap_time_s + 10.0
         self.recorder = _Recorder(track, self.ref, params, on_sample)
         self.timing = _Timing()
         self.events: list[dict] = []
@@ -295,13 +297,16 @@ class RunLoop:
         self.recorder.record(self.plant, t, self.progress, self.cmd, self.last_solve_ms)
         if self.progress < (self.laps_done + 1) * self.track.length_m:
             return False
-        self.laps_done += 1
+        self.laps_done += 1  # laps driven, the out-lap included
         if self.on_lap is not None:
             cols = self.recorder.cols
             done = segment_laps(np.asarray(cols["t"]), np.asarray(cols["progress_m"]), self.track.length_m)
             if done:
-                self.on_lap(done[-1])
-        return self.laps_done >= self.laps
+                last = done[-1]
+                timed = last.lap - self.out_laps
+                # the out-lap goes out as lap 0: its samples are kept (stored as outside the laps)
+                self.on_lap(replace(last, lap=max(timed, 0)))
+        return self.laps_done >= self.laps + self.out_laps
 
     def step_plant(self) -> str | None:
         """Advance the plant one tick; the end status it caused (link lost, rollover, timeout)."""
@@ -322,7 +327,7 @@ class RunLoop:
 
     def result(self, status: str) -> RunResult:
         samples = {c: np.asarray(v, dtype=float) for c, v in self.recorder.cols.items()}
-        lap_list = segment_laps(samples["t"], samples["progress_m"], self.track.length_m)
+        lap_list = segment_laps(samples["t"], samples["progress_m"], self.track.length_m, self.out_laps)
         summary = summarize(samples, lap_list)
         st, events = self.worker.stats, self.events
         summary.update(
@@ -334,6 +339,8 @@ class RunLoop:
             lift_offs=sum(1 for e in events if e["kind"] == "lift_off"),
             off_tracks=sum(1 for e in events if e["kind"] == "off_track"),
             completed_laps=len(lap_list),
+            start=self.start,
+            out_laps=self.out_laps,
             status=status,
             sim_time_s=self.clock.t,
             wall_time_s=time.perf_counter() - self.wall0,
@@ -359,7 +366,7 @@ def run_laps(
     on_plan: Callable[[Plan], None] | None = None,
     max_time_s: float | None = None,
     on_timing: Callable[[dict], None] | None = None,
-    start: str = "flying",
+    start: str | None = None,
 ) -> RunResult:
     """Drive `laps` laps of `track` along `raceline` on `plant`; returns telemetry and metrics.
 

@@ -80,6 +80,25 @@ def test_circle_lap_times_are_length_over_speed() -> None:
         assert lap.i_end == len(t) or t[lap.i_end] >= lap.t_end
 
 
+def test_an_out_lap_is_driven_but_not_timed() -> None:
+    radius, v = 2.0, 1.7
+    samples, length = circle_run(radius, v, duration=3.5 * 2 * math.pi * radius / v)
+    t, p = samples["t"], samples["progress_m"]
+    every = segment_laps(t, p, length)
+    timed = segment_laps(t, p, length, out_laps=1)
+    assert [lap.lap for lap in timed] == [1, 2]  # numbered from 1 after the out-lap
+    assert timed[0].t_start == every[1].t_start and timed[0].i_start == every[1].i_start > 0
+    assert [lap.time_s for lap in timed] == [lap.time_s for lap in every[1:]]
+    # the metrics see only the timed laps: a transient in the out-lap never reaches a peak
+    spiky = dict(samples, a_y=samples["a_y"].copy())
+    spiky["a_y"][5] = 9.0
+    assert summarize(spiky, timed)["peak_lateral_accel_mps2"] == pytest.approx(v**2 / radius)
+    assert summarize(spiky, every)["peak_lateral_accel_mps2"] == 9.0
+    for bad in (-1, 0.5, True):
+        with pytest.raises(LapsError, match="out_laps must be a non-negative integer"):
+            segment_laps(t, p, length, out_laps=bad)
+
+
 def test_first_lap_starts_at_run_start() -> None:
     t = np.arange(10) / HZ + 100.0  # a clock that does not start at zero
     progress = np.linspace(0.0, 1.2, 10)
@@ -337,6 +356,17 @@ def test_compare_delta_sign_convention() -> None:
         assert b["reduction_pct"] == pytest.approx(50.0)
     assert result["ltr_reduction_max_pct"] == pytest.approx(50.0)
     json.dumps(result, allow_nan=False)
+
+
+def test_compare_leaves_out_the_out_laps_a_run_file_names() -> None:
+    length = 10.0
+    samples = speed_run(2.0, 0.25, length, 26.0)
+    plain = compare(as_run(samples, length, roll="on"), as_run(samples, length, roll="off"))
+    out = compare(as_run(samples, length, roll="on", out_laps=1), as_run(samples, length, roll="off"))
+    assert plain["a"]["completed_laps"] == 5 and out["a"]["completed_laps"] == 4
+    assert out["b"]["completed_laps"] == 5
+    with pytest.raises(LapsError, match="meta.out_laps must be a non-negative integer"):
+        compare(as_run(samples, length, out_laps="one"), as_run(samples, length))
 
 
 def test_compare_delta_none_when_baseline_zero() -> None:

@@ -49,6 +49,25 @@ def test_a_standing_start_begins_at_rest_and_level_and_still_laps(l_track, l_rac
         RunLoop(l_track, l_raceline, BicyclePlant(P), P, start="rolling")
 
 
+def test_an_out_lap_comes_first_untimed_and_the_metrics_leave_it_out(l_track, l_raceline, mpcs):
+    """laps.out_lap: one lap more is driven; on_lap reports it as lap 0, the result's laps and
+    summary are the timed laps only, and a standing start's acceleration is in no mean."""
+    p = with_overrides(P, {"laps": {"out_lap": True, "start": "standing"}})
+    seen = []
+    res = run_laps(l_track, l_raceline, BicyclePlant(p), p, roll=True, laps=1, mpc=mpcs[True], on_lap=seen.append)
+    assert res.status == "completed" and [lap.lap for lap in seen] == [0, 1]
+    assert [lap.lap for lap in res.laps] == [1] and res.laps[0].t_start == seen[0].t_end
+    assert res.summary["out_laps"] == 1 and res.summary["start"] == "standing"
+    assert res.summary["completed_laps"] == 1
+    s = res.samples
+    assert s["v"][0] == 0.0 and s["progress_m"][-1] >= 2 * l_track.length_m
+    timed = slice(res.laps[0].i_start, res.laps[0].i_end)
+    assert res.summary["mean_speed_mps"] == pytest.approx(float(np.mean(s["v"][timed])))
+    assert res.summary["mean_speed_mps"] > float(np.mean(s["v"][:seen[0].i_end]))  # the out-lap started at rest
+    with pytest.raises(ParamsError, match="laps.start' must be one of flying, standing"):
+        with_overrides(P, {"laps": {"start": "rolling"}})
+
+
 def test_lockstep_runs_are_deterministic(l_track, l_raceline, mpcs):
     noisy = with_overrides(P, {"plant": {"noise_std": 0.05, "mocap_noise_std": 0.002}})
     a = run_laps(l_track, l_raceline, BicyclePlant(noisy, seed=3), noisy, roll=True, laps=1, seed=3, mpc=mpcs[True],

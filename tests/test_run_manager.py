@@ -112,6 +112,31 @@ def test_two_lap_run_completes_with_laps_and_samples_in_the_store(store, track, 
     assert m.stop(run["id"])["status"] == "completed"
 
 
+def test_an_out_lap_is_stored_as_lap_0_and_counts_as_no_lap(store, track, make_manager):
+    from server.api.documents import run_document
+
+    m = make_manager()
+    sub = m.live.subscribe(None, maxlen=100_000)
+    run = m.start(track, "bicycle", True, 1, params={"laps": {"out_lap": True}})
+    done = m.wait(run["id"], timeout=60)
+    assert done["status"] == "completed", done["error"]
+    assert done["summary"]["completed_laps"] == 1 and done["summary"]["out_laps"] == 1
+    assert done["laps_completed"] == 1
+    assert [lap["lap"] for lap in store.get_laps(run["id"])] == [1]
+    both = store.get_laps(run["id"], out_lap=True)
+    assert [lap["lap"] for lap in both] == [0, 1]
+    out = store.get_samples(run["id"], lap=0)
+    assert len(out["t"]) > 300 and out["t"][0] == 0.0  # the out-lap's samples are kept
+    assert done["summary"]["mean_lap_time_s"] == pytest.approx(both[1]["time_s"])
+    msgs = drain(sub)
+    assert [msg["lap"]["lap"] for msg in msgs if msg["type"] == "lap"] == [0, 1]
+    live_laps = [msg["lap"] for msg in msgs if msg["type"] == "sample"]
+    assert live_laps[0] == 0 and live_laps[-1] in (1, 2)  # tagged with the lap being driven
+    # the stored run as a document (compare page, reports): timed laps, and it says it had an out-lap
+    doc = run_document(store, store.get_run(run["id"]))
+    assert [lap["lap"] for lap in doc["laps"]] == [1] and doc["meta"]["out_laps"] == 1
+
+
 def test_each_lap_is_committed_the_moment_it_completes(store, track, make_manager):
     m = make_manager()
     sub = m.live.subscribe(None, maxlen=100_000)

@@ -48,6 +48,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "mpc.scheme.name": ("exp-rk4", "rk4"),
     "mpc.solver.hpipm_mode": ("speed", "balance", "robust"),
     "lowlevel.kind": ("model", "policy"),
+    "laps.start": ("flying", "standing"),
 }
 
 

@@ -15,7 +15,9 @@ from controller.laps import Lap, lap_table
 
 
 class LapBuffer:
-    def __init__(self):
+    def __init__(self, out_laps: int = 0):
+        self.out_laps = out_laps  # untimed laps first: their lap (and their samples' lap) is 0
+        self.out_done = 0
         self.rows: dict[str, list] = {}
         self.base = 0  # global sample index of rows[...][0]: handed-out laps' samples are dropped
         self.count = 0  # samples seen so far
@@ -41,8 +43,15 @@ class LapBuffer:
         for v in self.rows.values():
             del v[:i1]
         self.base = lap.i_end
+        if lap.lap == 0:
+            self.out_done += 1
         self.laps_done = lap.lap
         return row, cols
+
+    @property
+    def current_lap(self) -> int:
+        """The lap now being driven: 0 during an out-lap, else the next timed lap's number."""
+        return 0 if self.out_done < self.out_laps else self.laps_done + 1
 
     def pending(self) -> int:
         """Samples not yet handed out."""

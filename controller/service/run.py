@@ -184,14 +184,14 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
     # and raises LinkStopped (a PlantError), as it damps on any other failure inside reset.
     own_reset_damping = hasattr(plant, "bind_stop")  # RunLoop binds the stop to it
 
-    buf = LapBuffer()
+    buf = LapBuffer(params.laps.out_laps)
     every, batch_max = max(1, int(spec.sample_every)), max(1, int(spec.sample_batch))
     batch: list[dict] = []
     batch_t0 = [0.0]
 
     def flush() -> None:
         if batch:
-            outbox.put({"type": "samples", "lap": buf.laps_done + 1, "rows": list(batch)}, live=True)
+            outbox.put({"type": "samples", "lap": buf.current_lap, "rows": list(batch)}, live=True)
             batch.clear()
 
     timing: dict = {}
@@ -234,7 +234,7 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
     flush()
     tail = buf.take_remaining()
     if tail:
-        outbox.put({"type": "tail", "lap": buf.laps_done + 1, "samples": tail})
+        outbox.put({"type": "tail", "lap": buf.current_lap, "samples": tail})
     summary = {**result.summary, "scheduling": spec.extra.get("scheduling", "normal")}
     return {"type": "result", "status": result.status, "summary": clean(summary),
             "events": clean(result.events[:200]), "n_events": len(result.events), "n_laps": len(result.laps),

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from rollrace.cli.common import fail, print_json
-from rollrace.cli.setup import (LOWLEVEL_HELP, POLICY_HELP, load_params_checked, load_track_checked, run_counts,
+from rollrace.cli.setup import (LOWLEVEL_HELP, OUT_LAP_HELP, START_HELP, POLICY_HELP, load_params_checked, load_track_checked, run_counts,
                                 v_max_option)
 
 experiment_app = typer.Typer(help="Experiments: roll ON vs OFF (the paper's table), speed-limit sweep.",
@@ -46,6 +46,8 @@ def paper_table_cmd(
     robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant."),
     lowlevel: Optional[str] = typer.Option(None, "--lowlevel", help=LOWLEVEL_HELP),
     policy: Optional[str] = typer.Option(None, "--policy", help=POLICY_HELP),
+    start: Optional[str] = typer.Option(None, "--start", help=START_HELP),
+    out_lap: Optional[bool] = typer.Option(None, "--out-lap/--no-out-lap", help=OUT_LAP_HELP),
     seed: int = typer.Option(0, "--seed", help="Seed."),
     as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
 ) -> None:
@@ -54,7 +56,7 @@ def paper_table_cmd(
 
     laps, seed = run_counts(laps, seed)
     spec = _spec(plant, robot_model, seed)
-    params = load_params_checked(params_file, v_max_option(v_max, v_max_old), plant, lowlevel, policy)
+    params = load_params_checked(params_file, v_max_option(v_max, v_max_old), plant, lowlevel, policy, start, out_lap)
     trk = load_track_checked(track, params)
     say = None if as_json else (lambda msg: typer.echo(msg, err=True))
     result = paper_table(trk, spec, params, laps, out, progress=say)

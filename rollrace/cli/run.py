@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from rollrace.cli.common import fail, print_json
-from rollrace.cli.setup import LOWLEVEL_HELP, POLICY_HELP, load_inputs, run_counts, summary_table, v_max_option
+from rollrace.cli.setup import LOWLEVEL_HELP, OUT_LAP_HELP, POLICY_HELP, START_HELP, load_inputs, run_counts, summary_table, v_max_option
 
 
 def register(app: typer.Typer) -> None:
@@ -28,6 +28,8 @@ def register(app: typer.Typer) -> None:
         roll_model: Optional[str] = typer.Option(None, "--roll-model", help="Bicycle plant roll: suspension (default) or paper."),
         lowlevel: Optional[str] = typer.Option(None, "--lowlevel", help=LOWLEVEL_HELP),
         policy: Optional[str] = typer.Option(None, "--policy", help=POLICY_HELP),
+        start: Optional[str] = typer.Option(None, "--start", help=START_HELP),
+        out_lap: Optional[bool] = typer.Option(None, "--out-lap/--no-out-lap", help=OUT_LAP_HELP),
         clock: str = typer.Option("lockstep", "--clock", help="lockstep (as fast as possible) or realtime."),
         output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write the full run (samples included) here."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
@@ -51,7 +53,8 @@ def register(app: typer.Typer) -> None:
         if clock not in ("lockstep", "realtime"):
             fail(f"unknown clock '{clock}' (use lockstep or realtime)")
         params, trk, rl = load_inputs(track, params_file, v_max_option(v_max, v_max_old), raceline_file,
-                                      quiet=as_json, plant=plant, lowlevel=lowlevel, policy=policy)
+                                      quiet=as_json, plant=plant, lowlevel=lowlevel, policy=policy,
+                                      start=start, out_lap=out_lap)
         try:
             plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
                                    robot_model=str(robot_model) if robot_model else None)

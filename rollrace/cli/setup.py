@@ -31,12 +31,16 @@ def run_counts(laps: int, seed: int) -> tuple[int, int]:
 
 LOWLEVEL_HELP = "Low level on the mujoco and go2w plants: model (model-based, the default) or policy (RL)."
 POLICY_HELP = "Policy of the policy low level: a shipped policy's name or a .onnx/.pt file (alone: implies --lowlevel policy)."
+START_HELP = "Start: flying (at the raceline's speed, the default) or standing (at rest); params laps.start."
+OUT_LAP_HELP = "Drive an untimed out-lap first; metrics over the timed laps only (params laps.out_lap)."
 
 
 def load_params_checked(params_file: Optional[Path], v_max: Optional[float], plant: Optional[str] = None,
-                        lowlevel: Optional[str] = None, policy: Optional[str] = None):
-    """Defaults, the file, then --v-max, --lowlevel and --policy; the same rules and messages as
-    the API's. With `plant`: the low level checked against it (and its policy file loaded)."""
+                        lowlevel: Optional[str] = None, policy: Optional[str] = None,
+                        start: Optional[str] = None, out_lap: Optional[bool] = None):
+    """Defaults, the file, then --v-max, --lowlevel, --policy, --start and --out-lap; the same
+    rules and messages as the API's. With `plant`: the low level checked against it (and its
+    policy file loaded)."""
     from controller.params import ParamsError, load_params, with_overrides, with_v_max
     from controller.registry import check_lowlevel
     from controller.run_inputs import check_run_params, lowlevel_override
@@ -48,6 +52,9 @@ def load_params_checked(params_file: Optional[Path], v_max: Optional[float], pla
         choice = lowlevel_override(lowlevel, policy)
         if choice is not None:
             params = with_overrides(params, {"lowlevel": choice})
+        laps = {k: v for k, v in (("start", start), ("out_lap", out_lap)) if v is not None}
+        if laps:
+            params = with_overrides(params, {"laps": laps})
         params = check_run_params(params)
         if plant is not None:
             check_lowlevel(plant, params)
@@ -69,14 +76,15 @@ def load_track_checked(track_path: Path, params):
 
 def load_inputs(track_path: Path, params_file: Optional[Path], v_max: Optional[float],
                 raceline_file: Optional[Path], quiet: bool, plant: Optional[str] = None,
-                lowlevel: Optional[str] = None, policy: Optional[str] = None):
+                lowlevel: Optional[str] = None, policy: Optional[str] = None,
+                start: Optional[str] = None, out_lap: Optional[bool] = None):
     """(params, track, raceline): the raceline from a file, or computed once and cached; the
     parameters as load_params_checked gives them."""
     from controller.raceline.solve import RacelineError
     from controller.raceline.cache import cached_raceline
     from controller.raceline.files import load_raceline_json
 
-    params = load_params_checked(params_file, v_max, plant, lowlevel, policy)
+    params = load_params_checked(params_file, v_max, plant, lowlevel, policy, start, out_lap)
     trk = load_track_checked(track_path, params)
     try:
         if raceline_file is not None:
@@ -102,7 +110,9 @@ def summary_table(doc: dict) -> str:
     s = doc["summary"]
     meta = doc["meta"]
     console = Console(record=True, width=100, file=io.StringIO())
-    console.print(f"[bold]{meta['label']}[/bold] on {meta['track']}: {s.get('completed_laps', 0)} laps, {meta['status']}")
+    start = f"{meta.get('start', 'flying')} start" + (", after an untimed out-lap" if meta.get("out_laps") else "")
+    console.print(f"[bold]{meta['label']}[/bold] on {meta['track']}: {s.get('completed_laps', 0)} timed laps "
+                  f"({start}), {meta['status']}")
     laps = Table()
     laps.add_column("Lap", justify="right")
     laps.add_column("Time [s]", justify="right")

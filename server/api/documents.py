@@ -41,6 +41,9 @@ def run_document(store, run: dict) -> dict:
         "roll": run["roll"],
         "seed": run["seed"],
         "v_max": run.get("v_max"),
+        # compare() re-segments the samples: the untimed laps at the start are not laps
+        "out_laps": int((run.get("summary") or {}).get("out_laps")
+                        or bool(((run.get("params") or {}).get("laps") or {}).get("out_lap"))),
         "params": run.get("params"),
         "code_version": run.get("code_version"),
         "status": run["status"],

@@ -85,8 +85,9 @@ def get_run(run_id: int, st: AppState = Depends(state)) -> dict:
 
 # The store raises NotFound (-> 404) for an unknown run: one query per read, not two.
 @router.get("/runs/{run_id}/laps")
-def get_laps(run_id: int, st: AppState = Depends(state)) -> list[dict]:
-    return st.store.get_laps(run_id)
+def get_laps(run_id: int, out_lap: bool = False, st: AppState = Depends(state)) -> list[dict]:
+    """Timed laps; ?out_lap=true puts the run's untimed out-lap (lap 0) first when it has one."""
+    return st.store.get_laps(run_id, out_lap=out_lap)
 
 
 @router.get("/runs/{run_id}/samples")

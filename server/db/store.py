@@ -106,7 +106,9 @@ def _owner_alive(owner: str | None) -> bool:
 
 
 def _run_query():
-    laps_completed = select(func.count(Lap.id)).where(Lap.run_id == Run.id).correlate(Run).scalar_subquery()
+    # timed laps only: an out-lap is stored as lap 0 (its samples kept, outside every lap)
+    laps_completed = (select(func.count(Lap.id)).where(Lap.run_id == Run.id, Lap.lap >= 1)
+                      .correlate(Run).scalar_subquery())
     return select(Run, Track.name, laps_completed).join(Track, Track.id == Run.track_id)
 
 
@@ -526,11 +528,13 @@ class Store:
             _insert_samples(s, run_id, lap, columns, n)
             return n
 
-    def get_laps(self, run_id: int) -> list[dict[str, Any]]:
+    def get_laps(self, run_id: int, out_lap: bool = False) -> list[dict[str, Any]]:
+        """The run's timed laps (1, 2, ...); with out_lap, its untimed out-lap (lap 0) first."""
         with self._tx() as s:
             if s.get(Run, run_id) is None:
                 raise NotFound(f"no run {run_id}")
-            return [lap_dict(lap) for lap in s.scalars(select(Lap).where(Lap.run_id == run_id).order_by(Lap.lap))]
+            q = select(Lap).where(Lap.run_id == run_id, Lap.lap >= (0 if out_lap else 1)).order_by(Lap.lap)
+            return [lap_dict(lap) for lap in s.scalars(q)]
 
     def get_samples(
         self,
