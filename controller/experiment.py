@@ -13,6 +13,7 @@ from typing import Callable
 
 from controller.laps import compare, format_compare
 from controller.loop import RunResult, run_laps
+from controller.mpc.roll_off import BASELINES, roll_off_params
 from controller.params import Params, with_v_max
 from controller.registry import make_plant
 from controller.plots import ltr_vs_lateral_accel
@@ -38,26 +39,53 @@ def _drive(track, raceline, spec: PlantSpec, params: Params, roll: bool, laps: i
     return res, doc
 
 
+BASELINE_NOTE = {
+    "paper": "roll OFF = the paper's baseline (M_theta = 0, every roll ON cost kept)",
+    "fair": ("roll OFF = the fair baseline (no theta* term, a soft |LTR| bound instead: "
+             "controller/mpc/roll_off.py)"),
+}
+
+
 def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path,
-                progress: Progress | None = None) -> dict:
-    """Roll OFF and roll ON, `laps` laps each; both runs, the table and the LTR figure in out_dir."""
+                progress: Progress | None = None, baseline: str = "paper") -> dict:
+    """Roll OFF and roll ON, `laps` laps each; the runs, the table and the LTR figure in out_dir.
+
+    baseline: "paper", "fair" or "both" (controller.mpc.roll_off): with both, two roll OFF runs
+    and two tables against the same roll ON run; `compare` is the paper baseline's, `compares`
+    has each."""
+    wanted = BASELINES if baseline == "both" else (baseline,)
+    roll_off = {b: roll_off_params(params, b) for b in wanted}  # refuses an unknown baseline first
     out_dir.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda msg: None)
     rl = cached_raceline(track, params)
-    docs = {}
-    for roll in (False, True):
-        say(f"{spec.name}: {laps} laps roll {'ON' if roll else 'OFF'}")
-        _, doc = _drive(track, rl, spec, params, roll, laps)
-        write_run(doc, out_dir / f"run_roll_{'on' if roll else 'off'}.json")
-        docs[roll] = doc
-    cmp = compare(docs[True], docs[False], params.laps)
-    text = format_compare(cmp)
+    offs = {}
+    for b in wanted:
+        say(f"{spec.name}: {laps} laps roll OFF" + ("" if b == "paper" else f" ({b} baseline)"))
+        _, doc = _drive(track, rl, spec, roll_off[b], False, laps)
+        doc["meta"]["baseline"] = b
+        if b != "paper":
+            doc["meta"]["label"] = f"roll OFF, {b} ({spec.name})"
+        write_run(doc, out_dir / ("run_roll_off.json" if b == "paper" else f"run_roll_off_{b}.json"))
+        offs[b] = doc
+    say(f"{spec.name}: {laps} laps roll ON")
+    _, on = _drive(track, rl, spec, params, True, laps)
+    write_run(on, out_dir / "run_roll_on.json")
+    compares, texts, figs = {}, [], []
+    for b, off in offs.items():
+        cmp = compare(on, off, params.laps)
+        cmp["baseline"] = b
+        compares[b] = cmp
+        suffix = "" if b == wanted[0] else f"_{b}"
+        texts.append((f"Baseline: {BASELINE_NOTE[b]}\n" if len(wanted) > 1 or b != "paper" else "") + format_compare(cmp))
+        (out_dir / f"compare{suffix}.json").write_text(json.dumps(cmp, indent=2, allow_nan=False))
+        figs += ltr_vs_lateral_accel([("roll ON", on["samples"]), (off["meta"]["label"].split(" (")[0], off["samples"])],
+                                     cmp["ltr_bins"], out_dir / f"ltr_vs_ay{suffix}")
+    text = "\n\n".join(texts)
     (out_dir / "table.txt").write_text(text + "\n")
-    (out_dir / "compare.json").write_text(json.dumps(cmp, indent=2, allow_nan=False))
-    figs = ltr_vs_lateral_accel([("roll ON", docs[True]["samples"]), ("roll OFF", docs[False]["samples"])],
-                                cmp["ltr_bins"], out_dir / "ltr_vs_ay")
-    return {"compare": cmp, "table": text, "figures": [str(f) for f in figs],
-            "status": {"on": docs[True]["meta"]["status"], "off": docs[False]["meta"]["status"]},
+    first = compares[wanted[0]]
+    return {"compare": first, "compares": compares, "table": text, "figures": [str(f) for f in figs],
+            "status": {"on": on["meta"]["status"], **{("off" if b == "paper" else f"off_{b}"): d["meta"]["status"]
+                                                       for b, d in offs.items()}},
             "raceline_lap_time_s": rl.lap_time_s}
 
 

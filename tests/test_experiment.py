@@ -25,6 +25,48 @@ def test_paper_table_writes_runs_table_and_figures(tmp_path, l_track):
     assert "Mean lap time" in res["table"] and "roll OFF" in res["table"]
 
 
+def test_both_baselines_drive_two_roll_off_runs_against_one_roll_on(tmp_path, l_track):
+    from controller.mpc.problem import stage_terms
+    from controller.mpc.roll_off import FAIR_LTR_MAX, roll_off_params
+
+    fair = roll_off_params(Params(), "fair")
+    assert fair.mpc.weights.theta_star == 0.0 and fair.mpc.ltr_bound.ltr_max == FAIR_LTR_MAX
+    assert roll_off_params(Params(), "paper") == Params()
+    assert "ltr" in stage_terms(fair.mpc, fair.vehicle) and "ltr" not in stage_terms(Params().mpc, Params().vehicle)
+    res = paper_table(l_track, PlantSpec("bicycle"), Params(), laps=1, out_dir=tmp_path, baseline="both")
+    assert set(res["compares"]) == {"paper", "fair"} and res["compare"] is res["compares"]["paper"]
+    off_fair = json.loads((tmp_path / "run_roll_off_fair.json").read_text())
+    assert off_fair["meta"]["baseline"] == "fair" and off_fair["meta"]["params"]["mpc"]["weights"]["theta_star"] == 0.0
+    for name in ("compare.json", "compare_fair.json", "ltr_vs_ay.png", "ltr_vs_ay_fair.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    # one roll ON run against both: the same A column, a different B
+    a = {b: c["metrics"]["mean_lap_time_s"]["a"] for b, c in res["compares"].items()}
+    bb = {b: c["metrics"]["mean_lap_time_s"]["b"] for b, c in res["compares"].items()}
+    assert a["paper"] == a["fair"] and bb["paper"] != bb["fair"]
+    assert "fair baseline" in res["table"] and "paper's baseline" in res["table"]
+    with pytest.raises(Exception, match="baseline must be one of paper, fair"):
+        paper_table(l_track, PlantSpec("bicycle"), Params(), laps=1, out_dir=tmp_path, baseline="kind")
+
+
+def test_the_ltr_bound_is_zero_inside_and_grows_outside():
+    import casadi as ca
+    import numpy as np
+
+    from controller.model import PSI_DOT, V, ltr
+    from controller.mpc.problem import stage_terms
+    from controller.mpc.roll_off import roll_off_params
+
+    p = roll_off_params(Params(), "fair")
+    term = stage_terms(p.mpc, p.vehicle)["ltr"]
+    z, zd = ca.SX.sym("z", 8), ca.SX.sym("zd", 8)
+    f = ca.Function("r", [z, zd], [ca.vertcat(*term.func(z, zd))])
+    for v, psi_dot in ((1.0, 0.5), (3.0, 1.2), (3.0, -1.2)):
+        x = np.zeros(8)
+        x[V], x[PSI_DOT] = v, psi_dot
+        want = max(0.0, abs(ltr(v * psi_dot, 0.0, p.vehicle)) - p.mpc.ltr_bound.ltr_max)
+        assert float(ca.sumsqr(f(x, np.zeros(8)))) == pytest.approx(want**2)
+
+
 def test_speed_sweep_reports_the_highest_clean_vmax(tmp_path, l_track):
     res = speed_sweep(l_track, PlantSpec("bicycle"), Params(), [1.0, 2.0], laps=1, out_dir=tmp_path)
     assert len(res["rows"]) == 4

@@ -16,7 +16,7 @@ from typing import Callable
 
 import casadi as ca
 
-from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y, casadi_discrete
+from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y, casadi_discrete, ltr
 from controller.params import MPCParams, Params, VehicleParams
 
 # z^d columns: the raceline reference of eq. (zd).
@@ -55,7 +55,7 @@ def stage_terms(mpc: MPCParams, vehicle: VehicleParams) -> dict[str, StageTerm]:
     """The rows of eq. (stagecost) in the paper's order, weights from table 'Stage Cost Weights'."""
     s, w, g = mpc.soft, mpc.weights, vehicle.g
     two_sided = not mpc.tb_one_sided
-    return {
+    terms = {
         # 1 - cos(psi - psi_d) = 2 sin^2((psi - psi_d)/2)
         "psi": StageTerm(lambda z, zd: [math.sqrt(2.0) * ca.sin(0.5 * (z[PSI] - zd[REF_PSI]))], w.psi),
         "v": StageTerm(lambda z, zd: [z[V] - zd[REF_V]], w.v),
@@ -69,6 +69,13 @@ def stage_terms(mpc: MPCParams, vehicle: VehicleParams) -> dict[str, StageTerm]:
         "theta_star": StageTerm(lambda z, zd: [z[V] * z[PSI_DOT] + g * z[THETA]], w.theta_star),
         "theta": StageTerm(lambda z, zd: [_pos(z[THETA] - s.theta_max), _pos(-z[THETA] - s.theta_max)], w.theta),
     }
+    bound = mpc.ltr_bound
+    if bound.ltr_max > 0:  # not in the paper (mpc.ltr_bound): absent, the problem is exactly the paper's
+        def ltr_residuals(z, zd):
+            x = ltr(z[V] * z[PSI_DOT], z[THETA], vehicle)
+            return [_pos(x - bound.ltr_max), _pos(-x - bound.ltr_max)]
+        terms["ltr"] = StageTerm(ltr_residuals, bound.weight)
+    return terms
 
 
 def stage_residuals(z, zd, mpc: MPCParams, vehicle: VehicleParams) -> ca.SX:

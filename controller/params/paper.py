@@ -73,6 +73,18 @@ class SoftThresholds:
 
 
 @dataclass(frozen=True)
+class LTRBound:
+    """Not in the paper: a soft bound on the model's |LTR| (eq. ltr of the predicted a_y = v psi_dot
+    and theta), the fair roll-OFF baseline's rollover margin (controller/mpc/roll_off.py)."""
+
+    ltr_max: float = 0.0  # 0 = no such term: the paper's FTOCP
+    weight: float = 5000.0  # as the theta bound's
+
+    def __post_init__(self) -> None:
+        _non_negative(self, "ltr_max", "weight")
+
+
+@dataclass(frozen=True)
 class StageWeights:
     """Table 'Stage Cost Weights (w)', one entry per term of eq. (stagecost), in order."""
 
@@ -166,6 +178,7 @@ class MPCParams:
     # The paper prints the track-boundary term one-sided (left deviations only); its text
     # says lateral deviation. false = both sides (see controller.mpc.problem.tb_residuals).
     tb_one_sided: bool = False
+    ltr_bound: LTRBound = field(default_factory=LTRBound)
 
     def __post_init__(self) -> None:
         _at_least_one(self, "n")

@@ -48,20 +48,26 @@ def paper_table_cmd(
     policy: Optional[str] = typer.Option(None, "--policy", help=POLICY_HELP),
     start: Optional[str] = typer.Option(None, "--start", help=START_HELP),
     out_lap: Optional[bool] = typer.Option(None, "--out-lap/--no-out-lap", help=OUT_LAP_HELP),
+    baseline: str = typer.Option("paper", "--baseline", help="Roll OFF baseline: paper (M_theta = 0, the paper's costs), "
+                                                              "fair (no theta* term, a soft |LTR| bound instead; "
+                                                              "controller/mpc/roll_off.py) or both (two tables)."),
     seed: int = typer.Option(0, "--seed", help="Seed."),
     as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
 ) -> None:
     """Roll OFF and roll ON runs, the comparison in the paper's layout and the LTR vs a_y figure."""
     from controller.experiment import paper_table
+    from controller.mpc.roll_off import BASELINES
 
+    if baseline not in (*BASELINES, "both"):
+        fail(f"--baseline must be paper, fair or both, got {baseline!r}")
     laps, seed = run_counts(laps, seed)
     spec = _spec(plant, robot_model, seed)
     params = load_params_checked(params_file, v_max_option(v_max, v_max_old), plant, lowlevel, policy, start, out_lap)
     trk = load_track_checked(track, params)
     say = None if as_json else (lambda msg: typer.echo(msg, err=True))
-    result = paper_table(trk, spec, params, laps, out, progress=say)
+    result = paper_table(trk, spec, params, laps, out, progress=say, baseline=baseline)
     if as_json:
-        print_json(result["compare"])
+        print_json(result["compare"] if baseline != "both" else result["compares"])
     else:
         typer.echo(result["table"])
         typer.echo(f"runs, table.txt, compare.json and figures ({', '.join(result['figures'])}) in {out}")
