@@ -78,3 +78,53 @@ def test_the_delivery_command_reads_run_files(tmp_path):
     (tmp_path / "bad.json").write_text("{}")
     bad = CliRunner().invoke(app, ["policy", "delivery", str(tmp_path / "bad.json")])
     assert bad.exit_code == 2 and "not a run file" in bad.output and "Traceback" not in bad.output
+
+
+def test_the_bootstrap_intervals_hold_the_true_delay_and_gain():
+    dt, n, delay_steps, gains = 1.0 / P.rates.policy_hz, 1500, 4, (0.95, 0.76, 1.05)
+    cmds = _commands(n, dt)
+    z = np.zeros(8)
+    z[V] = 2.0
+    zs = [z]
+    for k in range(n - 1):
+        applied = np.asarray(gains) * (cmds[k - delay_steps] if k >= delay_steps else np.zeros(3))
+        zs.append(np.asarray(discrete_step(zs[-1], applied, P.vehicle, dt, P.mpc.scheme), dtype=float))
+    zs = np.array(zs)
+    samples = {"t": np.arange(n) * dt, **{c: zs[:, i] for i, c in enumerate(STATE_COLUMNS)},
+               **{c: cmds[:, i] for i, c in enumerate(COMMAND_COLUMNS)}}
+    got = delivery_of_samples(samples, P, resamples=300)
+    for name, g in zip(("a_x", "m_psi", "m_theta"), gains):
+        lo, hi = got[name]["gain_ci"]
+        assert lo <= got[name]["gain"] <= hi and 0 < hi - lo < 0.1 * g, (name, got[name])
+        assert abs(0.5 * (lo + hi) - g) < 0.06 * g, (name, got[name])  # the half-step edge bias, as above
+        dlo, dhi = got[name]["delay_ci_s"]
+        assert dlo <= (delay_steps + 0.5) * dt + 0.5 * dt + 1e-9 and dhi >= (delay_steps + 0.5) * dt - 0.5 * dt - 1e-9
+
+
+def test_identify_gives_back_the_bicycle_plants_delivery_gains(l_track, l_raceline, tmp_path):
+    """The bicycle plant with the paper's roll equation scales the command by params.delivery
+    (0.95 / 0.76 / 1.05); `rollrace identify` on its run file recovers them within 5 %."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from controller.loop import run_laps
+    from controller.plants.bicycle import BicyclePlant
+    from controller.runfile import run_document, write_run
+    from rollrace.cli import app
+
+    res = run_laps(l_track, l_raceline, BicyclePlant(P, roll_model="paper"), P, roll=True, laps=2)
+    doc = run_document(res, track=l_track, raceline=l_raceline, plant="bicycle", roll=True, seed=0, params=P,
+                       clock="lockstep", roll_model="paper")
+    path = tmp_path / "run.json"
+    write_run(doc, path)
+    out = CliRunner().invoke(app, ["identify", str(path), "--json", "--resamples", "100"])
+    assert out.exit_code == 0, out.output
+    got = json.loads(out.output)[str(path)]
+    for name in ("a_x", "m_psi", "m_theta"):
+        assert got[name]["gain"] == pytest.approx(getattr(P.delivery, name), rel=0.05), (name, got[name])
+        assert got[name]["gain_ci"][0] <= got[name]["gain"] <= got[name]["gain_ci"][1]
+    table = CliRunner().invoke(app, ["identify", str(path), "--resamples", "20"])
+    assert table.exit_code == 0 and "| M_theta |" in table.output and "gain 95 %" in table.output
+    bad = CliRunner().invoke(app, ["identify", str(tmp_path / "missing.json")])
+    assert bad.exit_code == 2 and "not a run file" in bad.output and "Traceback" not in bad.output

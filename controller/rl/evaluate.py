@@ -87,17 +87,23 @@ STATE_COLUMNS = ("x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta") 
 COMMAND_COLUMNS = ("a_x_cmd", "m_psi_cmd", "m_theta_cmd")
 
 
-def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4) -> dict:
+def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4, resamples: int = 0,
+                        block_s: float = 1.0, level: float = 0.95, seed: int = 0) -> dict:
     """The paper's identification (sec. MPC Gain Tuning) on a run's own 50 Hz telemetry: per
     input the delay and the delivery gain of delivered vs commanded, from laps, as the paper
     fit them on its experimental laps. Samples below the MPC's v_min are left out (the model's
-    beta and psi_dot equations divide by v). {input: {"gain", "delay_s", "rmse", "n"}}."""
+    beta and psi_dot equations divide by v). {input: {"gain", "delay_s", "rmse", "n"}}.
+
+    resamples > 0 adds confidence intervals ("gain_ci", "delay_ci_s": [lo, hi] at `level`) by a
+    moving-block bootstrap: blocks of block_s seconds drawn with replacement (blocks keep the
+    signals' autocorrelation, which single samples would not), each draw fit as above."""
     zs = np.stack([np.asarray(samples[c], dtype=float) for c in STATE_COLUMNS], axis=-1)
     cmd = np.stack([np.asarray(samples[c], dtype=float) for c in COMMAND_COLUMNS], axis=-1)[1:-1]
     t = np.asarray(samples["t"], dtype=float)
     dt = float(np.median(np.diff(t)))
     delivered = delivered_of_trace(zs, dt, params)
     keep = (zs[1:-1, V] >= params.mpc.bounds.v_min) & np.all(np.isfinite(delivered), axis=-1)
+    rng = np.random.default_rng(seed)
     out = {}
     for i, name in enumerate(INPUTS):
         c = np.where(keep, cmd[:, i], 0.0)
@@ -109,7 +115,35 @@ def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4)
         k = int(round(delay / dt))
         rmse = float(np.sqrt(np.mean((d[k:] - c[: len(c) - k]) ** 2)))
         out[name] = {"gain": gain, "delay_s": delay, "rmse": rmse, "n": int(keep.sum())}
+        if resamples > 0:
+            out[name].update(delay_gain_intervals(c, d, dt, max_delay_s, resamples, block_s, level, rng))
     return out
+
+
+def delay_gain_intervals(c: np.ndarray, d: np.ndarray, dt: float, max_delay_s: float, resamples: int, block_s: float,
+               level: float, rng: np.random.Generator) -> dict:
+    """Intervals of fit_delay_gain's (delay, gain) by a moving-block bootstrap over time. Every lag
+    is scored over the same samples t < n - max lag (products c[t] d[t + k]), so a resample's
+    cross-correlation is a sum of its blocks' and no lag is favoured by a longer overlap."""
+    n_lag = min(int(round(max_delay_s / dt)), len(c) - 2)
+    m = len(c) - n_lag
+    prods = np.stack([c[:m] * d[k:k + m] for k in range(n_lag + 1)])  # (lags, m)
+    cum = np.concatenate([np.zeros((n_lag + 1, 1)), np.cumsum(prods, axis=1)], axis=1)
+    cum2 = np.concatenate([[0.0], np.cumsum(c[:m] ** 2)])
+    length = min(m, max(1, int(round(block_s / dt))))
+    n_blocks = max(1, m // length)
+    picks = rng.integers(0, m - length + 1, size=(resamples, n_blocks))
+    score = (cum[:, picks + length] - cum[:, picks]).sum(axis=2)  # (lags, resamples)
+    energy = (cum2[picks + length] - cum2[picks]).sum(axis=1)  # (resamples,)
+    k = np.argmax(score, axis=0)
+    ok = energy > 0
+    gains = score[k, np.arange(resamples)][ok] / energy[ok]
+    delays = k[ok] * dt
+    if not len(gains):
+        return {"gain_ci": [math.nan, math.nan], "delay_ci_s": [math.nan, math.nan]}
+    lo, hi = 100 * (1 - level) / 2, 100 * (1 + level) / 2
+    return {"gain_ci": [float(np.percentile(gains, lo)), float(np.percentile(gains, hi))],
+            "delay_ci_s": [float(np.percentile(delays, lo)), float(np.percentile(delays, hi))]}
 
 
 def _amplitudes(name: str, sweep: SweepConfig, params: Params) -> list[float]:

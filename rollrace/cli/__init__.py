@@ -17,7 +17,7 @@ def _main() -> None:
     """rollrace: race a wheeled quadruped with active roll control."""
 
 
-COMMANDS = ("raceline", "track", "run", "compare", "experiment", "model", "robot", "report", "serve", "bench", "demo", "policy")
+COMMANDS = ("raceline", "track", "run", "compare", "experiment", "model", "robot", "report", "serve", "bench", "demo", "policy", "identify")
 
 
 def _register() -> None:

@@ -167,21 +167,13 @@ def delivery_cmd(
 ) -> None:
     """Delivered vs commanded [a_x, M_psi, M_theta] over a run's laps: the paper's identification
     (sec. MPC Gain Tuning: delay by cross-correlation, gain through the origin), per run."""
-    from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+    from controller.rl.evaluate import delivery_of_samples
+    from rollrace.cli.identify import run_samples
 
     params = _params(params_file)
     rows = {}
     for path in runs:
-        try:
-            doc = json.loads(path.read_text())
-            samples = doc["samples"]
-            missing = [c for c in ("t", *STATE_COLUMNS, *COMMAND_COLUMNS) if c not in samples]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            fail(f"{path}: not a run file ({exc})")
-        if missing:
-            fail(f"{path}: the samples lack {', '.join(missing)}")
-        if len(samples["t"]) < 50:
-            fail(f"{path}: {len(samples['t'])} samples: too short to identify anything")
+        samples = run_samples(path)
         rows[str(path)] = delivery_of_samples(samples, params)
     if as_json:
         print_json(clean(rows))
