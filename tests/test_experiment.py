@@ -23,6 +23,11 @@ def test_paper_table_writes_runs_table_and_figures(tmp_path, l_track):
     assert m["a"] == pytest.approx(on["summary"]["mean_lap_time_s"])
     assert m["b"] == pytest.approx(off["summary"]["mean_lap_time_s"])
     assert "Mean lap time" in res["table"] and "roll OFF" in res["table"]
+    # both LTRs named: the bicycle has the paper's formula only
+    kinds = cmp["ltr_kinds"]
+    assert kinds["contact"] is None  # its `ltr` column is the formula: the same numbers
+    assert kinds["formula"]["mean_abs_ltr"]["b"] == pytest.approx(cmp["metrics"]["mean_abs_ltr"]["b"])
+    assert "LTR by kind" in res["table"] and "(not measured by this plant)" in res["table"]
 
 
 def test_both_baselines_drive_two_roll_off_runs_against_one_roll_on(tmp_path, l_track):
@@ -46,6 +51,23 @@ def test_both_baselines_drive_two_roll_off_runs_against_one_roll_on(tmp_path, l_
     assert "fair baseline" in res["table"] and "paper's baseline" in res["table"]
     with pytest.raises(Exception, match="baseline must be one of paper, fair"):
         paper_table(l_track, PlantSpec("bicycle"), Params(), laps=1, out_dir=tmp_path, baseline="kind")
+
+
+def test_the_two_ltrs_are_the_formula_and_the_wheel_loads():
+    import numpy as np
+
+    from controller.ltr_kinds import ltr_series
+    from controller.model import ltr
+
+    n = 50
+    a_y, theta = np.linspace(-3, 3, n), np.linspace(0.1, -0.1, n)
+    fr, fl = np.full(n, 60.0), np.full(n, 20.0)
+    series = ltr_series({"a_y": a_y, "theta": theta, "load_fr": fr, "load_fl": fl, "load_rr": fr, "load_rl": fl},
+                        Params())
+    np.testing.assert_allclose(series["formula"], ltr(a_y, theta, Params().vehicle))
+    np.testing.assert_allclose(series["contact"], 0.5)  # (120 - 40) / 160
+    assert "contact" not in ltr_series({"a_y": a_y, "theta": theta, "load_fr": fr * np.nan, "load_fl": fl,
+                                        "load_rr": fr, "load_rl": fl}, Params())
 
 
 def test_the_ltr_bound_is_zero_inside_and_grows_outside():

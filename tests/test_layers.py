@@ -20,7 +20,7 @@ LAYERS = ("controller", "server", "webui", "rollrace")
 CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("params", "telemetry", "symbolic", "plots", "jsonsafe"),
     ("model", "robot", "laps", "run_inputs"),
-    ("track", "policy"),
+    ("track", "policy", "ltr_kinds"),
     ("lowlevel",),
     ("raceline", "mpc", "plants"),
     ("link",),

@@ -17,14 +17,17 @@ def register(app: typer.Typer) -> None:
         """Compare candidate run A against baseline run B (lap times, speed, a_y, |CTE|, LTR)."""
         # Imported here so `rollrace --help` does not pay for NumPy.
         from controller.laps import LapsError, compare, format_compare
+        from controller.ltr_kinds import format_two_ltrs, two_ltrs
+        from controller.params import ParamsError
 
         a = read_json_file(run_a, "run A")
         b = read_json_file(run_b, "run B")
         try:
             result = compare(a, b)
-        except LapsError as exc:
+            result["ltr_kinds"] = two_ltrs(a, b)  # the paper's formula and the contact forces, named
+        except (LapsError, ParamsError) as exc:
             fail(str(exc).replace("\n", " "))
         if as_json:
             print_json(result)
         else:
-            typer.echo(format_compare(result))
+            typer.echo(format_compare(result) + "\n\n" + format_two_ltrs(result["ltr_kinds"]))

@@ -1,0 +1,97 @@
+"""The two LTRs of a run, named: the paper's formula and the contact forces.
+
+formula: eq. (ltr) from the run's own measured a_y and roll theta, with the h, w and g of the
+run's parameters (the paper's table unless overridden): what the paper computes. Every plant
+has it.
+contact: (left - right) / total of the measured wheel loads: what a plant with contact forces
+(fourwheel, MuJoCo, the robot's foot force sensors) measures. The two differ where the body is
+not the formula's rigid box: the Go2-W's CG height and wheel track are not the table's (2h/w
+~1.78 against 1.45), its legs move, its tires deflect.
+
+The telemetry's `ltr` column is the contact LTR where wheel loads exist and the formula
+elsewhere; this module puts both side by side for a roll ON / roll OFF pair.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from controller.laps import _delta_pct, _out_laps, _run_samples, ltr_bins, segment_laps
+from controller.model import ltr
+from controller.params import LapParams, Params, with_overrides
+from controller.telemetry import WHEEL_COLUMNS
+
+KINDS = ("formula", "contact")
+
+
+def _params_of(meta: Mapping[str, Any]) -> Params:
+    raw = meta.get("params")
+    if isinstance(raw, Mapping) and isinstance(raw.get("vehicle"), Mapping):
+        return with_overrides(Params(), {"vehicle": dict(raw["vehicle"])})
+    return Params()
+
+
+def ltr_series(samples: Mapping[str, np.ndarray], params: Params) -> dict[str, np.ndarray]:
+    """{"formula": ..., "contact": ...} per sample; "contact" only where all four wheel loads are
+    numbers in every sample."""
+    out = {"formula": np.asarray(ltr(np.asarray(samples["a_y"]), np.asarray(samples["theta"]), params.vehicle), float)}
+    if all(c in samples for c in WHEEL_COLUMNS):
+        fr, fl, rr, rl = (np.asarray(samples[c], dtype=float) for c in WHEEL_COLUMNS)
+        if np.all(np.isfinite(fr + fl + rr + rl)):
+            total = fr + fl + rr + rl
+            out["contact"] = np.where(total > 0, ((fr + rr) - (fl + rl)) / np.where(total > 0, total, 1.0), 0.0)
+    return out
+
+
+def two_ltrs(run_a: Mapping[str, Any], run_b: Mapping[str, Any], lap_params: LapParams = LapParams()) -> dict:
+    """Per kind present in both runs: mean and peak |LTR| over the timed laps (A, B, delta %) and
+    the matched-a_y bins with their best reduction; None for a kind one of the runs lacks."""
+    runs = []
+    for run, name in ((run_a, "A"), (run_b, "B")):
+        samples, length, meta = _run_samples(run, name)
+        if "theta" not in samples:
+            samples["theta"] = np.zeros_like(samples["a_y"])
+        laps = segment_laps(samples["t"], samples["progress_m"], length, _out_laps(meta, name))
+        runs.append((samples, laps, ltr_series(samples, _params_of(meta))))
+    out: dict[str, Any] = {}
+    for kind in KINDS:
+        if any(kind not in series for _, _, series in runs):
+            out[kind] = None
+            continue
+        stats, views = {}, []
+        for side, (samples, laps, series) in zip("ab", runs):
+            mask = np.zeros(len(series[kind]), dtype=bool)
+            for lap in laps:
+                mask[lap.i_start:lap.i_end] = True
+            x = np.abs(series[kind][mask] if mask.any() else series[kind])
+            stats[side] = (float(np.mean(x)), float(np.max(x)))
+            views.append((dict(samples, ltr=series[kind]), laps or None))
+        bins = ltr_bins(views[0][0], views[1][0], lap_params.ltr_bin_width, lap_params.ltr_bin_min_samples,
+                        views[0][1], views[1][1])
+        cuts = [b["reduction_pct"] for b in bins if b["reduction_pct"] is not None]
+        out[kind] = {
+            "mean_abs_ltr": {"a": stats["a"][0], "b": stats["b"][0], "delta_pct": _delta_pct(stats["a"][0], stats["b"][0])},
+            "peak_abs_ltr": {"a": stats["a"][1], "b": stats["b"][1], "delta_pct": _delta_pct(stats["a"][1], stats["b"][1])},
+            "ltr_bins": bins,
+            "ltr_reduction_max_pct": max(cuts) if cuts else None,
+        }
+    return out
+
+
+def format_two_ltrs(result: Mapping[str, Any]) -> str:
+    """A short table: per LTR kind, mean and peak |LTR| (B, A, delta) and the best matched-a_y cut."""
+    lines = ["LTR by kind (formula: eq. ltr from measured a_y and roll; contact: from wheel loads)",
+             f"{'LTR':<8}  {'mean |LTR| B':>12}  {'mean |LTR| A':>12}  {'Delta %':>8}  {'peak B':>7}  {'peak A':>7}  "
+             f"{'best cut':>8}"]
+    for kind in KINDS:
+        r = result.get(kind)
+        if r is None:
+            lines.append(f"{kind:<8}  (not measured by this plant)")
+            continue
+        m, p, cut = r["mean_abs_ltr"], r["peak_abs_ltr"], r["ltr_reduction_max_pct"]
+        delta = "-" if m["delta_pct"] is None else f"{m['delta_pct']:+.1f}%"
+        lines.append(f"{kind:<8}  {m['b']:>12.3f}  {m['a']:>12.3f}  {delta:>8}  {p['b']:>7.3f}  {p['a']:>7.3f}  "
+                     f"{'-' if cut is None else f'{cut:.1f}%':>8}")
+    return "\n".join(lines)
