@@ -47,7 +47,7 @@ import numpy as np
 
 from controller.laps import Lap, segment_laps, solve_time_stats, summarize, timing_stats
 from controller.lowlevel.command import body_command
-from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, theta_star
+from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, discrete_step, theta_star
 from controller.mpc.reference import RacelineReference
 from controller.mpc.solver import MPC
 from controller.mpc.worker import MPCWorker, Plan, SolverCrashed
@@ -229,11 +229,16 @@ class RunLoop:
             self.mocap[[X, Y, PSI]] += std * self.rng.standard_normal(3)
 
     def plan(self, t: float) -> None:
-        """Ask the MPC for a plan from the newest mocap state (lockstep: and wait for it)."""
+        """Ask the MPC for a plan from the newest mocap state (lockstep: and wait for it); with
+        mpc.predict_s, from that state predicted ahead under the command now driving."""
         mp = self.params.mpc
-        self.s_ref, _ = self.ref.nearest(self.mocap[X], self.mocap[Y], self.s_ref)
+        z0, t0 = self.mocap, t
+        if mp.predict_s > 0:
+            z0 = np.asarray(discrete_step(self.mocap, self.u_now, self.params.vehicle, mp.predict_s, mp.scheme), float)
+            t0 = t + mp.predict_s
+        self.s_ref, _ = self.ref.nearest(z0[X], z0[Y], self.s_ref)
         horizon = self.ref.horizon(self.s_ref, mp.n, mp.dt)
-        seq = self.worker.submit(t, self.mocap, horizon, self.u_now)
+        seq = self.worker.submit(t0, z0, horizon, self.u_now)
         if not self.realtime:
             self.worker.wait(seq)
 
@@ -245,8 +250,10 @@ class RunLoop:
             if self.on_plan is not None:
                 self.on_plan(plan)
             self.last_solve_ms = plan.solve_ms
-            delay = max(0.0, t - plan.t) if self.realtime else self.solve_delay(plan)
-            self.pending.append((plan.t + delay + self.params.plant.latency_s, plan))
+            # plan.t is its start state's time: predict_s after the measurement it came from
+            asked = plan.t - self.params.mpc.predict_s
+            delay = max(0.0, t - asked) if self.realtime else self.solve_delay(plan)
+            self.pending.append((asked + delay + self.params.plant.latency_s, plan))
         while self.pending and self.pending[0][0] <= t + 1e-9:
             self.active = self.pending.popleft()[1]
 

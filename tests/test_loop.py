@@ -68,6 +68,24 @@ def test_an_out_lap_comes_first_untimed_and_the_metrics_leave_it_out(l_track, l_
         with_overrides(P, {"laps": {"start": "rolling"}})
 
 
+def test_latency_compensation_plans_from_the_state_the_plan_will_meet(l_track, l_raceline):
+    """mpc.predict_s = the plant's latency: every plan starts from the measured state predicted
+    0.05 s ahead and is timed from then, so it drives from its own start time on."""
+    p = with_overrides(P, {"mpc": {"predict_s": P.plant.latency_s}})
+    plans, ages = [], []
+    res = run_laps(l_track, l_raceline, BicyclePlant(p), p, roll=True, laps=1, on_plan=plans.append,
+                   on_timing=lambda tm: ages.append(tm["plan_age_ms"]))
+    assert res.status == "completed"
+    # asked at the MPC's 10 Hz ticks, timed predict_s later
+    assert all(abs((pl.t - p.mpc.predict_s) / p.mpc.dt - round((pl.t - p.mpc.predict_s) / p.mpc.dt)) < 1e-6
+               for pl in plans)
+    # a plan drives from its start time on: its age is never negative, and under one MPC period
+    assert min(a for a in ages if a is not None) >= -1e-6
+    assert max(a for a in ages if a is not None) < 1e3 * p.mpc.dt + 1e-6
+    plain = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1)
+    assert res.laps[0].time_s == pytest.approx(plain.laps[0].time_s, rel=0.03)
+
+
 def test_lockstep_runs_are_deterministic(l_track, l_raceline, mpcs):
     noisy = with_overrides(P, {"plant": {"noise_std": 0.05, "mocap_noise_std": 0.002}})
     a = run_laps(l_track, l_raceline, BicyclePlant(noisy, seed=3), noisy, roll=True, laps=1, seed=3, mpc=mpcs[True],

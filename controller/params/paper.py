@@ -179,10 +179,16 @@ class MPCParams:
     # says lateral deviation. false = both sides (see controller.mpc.problem.tb_residuals).
     tb_one_sided: bool = False
     ltr_bound: LTRBound = field(default_factory=LTRBound)
+    # Not in the paper: latency compensation. > 0: each solve starts from the measured state
+    # predicted this far ahead [s] (the model, under the command now driving) and its plan is
+    # timed from then, so u_0 is planned for the state it will meet. Set it to the identified
+    # delay (plant.latency_s on the simulators); 0 = the paper's MPC.
+    predict_s: float = 0.0
 
     def __post_init__(self) -> None:
         _at_least_one(self, "n")
         _positive(self, "dt")
+        _non_negative(self, "predict_s")
 
 
 @dataclass(frozen=True)
