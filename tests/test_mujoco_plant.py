@@ -10,7 +10,7 @@ import pytest
 from controller.loop import run_laps
 from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y, theta_star
 from controller.mpc.solver import MPC
-from controller.params import Params
+from controller.params import Params, with_overrides
 from controller.robot import go2w_model as gm
 from controller.lowlevel.command import LowLevelCommand
 from controller.plants.mujoco_go2w import MujocoGo2WPlant
@@ -237,3 +237,28 @@ def test_unitree_reference_model_loads_and_stands():
     assert sum(tel.wheel_loads) == pytest.approx(plant.mass * G, rel=0.05)
     assert tel.extra["base_height"] == pytest.approx(0.42, abs=0.03)
     assert not plant.rolled_over
+
+
+def test_wheel_torque_limit_cuts_motoring_torque_only():
+    from controller.robot.legs import wheel_torque_limit
+
+    tau_max = np.full(4, 15.0)
+    # beyond the cap: no torque that would spin the wheel faster; braking torque passes
+    np.testing.assert_allclose(wheel_torque_limit([5, 5, -5, -5], [10, 31, 31, -31], tau_max, 30.1), [5, 0, -5, 0])
+    # a knee at 20 rad/s: full torque below it, linear to 0 at the cap
+    got = wheel_torque_limit([15, 15, 15], [10, 20, 25.05], tau_max[:3], 30.1, 20.0)
+    np.testing.assert_allclose(got, [15, 15, 15 * (30.1 - 25.05) / 10.1])
+    np.testing.assert_allclose(wheel_torque_limit([9, -9], [50, -50], tau_max[:2], 0.0), [9, -9])  # no cap
+
+
+def test_the_wheel_speed_cap_holds_the_robots_speed(l_track, l_raceline):
+    from controller.loop import run_laps
+
+    cap = 15.0  # rad/s: ~1.3 m/s at the wheel radius, well below the raceline's speeds
+    params = with_overrides(P, {"mujoco": {"wheel_speed_max": cap}, "laps": {"start": "standing"}})
+    plant = MujocoGo2WPlant(params)
+    res = run_laps(l_track, l_raceline, plant, params, roll=False, laps=1)
+    assert res.status == "completed", (res.status, res.events[:3])
+    v_cap = cap * plant.geometry.wheel_radius
+    assert np.max(res.samples["v"]) < 1.15 * v_cap  # skid-steer: the outer wheels turn faster than the body
+    assert res.laps[0].time_s > l_track.length_m / (1.15 * v_cap)

@@ -233,9 +233,17 @@ class MujocoParams:
     lift_off_n: float = 1.0  # a tire below this load is off the floor [N]
     lift_off_s: float = 0.02  # ... for at least this long [s]
     lift_off_min_speed: float = 0.3  # ... while the trunk moves at least this fast [m/s]
+    # Wheel motors' limits, off by default (the numbers of issue 12's tables use none): the
+    # MJCF gives the torque (ctrlrange 15 N m, tau_max), neither MJCF a speed; Unitree's URDF
+    # says 30.1 rad/s (GO2W_WHEEL_SPEED_MAX_RAD_S). No public torque-speed curve: the knee
+    # [rad/s] where motoring torque starts to fall linearly to 0 at the cap is a parameter
+    # (0: full torque up to the cap).
+    wheel_speed_max: float = 0.0  # [rad/s] 0: no cap; GO2W_WHEEL_SPEED_MAX_RAD_S is the robot's
+    wheel_torque_knee: float = 0.0
 
     def __post_init__(self) -> None:
         _positive(self, "timestep_s", "rollover_angle_rad")
+        _non_negative(self, "wheel_speed_max", "wheel_torque_knee")
         _at_least_one(self, "contact_every")
         _non_negative(self, "impratio", "wheel_friction", "initial_penetration_m", "accel_filter_s", "lift_off_n",
                       "lift_off_s", "lift_off_min_speed")

@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from controller.lowlevel.factory import LowLevel, make_lowlevel
-from controller.robot.legs import LegGeometry, JointTargets, lean_leg_angles, pd_torques
+from controller.robot.legs import LegGeometry, JointTargets, lean_leg_angles, pd_torques, wheel_torque_limit
 from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, ltr, ltr_hw
 from controller.params import MujocoParams, Params
 from controller.robot import go2w_model as gm
@@ -167,12 +167,17 @@ class MujocoGo2WPlant:
         q_des = np.concatenate([target.q_des, np.zeros(4)])
         pos_mask = np.r_[np.ones(N_LEG), np.zeros(4)]
         kp = target.kp * pos_mask  # wheels: no position term whatever kp says
-        every = self.params.mujoco.contact_every
+        mp = self.params.mujoco
+        every = mp.contact_every
         h = m.opt.timestep
         for _ in range(self._n_substeps(dt)):
             q = d.qpos[self.qadr]
             q_des[N_LEG:] = q[N_LEG:]
-            tau = pd_torques(q, d.qvel[self.vadr], q_des, target.qd_des, kp, target.kd, self.tau_max)
+            qd = d.qvel[self.vadr]
+            tau = pd_torques(q, qd, q_des, target.qd_des, kp, target.kd, self.tau_max)
+            if mp.wheel_speed_max > 0:
+                tau[N_LEG:] = wheel_torque_limit(tau[N_LEG:], qd[N_LEG:], self.tau_max[N_LEG:], mp.wheel_speed_max,
+                                                 mp.wheel_torque_knee)
             d.ctrl[self.act] = tau
             mujoco.mj_step(m, d)
             self._t += h

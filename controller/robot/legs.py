@@ -245,3 +245,21 @@ def wheel_surface_speeds(v: float, psi_dot: float, geom: LegGeometry, width_fact
 
 
 # --------------------------------------------------------------------------- the low level
+
+
+def wheel_torque_limit(tau, qd, tau_max, speed_max: float, knee: float = 0.0) -> np.ndarray:
+    """Wheel torques under a motor's torque-speed limit: torque that drives a wheel faster in
+    the direction it spins falls linearly from tau_max at |qd| = knee to 0 at |qd| = speed_max
+    (knee 0 or >= speed_max: full torque up to the cap, none beyond); braking torque is never
+    cut. speed_max <= 0: no limit. All arrays per wheel."""
+    tau = np.asarray(tau, dtype=float)
+    if speed_max <= 0:
+        return tau
+    qd, tau_max = np.asarray(qd, dtype=float), np.asarray(tau_max, dtype=float)
+    speed = np.abs(qd)
+    if 0 < knee < speed_max:
+        share = np.clip((speed_max - speed) / (speed_max - knee), 0.0, 1.0)
+    else:
+        share = (speed < speed_max).astype(float)
+    avail = tau_max * share
+    return np.where(tau * qd > 0, np.clip(tau, -avail, avail), tau)
