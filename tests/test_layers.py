@@ -27,7 +27,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("registry",),
     ("loop",),
     ("runfile",),
-    ("experiment",),
+    ("experiment", "calibrate"),
     ("service", "rl"),
 )
 # The same for the server: the store knows nothing of the services, the services nothing of

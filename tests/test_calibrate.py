@@ -1,0 +1,65 @@
+"""Calibration to the paper's roll OFF row (controller/calibrate.py): the objective, a short
+fit on the four-wheel plant, its preset and report, and the CLI's refusals."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from controller.calibrate import CALIBRATED, FAILED, FIT_ON, PAPER, calibrate, objective
+from controller.params import Params, load_params
+
+
+def test_the_objective_is_zero_on_the_papers_row_and_grows_off_it():
+    row = {m: PAPER[m][0] for m in FIT_ON} | {"completed_laps": 3}
+    assert objective(row, 3) == 0.0
+    slower = dict(row, mean_lap_time_s=1.1 * PAPER["mean_lap_time_s"][0])
+    assert objective(slower, 3) == pytest.approx(0.01)
+    assert objective(dict(row, completed_laps=2), 3) == FAILED
+
+
+def test_a_short_fit_writes_a_preset_that_loads_and_a_report_of_every_row(l_track, tmp_path):
+    res = calibrate(l_track, "fourwheel", Params(), tmp_path, evaluations=3, fit_laps=1, report_laps=1)
+    assert res["evaluations"] == 3 and len(res["history"]) == 3
+    assert res["objective"] == min(h["objective"] for h in res["history"])
+    fitted = load_params(tmp_path / "calibrated_fourwheel.toml")
+    for knob in CALIBRATED["fourwheel"]:
+        section, name = knob.path.split(".")
+        value = getattr(getattr(fitted, section), name)
+        assert knob.lo <= value <= knob.hi and value == pytest.approx(res["fitted"][section][name])
+    assert fitted.laps.out_lap is True  # the preset's metrics leave the start out, as the fit's did
+    assert [r["metric"] for r in res["rows"]] == list(PAPER)
+    doc = json.loads((tmp_path / "calibration.json").read_text())
+    assert doc["rows"] == res["rows"]
+    report = (tmp_path / "report.md").read_text()
+    assert "| mean_lap_time_s | 11.030 |" in report and "roll OFF only" in report
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--target", "paper-on"], "--target must be paper-off"),
+    (["--plant", "bicycle"], "--plant must be one of fourwheel, mujoco"),
+    (["--evaluations", "0"], "--evaluations and --fit-laps must be at least 1"),
+])
+def test_calibrate_cli_refuses_with_one_line(args, words, tmp_path):
+    from rollrace.cli import app
+
+    out = CliRunner().invoke(app, ["calibrate", "-o", str(tmp_path), *args])
+    assert out.exit_code == 2 and words in out.output and "Traceback" not in out.output
+
+
+def test_the_shipped_fourwheel_preset_drives_roll_off_near_the_papers_lap(l_track, l_raceline):
+    """controller/params/presets/calibrated_fourwheel.toml (rollrace calibrate, 40 runs): roll
+    OFF within 5 % of the paper's mean lap of 11.03 s, where the default plant laps in 9.26 s."""
+    from pathlib import Path
+
+    from controller.loop import run_laps
+    from controller.registry import make_plant
+
+    preset = Path(__file__).resolve().parents[1] / "controller" / "params" / "presets" / "calibrated_fourwheel.toml"
+    params = load_params(preset)
+    assert params.laps.out_lap and params.plant.latency_s > Params().plant.latency_s
+    res = run_laps(l_track, l_raceline, make_plant("fourwheel", params), params, roll=False, laps=2)
+    assert res.status == "completed"
+    assert res.summary["mean_lap_time_s"] == pytest.approx(PAPER["mean_lap_time_s"][0], rel=0.05)
