@@ -25,11 +25,10 @@ def _commands(n: int, dt: float) -> np.ndarray:
     return np.repeat(levels, hold, axis=0)[:n]
 
 
-@pytest.mark.parametrize("gains,delay_steps", [((0.95, 0.76, 1.05), 3), ((0.6, 1.2, 0.8), 6)])
-def test_delay_and_gain_are_recovered_from_a_run_of_the_papers_model(gains, delay_steps):
-    """The paper's own model driven by a scaled, delayed copy of the command, recorded at 50 Hz as
-    the loop records it: the identification gives the delay and the gains back."""
-    dt, n = 1.0 / P.rates.policy_hz, 1500
+def _papers_model_run(gains, delay_steps: int, n: int) -> dict[str, np.ndarray]:
+    """Telemetry (50 Hz, as the loop records it) of the paper's own model driven by a scaled,
+    delayed copy of the commands."""
+    dt = 1.0 / P.rates.policy_hz
     cmds = _commands(n, dt)
     z = np.zeros(8)
     z[V] = 2.0
@@ -38,9 +37,17 @@ def test_delay_and_gain_are_recovered_from_a_run_of_the_papers_model(gains, dela
         applied = np.asarray(gains) * (cmds[k - delay_steps] if k >= delay_steps else np.zeros(3))
         zs.append(np.asarray(discrete_step(zs[-1], applied, P.vehicle, dt, P.mpc.scheme), dtype=float))
     zs = np.array(zs)
-    assert zs[:, V].min() > P.mpc.bounds.v_min  # every sample counts
-    samples = {"t": np.arange(n) * dt, **{c: zs[:, i] for i, c in enumerate(STATE_COLUMNS)},
-               **{c: cmds[:, i] for i, c in enumerate(COMMAND_COLUMNS)}}
+    return {"t": np.arange(n) * dt, **{c: zs[:, i] for i, c in enumerate(STATE_COLUMNS)},
+            **{c: cmds[:, i] for i, c in enumerate(COMMAND_COLUMNS)}}
+
+
+@pytest.mark.parametrize("gains,delay_steps", [((0.95, 0.76, 1.05), 3), ((0.6, 1.2, 0.8), 6)])
+def test_delay_and_gain_are_recovered_from_a_run_of_the_papers_model(gains, delay_steps):
+    """The paper's own model driven by a scaled, delayed copy of the command, recorded at 50 Hz as
+    the loop records it: the identification gives the delay and the gains back."""
+    dt, n = 1.0 / P.rates.policy_hz, 1500
+    samples = _papers_model_run(gains, delay_steps, n)
+    assert samples["v"].min() > P.mpc.bounds.v_min  # every sample counts
     got = delivery_of_samples(samples, P)
     for name, g in zip(("a_x", "m_psi", "m_theta"), gains):
         # a sample is the motion over [t_k-1, t_k+1]: half a step after the command it holds
@@ -81,18 +88,8 @@ def test_the_delivery_command_reads_run_files(tmp_path):
 
 
 def test_the_bootstrap_intervals_hold_the_true_delay_and_gain():
-    dt, n, delay_steps, gains = 1.0 / P.rates.policy_hz, 1500, 4, (0.95, 0.76, 1.05)
-    cmds = _commands(n, dt)
-    z = np.zeros(8)
-    z[V] = 2.0
-    zs = [z]
-    for k in range(n - 1):
-        applied = np.asarray(gains) * (cmds[k - delay_steps] if k >= delay_steps else np.zeros(3))
-        zs.append(np.asarray(discrete_step(zs[-1], applied, P.vehicle, dt, P.mpc.scheme), dtype=float))
-    zs = np.array(zs)
-    samples = {"t": np.arange(n) * dt, **{c: zs[:, i] for i, c in enumerate(STATE_COLUMNS)},
-               **{c: cmds[:, i] for i, c in enumerate(COMMAND_COLUMNS)}}
-    got = delivery_of_samples(samples, P, resamples=300)
+    dt, delay_steps, gains = 1.0 / P.rates.policy_hz, 4, (0.95, 0.76, 1.05)
+    got = delivery_of_samples(_papers_model_run(gains, delay_steps, 1500), P, resamples=300)
     for name, g in zip(("a_x", "m_psi", "m_theta"), gains):
         lo, hi = got[name]["gain_ci"]
         assert lo <= got[name]["gain"] <= hi and 0 < hi - lo < 0.1 * g, (name, got[name])
