@@ -140,7 +140,8 @@ def _rows(out: Path) -> list[tuple[str, int]]:
 
 def test_tiny_run_checkpoints_resumes_and_exports(tmp_path):
     from controller.policy.files import load_policy
-    from controller.rl.train import export_checkpoint, train
+    from controller.rl.actor import export_checkpoint
+    from controller.rl.train import train
 
     out = tmp_path / "run"
     # 1 BC iteration, no PPO yet: bc.pt holds iteration 0
@@ -198,7 +199,8 @@ def test_finetune_config_starts_ppo_from_the_shipped_policys_weights(tmp_path):
     """init_policy: the PPO actor holds go2w_rl's weights (its actions are the ONNX file's), the
     actor has no normalizer of its own (the file's is folded in), and a short run trains on."""
     from controller.policy.files import load_policy, resolve_policy
-    from controller.rl.train import actor_from_policy, build_actor, make_env, raw_env, train
+    from controller.rl.actor import actor_from_policy, build_actor
+    from controller.rl.train import make_env, raw_env, train
     from controller.rl.train_config import resolve_train_config, shipped_configs
 
     assert "finetune" in shipped_configs()

@@ -198,7 +198,7 @@ def export_cmd(
     if out.suffix.lower() != ".onnx":
         fail(f"--out must name an .onnx file, got {out}")
     try:
-        from controller.rl.train import export_checkpoint
+        from controller.rl.actor import export_checkpoint
 
         path = export_checkpoint(checkpoint, out)
     except ParamsError as exc:
