@@ -143,6 +143,7 @@ class RunLoop:
         plant.reset(z0)
         if getattr(plant, "standing_start", False):  # a real robot starts where it stands, at rest
             z0 = plant.state.copy()
+            self.start = "standing"
         self.max_time_s = max_time_s or 3.0 * (laps + self.out_laps) * raceline.lap_time_s + 10.0
         self.recorder = _Recorder(track, self.ref, params, on_sample)
         self.timing = _Timing()

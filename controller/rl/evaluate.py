@@ -120,8 +120,8 @@ def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4,
     return out
 
 
-def delay_gain_intervals(c: np.ndarray, d: np.ndarray, dt: float, max_delay_s: float, resamples: int, block_s: float,
-               level: float, rng: np.random.Generator) -> dict:
+def delay_gain_intervals(c: np.ndarray, d: np.ndarray, dt: float, max_delay_s: float, resamples: int,
+                         block_s: float, level: float, rng: np.random.Generator) -> dict:
     """Intervals of fit_delay_gain's (delay, gain) by a moving-block bootstrap over time. Every lag
     is scored over the same samples t < n - max lag (products c[t] d[t + k]), so a resample's
     cross-correlation is a sum of its blocks' and no lag is favoured by a longer overlap."""
