@@ -114,6 +114,23 @@ def test_runs_follow_live_then_laps_samples_and_filters(client, two_runs):
     assert all(r["status"] == "completed" for r in client.get("/api/runs?status=completed").json())
 
 
+def test_a_runs_identified_delivery_next_to_the_papers(client, two_runs):
+    """GET /api/runs/{id}/delivery: the bicycle plant (suspension roll) scales a_x and M_psi by
+    the paper's 0.95 and 0.76, and the identification on the stored run gives them back."""
+    _, runs = two_runs
+    for rid in runs.values():
+        _wait(client, f"/api/runs/{rid}", lambda r: r["status"] == "completed")
+    on = client.get(f"/api/runs/{runs[True]}/delivery").json()
+    assert on["paper"] == {"a_x": 0.95, "m_psi": 0.76, "m_theta": 1.05}
+    for key in ("a_x", "m_psi"):
+        x = on["inputs"][key]
+        assert x["gain"] == pytest.approx(on["paper"][key], rel=0.05), (key, x)
+        assert x["gain_ci"][0] <= x["gain"] <= x["gain_ci"][1]
+    off = client.get(f"/api/runs/{runs[False]}/delivery").json()
+    assert off["inputs"]["m_theta"]["gain"] is None  # roll OFF commands no roll moment
+    assert client.get("/api/runs/999999/delivery").status_code == 404
+
+
 def test_compare_and_every_report_format(client, two_runs):
     _, runs = two_runs
     a, b = runs[True], runs[False]

@@ -136,6 +136,9 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     assert len(laps_json) == 2
     assert assert_cells_equal(run_page, "#summary-table", run_json) == 11
     assert assert_cells_equal(run_page, "#laps-table", {"laps": laps_json}) == 2 * 9
+    delivery = api.get(f"/api/runs/{off_id}/delivery").json()
+    assert run_page.locator("#delivery-panel").is_visible()
+    assert assert_cells_equal(run_page, "#delivery-table", {"delivery": delivery["inputs"]}) == 3 * 2
     for ch in ("v", "ltr", "theta", "a_y"):
         px = pixels(run_page, f"#plot-{ch} canvas")
         assert px["colored"] > 200, f"run page plot {ch} is blank: {px}"

@@ -91,5 +91,31 @@ def get_laps(run_id: int, out_lap: bool = False, st: AppState = Depends(state)) 
 
 
 @router.get("/runs/{run_id}/samples")
-def get_samples(run_id: int, lap: int | None = Query(None, ge=1), st: AppState = Depends(state)) -> dict:
+def get_samples(run_id: int, lap: int | None = Query(None, ge=0), st: AppState = Depends(state)) -> dict:
+    """All samples, or one lap's (lap 0: the out-lap, or the samples outside every lap)."""
     return st.store.get_samples(run_id, lap=lap)
+
+
+@router.get("/runs/{run_id}/delivery")
+def get_delivery(run_id: int, st: AppState = Depends(state)) -> dict:
+    """The run's delivered command identified from its own telemetry (rollrace identify): per
+    input gain, delay and their 95 % bootstrap intervals; the paper's gains beside them."""
+    from controller.jsonsafe import clean
+    from controller.params import Params, ParamsError, with_overrides
+    from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+
+    run = st.store.get_run(run_id)
+    if run is None:
+        raise HTTPException(404, f"no run {run_id}")
+    samples = st.store.get_samples(run_id, columns=["t", *STATE_COLUMNS, *COMMAND_COLUMNS])
+    try:
+        params = with_overrides(Params(), run.get("params") or {})
+    except ParamsError:
+        params = Params()  # a run stored by an older version: the MPC model's defaults
+    d = params.delivery
+    paper = {"a_x": d.a_x, "m_psi": d.m_psi, "m_theta": d.m_theta}
+    if len(samples.get("t") or []) < 50:
+        return {"run_id": run_id, "inputs": None, "paper": paper, "note": "too few samples to identify anything"}
+    got = delivery_of_samples({k: [float("nan") if x is None else x for x in v] for k, v in samples.items()},
+                              params, resamples=100)
+    return clean({"run_id": run_id, "inputs": got, "paper": paper, "note": None})

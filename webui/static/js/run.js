@@ -122,6 +122,27 @@ async function loadData() {
   renderPlots();
 }
 
+// The identified delivery gains and delays (GET /api/runs/{id}/delivery), finished runs only.
+const DELIVERY_INPUTS = [["a_x", "a_x"], ["m_psi", "M_psi"], ["m_theta", "M_theta"]];
+async function loadDelivery() {
+  const panel = $("delivery-panel");
+  let d;
+  try { d = await api(`/api/runs/${runId}/delivery`); } catch { panel.hidden = true; return; }
+  panel.hidden = false;
+  const note = $("delivery-note");
+  note.hidden = !d.note;
+  note.textContent = d.note || "";
+  const rows = d.inputs ? DELIVERY_INPUTS.map(([key, label]) => {
+    const x = d.inputs[key];
+    const ci = (v) => (v ? `${num(v[0], 2)} - ${num(v[1], 2)}` : "-");
+    return el("tr", {}, el("td", {}, label),
+      numCell(`delivery.${key}.gain`, x.gain, num(x.gain, 2)), el("td", {}, x.gain === null ? "-" : ci(x.gain_ci)),
+      numCell(`delivery.${key}.delay_s`, x.delay_s, num(x.delay_s, 2)), el("td", {}, x.gain === null ? "-" : ci(x.delay_ci_s)),
+      el("td", { class: "num" }, num(d.paper[key], 2)));
+  }) : [];
+  $("delivery-table").tBodies[0].replaceChildren(...rows);
+}
+
 async function loadAll() {
   try {
     run = await api(`/api/runs/${runId}`);
@@ -138,7 +159,7 @@ async function loadAll() {
   } catch (err) {
     showMsg($("run-msg"), `Could not load the laps and samples: ${errorText(err)}`);
   }
-  if (LIVE.includes(run.status)) connect(); else loadCompareChoices();
+  if (LIVE.includes(run.status)) connect(); else { loadCompareChoices(); await loadDelivery(); }
   document.body.dataset.ready = LIVE.includes(run.status) ? "live" : "true";
 }
 
