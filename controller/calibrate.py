@@ -12,8 +12,10 @@ same parameters, and the report sets every row of both runs against the paper's.
 The set, and why: the simulators are far more capable than the robot (issue 12): their laps
 are 2-3 s faster, their peak a_y twice the robot's. What the hardware has and they do not is
 latency beyond the 50 ms default, a wheel motor speed limit, friction below the model's and
-a yaw moment delivered below command (the paper's own M_psi gain 0.76). So: plant.latency_s,
-the wheel speed cap, tire friction, and (fourwheel) the yaw delivery gain.
+a command delivered below what was asked (the paper's own gains: a_x 0.95, M_psi 0.76). So:
+plant.latency_s, the wheel speed cap, tire friction, and the delivery gains (fourwheel: M_psi;
+MuJoCo: a_x and M_psi, with mujoco.delivery_gains on). Latency, the cap and friction alone did
+not bring MuJoCo near the robot (25 runs: best lap 8.78 s against 11.03).
 """
 
 from __future__ import annotations
@@ -43,8 +45,11 @@ CALIBRATED: dict[str, tuple[Knob, ...]] = {
     "fourwheel": (Knob("plant.latency_s", 0.02, 0.30), Knob("fourwheel.wheel_speed_max", 15.0, 30.1),
                   Knob("fourwheel.mu", 0.3, 1.0), Knob("delivery.m_psi", 0.4, 1.0)),
     "mujoco": (Knob("plant.latency_s", 0.02, 0.30), Knob("mujoco.wheel_speed_max", 15.0, 30.1),
-               Knob("mujoco.wheel_friction", 0.3, 1.0)),
+               Knob("mujoco.wheel_friction", 0.3, 1.0), Knob("delivery.a_x", 0.2, 1.0), Knob("delivery.m_psi", 0.3, 1.0)),
 }
+# Settings the fit holds (not fitted): the MuJoCo plant delivers the command at params.delivery
+# only with mujoco.delivery_gains on (controller/lowlevel/delivery.py).
+FIXED: dict[str, dict] = {"fourwheel": {}, "mujoco": {"mujoco": {"delivery_gains": True}}}
 # The paper's roll OFF and roll ON rows (reference/paper_results.json; the yardstick).
 PAPER = {
     "mean_lap_time_s": (11.03, 10.32), "fastest_lap_s": (10.96, 10.01), "slowest_lap_s": (11.27, 10.82),
@@ -80,7 +85,7 @@ def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int
         raise ValueError(f"calibrate: plant must be one of {', '.join(CALIBRATED)}, got {plant!r}")
     say = progress or (lambda msg: None)
     knobs = CALIBRATED[plant]
-    base = with_overrides(params, {"laps": {"out_lap": True}})
+    base = with_overrides(with_overrides(params, FIXED[plant]), {"laps": {"out_lap": True}})
     raceline = cached_raceline(track, base)
     history: list[dict] = []
 
@@ -107,7 +112,7 @@ def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int
     sim = {roll: drive(fitted, roll, report_laps) for roll in (False, True)}
     out_dir.mkdir(parents=True, exist_ok=True)
     preset = out_dir / f"calibrated_{plant}.toml"
-    write_preset(preset, plant, {**best["overrides"], "laps": {"out_lap": True}}, best["objective"])
+    write_preset(preset, plant, _merged(FIXED[plant], best["overrides"], {"laps": {"out_lap": True}}), best["objective"])
     rows = []
     for m, (p_off, p_on) in PAPER.items():
         s_off, s_on = sim[False].get(m), sim[True].get(m)
@@ -121,6 +126,14 @@ def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int
     (out_dir / "calibration.json").write_text(json.dumps(_finite(result), indent=2, allow_nan=False))
     (out_dir / "report.md").write_text(format_report(result) + "\n")
     return result
+
+
+def _merged(*tables: dict) -> dict:
+    out: dict = {}
+    for t in tables:
+        for section, values in t.items():
+            out.setdefault(section, {}).update(values)
+    return out
 
 
 def write_preset(path: Path, plant: str, overrides: dict, objective_value: float) -> Path:

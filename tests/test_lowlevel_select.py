@@ -171,3 +171,25 @@ def test_the_live_views_panel_refuses_a_policy_on_the_bicycle():
     with pytest.raises(ControlError, match=re.escape(NOT_ON_BICYCLE)):
         rc.start_run(TOKEN, "bicycle", True, 1, lowlevel="policy")
     assert started == []
+
+
+def test_delivery_gains_scale_what_each_low_level_reads():
+    """mujoco.delivery_gains: the moments a policy reads and the model-based low level's
+    targets (speed change, yaw rate, lean) at params.delivery's gains; off: the plant's own."""
+    from controller.lowlevel.command import LowLevelCommand
+    from controller.lowlevel.delivery import DeliveredLowLevel
+    from controller.lowlevel.model_based import ModelBasedLowLevel
+    from controller.params import DeliveryGains, with_overrides
+    from controller.plants.mujoco_go2w import MujocoGo2WPlant
+
+    wrapped = DeliveredLowLevel(object(), DeliveryGains(a_x=0.5, m_psi=0.8, m_theta=1.2))
+    cmd = LowLevelCommand(a_x=2.0, m_psi=10.0, m_theta=-5.0, lean_target=0.2, v_target=3.0, psi_dot_target=1.0)
+    got = wrapped.scaled(cmd, v=2.0)
+    assert (got.a_x, got.m_psi, got.m_theta) == pytest.approx((1.0, 8.0, -6.0))
+    assert (got.v_target, got.psi_dot_target, got.lean_target) == pytest.approx((2.5, 0.8, 0.24))
+    on = with_overrides(Params(), {"mujoco": {"delivery_gains": True}})
+    plant = MujocoGo2WPlant(on)
+    ll = plant.make_lowlevel(on)
+    assert isinstance(ll, DeliveredLowLevel) and isinstance(ll.inner, ModelBasedLowLevel)
+    assert ll.kp is ll.inner.kp  # the rest is the wrapped low level's
+    assert isinstance(plant.make_lowlevel(Params()), ModelBasedLowLevel)

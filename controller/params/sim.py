@@ -240,10 +240,15 @@ class MujocoParams:
     # (0: full torque up to the cap).
     wheel_speed_max: float = 0.0  # [rad/s] 0: no cap; GO2W_WHEEL_SPEED_MAX_RAD_S is the robot's
     wheel_torque_knee: float = 0.0
+    # The command delivered at params.delivery's gains (controller/lowlevel/delivery.py), as the
+    # robot under-delivers it; off: the low level gets the MPC's command as it is.
+    delivery_gains: bool = False
 
     def __post_init__(self) -> None:
         _positive(self, "timestep_s", "rollover_angle_rad")
         _non_negative(self, "wheel_speed_max", "wheel_torque_knee")
+        if not isinstance(self.delivery_gains, bool):
+            raise _RuleError(f"parameter '{{at}}delivery_gains' must be true or false, got {self.delivery_gains!r}")
         _at_least_one(self, "contact_every")
         _non_negative(self, "impratio", "wheel_friction", "initial_penetration_m", "accel_filter_s", "lift_off_n",
                       "lift_off_s", "lift_off_min_speed")

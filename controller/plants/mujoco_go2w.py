@@ -107,7 +107,12 @@ class MujocoGo2WPlant:
     # ------------------------------------------------------------------ setup
 
     def make_lowlevel(self, params: Params) -> LowLevel:
-        return make_lowlevel(params, self.geometry, self.tau_max)
+        inner = make_lowlevel(params, self.geometry, self.tau_max)
+        if params.mujoco.delivery_gains:
+            from controller.lowlevel.delivery import DeliveredLowLevel
+
+            return DeliveredLowLevel(inner, params.delivery)
+        return inner
 
     def reset(self, z0) -> None:
         """Stand at (x, y, psi) of z0 on the stance (leaning at z0's theta), tires on the floor,
