@@ -21,13 +21,14 @@ not bring MuJoCo near the robot (25 runs: best lap 8.78 s against 11.03).
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from controller.jsonsafe import clean
+from controller.laps import delta_pct
 from controller.loop import run_laps
 from controller.params import Params, with_overrides
 from controller.raceline.cache import cached_raceline
@@ -117,13 +118,12 @@ def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int
     for m, (p_off, p_on) in PAPER.items():
         s_off, s_on = sim[False].get(m), sim[True].get(m)
         rows.append({"metric": m, "paper_off": p_off, "sim_off": s_off, "paper_on": p_on, "sim_on": s_on,
-                     "paper_delta_pct": 100 * (p_on - p_off) / p_off,
-                     "sim_delta_pct": None if s_off in (None, 0) or s_on is None else 100 * (s_on - s_off) / s_off})
+                     "paper_delta_pct": delta_pct(p_on, p_off), "sim_delta_pct": delta_pct(s_on, s_off)})
     result = {"plant": plant, "knobs": [k.__dict__ for k in knobs], "fitted": best["overrides"],
               "objective": best["objective"], "evaluations": len(history), "fit_laps": fit_laps,
               "report_laps": report_laps, "completed": {"off": sim[False]["completed_laps"], "on": sim[True]["completed_laps"]},
               "rows": rows, "history": history, "preset": str(preset)}
-    (out_dir / "calibration.json").write_text(json.dumps(_finite(result), indent=2, allow_nan=False))
+    (out_dir / "calibration.json").write_text(json.dumps(clean(result), indent=2, allow_nan=False))
     (out_dir / "report.md").write_text(format_report(result) + "\n")
     return result
 
@@ -144,16 +144,6 @@ def write_preset(path: Path, plant: str, overrides: dict, objective_value: float
             f"(objective {objective_value:.4f}); see controller/calibrate.py\n")
     path.write_text(head + tomli_w.dumps(overrides))
     return path
-
-
-def _finite(x):
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def format_report(result: dict) -> str:

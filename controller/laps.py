@@ -152,7 +152,7 @@ def _sample_stats(cols: Mapping[str, np.ndarray], index: np.ndarray | slice) -> 
     return out
 
 
-def _in_laps(n: int, laps: Sequence[Lap]) -> np.ndarray:
+def in_laps(n: int, laps: Sequence[Lap]) -> np.ndarray:
     """Boolean mask of the samples that lie inside the given laps."""
     mask = np.zeros(n, dtype=bool)
     for lap in laps:
@@ -166,7 +166,7 @@ def lap_table(samples: Mapping[str, Any], laps: Sequence[Lap]) -> list[dict[str,
     """One row per lap: lap time and the per-sample metrics over the lap's samples."""
     cols = _columns(samples, METRIC_COLUMNS)
     n = len(cols["v"])
-    _in_laps(n, laps)  # validates the index ranges
+    in_laps(n, laps)  # validates the index ranges
     return [
         {"lap": lap.lap, "time_s": lap.time_s} | _sample_stats(cols, slice(lap.i_start, lap.i_end))
         for lap in laps
@@ -183,7 +183,7 @@ def summarize(samples: Mapping[str, Any], laps: Sequence[Lap]) -> dict[str, Any]
     n = len(cols["v"])
     times = np.array([lap.time_s for lap in laps], dtype=float)
     if len(laps):
-        index: np.ndarray | slice = _in_laps(n, laps)
+        index: np.ndarray | slice = in_laps(n, laps)
         lap_times = {
             "mean_lap_time_s": float(np.mean(times)),
             "fastest_lap_s": float(np.min(times)),
@@ -201,7 +201,7 @@ def _masked(samples: Mapping[str, Any], laps: Sequence[Lap] | None) -> tuple[np.
     a_y, ltr = np.abs(cols["a_y"]), np.abs(cols["ltr"])
     if laps is None:
         return a_y, ltr
-    mask = _in_laps(len(a_y), laps)
+    mask = in_laps(len(a_y), laps)
     return a_y[mask], ltr[mask]
 
 
@@ -254,7 +254,7 @@ def ltr_bins(
     return bins
 
 
-def _delta_pct(a: float | None, b: float | None) -> float | None:
+def delta_pct(a: float | None, b: float | None) -> float | None:
     """100 (a - b) / b as in the paper's Delta % column; None when undefined."""
     if a is None or b is None or b == 0:
         return None
@@ -302,6 +302,13 @@ def _out_laps(meta: Mapping[str, Any], name: str) -> int:
     return n
 
 
+def timed_run(run: Any, name: str) -> tuple[dict[str, np.ndarray], list[Lap], float, dict[str, Any]]:
+    """(samples, timed laps, track length, meta) of a run dict from `rollrace run -o`, its laps
+    recomputed from the samples (the out-laps its meta names left out)."""
+    samples, length, meta = _run_samples(run, name)
+    return samples, segment_laps(samples["t"], samples["progress_m"], length, _out_laps(meta, name)), length, meta
+
+
 def _run_label(meta: Mapping[str, Any]) -> str:
     """A short name for the run: meta 'label' if given, else roll mode and plant."""
     if isinstance(meta.get("label"), str) and meta["label"]:
@@ -324,14 +331,12 @@ def compare(run_a: Mapping[str, Any], run_b: Mapping[str, Any], lap_params: LapP
     summary written by an older version cannot disagree with the comparison.
     (LapParams is frozen, so the default instance is safe to share.)
     """
-    samples_a, length_a, meta_a = _run_samples(run_a, "A")
-    samples_b, length_b, meta_b = _run_samples(run_b, "B")
-    laps_a = segment_laps(samples_a["t"], samples_a["progress_m"], length_a, _out_laps(meta_a, "A"))
-    laps_b = segment_laps(samples_b["t"], samples_b["progress_m"], length_b, _out_laps(meta_b, "B"))
+    samples_a, laps_a, length_a, meta_a = timed_run(run_a, "A")
+    samples_b, laps_b, length_b, meta_b = timed_run(run_b, "B")
     summary_a = summarize(samples_a, laps_a)
     summary_b = summarize(samples_b, laps_b)
     metrics = {
-        key: {"a": summary_a[key], "b": summary_b[key], "delta_pct": _delta_pct(summary_a[key], summary_b[key])}
+        key: {"a": summary_a[key], "b": summary_b[key], "delta_pct": delta_pct(summary_a[key], summary_b[key])}
         for key in METRIC_KEYS
     }
     # Only completed laps' samples: the same samples the metrics use (all when none completed).

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from controller.laps import _delta_pct, _out_laps, _run_samples, ltr_bins, segment_laps
+from controller.laps import delta_pct, in_laps, ltr_bins, timed_run
 from controller.model import ltr
 from controller.params import LapParams, Params, with_overrides
 from controller.telemetry import WHEEL_COLUMNS
@@ -50,10 +50,9 @@ def two_ltrs(run_a: Mapping[str, Any], run_b: Mapping[str, Any], lap_params: Lap
     the matched-a_y bins with their best reduction; None for a kind one of the runs lacks."""
     runs = []
     for run, name in ((run_a, "A"), (run_b, "B")):
-        samples, length, meta = _run_samples(run, name)
+        samples, laps, _, meta = timed_run(run, name)
         if "theta" not in samples:
             samples["theta"] = np.zeros_like(samples["a_y"])
-        laps = segment_laps(samples["t"], samples["progress_m"], length, _out_laps(meta, name))
         runs.append((samples, laps, ltr_series(samples, _params_of(meta))))
     out: dict[str, Any] = {}
     for kind in KINDS:
@@ -62,9 +61,7 @@ def two_ltrs(run_a: Mapping[str, Any], run_b: Mapping[str, Any], lap_params: Lap
             continue
         stats, views = {}, []
         for side, (samples, laps, series) in zip("ab", runs):
-            mask = np.zeros(len(series[kind]), dtype=bool)
-            for lap in laps:
-                mask[lap.i_start:lap.i_end] = True
+            mask = in_laps(len(series[kind]), laps)
             x = np.abs(series[kind][mask] if mask.any() else series[kind])
             stats[side] = (float(np.mean(x)), float(np.max(x)))
             views.append((dict(samples, ltr=series[kind]), laps or None))
@@ -72,8 +69,8 @@ def two_ltrs(run_a: Mapping[str, Any], run_b: Mapping[str, Any], lap_params: Lap
                         views[0][1], views[1][1])
         cuts = [b["reduction_pct"] for b in bins if b["reduction_pct"] is not None]
         out[kind] = {
-            "mean_abs_ltr": {"a": stats["a"][0], "b": stats["b"][0], "delta_pct": _delta_pct(stats["a"][0], stats["b"][0])},
-            "peak_abs_ltr": {"a": stats["a"][1], "b": stats["b"][1], "delta_pct": _delta_pct(stats["a"][1], stats["b"][1])},
+            "mean_abs_ltr": {"a": stats["a"][0], "b": stats["b"][0], "delta_pct": delta_pct(stats["a"][0], stats["b"][0])},
+            "peak_abs_ltr": {"a": stats["a"][1], "b": stats["b"][1], "delta_pct": delta_pct(stats["a"][1], stats["b"][1])},
             "ltr_bins": bins,
             "ltr_reduction_max_pct": max(cuts) if cuts else None,
         }

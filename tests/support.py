@@ -14,3 +14,17 @@ def wait_until(predicate, timeout: float = 30.0, what: str = "condition", step: 
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         time.sleep(step)
     return time.perf_counter() - t0
+
+
+def api_client(tmp_path_factory, token: str, max_concurrent_runs: int):
+    """A TestClient of the API on its own SQLite file (a generator: `yield from` it in a fixture)."""
+    from fastapi.testclient import TestClient
+
+    from server.app import create_api
+    from server.settings import Settings
+
+    db = tmp_path_factory.mktemp("db") / "api.db"
+    settings = Settings(database_url=f"sqlite:///{db}", operator_token=token, max_concurrent_runs=max_concurrent_runs,
+                        data_dir=str(db.parent))
+    with TestClient(create_api(settings)) as c:
+        yield c

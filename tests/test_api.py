@@ -8,6 +8,7 @@ import time
 
 import httpx
 import pytest
+from support import api_client
 from fastapi.testclient import TestClient
 
 from server.app import create_api
@@ -21,11 +22,7 @@ SQUARE = {"name": "square", "width_m": 1.2, "segments": [[2.0, 0.0], [math.pi / 
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
-    db = tmp_path_factory.mktemp("db") / "api.db"
-    settings = Settings(database_url=f"sqlite:///{db}", operator_token=TOKEN, max_concurrent_runs=2,
-                        data_dir=str(db.parent))
-    with TestClient(create_api(settings)) as c:
-        yield c
+    yield from api_client(tmp_path_factory, TOKEN, max_concurrent_runs=2)
 
 
 def _wait(client, path, done, timeout=120.0):

@@ -5,15 +5,13 @@ import re
 import time
 
 import pytest
-from fastapi.testclient import TestClient
+from support import api_client
 from typer.testing import CliRunner
 
 from controller.params import LowLevelParams, Params, ParamsError, with_overrides
 from controller.registry import check_lowlevel, lowlevel_choices
 from controller.run_inputs import lowlevel_override, with_lowlevel
 from rollrace.cli import app
-from server.app import create_api
-from server.settings import Settings
 
 TOKEN = "test-operator-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -101,11 +99,7 @@ def test_the_cli_refuses_a_low_level_with_one_line(args, message):
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
-    db = tmp_path_factory.mktemp("db") / "api.db"
-    settings = Settings(database_url=f"sqlite:///{db}", operator_token=TOKEN, max_concurrent_runs=1,
-                        data_dir=str(db.parent))
-    with TestClient(create_api(settings)) as c:
-        yield c
+    yield from api_client(tmp_path_factory, TOKEN, max_concurrent_runs=1)
 
 
 def _l_track(client) -> int:
