@@ -38,11 +38,12 @@ ACTION_RANGE = 0.5  # random actions uniform in +-this (legs +-0.125 rad, wheels
 MODES = ("random", "rolling")
 
 
-def _is_training_physics(dt: float, dec: int, integrator: str, cone: str) -> bool:
+def _training_physics() -> tuple:
+    """(physics_dt, decimation, integrator, cone) of the fine-tune config: the physics trained in."""
     from controller.rl.train_config import resolve_train_config
 
     e = resolve_train_config("finetune").env
-    return (e.physics_dt, e.decimation, e.integrator, e.cone) == (dt, dec, integrator, cone)
+    return e.physics_dt, e.decimation, e.integrator, e.cone
 
 
 def _actions(env: Go2WTrainEnv, rng: np.random.Generator, mode: str) -> np.ndarray:
@@ -87,6 +88,7 @@ def bench_env(num_envs: int = 256, seconds: float = 10.0, threads: int = 0, para
     out: dict = {"num_envs": num_envs, "threads": threads or os.cpu_count(), "cpus": os.cpu_count(),
                  "goal_policy_steps_per_s": GOAL_POLICY_STEPS_PER_S}
     rng = np.random.default_rng(seed)
+    trained_in = _training_physics()
     for (dt, dec, integrator, cone), mode in ((v, m) for v in VARIANTS for m in MODES):
         cfg = replace(config, num_envs=num_envs, physics_dt=dt, decimation=dec, integrator=integrator, cone=cone,
                       threads=threads, seed=seed)
@@ -110,5 +112,5 @@ def bench_env(num_envs: int = 256, seconds: float = 10.0, threads: int = 0, para
             "policy_steps_per_cpu_s": steps * num_envs / cpu,  # per core-second this process got
             "bare_physics_steps_per_s": bare, "vs_bare_physics": rate * dec / bare, "cpu_cores_used": cpu / wall,
             "resets_per_s": resets / wall, "meets_goal": rate >= GOAL_POLICY_STEPS_PER_S,
-            "trains_here": _is_training_physics(dt, dec, integrator, cone)}
+            "trains_here": (dt, dec, integrator, cone) == trained_in}
     return out
