@@ -202,6 +202,25 @@ def test_compare_html_prints_the_given_comparison_not_its_own(docs, cmp):
     assert [c[2] for c in row["cells"]] == ["Mean lap time [s]", "9.877", "1.235", "-87.5%"]
 
 
+def test_compare_html_has_ltr_by_kind_from_the_run_files(compare_html, docs):
+    """A comparison given without kinds (controller.laps.compare, as `rollrace report` passes):
+    the report names both LTRs itself; the bicycle has the formula only."""
+    from controller.ltr_kinds import two_ltrs
+
+    kinds = two_ltrs(docs[True], docs[False])
+    table = Tables(compare_html).tables["ltr-kinds"]
+    assert table["head"][:4] == ["LTR", "Mean |LTR| (B)", "Mean |LTR| (A)", "Delta %"]
+    rows = {r["attrs"]["data-kind"]: r["cells"] for r in table["rows"]}
+    assert list(rows) == ["formula", "contact"]
+    f = kinds["formula"]
+    assert rows["formula"][0][2] == "formula (headline)"
+    assert [float(c[1]["data-value"]) for c in rows["formula"][1:]] == [
+        f["mean_abs_ltr"]["b"], f["mean_abs_ltr"]["a"], f["mean_abs_ltr"]["delta_pct"],
+        f["peak_abs_ltr"]["b"], f["peak_abs_ltr"]["a"], f["peak_abs_ltr"]["delta_pct"], f["ltr_reduction_max_pct"]]
+    assert kinds["contact"] is None and [c[2] for c in rows["contact"]] == ["contact", "not measured by this plant"]
+    assert "Max mean |LTR| reduction at matched |a_y| (formula LTR)" in compare_html
+
+
 def test_run_html_has_results_laps_metadata_and_a_working_replay(run_html, doc_on):
     _self_contained(run_html)
     tables = Tables(run_html).tables

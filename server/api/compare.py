@@ -6,6 +6,7 @@ from fastapi import APIRouter, Depends, HTTPException
 from fastapi.responses import Response
 
 from controller.laps import LapsError, compare
+from controller.params import ParamsError
 from server.api.deps import AppState, state
 from server.api.documents import run_document
 
@@ -20,16 +21,21 @@ def _doc(st: AppState, run_id: int) -> dict:
 
 
 def _compare(st: AppState, a: int, b: int) -> tuple[dict, dict, dict]:
+    # Imported here as the report routes do: the reports package brings matplotlib.
+    from server.reports.ltr_kinds import with_ltr_kinds
+
     da, db = _doc(st, a), _doc(st, b)
     try:
-        return da, db, compare(da, db)
-    except LapsError as exc:
+        return da, db, with_ltr_kinds(da, db, compare(da, db))
+    except (LapsError, ParamsError) as exc:
         raise HTTPException(422, f"cannot compare runs {a} and {b}: {exc}") from None
 
 
 @router.get("/compare")
 def compare_runs(a: int, b: int, st: AppState = Depends(state)) -> dict:
-    """A = candidate (roll ON), B = baseline (roll OFF): the paper's table and LTR bins."""
+    """A = candidate (roll ON), B = baseline (roll OFF): the paper's table and LTR bins, and both
+    LTRs by kind (`ltr_kinds`: formula and contact, None for a kind a run lacks); `ltr_kind` (and
+    `a.ltr_kind`, `b.ltr_kind`) names the kind of the headline |LTR| numbers."""
     return _compare(st, a, b)[2]
 
 

@@ -28,6 +28,7 @@ from server.reports.figures import (
     svg_text,
     track_map,
 )
+from server.reports.ltr_kinds import headline_text, kind_rows, with_ltr_kinds
 from server.reports.replay import replay_html
 from server.reports.replay3d import replay3d_html
 from server.reports.tables import lap_rows
@@ -275,12 +276,41 @@ def results_rows(cmp: Mapping[str, Any]) -> list[tuple[str, str, Any, Any, Any]]
     return [(k, METRIC_LABELS.get(k, k), m["b"], m["a"], m["delta_pct"]) for k, m in cmp["metrics"].items()]
 
 
+_KINDS_HEAD = ("LTR", "Mean |LTR| (B)", "Mean |LTR| (A)", "Delta %", "Peak |LTR| (B)", "Peak |LTR| (A)", "Delta %",
+               "Best cut at matched |a_y|")
+
+
+def _short_kind(cmp: Mapping[str, Any]) -> str:
+    kind = cmp.get("ltr_kind")
+    return f"{kind} LTR" if kind != "mixed" else "mixed LTR kinds"
+
+
+def _kinds_html(cmp: Mapping[str, Any]) -> str:
+    """The table 'LTR by kind': formula and contact side by side, the headline's kind marked."""
+    rows = []
+    for r in kind_rows(cmp):
+        name = f'{e(r["kind"])}{" (headline)" if r["headline"] else ""}'
+        if not r["measured"]:
+            rows.append(f'<tr class="aux" data-kind="{e(r["kind"])}"><td class="k">{name}</td>'
+                        f'<td class="k" colspan="7">{e(r["missing"])}</td></tr>')
+            continue
+        m, p, cut = r["mean"], r["peak"], r["best_cut_pct"]
+        rows.append(f'<tr data-kind="{e(r["kind"])}"><td class="k">{name}</td>{_num_td(m["b"])}{_num_td(m["a"])}'
+                    f'{_pct_td(m["delta_pct"])}{_num_td(p["b"])}{_num_td(p["a"])}{_pct_td(p["delta_pct"])}'
+                    + (f'<td data-value="{e(repr(float(cut)))}">{cut:.1f}%</td>' if cut is not None else "<td>-</td>")
+                    + "</tr>")
+    notes = "; ".join(f'{r["kind"]}: {r["note"]}' for r in kind_rows(cmp))
+    return (_table(_KINDS_HEAD, rows, "ltr-kinds")
+            + f'<p class="note">{e(notes)}. Over the completed laps; best cut = the largest (B - A) / B of the '
+              f'matched |a_y| bins of that kind. {e(headline_text(cmp))}</p>')
+
+
 def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any] | None = None,
                         track: Any = None, replay3d: bool = True) -> str:
     """Candidate A (roll ON) against baseline B (roll OFF): the paper's results table
     (Metric | Roll OFF (B) | Roll ON (A) | Delta %), LTR at matched a_y, replays (2D, and 3D with
     both robots in one scene unless replay3d=False), figures, laps, metadata."""
-    cmp = compare(doc_a, doc_b) if cmp is None else cmp
+    cmp = with_ltr_kinds(doc_a, doc_b, compare(doc_a, doc_b) if cmp is None else cmp)
     va = run_view(doc_a, "A", COLOR_A, track)
     vb = run_view(doc_b, "B", COLOR_B, track)
     head_b, head_a = _side_head(cmp.get("b", {}), "B"), _side_head(cmp.get("a", {}), "A")
@@ -304,7 +334,7 @@ def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp:
     bins_html = (
         _table(("|a_y| bin [m/s²]", "n (B)", "n (A)", "Mean |LTR| (B)", "Mean |LTR| (A)", "Reduction"), brows, "ltr-bins")
         if bins else '<p class="note">No |a_y| bin has enough samples in both runs.</p>'
-    ) + (f'<p><b>Max mean |LTR| reduction at matched |a_y|: {_doc.fnum(best, 1)}%</b> '
+    ) + (f'<p><b>Max mean |LTR| reduction at matched |a_y| ({e(_short_kind(cmp))}): {_doc.fnum(best, 1)}%</b> '
          f'(bin width {_doc.fnum(cmp.get("ltr_bin_width"), 2)} m/s², at least {cmp.get("ltr_bin_min_samples", "-")} '
          f'samples per run per bin; reduction = (B - A) / B).</p>')
 
@@ -325,7 +355,8 @@ def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp:
         f'<section id="summary"><h2>Results: baseline vs. active roll control</h2>{results}'
         f'<p class="note">B: {e(cmp.get("b", {}).get("label", "B"))}; A: {e(cmp.get("a", {}).get("label", "A"))}. '
         f'Recomputed from each run\'s samples over its completed laps; Delta % = 100 (A - B) / B.</p>'
-        f'<h3>Mean |LTR| at matched |a_y|</h3>{bins_html}</section>'
+        f'<h3>Mean |LTR| at matched |a_y| ({e(_short_kind(cmp))})</h3>{bins_html}'
+        f'<h3>LTR by kind</h3>{_kinds_html(cmp)}</section>'
         + _replay_section([va, vb]) + _replay3d_section([va, vb], replay3d) + _figures([va, vb], bins)
         + f'<section id="laps"><h2>Laps</h2><h3>A: {e(va.label)}</h3>{_lap_table(doc_a, "laps-a", va.lap.lap)}'
         + f'<h3>B: {e(vb.label)}</h3>{_lap_table(doc_b, "laps-b", vb.lap.lap)}</section>'

@@ -5,6 +5,7 @@ TrueType (pdf.fonttype 42, held while the PdfPages is open) so it can be searche
 from __future__ import annotations
 
 import io
+import textwrap
 from typing import Any, Mapping, Sequence
 
 from matplotlib.figure import Figure
@@ -23,7 +24,8 @@ from server.reports.figures import (
     run_view,
     track_map,
 )
-from server.reports.html import _meta_pairs, _run_metrics, _side_head, _text, results_rows
+from server.reports.html import _meta_pairs, _run_metrics, _short_kind, _side_head, _text, results_rows
+from server.reports.ltr_kinds import headline_text, kind_rows, with_ltr_kinds
 from server.reports.tables import lap_rows
 
 A4 = (8.27, 11.69)  # inches, portrait
@@ -144,9 +146,28 @@ def run_pages(doc: Mapping[str, Any], track: Any = None) -> list[Figure]:
     return f.pages + _figures([view], None)
 
 
+_KINDS_HEAD = ("LTR", "Mean B", "Mean A", "Delta %", "Peak B", "Peak A", "Delta %", "Best cut")
+
+
+def _kind_cells(cmp: Mapping[str, Any]) -> list[list[str]]:
+    """The rows of 'LTR by kind' (html._kinds_html's table); a missing kind's row is dashes (the note
+    under the table says why: its words do not fit a cell)."""
+    out = []
+    for r in kind_rows(cmp):
+        name = r["kind"] + (" (headline)" if r["headline"] else "")
+        if not r["measured"]:
+            out.append([name] + ["-"] * 7)
+            continue
+        m, p, cut = r["mean"], r["peak"], r["best_cut_pct"]
+        out.append([name, _doc.fnum(m["b"]), _doc.fnum(m["a"]), _doc.fpct(m["delta_pct"]), _doc.fnum(p["b"]),
+                    _doc.fnum(p["a"]), _doc.fpct(p["delta_pct"]), "-" if cut is None else f"{cut:.1f}%"])
+    return out
+
+
 def compare_pages(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any],
                   track: Any = None) -> list[Figure]:
-    """The pages of compare_report_pdf as Figures: results table, LTR bins, laps, runs, figures."""
+    """The pages of compare_report_pdf as Figures: results table, LTR bins, LTR by kind, laps, runs, figures."""
+    cmp = with_ltr_kinds(doc_a, doc_b, cmp)
     va, vb = run_view(doc_a, "A", COLOR_A, track), run_view(doc_b, "B", COLOR_B, track)
     f = _Flow()
     f.text(COMPARE_TITLE, size=16, bold=True)
@@ -158,13 +179,19 @@ def compare_pages(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mappi
     f.table(head, rows, "Results: baseline vs. active roll control", [0.4, 0.2, 0.2, 0.2])
     f.text("Delta % = 100 (A - B) / B, over completed laps, recomputed from the samples.", size=7.5, color="0.35")
     f.space()
-    f.text(f"Max mean |LTR| reduction at matched |a_y|: {_doc.fnum(cmp.get('ltr_reduction_max_pct'), 1)}%",
-           size=11, bold=True)
+    f.text(f"Max mean |LTR| reduction at matched |a_y| ({_short_kind(cmp)}): "
+           f"{_doc.fnum(cmp.get('ltr_reduction_max_pct'), 1)}%", size=11, bold=True)
     bins = cmp.get("ltr_bins") or []
     brows = [[f"{b['ay_lo']:.2f} - {b['ay_hi']:.2f}", str(b["n_b"]), str(b["n_a"]), _doc.fnum(b["ltr_b"]),
               _doc.fnum(b["ltr_a"]), "-" if b["reduction_pct"] is None else f"{b['reduction_pct']:.1f}%"] for b in bins]
     f.table(("|a_y| bin [m/s²]", "n (B)", "n (A)", "|LTR| (B)", "|LTR| (A)", "Reduction"), brows,
             "Mean |LTR| at matched |a_y| (reduction = 100 (B - A) / B)", fontsize=8)
+    f.table(_KINDS_HEAD, _kind_cells(cmp), "LTR by kind", [0.2, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.2], fontsize=8)
+    for line in textwrap.wrap(headline_text(cmp), 130):  # one text call is one line: wrap to the page
+        f.text(line, size=7.5, color="0.35", gap=0.2)
+    for r in kind_rows(cmp):
+        f.text(f"{r['kind']}: {r['note']}" + ("" if r["measured"] else f" ({r['missing']})"), size=7.5, color="0.35",
+               gap=0.2)
     f.table(_LAP_HEAD, _lap_cells(doc_a), f"Laps A: {va.label}", fontsize=8)
     f.table(_LAP_HEAD, _lap_cells(doc_b), f"Laps B: {vb.label}", fontsize=8)
     fa, fb = dict(_meta_fields(doc_a)), dict(_meta_fields(doc_b))

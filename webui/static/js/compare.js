@@ -1,6 +1,6 @@
 // Compare A (candidate, roll ON) with B (baseline, roll OFF): everything from /api/compare
 // and /api/runs/{id}[/laps|/samples]: the paper's table, LTR at matched a_y, laps overlaid,
-// delta time, track maps and sector times.
+// delta time, track maps and sector times; both LTRs by kind (formula and contact) side by side.
 import { CONFIG, RUN_REPORTS, api, el, errorText, metricDigits, num, numCell, pct, rollText, showMsg } from "./api.js";
 import { COLORS, bounds, colorScale, legendBar, overlayPlot, scatterPlot, trackMap, watchSize } from "./charts.js";
 import { CHANNELS, RunTrace, completedSamples, deltaTime } from "./laps.js";
@@ -61,7 +61,7 @@ function renderBins() {
     numCell(`ltr_bins.${i}.reduction_pct`, b.reduction_pct, b.reduction_pct === null ? "–" : `${b.reduction_pct.toFixed(1)}%`))));
   $("bins-empty").hidden = bins.length > 0;
   const best = cmp.ltr_reduction_max_pct;
-  $("bins-best").replaceChildren("Max mean |LTR| reduction at matched |a_y|: ",
+  $("bins-best").replaceChildren(`Max mean |LTR| reduction at matched |a_y| (${headlineKind()}): `,
     el("strong", { dataset: { key: "ltr_reduction_max_pct", value: best === null ? "null" : String(best) } }, best === null ? "–" : `${best.toFixed(1)}%`),
     ` (bins of ${cmp.ltr_bin_width} m/s², at least ${cmp.ltr_bin_min_samples} samples in each run)`);
 
@@ -82,6 +82,42 @@ function renderBins() {
     ],
     xLabel: "|a_y| [m/s²]", yLabel: "|LTR| [-]",
   });
+}
+
+// The headline |LTR| numbers are the telemetry's `ltr` column: contact where a run has wheel
+// loads, the formula elsewhere (the API's ltr_kind says which; "mixed" when the runs differ).
+function headlineKind() {
+  return cmp.ltr_kind === "mixed" ? `mixed: A ${cmp.a.ltr_kind}, B ${cmp.b.ltr_kind}` : `${cmp.ltr_kind} LTR`;
+}
+
+// Where one run's plant has the kind and the other's not, say whose lacks it.
+function missingText(kind) {
+  const lacking = ["a", "b"].filter((s) => cmp[s].ltr_kind !== kind);
+  return lacking.length === 1 ? `not measured by ${side(lacking[0])}'s plant (${cmp[lacking[0]].plant})` : "not measured by this plant";
+}
+
+function renderKinds() {
+  const kinds = cmp.ltr_kinds || {};
+  $("kinds-table").tBodies[0].replaceChildren(...["formula", "contact"].map((kind) => {
+    const r = kinds[kind];
+    const name = el("th", {}, kind, cmp.ltr_kind === kind ? el("span", { class: "muted small" }, " (headline)") : null);
+    if (!r) return el("tr", { class: "missing", dataset: { kind } }, name, el("td", { colspan: 7, class: "muted" }, missingText(kind)));
+    const k = `ltr_kinds.${kind}`;
+    const cut = r.ltr_reduction_max_pct;
+    return el("tr", { dataset: { kind } }, name,
+      numCell(`${k}.mean_abs_ltr.b`, r.mean_abs_ltr.b, num(r.mean_abs_ltr.b, 3)),
+      numCell(`${k}.mean_abs_ltr.a`, r.mean_abs_ltr.a, num(r.mean_abs_ltr.a, 3)),
+      numCell(`${k}.mean_abs_ltr.delta_pct`, r.mean_abs_ltr.delta_pct, pct(r.mean_abs_ltr.delta_pct)),
+      numCell(`${k}.peak_abs_ltr.b`, r.peak_abs_ltr.b, num(r.peak_abs_ltr.b, 3)),
+      numCell(`${k}.peak_abs_ltr.a`, r.peak_abs_ltr.a, num(r.peak_abs_ltr.a, 3)),
+      numCell(`${k}.peak_abs_ltr.delta_pct`, r.peak_abs_ltr.delta_pct, pct(r.peak_abs_ltr.delta_pct)),
+      numCell(`${k}.ltr_reduction_max_pct`, cut, cut === null ? "–" : `${cut.toFixed(1)}%`));
+  }));
+  $("ltr-kind-note").textContent = cmp.ltr_kind === "mixed"
+    ? `The |LTR| rows and the matched |a_y| bins mix kinds: A's is the ${cmp.a.ltr_kind} LTR, B's the ${cmp.b.ltr_kind} LTR (not like for like; the formula row of "LTR by kind" is).`
+    : `The |LTR| rows and the matched |a_y| bins are the ${cmp.ltr_kind} LTR.`;
+  $("ltr-kind-note").dataset.kind = cmp.ltr_kind;
+  $("bins-kind").textContent = `(${headlineKind()})`;
 }
 
 function lapOptions(select, trace) {
@@ -180,6 +216,7 @@ async function load() {
   lapOptions($("lap-a"), traces.a);
   lapOptions($("lap-b"), traces.b);
   renderBins();
+  renderKinds();
   renderOverlays();
   renderMaps();
   renderSectors();
