@@ -48,14 +48,15 @@ BASELINE_NOTE = {
 
 
 def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path,
-                progress: Progress | None = None, baseline: str = "paper") -> dict:
+                progress: Progress | None = None, baseline: str = "paper", params_off: Params | None = None) -> dict:
     """Roll OFF and roll ON, `laps` laps each; the runs, the table and the LTR figure in out_dir.
 
     baseline: "paper", "fair" or "both" (controller.mpc.roll_off): with both, two roll OFF runs
     and two tables against the same roll ON run; `compare` is the paper baseline's, `compares`
-    has each."""
+    has each. params_off: the roll OFF runs' parameters where they differ (a model identified on
+    roll OFF maneuvers: rollrace identify --model); the raceline is params' for both."""
     wanted = BASELINES if baseline == "both" else (baseline,)
-    roll_off = {b: roll_off_params(params, b) for b in wanted}  # refuses an unknown baseline first
+    roll_off = {b: roll_off_params(params_off or params, b) for b in wanted}  # refuses an unknown baseline first
     out_dir.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda msg: None)
     rl = cached_raceline(track, params)

@@ -33,15 +33,40 @@ def _params_of(meta: Mapping[str, Any]) -> Params:
     return Params()
 
 
+def wheel_loads(samples: Mapping[str, Any]) -> tuple[np.ndarray, ...] | None:
+    """The four wheel-load columns (FR, FL, RR, RL) as floats, or None unless all four are there
+    and numbers in every sample (a JSON null, NaN on its way to JSON, is no load)."""
+    cols = []
+    for c in WHEEL_COLUMNS:
+        col = samples.get(c) if isinstance(samples, Mapping) else None
+        if col is None:
+            return None
+        try:
+            x = (col.astype(float) if isinstance(col, np.ndarray)
+                 else np.asarray([np.nan if v is None else v for v in col], dtype=float))
+        except (TypeError, ValueError):
+            return None
+        if x.ndim != 1 or not x.size or not np.all(np.isfinite(x)):
+            return None
+        cols.append(x)
+    return tuple(cols)
+
+
+def headline_kind(doc: Mapping[str, Any]) -> str:
+    """The kind of a run's telemetry `ltr` column: "contact" where it has wheel loads, else "formula"."""
+    samples = doc.get("samples") if isinstance(doc, Mapping) else None
+    return "contact" if isinstance(samples, Mapping) and wheel_loads(samples) is not None else "formula"
+
+
 def ltr_series(samples: Mapping[str, np.ndarray], params: Params) -> dict[str, np.ndarray]:
     """{"formula": ..., "contact": ...} per sample; "contact" only where all four wheel loads are
     numbers in every sample."""
     out = {"formula": np.asarray(ltr(np.asarray(samples["a_y"]), np.asarray(samples["theta"]), params.vehicle), float)}
-    if all(c in samples for c in WHEEL_COLUMNS):
-        fr, fl, rr, rl = (np.asarray(samples[c], dtype=float) for c in WHEEL_COLUMNS)
-        if np.all(np.isfinite(fr + fl + rr + rl)):
-            total = fr + fl + rr + rl
-            out["contact"] = np.where(total > 0, ((fr + rr) - (fl + rl)) / np.where(total > 0, total, 1.0), 0.0)
+    loads = wheel_loads(samples)
+    if loads is not None:
+        fr, fl, rr, rl = loads
+        total = fr + fl + rr + rl
+        out["contact"] = np.where(total > 0, ((fr + rr) - (fl + rl)) / np.where(total > 0, total, 1.0), 0.0)
     return out
 
 

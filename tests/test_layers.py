@@ -25,7 +25,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("raceline", "mpc", "plants"),
     ("link",),
     ("registry",),
-    ("loop",),
+    ("loop", "sysid"),
     ("runfile",),
     ("experiment", "calibrate"),
     ("service", "rl"),

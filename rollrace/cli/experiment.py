@@ -43,6 +43,7 @@ def paper_table_cmd(
     v_max: Optional[float] = typer.Option(None, "--v-max", help="v_max [m/s] (default 3.0, the paper's)."),
     v_max_old: Optional[float] = typer.Option(None, "--vmax", hidden=True),
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
+    params_off_file: Optional[Path] = typer.Option(None, "--params-off", help="The roll OFF runs' overrides instead of --params (a model identified on roll OFF maneuvers)."),
     robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF for the mujoco plant."),
     lowlevel: Optional[str] = typer.Option(None, "--lowlevel", help=LOWLEVEL_HELP),
     policy: Optional[str] = typer.Option(None, "--policy", help=POLICY_HELP),
@@ -63,9 +64,11 @@ def paper_table_cmd(
     laps, seed = run_counts(laps, seed)
     spec = _spec(plant, robot_model, seed)
     params = load_params_checked(params_file, v_max_option(v_max, v_max_old), plant, lowlevel, policy, start, out_lap)
+    params_off = None if params_off_file is None else load_params_checked(
+        params_off_file, v_max_option(v_max, v_max_old), plant, lowlevel, policy, start, out_lap)
     trk = load_track_checked(track, params)
     say = None if as_json else (lambda msg: typer.echo(msg, err=True))
-    result = paper_table(trk, spec, params, laps, out, progress=say, baseline=baseline)
+    result = paper_table(trk, spec, params, laps, out, progress=say, baseline=baseline, params_off=params_off)
     if as_json:
         print_json(result["compare"] if baseline != "both" else result["compares"])
     else:

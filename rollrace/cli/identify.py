@@ -34,10 +34,25 @@ def run_samples(path: Path) -> dict:
 def register(app: typer.Typer) -> None:
     @app.command("identify")
     def identify_cmd(
-        runs: list[Path] = typer.Argument(..., help="Run files (rollrace run -o, experiment paper-table -o)."),
-        params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides (the MPC's model)."),
+        runs: Optional[list[Path]] = typer.Argument(None, help="Run files (rollrace run -o, experiment paper-table -o, --maneuver -o)."),
+        params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides (the MPC's model; with --model the fit's prior)."),
         resamples: int = typer.Option(200, "--resamples", help="Bootstrap resamples for the intervals (0: none)."),
         block_s: float = typer.Option(1.0, "--block-s", help="Bootstrap block length [s]."),
+        maneuver: Optional[str] = typer.Option(None, "--maneuver", help="Drive an excitation maneuver instead (steps or chirp) and write its run file."),
+        plant: str = typer.Option("mujoco", "--plant", help="--maneuver: the plant (bicycle, fourwheel, mujoco)."),
+        duration_s: float = typer.Option(40.0, "--duration-s", help="--maneuver: its length [s]."),
+        seed: int = typer.Option(0, "--seed", help="--maneuver: the random steps' seed."),
+        roll: bool = typer.Option(True, "--roll/--no-roll", help="--maneuver: roll ON (M_theta excited, the legs lean) or OFF."),
+        robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="A Go2-W MJCF (the maneuver's plant, the --model table's MJCF column)."),
+        out: Optional[Path] = typer.Option(None, "-o", "--out", help="--maneuver: the run file; --model: the identified params TOML."),
+        model: bool = typer.Option(False, "--model", help="Fit the MPC's vehicle model (m, I_z, I_x, h, w, L_f, L_r, C_af, C_ar) to the runs."),
+        fit_names: str = typer.Option("m,i_z,i_x,h,w,l_f,l_r,c_af,c_ar", "--fit", help="--model: the parameters to fit, comma-separated."),
+        checks: Optional[list[Path]] = typer.Option(None, "--check", help="--model: more runs to report prediction errors on (not fitted)."),
+        channels: str = typer.Option("psi_dot,theta", "--channels", help="--model: the predicted channels fitted (psi_dot, beta, theta, a_y)."),
+        prior_from: str = typer.Option("params", "--prior", help="--model: start from the --params vehicle table (params) or the MJCF's own mass, inertia and geometry (mjcf)."),
+        bound_factor: float = typer.Option(10.0, "--bound-factor", help="--model: each parameter stays within this factor of its prior."),
+        horizon_s: float = typer.Option(0.5, "--horizon-s", help="--model: the fit's prediction horizon [s]."),
+        skip_s: float = typer.Option(1.0, "--skip-s", help="--model: leave out each run's first seconds (the start)."),
         as_json: bool = typer.Option(False, "--json", help="Print JSON."),
     ) -> None:
         """Per run and input (a_x, M_psi, M_theta): the delay of delivered vs commanded by
@@ -45,7 +60,27 @@ def register(app: typer.Typer) -> None:
         (the paper's sec. MPC Gain Tuning), with 95 % moving-block bootstrap intervals. The
         delivered command is the measured motion through the MPC's own model; the commanded one
         is the telemetry's, as it reached the low level (so an MPC-to-robot latency before it
-        does not show in the delay)."""
+        does not show in the delay).
+
+        --maneuver steps|chirp drives a plant through an excitation maneuver (yaw-rate and M_theta
+        steps or sweeps at held speeds) and writes its run file. --model fits the MPC's vehicle
+        model to run files (maneuvers or laps) and prints prior, identified and MJCF values with
+        each model's 0.1 s and 1 s prediction errors; -o writes the identified params TOML."""
+        from rollrace.cli import identify_model
+
+        runs, checks = list(runs or []), list(checks or [])
+        if maneuver is not None:
+            if runs or model:
+                fail("--maneuver drives a new run: give it no run files and no --model")
+            identify_model.run_maneuver_cmd(plant, maneuver, duration_s, seed, roll, params_file, robot_model, out)
+            return
+        if model:
+            identify_model.fit_model_cmd(runs, checks, fit_names, horizon_s, skip_s, params_file, robot_model, out,
+                                         as_json, channels=channels, prior_from=prior_from,
+                                         bound_factor=bound_factor)
+            return
+        if not runs:
+            fail("give run files to identify (or --maneuver KIND to drive one)")
         from controller.params import ParamsError, load_params
         from controller.rl.evaluate import delivery_of_samples
 

@@ -10,36 +10,14 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-import numpy as np
-
 from controller.jsonsafe import clean
-from controller.ltr_kinds import KINDS, two_ltrs
-from controller.telemetry import WHEEL_COLUMNS
+from controller.ltr_kinds import KINDS, headline_kind, two_ltrs
 
 KIND_NOTES = {
     "formula": "eq. ltr from the measured a_y and roll theta, with the run's h and w",
     "contact": "from the four measured wheel loads",
 }
 NOT_MEASURED = "not measured by this plant"
-
-
-def headline_kind(doc: Mapping[str, Any]) -> str:
-    """The kind of a run's `ltr` column: "contact" where all four wheel loads are numbers in every
-    sample (the rule controller.ltr_kinds.ltr_series applies), else "formula"."""
-    samples = doc.get("samples") if isinstance(doc, Mapping) else None
-    if not isinstance(samples, Mapping):
-        return "formula"
-    for c in WHEEL_COLUMNS:
-        col = samples.get(c)
-        if col is None:
-            return "formula"
-        try:  # JSON nulls (NaN on the way to JSON) are not loads
-            x = np.asarray([np.nan if v is None else v for v in col], dtype=float)
-        except (TypeError, ValueError):
-            return "formula"
-        if x.ndim != 1 or not x.size or not np.all(np.isfinite(x)):
-            return "formula"
-    return "contact"
 
 
 def with_ltr_kinds(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any]) -> dict[str, Any]:
