@@ -77,9 +77,14 @@ def objective(summary: dict, laps: int) -> float:
 
 
 def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int = 40, fit_laps: int = 3,
-              report_laps: int = 10, progress: Callable[[str], None] | None = None) -> dict:
+              report_laps: int = 10, progress: Callable[[str], None] | None = None,
+              params_on: Params | None = None, start: dict | None = None, start_on: dict | None = None) -> dict:
     """Fit CALIBRATED[plant] on roll OFF runs, then drive roll OFF and ON with the result; the
-    preset (params TOML), calibration.json and report.md land in out_dir."""
+    preset (params TOML), calibration.json and report.md land in out_dir. params_on: the roll ON
+    run's parameters where they differ (its own identified MPC model), the fitted plant knobs put
+    on them too; the fit never drives roll ON. start, start_on: the override tables params and
+    params_on came from, written into the presets (calibrated_PLANT.toml for roll OFF,
+    calibrated_PLANT_roll_on.toml where params_on is given) so that each is one --params file."""
     from scipy.optimize import minimize
 
     if plant not in CALIBRATED:
@@ -110,10 +115,16 @@ def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int
     best = min(history, key=lambda h: h["objective"])
     fitted = with_overrides(base, best["overrides"])
     say(f"fitted; driving {report_laps} laps roll OFF and roll ON with it")
-    sim = {roll: drive(fitted, roll, report_laps) for roll in (False, True)}
+    fitted_on = fitted if params_on is None else with_overrides(
+        with_overrides(with_overrides(params_on, FIXED[plant]), {"laps": {"out_lap": True}}), best["overrides"])
+    sim = {False: drive(fitted, False, report_laps), True: drive(fitted_on, True, report_laps)}
     out_dir.mkdir(parents=True, exist_ok=True)
     preset = out_dir / f"calibrated_{plant}.toml"
-    write_preset(preset, plant, _merged(FIXED[plant], best["overrides"], {"laps": {"out_lap": True}}), best["objective"])
+    fixed = (FIXED[plant], best["overrides"], {"laps": {"out_lap": True}})
+    write_preset(preset, plant, _merged(start or {}, *fixed), best["objective"])
+    if params_on is not None:
+        write_preset(out_dir / f"calibrated_{plant}_roll_on.toml", plant, _merged(start_on or {}, *fixed),
+                     best["objective"])
     rows = []
     for m, (p_off, p_on) in PAPER.items():
         s_off, s_on = sim[False].get(m), sim[True].get(m)

@@ -37,6 +37,25 @@ def test_a_short_fit_writes_a_preset_that_loads_and_a_report_of_every_row(l_trac
     assert "| mean_lap_time_s | 11.030 |" in report and "roll OFF only" in report
 
 
+def test_a_roll_on_model_of_its_own_gets_the_fitted_knobs_and_a_preset(l_track, tmp_path):
+    """calibrate --params-on: the fit drives roll OFF on --params; roll ON drives its own model with
+    the fitted plant knobs; each configuration's preset is one --params file with its start table."""
+    from rollrace.cli import app
+
+    off_file, on_file = tmp_path / "off.toml", tmp_path / "on.toml"
+    off_file.write_text("[vehicle]\ni_z = 3.1\n")
+    on_file.write_text("[vehicle]\ni_z = 3.6\n")
+    out = CliRunner().invoke(app, ["calibrate", "--plant", "fourwheel", "-o", str(tmp_path / "cal"), "--evaluations", "2",
+                                   "--fit-laps", "1", "--laps", "1", "-q", "--params", str(off_file),
+                                   "--params-on", str(on_file)])
+    assert out.exit_code == 0, out.output
+    off, on = (load_params(tmp_path / "cal" / n) for n in ("calibrated_fourwheel.toml", "calibrated_fourwheel_roll_on.toml"))
+    assert off.vehicle.i_z == 3.1 and on.vehicle.i_z == 3.6
+    assert off.plant == on.plant and off.delivery == on.delivery and on.laps.out_lap is True
+    fitted = json.loads((tmp_path / "cal" / "calibration.json").read_text())["fitted"]
+    assert on.plant.latency_s == pytest.approx(fitted["plant"]["latency_s"])
+
+
 @pytest.mark.parametrize("args, words", [
     (["--target", "paper-on"], "--target must be paper-off"),
     (["--plant", "bicycle"], "--plant must be one of fourwheel, mujoco"),

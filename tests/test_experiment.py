@@ -101,3 +101,19 @@ def test_speed_sweep_reports_the_highest_clean_vmax(tmp_path, l_track):
     assert lap[2.0] < lap[1.0]
     assert json.loads((tmp_path / "sweep.json").read_text())["rows"] == res["rows"]
     assert "Highest clean v_max" in format_sweep(res)
+
+
+def test_params_off_drives_the_roll_off_runs_with_their_own_model(tmp_path, l_track):
+    """paper-table --params-off: roll OFF runs get their own (identified) vehicle model, roll ON
+    keeps --params', on one raceline."""
+    from controller.params import with_overrides
+
+    off_model = with_overrides(Params(), {"vehicle": {"i_z": 4.0, "c_af": 900.0}})
+    res = paper_table(l_track, PlantSpec("bicycle"), Params(), laps=1, out_dir=tmp_path, baseline="both",
+                      params_off=off_model)
+    for name in ("run_roll_off.json", "run_roll_off_fair.json"):
+        meta = json.loads((tmp_path / name).read_text())["meta"]
+        assert meta["params"]["vehicle"]["i_z"] == 4.0 and meta["params"]["vehicle"]["c_af"] == 900.0
+    on = json.loads((tmp_path / "run_roll_on.json").read_text())["meta"]
+    assert on["params"]["vehicle"]["i_z"] == Params().vehicle.i_z
+    assert res["status"]["off"] == "completed" and res["status"]["on"] == "completed"

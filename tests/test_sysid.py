@@ -175,3 +175,22 @@ def test_a_mujoco_maneuver_is_identified_and_predicts_better_than_the_paper_tabl
     for h in (0.1, 1.0):
         assert ident[h]["psi_dot"] < prior[h]["psi_dot"], (h, prior[h], ident[h])
     assert ident[1.0]["theta"] < prior[1.0]["theta"]
+
+
+def test_the_shipped_identified_mujoco_models_load_and_drive_a_lap(l_track, l_raceline):
+    """controller/params/presets/identified_mujoco_roll_{on,off}.toml: all nine fields, the MJCF's
+    mass and geometry, and the roll ON model drives our Go2-W round the L-track."""
+    from controller.loop import run_laps
+    from controller.robot.go2w_model import load_model
+    from controller.robot.mass_props import vehicle_of_model
+
+    presets = ROOT / "controller" / "params" / "presets"
+    mj = vehicle_of_model(load_model())
+    for cfg in ("on", "off"):
+        v = load_params(presets / f"identified_mujoco_roll_{cfg}.toml").vehicle
+        for k in ("m", "w", "l_f", "l_r"):
+            assert getattr(v, k) == pytest.approx(mj[k], rel=1e-4), (cfg, k)
+        assert v.i_z > 5 * mj["i_z"]  # the delivered yaw response is slower than the bare body's
+    p = load_params(presets / "identified_mujoco_roll_on.toml")
+    res = run_laps(l_track, l_raceline, make_plant("mujoco", p), p, roll=True, laps=1)
+    assert res.status == "completed" and res.summary["completed_laps"] == 1

@@ -130,20 +130,24 @@ def with_overrides(params: Params, overrides: dict[str, Any] | None) -> Params:
     return _apply(params, overrides, "")
 
 
+def read_overrides(path: str | Path) -> dict[str, Any]:
+    """The override table of a TOML/JSON parameter file, as written (not yet validated)."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ParamsError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    try:
+        return json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ParamsError(f"parameter file {p} is not valid {p.suffix[1:] or 'TOML'}: {exc}") from None
+
+
 def load_params(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Params:
     """Defaults, then the TOML/JSON file at `path`, then `overrides`."""
     params = Params()
     if path is not None:
-        p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as exc:
-            raise ParamsError(f"cannot read parameter file {p}: {exc.strerror}") from None
-        try:
-            data = json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
-        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ParamsError(f"parameter file {p} is not valid {p.suffix[1:] or 'TOML'}: {exc}") from None
-        params = with_overrides(params, data)
+        params = with_overrides(params, read_overrides(path))
     return with_overrides(params, overrides)
 
 

@@ -29,8 +29,9 @@ def maneuver_document(result: Mapping, *, plant: str, params: Params, maneuver: 
 
 
 def params_overrides(fit: FitResult) -> dict:
-    """The fitted values as a --params file's table (only the vehicle's fitted fields)."""
-    return {"vehicle": {n: round(float(getattr(fit.vehicle, n)), 6) for n in fit.names}}
+    """The identified model as a --params file's table: all nine fields, the held ones too (a
+    prior that is not the paper's table, the MJCF's, must travel with the fitted values)."""
+    return {"vehicle": {n: round(float(getattr(fit.vehicle, n)), 6) for n in FIT_NAMES}}
 
 
 def _num(x, d=3) -> str:

@@ -22,6 +22,7 @@ def register(app: typer.Typer) -> None:
         laps: int = typer.Option(10, "--laps", "-n", help="Laps of the final roll OFF and roll ON runs."),
         track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track file (the paper's: the L-track)."),
         params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides to start from."),
+        params_on_file: Optional[Path] = typer.Option(None, "--params-on", help="The roll ON run's overrides instead of --params (its own identified MPC model: rollrace identify --model); never fitted on."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines."),
     ) -> None:
         """Fit a small set of plant parameters (controller/calibrate.py states which and why) so
@@ -37,9 +38,19 @@ def register(app: typer.Typer) -> None:
         if evaluations < 1 or fit_laps < 1 or not 1 <= laps <= 100:
             fail("--evaluations and --fit-laps must be at least 1, --laps 1-100")
         params = load_params_checked(params_file, None, plant)
+        params_on = None if params_on_file is None else load_params_checked(params_on_file, None, plant)
         trk = load_track_checked(track, params)
         say = None if quiet else (lambda msg: typer.echo(msg, err=True))
         result = calibrate(trk, plant, params, out, evaluations=evaluations, fit_laps=fit_laps, report_laps=laps,
-                           progress=say)
+                           progress=say, params_on=params_on, start=_table(params_file), start_on=_table(params_on_file))
         typer.echo(format_report(result))
         typer.echo(f"\npreset: {result['preset']} (use it with --params); report.md and calibration.json in {out}")
+
+
+def _table(path: Optional[Path]) -> dict:
+    """A --params file's override table as written (already checked by load_params_checked)."""
+    if path is None:
+        return {}
+    from controller.params import read_overrides
+
+    return read_overrides(path)

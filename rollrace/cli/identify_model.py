@@ -100,7 +100,7 @@ def fit_model_cmd(runs: Sequence[Path], checks: Sequence[Path], names: str, hori
     if out is not None:
         _write_toml(out, params_overrides(fit), runs)
     if as_json:
-        print_json(clean({"prior": {n: getattr(prior, n) for n in chosen}, "identified": params_overrides(fit)["vehicle"],
+        print_json(clean({"prior": {n: getattr(prior, n) for n in chosen}, "identified": {n: getattr(fit.vehicle, n) for n in chosen},
                           "data_share": fit.data_share, "held_by_prior": list(fit.held_by_prior),
                           "at_bound": list(fit.at_bound),
                           "combinations": fit.combinations, "mjcf": mjcf, "cost": fit.cost, "cost_prior": fit.cost_prior,
@@ -131,7 +131,7 @@ def _write_toml(path: Path, overrides: dict, runs: Sequence[Path]) -> None:
     import tomli_w
 
     head = ("# The MPC's vehicle model identified by `rollrace identify --model` from\n"
-            + "".join(f"#   {p}\n" for p in runs) + "# Use with --params; values not listed keep the paper's table.\n")
+            + "".join(f"#   {p}\n" for p in runs) + "# Use with --params (the roll OFF runs': --params-off).\n")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(head + tomli_w.dumps(overrides))
