@@ -13,7 +13,7 @@ from typing import Callable
 
 from controller.laps import compare, format_compare
 from controller.loop import RunResult, run_laps
-from controller.ltr_kinds import format_two_ltrs, two_ltrs
+from controller.ltr_kinds import format_two_ltrs, headline_kind, two_ltrs
 from controller.mpc.roll_off import BASELINES, roll_off_params
 from controller.params import Params, with_v_max
 from controller.registry import make_plant
@@ -82,8 +82,9 @@ def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path
         texts.append((f"Baseline: {BASELINE_NOTE[b]}\n" if len(wanted) > 1 or b != "paper" else "")
                      + format_compare(cmp) + "\n\n" + format_two_ltrs(cmp["ltr_kinds"]))
         (out_dir / f"compare{suffix}.json").write_text(json.dumps(cmp, indent=2, allow_nan=False))
+        ka, kb = headline_kind(on), headline_kind(off)
         figs += ltr_vs_lateral_accel([("roll ON", on["samples"]), (off["meta"]["label"].split(" (")[0], off["samples"])],
-                                     cmp["ltr_bins"], out_dir / f"ltr_vs_ay{suffix}")
+                                     cmp["ltr_bins"], out_dir / f"ltr_vs_ay{suffix}", ka if ka == kb else "mixed")
     text = "\n\n".join(texts)
     (out_dir / "table.txt").write_text(text + "\n")
     first = compares[wanted[0]]

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from controller.experiment import PlantSpec, format_sweep, paper_table, speed_sweep
@@ -117,3 +118,12 @@ def test_params_off_drives_the_roll_off_runs_with_their_own_model(tmp_path, l_tr
     on = json.loads((tmp_path / "run_roll_on.json").read_text())["meta"]
     assert on["params"]["vehicle"]["i_z"] == Params().vehicle.i_z
     assert res["status"]["off"] == "completed" and res["status"]["on"] == "completed"
+
+
+def test_the_ltr_figure_names_its_kind_on_the_axis(tmp_path):
+    from controller.plots import ltr_figure
+
+    ay, ltr = np.linspace(0, 3, 50), np.linspace(0, 0.5, 50)
+    for kind, words in (("contact", "contact LTR (wheel loads)"), ("formula", "formula LTR"), (None, None)):
+        label = ltr_figure([("A", "tab:blue", ay, ltr)], kind=kind).axes[0].get_ylabel()
+        assert label.startswith("|LTR| [-]") and (words is None and label == "|LTR| [-]" or words in label)

@@ -21,6 +21,7 @@ from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from controller.laps import LapsError, ltr_bins  # noqa: E402
+from controller.ltr_kinds import headline_kind  # noqa: E402
 from controller.plots import compare_bin_lines, ltr_figure  # noqa: E402
 from controller.params import LapParams  # noqa: E402
 from server.reports import _doc  # noqa: E402
@@ -158,7 +159,8 @@ def ltr_vs_lateral_accel(runs: Sequence[RunView], bins: list[dict[str, Any]] | N
     else:
         own = _own_bins(runs[0]) if len(runs) == 1 else []
         lines = [("", runs[0].color, [0.5 * (b["ay_lo"] + b["ay_hi"]) for b in own], [b["ltr_a"] for b in own])] if own else []
-    return ltr_figure(series, lines)
+    kinds = {headline_kind(r.doc) for r in runs}
+    return ltr_figure(series, lines, kinds.pop() if len(kinds) == 1 else "mixed")
 
 
 def own_bins(r: RunView) -> list[dict[str, Any]]:
