@@ -82,3 +82,22 @@ def test_the_shipped_fourwheel_preset_drives_roll_off_near_the_papers_lap(l_trac
     res = run_laps(l_track, l_raceline, make_plant("fourwheel", params), params, roll=False, laps=2)
     assert res.status == "completed"
     assert res.summary["mean_lap_time_s"] == pytest.approx(PAPER["mean_lap_time_s"][0], rel=0.05)
+
+
+def test_the_shipped_mujoco_presets_drive_roll_off_near_the_papers_lap(l_track, l_raceline):
+    """controller/params/presets/calibrated_mujoco{,_roll_on}.toml (calibrate on the identified
+    models): the plant knobs shared, each configuration its own identified vehicle model, and
+    roll OFF on our Go2-W within 5 % of the paper's 11.03 s (the paper-model MuJoCo laps in 8.39 s)."""
+    from pathlib import Path
+
+    from controller.loop import run_laps
+    from controller.registry import make_plant
+
+    presets = Path(__file__).resolve().parents[1] / "controller" / "params" / "presets"
+    off, on = (load_params(presets / n) for n in ("calibrated_mujoco.toml", "calibrated_mujoco_roll_on.toml"))
+    assert off.plant == on.plant and off.mujoco == on.mujoco and off.delivery == on.delivery
+    assert off.vehicle == load_params(presets / "identified_mujoco_roll_off.toml").vehicle
+    assert on.vehicle == load_params(presets / "identified_mujoco_roll_on.toml").vehicle
+    res = run_laps(l_track, l_raceline, make_plant("mujoco", off), off, roll=False, laps=2)
+    assert res.status == "completed"
+    assert res.summary["mean_lap_time_s"] == pytest.approx(PAPER["mean_lap_time_s"][0], rel=0.05)
