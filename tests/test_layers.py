@@ -29,6 +29,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("runfile",),
     ("experiment", "calibrate"),
     ("service", "rl"),
+    ("study",),
 )
 # The same for the server: the store knows nothing of the services, the services nothing of
 # the routes. `errors`, `settings` and `process` are leaves everything may use.

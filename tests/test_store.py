@@ -114,7 +114,7 @@ def test_migrations_create_every_table_and_rerun_is_a_noop(db_url):
     try:
         names = set(inspect(store.engine).get_table_names())
         assert TABLES <= names, names
-        assert current(store.engine) == head() == "0003"
+        assert current(store.engine) == head() == "0004"
         upgrade(db_url)  # again: nothing to do, nothing breaks
         upgrade(store.engine)
         assert current(db_url) == head()

@@ -17,7 +17,7 @@ def _main() -> None:
     """rollrace: race a wheeled quadruped with active roll control."""
 
 
-COMMANDS = ("raceline", "track", "run", "compare", "experiment", "model", "robot", "report", "serve", "bench", "demo", "policy", "identify", "calibrate")
+COMMANDS = ("raceline", "track", "run", "compare", "experiment", "model", "robot", "report", "serve", "bench", "demo", "policy", "identify", "calibrate", "study")
 
 
 def _register() -> None:

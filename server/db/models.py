@@ -7,7 +7,7 @@ check that autogenerate finds no difference between the two.
 
 Deletion rules (enforced by the database, foreign keys ON for SQLite too):
   track -> racelines: CASCADE;  track -> runs: RESTRICT (delete the runs first);
-  run -> laps, samples: CASCADE.
+  run -> laps, samples: CASCADE;  study -> runs: RESTRICT.
 """
 
 from __future__ import annotations
@@ -154,6 +154,20 @@ class Raceline(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
 
+class Study(Base):
+    """A parameter study (`rollrace study`): its spec, and its runs by point (migration 0004)."""
+
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)  # the same name resumes the study
+    spec: Mapped[dict[str, Any]] = mapped_column(JSONType)  # controller.study.StudySpec.as_dict
+    n_points: Mapped[int] = mapped_column(CheckedInteger)
+    status: Mapped[str] = mapped_column(String(16), default="running")  # running | completed | incomplete
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
+
+
 class Run(Base):
     """One experiment: a plant driven around a track with roll control ON or OFF."""
 
@@ -165,6 +179,8 @@ class Run(Base):
         ),
         Index("ix_runs_track_id_created_at", "track_id", "created_at"),
         Index("ix_runs_status", "status"),
+        # At most one run per study point: a retried or resumed study never stores a point twice.
+        UniqueConstraint("study_id", "study_point"),
     )
 
     id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)
@@ -189,6 +205,9 @@ class Run(Base):
     started_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     summary: Mapped[dict[str, Any] | None] = mapped_column(JSONType)  # controller.laps.summarize
+    # A study's run: its study and its point's key (controller.study.Point.key); NULL otherwise.
+    study_id: Mapped[int | None] = mapped_column(CheckedInteger, ForeignKey("studies.id", ondelete="RESTRICT"))
+    study_point: Mapped[str | None] = mapped_column(String(64))
 
 
 class Lap(Base):

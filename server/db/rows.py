@@ -104,7 +104,8 @@ def run_dict(r: Run, track_name: str | None, laps_completed: int) -> dict[str, A
         "seed": r.seed, "params": r.params, "code_version": r.code_version, "realtime": r.realtime,
         "status": r.status, "error": r.error, "notes": r.notes, "owner": r.owner,
         "created_at": iso(r.created_at), "started_at": iso(r.started_at),
-        "finished_at": iso(r.finished_at), "summary": r.summary,
+        "finished_at": iso(r.finished_at), "summary": r.summary, "study_id": r.study_id,
+        "study_point": r.study_point,
     }  # fmt: skip
 
 

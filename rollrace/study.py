@@ -1,0 +1,270 @@
+"""`rollrace study`: a parameter study executed on Ray, every run in the lap database.
+
+Why Ray core tasks and not Ray Tune: a study here is a fixed set of independent points (the
+spec's grid and Monte-Carlo draws, expanded up front by `controller.study`), not a search that
+picks the next trial from the last results, and each point must land in our database exactly
+once. Core tasks give what that needs and nothing in the way: one task per point, bounded
+retries when a worker or a node dies (`max_retries`), the point's key as the idempotency key
+(`server.db.studies`), and resume by not submitting points whose run is stored. Tune would add
+its own trial directories, checkpoints and experiment state beside the database, and a second
+notion of "done" to keep in step with it.
+
+Flow: load and check the spec (one-line StudyError), expand it into points, open the study in
+the database (same name = same study; its spec must match), skip the points that have their
+run, submit the rest; each task drives its point and writes its run itself (workers need the
+database URL: PostgreSQL on a real cluster). A task retried after its run landed finds it and
+writes nothing. At the end the study's runs, from every session, go to one Parquet file.
+
+`ray` is imported here only when a study runs on Ray: `make run` and every other command work
+without it. `executor="pool"` (a ProcessPoolExecutor) and `"sequential"` run the same tasks
+without Ray, for the benchmark and for debugging.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from controller.study import Point, StudyError, StudySpec, expand, load_spec, result_rows
+from server.db.engine import normalize_url
+from server.services.studies import PointTask, execute_point
+
+EXECUTORS = ("ray", "pool", "sequential")
+DEFAULT_MAX_RETRIES = 3  # a point whose worker (or node) died is run again at most this often
+
+Progress = Callable[[str, dict], None]  # ("done" | "failed", {"point", ...})
+
+
+@dataclass
+class Prepared:
+    spec: StudySpec
+    points: list[Point]
+    study: dict[str, Any]
+    tasks: list[PointTask]
+    skipped: int
+    database_url: str
+
+
+@dataclass
+class Outcome:
+    done: list[dict] = field(default_factory=list)  # execute_point's results
+    failed: list[dict] = field(default_factory=list)  # {"point", "label", "error"}
+
+
+def absolute_url(url: str) -> str:
+    """A SQLite URL with an absolute path: workers do not share the driver's working directory."""
+    u = normalize_url(url)
+    if u.get_backend_name() == "sqlite" and u.database and u.database != ":memory:" and not os.path.isabs(u.database):
+        u = u.set(database=str(Path(u.database).resolve()))
+    return u.render_as_string(hide_password=False)
+
+
+def read_track(spec: StudySpec) -> tuple[str, dict[str, Any]]:
+    """(name, data) of the spec's track as the server stores one, checked raceable."""
+    from controller.params import Params
+    from controller.track.check import load_raceable_track
+    from controller.track.files import read_track_csv, read_track_json
+    from controller.track.geometry import TrackError
+
+    try:
+        load_raceable_track(spec.track, Params().vehicle.robot_width_m)
+        data = read_track_csv(spec.track) if spec.track.suffix.lower() == ".csv" else read_track_json(spec.track)
+    except TrackError as exc:
+        raise StudyError(str(exc)) from None
+    data = dict(data)
+    name = str(data.pop("name", "") or spec.track.stem)
+    return name, data
+
+
+def identity(spec: StudySpec, track_name: str, track_data: dict) -> dict[str, Any]:
+    """The spec as the study records it: the track by name and content, not by file path."""
+    digest = hashlib.sha1(json.dumps(track_data, sort_keys=True).encode()).hexdigest()
+    return {**spec.as_dict(), "track": {"name": track_name, "sha1": digest}}
+
+
+def prepare(spec_path: str | Path, database_url: str, raceline_dir: str | Path = "data/racelines") -> Prepared:
+    """Everything checked and the study opened; the tasks of the points still to run."""
+    from controller.runfile import code_version
+    from server.db.store import Store
+    from server.db.studies import StudyStore
+    from server.errors import Conflict
+
+    spec = load_spec(spec_path)
+    points = expand(spec)
+    track_name, track_data = read_track(spec)
+    url = absolute_url(database_url)
+    store = Store(url)  # migrated here, once: workers open it without migrating
+    try:
+        studies = StudyStore(store)
+        track = studies.ensure_track(track_name, track_data)
+        try:
+            study = studies.open_study(spec.name, identity(spec, track_name, track_data), len(points))
+        except Conflict as exc:
+            raise StudyError(str(exc)) from None
+        done = studies.done_points(study["id"])
+    finally:
+        store.close()
+    version, rl_dir = code_version(), str(Path(raceline_dir).resolve())
+    tasks = [PointTask(url, study["id"], track["id"], track["name"], track["data"], spec.laps, p, rl_dir, version)
+             for p in points if p.key not in done]
+    return Prepared(spec, points, study, tasks, len(points) - len(tasks), url)
+
+
+def _one_line(exc: BaseException) -> str:
+    lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
+    return f"{type(exc).__name__}: {lines[-1].strip() if lines else ''}"[:300]
+
+
+def run_sequential(tasks: list[PointTask], on: Progress) -> Outcome:
+    out = Outcome()
+    for t in tasks:
+        try:
+            r = execute_point(t)
+            out.done.append(r)
+            on("done", r)
+        except Exception as exc:  # noqa: BLE001 - one point's failure does not end the study
+            f = {"point": t.point.key, "label": t.point.label(), "error": _one_line(exc)}
+            out.failed.append(f)
+            on("failed", f)
+    return out
+
+
+def run_pool(tasks: list[PointTask], on: Progress, workers: int = 2) -> Outcome:
+    import multiprocessing
+
+    out = Outcome()
+    # spawn: fresh interpreters, as Ray's workers are (and no fork of the driver's threads)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(execute_point, t): t for t in tasks}
+        for fut in as_completed(futures):
+            t = futures[fut]
+            try:
+                r = fut.result()
+                out.done.append(r)
+                on("done", r)
+            except Exception as exc:  # noqa: BLE001
+                f = {"point": t.point.key, "label": t.point.label(), "error": _one_line(exc)}
+                out.failed.append(f)
+                on("failed", f)
+    return out
+
+
+def _ray_point(task: PointTask) -> dict:
+    """The Ray task: execute_point, with where it ran recorded in the run's summary."""
+    import ray
+
+    ctx = ray.get_runtime_context()
+    return execute_point(task, where={"ray_node": ctx.get_node_id(), "pid": os.getpid()})
+
+
+def ray_init(address: str | None = None, num_cpus: int | None = None):
+    """Connect: `address` (or RAY_ADDRESS) names a cluster; neither starts a local one."""
+    import ray
+
+    kwargs: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False, "configure_logging": False}
+    if address:
+        kwargs["address"] = address
+    elif not os.environ.get("RAY_ADDRESS") and num_cpus is not None:
+        kwargs["num_cpus"] = num_cpus
+    if address or os.environ.get("RAY_ADDRESS"):
+        kwargs.pop("include_dashboard")  # only for a cluster this driver starts
+    return ray.init(**kwargs)
+
+
+def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX_RETRIES) -> Outcome:
+    """The tasks on the Ray cluster this process is connected to (ray_init first)."""
+    import ray
+
+    from server.errors import Unavailable
+
+    # Retried: a dead worker or node (max_retries), and the database away for a moment.
+    # Not retried: a point whose run raised (it would raise again; it is a failed point).
+    remote = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=[Unavailable])(_ray_point)
+    refs = {remote.remote(t): t for t in tasks}
+    out = Outcome()
+    pending = list(refs)
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+        for ref in ready:
+            t = refs[ref]
+            try:
+                r = ray.get(ref)
+                out.done.append(r)
+                on("done", r)
+            except Exception as exc:  # noqa: BLE001 - retries used up, or the point raised
+                f = {"point": t.point.key, "label": t.point.label(), "error": _one_line(exc)}
+                out.failed.append(f)
+                on("failed", f)
+    return out
+
+
+def slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower()[:80] or "study"
+
+
+def write_parquet(prep: Prepared, path: str | Path) -> tuple[Path, int]:
+    """The study's runs (all sessions) as one Parquet file, one row per run; (path, rows)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from server.db.store import Store
+    from server.db.studies import StudyStore
+
+    with Store(prep.database_url, migrate=False) as store:
+        runs = StudyStore(store).study_runs(prep.study["id"])
+    rows = result_rows(runs, [a.path for a in prep.spec.axes])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table = pa.Table.from_pylist(rows) if rows else pa.table({"run_id": pa.array([], pa.int64())})
+    meta = {b"rollrace.study": json.dumps({"id": prep.study["id"], "name": prep.spec.name}).encode()}
+    pq.write_table(table.replace_schema_metadata(meta), path)
+    return path, len(rows)
+
+
+def finish(prep: Prepared, out: Outcome, parquet: str | Path | None, wall_s: float) -> dict[str, Any]:
+    from server.db.store import Store
+    from server.db.studies import StudyStore
+
+    with Store(prep.database_url, migrate=False) as store:
+        studies = StudyStore(store)
+        stored = len(studies.done_points(prep.study["id"]))
+        complete = stored >= len(prep.points)
+        studies.set_status(prep.study["id"], "completed" if complete else "incomplete")
+    path, n_rows = write_parquet(prep, parquet or Path("data/studies") / f"{slug(prep.spec.name)}.parquet")
+    statuses: dict[str, int] = {}
+    for r in out.done:
+        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    return {"study_id": prep.study["id"], "name": prep.spec.name, "points": len(prep.points),
+            "skipped": prep.skipped, "submitted": len(prep.tasks),
+            "ran": sum(1 for r in out.done if r["inserted"]),
+            "already_stored": sum(1 for r in out.done if not r["inserted"]),
+            "failed": len(out.failed), "failures": out.failed[:20], "run_statuses": statuses,
+            "stored": stored, "status": "completed" if complete else "incomplete",
+            "parquet": str(path), "parquet_rows": n_rows, "wall_s": round(wall_s, 3)}
+
+
+def run_study(prep: Prepared, executor: str = "ray", on: Progress | None = None, *, address: str | None = None,
+              num_cpus: int | None = None, max_retries: int = DEFAULT_MAX_RETRIES, workers: int = 2,
+              parquet: str | Path | None = None) -> dict[str, Any]:
+    """Run a prepared study's remaining points; the summary (see `finish`)."""
+    if executor not in EXECUTORS:
+        raise StudyError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    on = on or (lambda kind, info: None)
+    t0 = time.perf_counter()
+    out = Outcome()
+    if prep.tasks:
+        if executor == "ray":
+            ray_init(address, num_cpus)
+            out = run_ray(prep.tasks, on, max_retries)
+        elif executor == "pool":
+            out = run_pool(prep.tasks, on, workers)
+        else:
+            out = run_sequential(prep.tasks, on)
+    return finish(prep, out, parquet, time.perf_counter() - t0)

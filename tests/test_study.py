@@ -1,0 +1,220 @@
+"""rollrace study: spec checks and point expansion (no Ray), idempotent study runs in the
+database, and a real two-node Ray cluster on loopback (tests/study_cluster.py, in a network
+namespace of its own): a 2x2x2 study, the second node killed mid-study, the driver killed and
+the study resumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from controller.study import StudyError, expand, load_spec, parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+TRACK = str(ROOT / "tracks" / "l_track.json")
+BASE = {"name": "s", "track": TRACK, "plants": ["bicycle"], "roll": ["on", "off"], "laps": 1, "seeds": [0, 1],
+        "axes": {"mpc.bounds.v_max": [2.5, 3.0]}}
+
+
+def spec(**changes):
+    return parse_spec({**BASE, **changes})
+
+
+# ------------------------------------------------------------------ spec and points (no Ray)
+def test_grid_expands_to_every_combination_with_stable_keys():
+    points = expand(spec())
+    assert len(points) == 8
+    assert {(p.roll, p.seed, dict(p.values)["mpc.bounds.v_max"]) for p in points} == {
+        (r, s, v) for r in (True, False) for s in (0, 1) for v in (2.5, 3.0)}
+    assert len({p.key for p in points}) == 8
+    assert [p.key for p in expand(spec())] == [p.key for p in points]  # a rerun finds the same points
+    assert {p.v_max for p in points} == {2.5, 3.0}  # the axis reached the run's parameters
+
+
+def test_monte_carlo_ranges_are_seeded_draws_inside_the_range():
+    s = spec(axes={"plant.latency_s": {"low": 0.0, "high": 0.05}, "mpc.bounds.v_max": [3.0]}, samples=3,
+             roll=["on"], seeds=[0])
+    points = expand(s)
+    lat = [dict(p.values)["plant.latency_s"] for p in points]
+    assert len(points) == 3 and len(set(lat)) == 3 and all(0.0 <= v <= 0.05 for v in lat)
+    assert [p.params["plant"]["latency_s"] for p in points] == lat
+    assert [p.key for p in expand(s)] == [p.key for p in points]
+    other = expand(spec(axes={"plant.latency_s": {"low": 0.0, "high": 0.05}}, samples=3, mc_seed=1))
+    assert {dict(p.values)["plant.latency_s"] for p in other}.isdisjoint(lat)
+
+
+def test_seeds_count_and_params_table():
+    s = spec(seeds={"count": 3}, params={"plant": {"latency_s": 0.02}})
+    assert s.seeds == (0, 1, 2)
+    assert all(p.params["plant"]["latency_s"] == 0.02 for p in expand(s))
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"axes": {"mpc.bounds.vmax": [3.0]}}, "unknown parameter 'mpc.bounds.vmax'"),
+    ({"axes": {"mpc.bounds": [3.0]}}, "mpc.bounds"),
+    ({"axes": {"mpc.bounds.v_max": ["fast"]}}, "must be a number"),
+    ({"axes": {"mpc.bounds.v_max": [3.0, 9.0]}}, "at most"),
+    ({"axes": {"mpc.bounds.v_max": [3.0, 3.0]}}, "repeated"),
+    ({"axes": {"plant.latency_s": {"low": 0.1, "high": 0.0}}, "samples": 2}, "must be below"),
+    ({"axes": {"plant.latency_s": {"low": 0.0, "high": 0.1}}}, "samples = N"),
+    ({"samples": 4}, "no axis is a range"),
+    ({"plants": ["tricycle"]}, "unknown plant"),
+    ({"plants": ["go2w"]}, "simulated time"),
+    ({"track": "/nowhere/track.json"}, "track file not found"),
+    ({"laps": 0}, "laps"),
+    ({"seeds": [0, 0]}, "seeds repeat"),
+    ({"roll": ["sideways"]}, "roll"),
+    ({"params": {"plant": {"latncy_s": 0.1}}}, "unknown parameter 'plant.latncy_s'"),
+    ({"vmax": 3.0}, "unknown key(s) vmax"),
+])
+def test_bad_specs_are_one_line_errors(changes, words):
+    with pytest.raises(StudyError) as err:
+        expand(spec(**changes))
+    assert words in str(err.value) and "\n" not in str(err.value)
+
+
+def test_load_spec_reads_toml_relative_to_its_file(tmp_path):
+    (tmp_path / "t.json").write_text(Path(TRACK).read_text())
+    (tmp_path / "s.toml").write_text('name = "x"\ntrack = "t.json"\n[axes]\n"mpc.bounds.v_max" = [3.0]\n')
+    assert load_spec(tmp_path / "s.toml").track == tmp_path / "t.json"
+    (tmp_path / "bad.toml").write_text("name = \n")
+    with pytest.raises(StudyError, match="not valid TOML"):
+        load_spec(tmp_path / "bad.toml")
+    with pytest.raises(StudyError, match="not found"):
+        load_spec(tmp_path / "none.toml")
+
+
+def test_cli_refuses_a_bad_spec_with_one_line(tmp_path):
+    bad = tmp_path / "s.toml"
+    bad.write_text(f'name = "x"\ntrack = "{TRACK}"\n[axes]\n"mpc.bounds.nope" = [1.0]\n')
+    p = subprocess.run([sys.executable, "-m", "rollrace", "study", str(bad), "--database-url",
+                        f"sqlite:///{tmp_path / 'db.sqlite'}"], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().count("\n") == 0 and p.stderr.startswith("error: axis 'mpc.bounds.nope'")
+    assert not (tmp_path / "db.sqlite").exists()  # refused before anything ran
+
+
+# ------------------------------------------------------------------ database (no Ray)
+def test_sequential_study_stores_each_point_once_and_resumes(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
+    from rollrace.study import prepare, run_study
+    from server.db.store import Store
+    from server.db.studies import StudyStore
+    from server.services.studies import execute_point
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.toml").write_text(f'name = "seq"\ntrack = "{TRACK}"\nroll = ["on"]\nlaps = 1\n'
+                                     f'[axes]\n"mpc.bounds.v_max" = [2.5, 3.0]\n')
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    prep = prepare(tmp_path / "s.toml", url)
+    assert (len(prep.tasks), prep.skipped) == (2, 0)
+    first = run_study(prep, "sequential", parquet=tmp_path / "seq.parquet")
+    assert (first["ran"], first["stored"], first["status"], first["parquet_rows"]) == (2, 2, "completed", 2)
+    table = pq.read_table(tmp_path / "seq.parquet").to_pylist()
+    assert sorted(r["mpc.bounds.v_max"] for r in table) == [2.5, 3.0]
+    assert all(r["status"] == "completed" and r["mean_lap_time_s"] > 0 and r["mean_abs_ltr"] >= 0 for r in table)
+
+    again = prepare(tmp_path / "s.toml", url)  # resumed: nothing left to run
+    assert (len(again.tasks), again.skipped) == (0, 2)
+    # A retried task whose run already landed drives nothing and writes nothing.
+    redo = execute_point(prep.tasks[0])
+    assert (redo["inserted"], redo["drove"]) == (False, False)
+    with Store(url, migrate=False) as store:
+        studies = StudyStore(store)
+        runs = studies.study_runs(prep.study["id"])
+        assert len(runs) == 2 and all(len(store.get_laps(r["id"])) == 1 for r in runs)
+        assert all(len(store.get_samples(r["id"], columns=["t"])["t"]) > 100 for r in runs)
+        # Two writers racing on one point: the unique (study, point) key keeps one run.
+        monkeypatch.setattr(StudyStore, "run_of_point", lambda self, sid, key, _real=StudyStore.run_of_point:
+                            None if key == "racing" else _real(self, sid, key))
+        args = dict(track_id=runs[0]["track_id"], plant="bicycle", roll=True, laps=1, v_max=3.0, seed=0,
+                    params=runs[0]["params"], code_version="t", status="completed", error=None, summary={},
+                    lap_rows=[])
+        _, wrote = studies.add_point_run(prep.study["id"], "racing", **args)
+        with pytest.raises(Exception):  # the second insert hits the key (its re-read is patched away)
+            studies.add_point_run(prep.study["id"], "racing", **args)
+        assert wrote and len(studies.study_runs(prep.study["id"])) == 3
+    spec2 = (tmp_path / "s.toml").read_text().replace("[2.5, 3.0]", "[2.0, 3.0]")
+    (tmp_path / "s.toml").write_text(spec2)
+    with pytest.raises(StudyError, match="another spec"):
+        prepare(tmp_path / "s.toml", url)
+
+
+# ------------------------------------------------------------------ a real Ray cluster on loopback
+def _can_unshare() -> str | None:
+    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
+        return "needs root, unshare and ip for a loopback-only network namespace"
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return "ray is not installed"
+    return None
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    why = _can_unshare()
+    if why:
+        pytest.skip(why)
+    work = tmp_path_factory.mktemp("cluster")
+    report = work / "report.json"
+    script = f"ip link set lo up; exec {sys.executable} {ROOT / 'tests' / 'study_cluster.py'} {work} {report}"
+    p = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True, text=True,
+                       timeout=400, start_new_session=True)
+    assert report.exists(), f"the cluster script wrote no report:\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
+    data = json.loads(report.read_text())
+    assert "error" not in data, data["error"]
+    return work, data
+
+
+def _complete(part: dict) -> None:
+    s = part["summary"]
+    assert s["rc"] == 0 and s["status"] == "completed", s
+    runs = part["runs"]
+    assert len(runs) == 8 and len({r["point"] for r in runs}) == 8  # exactly one run per point
+    assert all(r["status"] == "completed" and r["timed_laps"] == 1 and r["samples"] > 100 for r in runs)
+
+
+def test_two_node_study_stores_8_runs_and_the_parquet_file(cluster):
+    import pyarrow.parquet as pq
+
+    work, data = cluster
+    _complete(data["plain"])
+    assert data["plain"]["summary"]["ran"] == 8
+    assert len({r["node"] for r in data["plain"]["runs"]}) == 2  # both nodes drove points
+    rows = pq.read_table(work / "plain.parquet").to_pylist()
+    assert len(rows) == 8
+    assert {(r["roll"], r["seed"], r["mpc.bounds.v_max"]) for r in rows} == {
+        (roll, s, v) for roll in (True, False) for s in (0, 1) for v in (2.5, 3.0)}
+    assert all(r["peak_lateral_accel_mps2"] > 0 and r["mean_lap_time_s"] > 0 for r in rows)
+
+
+def test_killing_the_second_node_mid_study_still_gives_exactly_8_runs(cluster):
+    _, data = cluster
+    part = data["node_kill"]
+    assert 2 <= part["runs_before_kill"] < 8  # killed mid-study
+    assert any(cmd.startswith("ray::_ray_point") for cmd in part["node_processes"]), part["node_processes"]
+    _complete(part)
+    assert part["summary"]["failed"] == 0
+
+
+def test_resume_after_the_driver_was_killed_runs_only_the_missing_points(cluster):
+    _, data = cluster
+    part = data["resume"]
+    landed = part["runs_after_kill"]
+    assert 3 <= len(landed) < 8
+    s = part["summary"]
+    # every stored point skipped (a run the dead driver's last task landed late counts too) ...
+    assert s["skipped"] >= len(landed)
+    # ... and only the missing ones run; a task that finds its point stored writes nothing
+    assert s["ran"] + s["already_stored"] == 8 - s["skipped"] and s["ran"] >= 1
+    _complete(part)
+    assert {r["id"] for r in landed} <= {r["id"] for r in part["runs"]}  # the first session's runs kept as they were
