@@ -1,8 +1,9 @@
 """The two LTRs of a run, named: the paper's formula and the contact forces.
 
 formula: eq. (ltr) from the run's own measured a_y and roll theta, with the h, w and g of the
-run's parameters (the paper's table unless overridden): what the paper computes. Every plant
-has it.
+runs' parameters (the paper's table unless overridden): what the paper computes. Every plant
+has it. A pair compares like with like: where the two runs' h, w or g differ (each configuration
+with its own identified model), both are computed with the paper's table and the result says so.
 contact: (left - right) / total of the measured wheel loads: what a plant with contact forces
 (fourwheel, MuJoCo, the robot's foot force sensors) measures. The two differ where the body is
 not the formula's rigid box: the Go2-W's CG height and wheel track are not the table's (2h/w
@@ -73,13 +74,19 @@ def ltr_series(samples: Mapping[str, np.ndarray], params: Params) -> dict[str, n
 def two_ltrs(run_a: Mapping[str, Any], run_b: Mapping[str, Any], lap_params: LapParams = LapParams()) -> dict:
     """Per kind present in both runs: mean and peak |LTR| over the timed laps (A, B, delta %) and
     the matched-a_y bins with their best reduction; None for a kind one of the runs lacks."""
-    runs = []
+    timed = []
     for run, name in ((run_a, "A"), (run_b, "B")):
         samples, laps, _, meta = timed_run(run, name)
         if "theta" not in samples:
             samples["theta"] = np.zeros_like(samples["a_y"])
-        runs.append((samples, laps, ltr_series(samples, _params_of(meta))))
-    out: dict[str, Any] = {}
+        timed.append((samples, laps, _params_of(meta)))
+    geoms = {(p.vehicle.h, p.vehicle.w, p.vehicle.g) for _, _, p in timed}
+    same = len(geoms) == 1
+    formula_params = timed[0][2] if same else Params()
+    runs = [(samples, laps, ltr_series(samples, formula_params)) for samples, laps, _ in timed]
+    v = formula_params.vehicle
+    out: dict[str, Any] = {"formula_geometry": {"h": v.h, "w": v.w, "source": "the runs' parameters" if same else
+                                                "the paper's table (the two runs' h, w differ)"}}
     for kind in KINDS:
         if any(kind not in series for _, _, series in runs):
             out[kind] = None
@@ -107,6 +114,9 @@ def format_two_ltrs(result: Mapping[str, Any]) -> str:
     lines = ["LTR by kind (formula: eq. ltr from measured a_y and roll; contact: from wheel loads)",
              f"{'LTR':<8}  {'mean |LTR| B':>12}  {'mean |LTR| A':>12}  {'Delta %':>8}  {'peak B':>7}  {'peak A':>7}  "
              f"{'best cut':>8}"]
+    geom = result.get("formula_geometry")
+    if geom:
+        lines[0] += f"; formula with h {geom['h']:.3f} m, w {geom['w']:.3f} m: {geom['source']}"
     for kind in KINDS:
         r = result.get(kind)
         if r is None:

@@ -55,7 +55,7 @@ def test_a_fourwheel_pair_has_both_kinds_and_the_headline_is_the_contact_ltr(cli
     on, off = ("fourwheel", True), ("fourwheel", False)
     cmp = _compare(client, runs, on, off)
     kinds = cmp["ltr_kinds"]
-    assert set(kinds) == {"formula", "contact"} and all(kinds[k] is not None for k in kinds)
+    assert set(kinds) == {"formula", "contact", "formula_geometry"} and all(kinds[k] is not None for k in kinds)
     assert kinds == clean(two_ltrs(*_docs(client, runs, on, off)))  # the controller's numbers, as they are
     for k in ("formula", "contact"):
         for stat in ("mean_abs_ltr", "peak_abs_ltr"):

@@ -127,3 +127,22 @@ def test_the_ltr_figure_names_its_kind_on_the_axis(tmp_path):
     for kind, words in (("contact", "contact LTR (wheel loads)"), ("formula", "formula LTR"), (None, None)):
         label = ltr_figure([("A", "tab:blue", ay, ltr)], kind=kind).axes[0].get_ylabel()
         assert label.startswith("|LTR| [-]") and (words is None and label == "|LTR| [-]" or words in label)
+
+
+def test_a_pair_with_different_geometry_gets_one_formula(tmp_path, l_track):
+    """Each configuration its own identified model (h, w differ): both runs' formula LTR uses the
+    paper's table, and says so; with one model it uses the runs' own."""
+    from controller.ltr_kinds import ltr_series, two_ltrs
+    from controller.params import with_overrides
+
+    res = paper_table(l_track, PlantSpec("bicycle"), Params(), laps=1, out_dir=tmp_path,
+                      params_off=with_overrides(Params(), {"vehicle": {"h": 0.30}}))
+    on = json.loads((tmp_path / "run_roll_on.json").read_text())
+    off = json.loads((tmp_path / "run_roll_off.json").read_text())
+    kinds = two_ltrs(on, off)
+    assert kinds["formula_geometry"]["h"] == Params().vehicle.h and "differ" in kinds["formula_geometry"]["source"]
+    same = two_ltrs(on, on)
+    assert same["formula_geometry"]["source"] == "the runs' parameters"
+    off_series = ltr_series({k: np.asarray(v, float) for k, v in off["samples"].items()}, Params())["formula"]
+    assert kinds["formula"]["peak_abs_ltr"]["b"] <= np.max(np.abs(off_series)) + 1e-9
+    assert "the paper's table (the two runs' h, w differ)" in res["table"]

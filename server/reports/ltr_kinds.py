@@ -63,7 +63,10 @@ def kind_rows(cmp: Mapping[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for kind in KINDS:
         r = kinds.get(kind)
-        row = {"kind": kind, "note": KIND_NOTES[kind], "headline": cmp.get("ltr_kind") == kind, "measured": r is not None}
+        note, geom = KIND_NOTES[kind], kinds.get("formula_geometry")
+        if kind == "formula" and geom:
+            note += f" (h {geom['h']:.3f} m, w {geom['w']:.3f} m: {geom['source']})"
+        row = {"kind": kind, "note": note, "headline": cmp.get("ltr_kind") == kind, "measured": r is not None}
         if r is None:
             row["missing"] = missing_note(cmp, kind)
         else:
