@@ -168,14 +168,10 @@ def ray_init(address: str | None = None, num_cpus: int | None = None):
     """Connect: `address` (or RAY_ADDRESS) names a cluster; neither starts a local one."""
     import ray
 
-    kwargs: dict[str, Any] = {"log_to_driver": False, "include_dashboard": False, "configure_logging": False}
-    if address:
-        kwargs["address"] = address
-    elif not os.environ.get("RAY_ADDRESS") and num_cpus is not None:
-        kwargs["num_cpus"] = num_cpus
-    if address or os.environ.get("RAY_ADDRESS"):
-        kwargs.pop("include_dashboard")  # only for a cluster this driver starts
-    return ray.init(**kwargs)
+    target = address or os.environ.get("RAY_ADDRESS")
+    if target:
+        return ray.init(address=target, log_to_driver=False, configure_logging=False)
+    return ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, configure_logging=False)
 
 
 def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX_RETRIES) -> Outcome:

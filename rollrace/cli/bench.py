@@ -248,6 +248,50 @@ def bench_policy_cmd(
     print_json(r) if as_json else _print_policy(r)
 
 
+def _print_study(r: dict) -> None:
+    if "error" in r:
+        typer.echo(f"study: not available ({r['error']})")
+        return
+    for mode in ("sequential", "pool", "ray"):
+        m = r[mode]
+        if "error" in m:
+            typer.echo(f"study {mode}: not available ({m['error']})")
+            continue
+        extra = f", start-up {m['startup_s']:.1f} s not included ({m['network']})" if mode == "ray" else ""
+        vs = f", x{m['speedup_vs_sequential']:.2f} the sequential rate" if "speedup_vs_sequential" in m else ""
+        typer.echo(f"study {mode}: {m['runs']} runs in {m['wall_s']:.1f} s = {m['runs_per_min']:.1f} runs/min"
+                   f"{vs} (drive {m['drive_s_mean']:.2f} s/run){extra}")
+    if "ray_overhead_per_run_s" in r:
+        typer.echo(f"study: Ray vs the process pool {r['ray_overhead_per_run_s'] * 1000:+.0f} ms per run "
+                   f"(wall time / runs); an empty task costs {r['ray']['dispatch_ms']:.2f} ms on Ray, "
+                   f"{r['pool']['dispatch_ms']:.2f} ms on the pool; {r['ray_cpu_s_per_run']:.2f} CPU-s per run "
+                   f"on Ray, {r['pool_cpu_s_per_run']:.2f} on the pool")
+    ing = r["ingest"]
+    for db in ("sqlite", "postgresql"):
+        if db in ing:
+            d = ing[db]
+            typer.echo(f"study ingest {db}: " + (f"not available ({d['error']})" if "error" in d else
+                       f"{d['runs_per_s']:.1f} runs/s ({d['samples_per_s']:.0f} samples/s, "
+                       f"{ing['samples_per_run']} samples per run)"))
+
+
+def _study(pg: Optional[str]) -> dict:
+    from rollrace.bench.study import bench_study
+
+    return bench_study(pg)
+
+
+@bench_app.command("study")
+def bench_study_cmd(
+    pg: Optional[str] = typer.Option("postgresql://postgres@127.0.0.1:5432/test", "--pg",
+                                     help="PostgreSQL URL for the ingest figure (skipped if unreachable)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """A 16-run study sequential, on a process pool of 2 and on local Ray with 2 CPUs; study-run ingest."""
+    r = _study(pg)
+    print_json(r) if as_json else _print_study(r)
+
+
 @bench_app.command("all")
 def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Every benchmark (what `make bench` runs)."""
@@ -272,6 +316,10 @@ def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON."))
         r["control"] = _control()
     except Exception as exc:  # noqa: BLE001 - no wrk / Chromium / MuJoCo here: the other numbers still count
         r["control"] = {"error": f"{type(exc).__name__}: {exc}"}
+    try:
+        r["study"] = _study("postgresql://postgres@127.0.0.1:5432/test")
+    except Exception as exc:  # noqa: BLE001 - e.g. no Ray here: the other numbers still count
+        r["study"] = {"error": f"{type(exc).__name__}: {exc}"}
     if as_json:
         print_json(r)
         return
@@ -284,3 +332,4 @@ def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON."))
     _print_policy(r["policy"])
     _print_live(r["live"])
     _print_control(r["control"])
+    _print_study(r["study"])
