@@ -146,3 +146,29 @@ def test_a_pair_with_different_geometry_gets_one_formula(tmp_path, l_track):
     off_series = ltr_series({k: np.asarray(v, float) for k, v in off["samples"].items()}, Params())["formula"]
     assert kinds["formula"]["peak_abs_ltr"]["b"] <= np.max(np.abs(off_series)) + 1e-9
     assert "the paper's table (the two runs' h, w differ)" in res["table"]
+
+
+def test_the_fidelity_table_reads_paper_table_outputs(tmp_path, l_track):
+    """rollrace experiment table: the three rows of each output from its run files, beside the
+    paper's hardware rows; one-line refusals for what is not an output."""
+    from typer.testing import CliRunner
+
+    from controller.calibrate import PAPER
+    from controller.experiment_table import fidelity_table
+    from rollrace.cli import app
+
+    out = tmp_path / "bicycle"
+    res = paper_table(l_track, PlantSpec("bicycle"), Params(), laps=1, out_dir=out, baseline="both")
+    rows = fidelity_table([("bicycle", out)])
+    assert [r["run"] for r in rows] == ["roll OFF (paper baseline)", "roll OFF (fair baseline)", "roll ON",
+                                        "roll OFF", "roll ON"]
+    cmp = res["compares"]["paper"]
+    assert rows[0]["mean_lap_s"] == pytest.approx(cmp["metrics"]["mean_lap_time_s"]["b"])
+    assert rows[2]["peak_a_y"] == pytest.approx(cmp["metrics"]["peak_lateral_accel_mps2"]["a"])
+    assert rows[1]["cut_formula"] == pytest.approx(res["compares"]["fair"]["ltr_kinds"]["formula"]["ltr_reduction_max_pct"])
+    assert rows[0]["ltr_contact"] is None and rows[-2]["mean_lap_s"] == PAPER["mean_lap_time_s"][0]
+    cli = CliRunner().invoke(app, ["experiment", "table", f"bicycle={out}"])
+    assert cli.exit_code == 0 and "| bicycle | roll ON | 1 |" in cli.output and "paper (hardware)" in cli.output
+    for bad, words in (([str(tmp_path / "nope")], "not a folder"), ([str(tmp_path)], "no run_roll_on.json")):
+        r = CliRunner().invoke(app, ["experiment", "table", *bad])
+        assert r.exit_code == 2 and words in r.output and "Traceback" not in r.output

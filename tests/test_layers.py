@@ -28,7 +28,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("loop", "sysid"),
     ("runfile",),
     ("experiment", "calibrate"),
-    ("service", "rl"),
+    ("service", "rl", "experiment_table"),
     ("study",),
 )
 # The same for the server: the store knows nothing of the services, the services nothing of

@@ -108,3 +108,29 @@ def sweep_cmd(
     say = None if as_json else (lambda msg: typer.echo(msg, err=True))
     result = speed_sweep(trk, spec, params, vmaxes, laps, out, progress=say)
     print_json(result) if as_json else typer.echo(format_sweep(result))
+
+
+@experiment_app.command("table")
+def table_cmd(
+    outputs: list[str] = typer.Argument(..., help="paper-table output folders, each NAME=DIR or DIR (named by the folder)."),
+    no_paper: bool = typer.Option(False, "--no-paper", help="Leave out the paper's hardware rows."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Several paper-table outputs (plants, MPC models, calibrated presets) in one table beside the
+    paper's hardware row: per output roll OFF (paper baseline, fair baseline where driven) and roll
+    ON, the mean lap, peak a_y over the timed laps, both LTRs (formula, contact) and roll ON's best
+    matched-a_y cut against each baseline. Recomputed from the run files."""
+    from controller.experiment_table import fidelity_table, format_table
+    from controller.laps import LapsError
+
+    pairs = []
+    for item in outputs:
+        name, _, d = item.rpartition("=") if "=" in item else (Path(item).name, "", item)
+        if not Path(d).is_dir():
+            fail(f"{d}: not a folder (give paper-table's -o folders)")
+        pairs.append((name, Path(d)))
+    try:
+        rows = fidelity_table(pairs, with_paper=not no_paper)
+    except LapsError as exc:
+        fail(str(exc))
+    print_json(rows) if as_json else typer.echo(format_table(rows))
