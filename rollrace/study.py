@@ -164,12 +164,27 @@ def _ray_point(task: PointTask) -> dict:
     return execute_point(task, where={"ray_node": ctx.get_node_id(), "pid": os.getpid()})
 
 
+def reachable(address: str, timeout_s: float = 5.0) -> None:
+    """A HOST:PORT head that does not answer is one StudyError line, at once: ray.init would
+    retry for minutes. Other forms (auto, ray://...) are left to Ray."""
+    import socket
+
+    m = re.fullmatch(r"\[?([^\]]+?)\]?:(\d+)", address.strip())
+    if m is None:
+        return
+    try:
+        socket.create_connection((m.group(1), int(m.group(2))), timeout=timeout_s).close()
+    except OSError as exc:
+        raise StudyError(f"cannot reach the Ray head at {address}: {exc.strerror or exc}") from None
+
+
 def ray_init(address: str | None = None, num_cpus: int | None = None):
     """Connect: `address` (or RAY_ADDRESS) names a cluster; neither starts a local one."""
     import ray
 
     target = address or os.environ.get("RAY_ADDRESS")
     if target:
+        reachable(target)
         return ray.init(address=target, log_to_driver=False, configure_logging=False)
     return ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, configure_logging=False)
 
@@ -255,12 +270,27 @@ def run_study(prep: Prepared, executor: str = "ray", on: Progress | None = None,
     on = on or (lambda kind, info: None)
     t0 = time.perf_counter()
     out = Outcome()
-    if prep.tasks:
-        if executor == "ray":
+    try:
+        if prep.tasks and executor == "ray":
             ray_init(address, num_cpus)
             out = run_ray(prep.tasks, on, max_retries)
-        elif executor == "pool":
+        elif prep.tasks and executor == "pool":
             out = run_pool(prep.tasks, on, workers)
-        else:
+        elif prep.tasks:
             out = run_sequential(prep.tasks, on)
+    except BaseException:  # interrupted, or no cluster: what is stored stays, the study is resumable
+        _mark_incomplete(prep)
+        raise
     return finish(prep, out, parquet, time.perf_counter() - t0)
+
+
+def _mark_incomplete(prep: Prepared) -> None:
+    from server.db.store import Store
+    from server.db.studies import StudyStore
+    from server.errors import ServiceError
+
+    try:
+        with Store(prep.database_url, migrate=False) as store:
+            StudyStore(store).set_status(prep.study["id"], "incomplete")
+    except ServiceError:
+        pass  # the database is away too; the next run marks it

@@ -90,6 +90,11 @@ def test_load_spec_reads_toml_relative_to_its_file(tmp_path):
         load_spec(tmp_path / "none.toml")
 
 
+def test_the_shipped_example_spec_expands():
+    points = expand(load_spec(ROOT / "studies" / "example.toml"))
+    assert len(points) == 64 and all(p.params["mpc"]["predict_s"] == 0.05 for p in points)
+
+
 def test_cli_refuses_a_bad_spec_with_one_line(tmp_path):
     bad = tmp_path / "s.toml"
     bad.write_text(f'name = "x"\ntrack = "{TRACK}"\n[axes]\n"mpc.bounds.nope" = [1.0]\n')
