@@ -38,22 +38,21 @@ from __future__ import annotations
 import math
 import threading
 import time
-from array import array
 from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
-from controller.laps import Lap, segment_laps, solve_time_stats, summarize, timing_stats
+from controller.laps import Lap, segment_laps, solve_time_stats, summarize
 from controller.lowlevel.command import body_command
-from controller.model import BETA, PSI, PSI_DOT, THETA, THETA_DOT, V, X, Y, discrete_step, theta_star
+from controller.model import BETA, PSI, PSI_DOT, THETA, V, X, Y, discrete_step, theta_star
 from controller.mpc.reference import RacelineReference
 from controller.mpc.solver import MPC
 from controller.mpc.worker import MPCWorker, Plan, SolverCrashed
 from controller.params import Params
 from controller.plants.base import PlantError
-from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
+from controller.recording import Recorder, Timing
 
 CLOCKS = ("lockstep", "realtime")
 
@@ -145,11 +144,12 @@ class RunLoop:
             z0 = plant.state.copy()
             self.start = "standing"
         self.max_time_s = max_time_s or 3.0 * (laps + self.out_laps) * raceline.lap_time_s + 10.0
-        self.recorder = _Recorder(track, self.ref, params, on_sample)
-        self.timing = _Timing()
+        self.recorder = Recorder(track, self.ref, params, on_sample)
+        self.timing = Timing()
         self.events: list[dict] = []
         self.pending: deque[tuple[float, Plan]] = deque()  # plans waiting out the latency
         self.active: Plan | None = None
+        self.newest: Plan | None = None  # the last plan solved, before it waits out the latency
         self.seen_seq = 0
         s_track, _ = track.project(z0[X], z0[Y])
         self.progress = s_track if s_track < 0.5 * track.length_m else s_track - track.length_m
@@ -247,7 +247,7 @@ class RunLoop:
         """Queue a new plan behind the latency; the newest plan whose time has come drives."""
         plan = self.worker.latest()
         if plan is not None and plan.seq > self.seen_seq:
-            self.seen_seq = plan.seq
+            self.seen_seq, self.newest = plan.seq, plan
             if self.on_plan is not None:
                 self.on_plan(plan)
             self.last_solve_ms = plan.solve_ms
@@ -302,7 +302,8 @@ class RunLoop:
             misses = self.worker.stats.deadline_misses if self.worker is not None else 0
             self.on_timing({"t": t, "lateness_ms": None if math.isnan(late_ms) else late_ms,
                             "plan_age_ms": None if math.isnan(age_ms) else age_ms, "deadline_misses": misses})
-        self.recorder.record(self.plant, t, self.progress, self.cmd, self.last_solve_ms)
+        issued = self.newest.U[0] if self.newest is not None else self.u_now  # as sent: its first input, held
+        self.recorder.record(self.plant, t, self.progress, self.cmd, self.last_solve_ms, issued)
         if self.progress < (self.laps_done + 1) * self.track.length_m:
             return False
         self.laps_done += 1  # laps driven, the out-lap included
@@ -387,61 +388,3 @@ def run_laps(
     return RunLoop(track, raceline, plant, params, roll=roll, laps=laps, clock=clock, seed=seed, mpc=mpc,
                    stop=stop, on_sample=on_sample, on_lap=on_lap, on_plan=on_plan, max_time_s=max_time_s,
                    on_timing=on_timing, start=start).run()
-
-
-class _Timing:
-    """The realtime clock's lateness per plant tick and the driving plan's age per sample [ms].
-
-    Kept as raw series (a float per tick, 500 Hz) so the summary's percentiles are exact; a
-    run of 10 laps is ~40k ticks.
-    """
-
-    def __init__(self):
-        self.lateness_ms = array("d")
-        self.plan_age_ms = array("d")
-        self._worst = math.nan  # worst lateness since the last sample
-
-    def tick(self, late_s: float) -> None:
-        ms = 1e3 * late_s
-        self.lateness_ms.append(ms)
-        if not ms <= self._worst:  # NaN (a new sample period) too
-            self._worst = ms
-
-    def sample(self, plan_age_ms: float) -> float:
-        """Record a sample's plan age; the worst tick lateness since the last sample (NaN: none)."""
-        self.plan_age_ms.append(plan_age_ms)
-        worst, self._worst = self._worst, math.nan
-        return worst
-
-    def summary(self, deadline_misses: int) -> dict:
-        return {"lateness_ms": timing_stats(self.lateness_ms), "plan_age_ms": timing_stats(self.plan_age_ms),
-                "deadline_misses": deadline_misses}
-
-
-class _Recorder:
-    """Telemetry at the low-level rate; keeps its own raceline hint for the cross-track error."""
-
-    def __init__(self, track, ref: RacelineReference, params: Params, on_sample):
-        self.track, self.ref, self.params, self.on_sample = track, ref, params, on_sample
-        self.cols: dict[str, list] = {c: [] for c in SAMPLE_COLUMNS}
-        self._s_hint: float | None = None
-
-    def record(self, plant, t: float, progress: float, cmd, solve_ms: float) -> None:
-        z = plant.state
-        tel = plant.telemetry()
-        self._s_hint, cte = self.ref.nearest(z[X], z[Y], self._s_hint)
-        row = {
-            "t": t, "x": z[X], "y": z[Y], "psi": z[PSI], "psi_dot": z[PSI_DOT], "theta": z[THETA],
-            "theta_dot": z[THETA_DOT], "v": z[V], "beta": z[BETA], "a_y": tel.a_y, "ltr": tel.ltr,
-            "theta_star": float(theta_star(z[V], z[PSI_DOT], self.params.vehicle)), "progress_m": progress,
-            "cte": cte, "a_x_cmd": cmd.a_x, "m_psi_cmd": cmd.m_psi, "m_theta_cmd": cmd.m_theta,
-            "lean_target": cmd.lean_target, "solve_ms": solve_ms,
-        }
-        for c in SAMPLE_COLUMNS:
-            self.cols[c].append(float(row[c]))
-        if tel.wheel_loads is not None:
-            for c, val in zip(WHEEL_COLUMNS, tel.wheel_loads):
-                row[c] = float(val)
-                self.cols.setdefault(c, []).append(float(val))
-        if self.on_sample is not None:
-            self.on_sample(row)

@@ -121,7 +121,19 @@ def test_identify_gives_back_the_bicycle_plants_delivery_gains(l_track, l_raceli
     for name in ("a_x", "m_psi", "m_theta"):
         assert got[name]["gain"] == pytest.approx(getattr(P.delivery, name), rel=0.05), (name, got[name])
         assert got[name]["gain_ci"][0] <= got[name]["gain"] <= got[name]["gain_ci"][1]
+    assert got["command"] == "received"
     table = CliRunner().invoke(app, ["identify", str(path), "--resamples", "20"])
     assert table.exit_code == 0 and "| M_theta |" in table.output and "gain 95 %" in table.output
+    # The MPC's command as issued (before the 50 ms latency) is in the run file too; against it the
+    # delay is no shorter, and no longer than the latency: the time-indexed plan absorbs the rest.
+    from controller.telemetry import ISSUED_COLUMNS
+
+    assert all(len(doc["samples"][c]) == len(doc["samples"]["t"]) for c in ISSUED_COLUMNS)
+    iss = CliRunner().invoke(app, ["identify", str(path), "--json", "--resamples", "0", "--command", "issued"])
+    assert iss.exit_code == 0, iss.output
+    issued = json.loads(iss.output)[str(path)]
+    assert issued["command"] == "issued"
+    for name in ("a_x", "m_psi", "m_theta"):
+        assert got[name]["delay_s"] <= issued[name]["delay_s"] <= P.plant.latency_s + 1e-9, (name, issued[name])
     bad = CliRunner().invoke(app, ["identify", str(tmp_path / "missing.json")])
     assert bad.exit_code == 2 and "not a run file" in bad.output and "Traceback" not in bad.output

@@ -24,7 +24,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("lowlevel",),
     ("raceline", "mpc", "plants"),
     ("link",),
-    ("registry",),
+    ("registry", "recording"),
     ("loop", "sysid"),
     ("runfile",),
     ("experiment", "calibrate"),

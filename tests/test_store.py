@@ -474,6 +474,14 @@ def test_laps_and_samples_round_trip(store):
     with pytest.raises(Conflict):
         store.add_samples(fw["id"], 1, tail)  # lap 1 is complete, its samples came with it
 
+    # A run file's issued-command columns are accepted and not kept (the table has the command
+    # as the low level got it).
+    from controller.telemetry import ISSUED_COLUMNS
+
+    lap_row3, cols3 = synthetic_lap(3, wheel_loads=True)
+    store.add_lap(fw["id"], lap_row3, dict(cols3, **{c: cols3["a_x_cmd"] for c in ISSUED_COLUMNS}))
+    assert not set(ISSUED_COLUMNS) & set(store.get_samples(fw["id"]))
+
 
 def test_add_lap_is_all_or_nothing(store):
     track = store.create_track("L", L_TRACK)

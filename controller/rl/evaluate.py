@@ -88,7 +88,8 @@ COMMAND_COLUMNS = ("a_x_cmd", "m_psi_cmd", "m_theta_cmd")
 
 
 def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4, resamples: int = 0,
-                        block_s: float = 1.0, level: float = 0.95, seed: int = 0) -> dict:
+                        block_s: float = 1.0, level: float = 0.95, seed: int = 0,
+                        commands: tuple[str, ...] = COMMAND_COLUMNS) -> dict:
     """The paper's identification (sec. MPC Gain Tuning) on a run's own 50 Hz telemetry: per
     input the delay and the delivery gain of delivered vs commanded, from laps, as the paper
     fit them on its experimental laps. Samples below the MPC's v_min are left out (the model's
@@ -96,9 +97,12 @@ def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4,
 
     resamples > 0 adds confidence intervals ("gain_ci", "delay_ci_s": [lo, hi] at `level`) by a
     moving-block bootstrap: blocks of block_s seconds drawn with replacement (blocks keep the
-    signals' autocorrelation, which single samples would not), each draw fit as above."""
+    signals' autocorrelation, which single samples would not), each draw fit as above.
+
+    commands: the commanded columns, the low level's (COMMAND_COLUMNS: after the latency) or the
+    MPC's as issued (controller.telemetry.ISSUED_COLUMNS: the delay then includes the latency)."""
     zs = np.stack([np.asarray(samples[c], dtype=float) for c in STATE_COLUMNS], axis=-1)
-    cmd = np.stack([np.asarray(samples[c], dtype=float) for c in COMMAND_COLUMNS], axis=-1)[1:-1]
+    cmd = np.stack([np.asarray(samples[c], dtype=float) for c in commands], axis=-1)[1:-1]
     t = np.asarray(samples["t"], dtype=float)
     dt = float(np.median(np.diff(t)))
     delivered = delivered_of_trace(zs, dt, params)

@@ -38,6 +38,7 @@ def register(app: typer.Typer) -> None:
         params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides (the MPC's model; with --model the fit's prior)."),
         resamples: int = typer.Option(200, "--resamples", help="Bootstrap resamples for the intervals (0: none)."),
         block_s: float = typer.Option(1.0, "--block-s", help="Bootstrap block length [s]."),
+        command: str = typer.Option("received", "--command", help="The commanded signal: received (the low level's, after the latency) or issued (the MPC's first input of its newest plan, before the latency)."),
         maneuver: Optional[str] = typer.Option(None, "--maneuver", help="Drive an excitation maneuver instead (steps or chirp) and write its run file."),
         plant: str = typer.Option("mujoco", "--plant", help="--maneuver: the plant (bicycle, fourwheel, mujoco)."),
         duration_s: float = typer.Option(40.0, "--duration-s", help="--maneuver: its length [s]."),
@@ -60,7 +61,11 @@ def register(app: typer.Typer) -> None:
         (the paper's sec. MPC Gain Tuning), with 95 % moving-block bootstrap intervals. The
         delivered command is the measured motion through the MPC's own model; the commanded one
         is the telemetry's, as it reached the low level (so an MPC-to-robot latency before it
-        does not show in the delay).
+        does not show in the delay), or with --command issued the MPC's first input of its newest
+        plan (run files of this version). Our loop executes each plan at the time it was planned
+        for, so a latency is mostly absorbed by the plan's own forecast, not a pure delay: at
+        0.05 s and 0.1 s of latency the bicycle's issued-command delay is 0.02 s
+        (docs/identification.md).
 
         --maneuver steps|chirp drives a plant through an excitation maneuver (yaw-rate and M_theta
         steps or sweeps at held speeds) and writes its run file. --model fits the MPC's vehicle
@@ -82,20 +87,33 @@ def register(app: typer.Typer) -> None:
         if not runs:
             fail("give run files to identify (or --maneuver KIND to drive one)")
         from controller.params import ParamsError, load_params
-        from controller.rl.evaluate import delivery_of_samples
+        from controller.rl.evaluate import COMMAND_COLUMNS, delivery_of_samples
+        from controller.telemetry import ISSUED_COLUMNS
 
         if resamples < 0 or not block_s > 0:
             fail("--resamples must be >= 0 and --block-s positive")
+        if command not in ("issued", "received"):
+            fail(f"--command must be issued or received, not {command!r}")
         try:
             params = load_params(params_file)
         except ParamsError as exc:
             fail(str(exc))
-        rows = {str(p): delivery_of_samples(run_samples(p), params, resamples=resamples, block_s=block_s)
-                for p in runs}
+        rows = {}
+        for p in runs:
+            samples = run_samples(p)
+            has_issued = all(c in samples for c in ISSUED_COLUMNS)
+            if command == "issued" and not has_issued:
+                fail(f"{p}: no issued-command columns (recorded by runs of this version; use --command received)")
+            which = command
+            rows[str(p)] = delivery_of_samples(samples, params, resamples=resamples, block_s=block_s,
+                                               commands=ISSUED_COLUMNS if which == "issued" else COMMAND_COLUMNS)
+            rows[str(p)]["command"] = which
         if as_json:
             print_json(clean(rows))
             return
         paper = params.delivery
+        typer.echo("Commanded: " + ", ".join(f"{n}: {r['command']}" for n, r in rows.items())
+                   + " (issued = the MPC's command before the latency; received = the low level's)\n")
         typer.echo("| run | input | gain | gain 95 % | delay [s] | delay 95 % [s] | RMSE | samples | paper gain |")
         typer.echo("|---|---|---|---|---|---|---|---|---|")
         for name, r in rows.items():

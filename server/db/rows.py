@@ -12,11 +12,13 @@ from datetime import datetime
 from typing import Any
 
 from server.errors import InvalidInput
-from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
+from controller.telemetry import ISSUED_COLUMNS, SAMPLE_COLUMNS, WHEEL_COLUMNS
 from server.db.models import LAP_METRICS, Lap, Raceline, Run, Track
 
 LAP_KEYS: tuple[str, ...] = ("lap", "time_s", *LAP_METRICS)
-SAMPLE_INPUT = frozenset(SAMPLE_COLUMNS) | frozenset(WHEEL_COLUMNS)
+# The issued command is a run file's column the store accepts and does not keep (the table has
+# the command as the low level got it).
+SAMPLE_INPUT = frozenset(SAMPLE_COLUMNS) | frozenset(WHEEL_COLUMNS) | frozenset(ISSUED_COLUMNS)
 
 
 def one_line(exc: BaseException, limit: int = 300) -> str:
