@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from controller.study import StudyError, expand, load_spec, parse_spec
+from test_store import db_url, pg_base_url  # noqa: F401 - the store's fixtures: SQLite and PostgreSQL
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = str(ROOT / "tracks" / "l_track.json")
@@ -137,20 +138,47 @@ def test_sequential_study_stores_each_point_once_and_resumes(tmp_path, monkeypat
         runs = studies.study_runs(prep.study["id"])
         assert len(runs) == 2 and all(len(store.get_laps(r["id"])) == 1 for r in runs)
         assert all(len(store.get_samples(r["id"], columns=["t"])["t"]) > 100 for r in runs)
-        # Two writers racing on one point: the unique (study, point) key keeps one run.
-        monkeypatch.setattr(StudyStore, "run_of_point", lambda self, sid, key, _real=StudyStore.run_of_point:
-                            None if key == "racing" else _real(self, sid, key))
-        args = dict(track_id=runs[0]["track_id"], plant="bicycle", roll=True, laps=1, v_max=3.0, seed=0,
-                    params=runs[0]["params"], code_version="t", status="completed", error=None, summary={},
-                    lap_rows=[])
-        _, wrote = studies.add_point_run(prep.study["id"], "racing", **args)
-        with pytest.raises(Exception):  # the second insert hits the key (its re-read is patched away)
-            studies.add_point_run(prep.study["id"], "racing", **args)
-        assert wrote and len(studies.study_runs(prep.study["id"])) == 3
     spec2 = (tmp_path / "s.toml").read_text().replace("[2.5, 3.0]", "[2.0, 3.0]")
     (tmp_path / "s.toml").write_text(spec2)
     with pytest.raises(StudyError, match="another spec"):
         prepare(tmp_path / "s.toml", url)
+
+
+def test_a_point_run_is_stored_once_on_both_databases(db_url):
+    """Whole runs, one per (study, point), also when two writers race past the first check."""
+    from rollrace.bench.ingest import synthetic_lap
+    from server.db.store import Store
+    from server.db.studies import StudyStore
+
+    with Store(db_url) as store:
+        studies = StudyStore(store)
+        track = studies.ensure_track("L", {k: v for k, v in json.loads(Path(TRACK).read_text()).items()
+                                           if k != "name"})
+        study = studies.open_study("db", {"x": 1}, 2)
+        laps = [synthetic_lap(1), synthetic_lap(2)]
+        args = dict(track_id=track["id"], plant="bicycle", roll=True, laps=2, v_max=3.0, seed=0,
+                    params={"a": 1}, code_version="t", status="completed", error=None, summary={"k": 1},
+                    lap_rows=laps, tail=(3, synthetic_lap(3, n=7)[1]))
+        run, wrote = studies.add_point_run(study["id"], "p", **args)
+        again, wrote_again = studies.add_point_run(study["id"], "p", **args)
+        assert (wrote, wrote_again, again["id"]) == (True, False, run["id"])
+        assert run["study_id"] == study["id"] and run["laps_completed"] == 2 and run["status"] == "completed"
+        assert len(store.get_samples(run["id"], columns=["t"])["t"]) == 2 * 400 + 7
+        real = StudyStore.run_of_point
+        calls = []
+
+        def late(self, sid, key):  # the first check sees nothing, as a racing writer's would
+            calls.append(key)
+            return None if len(calls) == 1 else real(self, sid, key)
+
+        StudyStore.run_of_point = late
+        try:
+            raced, wrote_raced = studies.add_point_run(study["id"], "p", **args)
+        finally:
+            StudyStore.run_of_point = real
+        assert (wrote_raced, raced["id"]) == (False, run["id"])  # the unique key caught it
+        assert len(studies.study_runs(study["id"])) == 1 and studies.done_points(study["id"]) == {"p"}
+        assert studies.open_study("db", {"x": 1}, 2)["runs"] == 1  # reopened: the same study
 
 
 # ------------------------------------------------------------------ a real Ray cluster on loopback
