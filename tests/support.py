@@ -28,3 +28,21 @@ def api_client(tmp_path_factory, token: str, max_concurrent_runs: int):
                         data_dir=str(db.parent))
     with TestClient(create_api(settings)) as c:
         yield c
+
+
+def finished_runs(client, plants=("fourwheel", "bicycle"), laps: int = 1, headers=None) -> dict:
+    """{(plant, roll): run id} of completed runs on the L-track, roll ON and OFF per plant, started
+    through the API of `client` (an httpx or TestClient) and waited for."""
+    tid = next(t["id"] for t in client.get("/api/tracks").json() if t["name"] == "L-track")
+    out = {}
+    for plant in plants:
+        for roll in (True, False):
+            r = client.post("/api/runs", json={"track_id": tid, "plant": plant, "roll": roll, "laps": laps},
+                            headers=headers)
+            assert r.status_code == 202, r.text
+            out[(plant, roll)] = r.json()["id"]
+    for rid in out.values():
+        wait_until(lambda: client.get(f"/api/runs/{rid}").json()["status"] not in ("queued", "running"),
+                   timeout=300, what=f"run {rid} to end", step=0.1)
+        assert client.get(f"/api/runs/{rid}").json()["status"] == "completed"
+    return out

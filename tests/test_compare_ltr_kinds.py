@@ -8,7 +8,7 @@ import io
 import re
 
 import pytest
-from support import api_client, wait_until
+from support import api_client, finished_runs
 
 from controller.jsonsafe import clean
 from controller.ltr_kinds import two_ltrs
@@ -26,18 +26,7 @@ def client(tmp_path_factory):
 @pytest.fixture(scope="module")
 def runs(client):
     """{(plant, roll): run id} of completed 1-lap runs: fourwheel and bicycle, roll ON and OFF."""
-    tid = next(t["id"] for t in client.get("/api/tracks").json() if t["name"] == "L-track")
-    out = {}
-    for plant in ("fourwheel", "bicycle"):
-        for roll in (True, False):
-            r = client.post("/api/runs", json={"track_id": tid, "plant": plant, "roll": roll, "laps": 1}, headers=AUTH)
-            assert r.status_code == 202, r.text
-            out[(plant, roll)] = r.json()["id"]
-    for rid in out.values():
-        wait_until(lambda: client.get(f"/api/runs/{rid}").json()["status"] not in ("queued", "running"),
-                   timeout=300, what=f"run {rid} to end", step=0.1)
-        assert client.get(f"/api/runs/{rid}").json()["status"] == "completed"
-    return out
+    return finished_runs(client, headers=AUTH)
 
 
 def _compare(client, runs, a, b) -> dict:

@@ -7,7 +7,8 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server, assert_cells_equal, chromium, wait_until
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server, assert_cells_equal, chromium
+from support import finished_runs
 
 pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
@@ -31,18 +32,7 @@ def browser():
 def runs(base_url):
     """{(plant, roll): run id} of completed 1-lap runs on the L-track, started through the API."""
     api = httpx.Client(base_url=base_url, timeout=30, headers={"Authorization": f"Bearer {TOKEN}"})
-    tid = next(t["id"] for t in api.get("/api/tracks").json() if t["name"] == "L-track")
-    out = {}
-    for plant in ("fourwheel", "bicycle"):
-        for roll in (True, False):
-            r = api.post("/api/runs", json={"track_id": tid, "plant": plant, "roll": roll, "laps": 1})
-            assert r.status_code == 202, r.text
-            out[(plant, roll)] = r.json()["id"]
-    for rid in out.values():
-        wait_until(lambda: api.get(f"/api/runs/{rid}").json()["status"] not in ("queued", "running"),
-                   timeout=300, what=f"run {rid} to end", step=0.1)
-        assert api.get(f"/api/runs/{rid}").json()["status"] == "completed"
-    return out
+    return finished_runs(api)
 
 
 def _open(browser, base_url, a, b):
