@@ -200,9 +200,16 @@ def cluster(tmp_path_factory):
     work = tmp_path_factory.mktemp("cluster")
     report = work / "report.json"
     script = f"ip link set lo up; exec {sys.executable} {ROOT / 'tests' / 'study_cluster.py'} {work} {report}"
-    p = subprocess.run(["unshare", "-n", "bash", "-c", script], cwd=ROOT, capture_output=True, text=True,
-                       timeout=400, start_new_session=True)
-    assert report.exists(), f"the cluster script wrote no report:\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
+    p = subprocess.Popen(["unshare", "-n", "bash", "-c", script], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        stdout, stderr = p.communicate(timeout=400)
+    except subprocess.TimeoutExpired:  # the script's own teardown did not run: end its session (the head)
+        from study_cluster import kill_node
+
+        kill_node(p.pid)
+        stdout, stderr = p.communicate()
+    assert report.exists(), f"the cluster script wrote no report:\n{stdout[-2000:]}\n{stderr[-2000:]}"
     data = json.loads(report.read_text())
     assert "error" not in data, data["error"]
     return work, data

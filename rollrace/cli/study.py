@@ -45,7 +45,7 @@ def _progress(total: int, skipped: int, quiet: bool):
 
 
 def study_cmd(
-    spec: Path = typer.Argument(..., help="Study spec (TOML): track, plants, roll, laps, seeds, [params], [axes]."),
+    spec: Path = typer.Argument(..., help="Study spec (TOML): track, plants, roll, laps, seeds, the params and axes tables (README: Studies on Ray)."),
     address: Optional[str] = typer.Option(None, "--address", help="Ray cluster head (host:port); default "
                                                                   "RAY_ADDRESS, else a local Ray on this machine."),
     database_url: Optional[str] = typer.Option(None, "--database-url", help="Where runs are stored (default "
@@ -64,8 +64,8 @@ def study_cmd(
 ) -> None:
     """Run every point of a study spec (grid x Monte-Carlo draws x seeds x roll x plants) on Ray.
 
-    Resumable: run it again and only the points without a stored run are run. Every run lands
-    in the lap database linked to its study; the result table goes to one Parquet file."""
+    Resumable: run it again and only the points without a stored run are run. Every run lands in
+    the lap database linked to its study; the result table goes to one Parquet file."""
     from controller.study import StudyError, expand, load_spec
 
     if dry_run:
