@@ -23,9 +23,22 @@ def _live_scene(app: FastAPI, state: AppState):
     return scene.stop
 
 
-def create_app(settings: Settings | None = None, live_view: bool = True) -> FastAPI:
-    """The whole product: API, dashboard pages, and Viser's views relayed under /viser/."""
-    app = create_api(settings or get_settings(), extensions=[_live_scene] if live_view else [])
+def study_launcher(settings: Settings):
+    """What starts a posted study: its driver in a process of its own (rollrace.study_launcher);
+    None when ROLLRACE_STUDY_EXECUTOR=off. Ray is not imported here (only the driver does)."""
+    if settings.study_executor == "off":
+        return None
+    from rollrace.study_launcher import StudyLauncher
+
+    return StudyLauncher(settings.database_url, settings.data_dir, settings.study_executor)
+
+
+def create_app(settings: Settings | None = None, live_view: bool = True, launcher=None) -> FastAPI:
+    """The whole product: API, dashboard pages, and Viser's views relayed under /viser/.
+    `launcher`: the study launcher (default: study_launcher(settings))."""
+    settings = settings or get_settings()
+    app = create_api(settings, extensions=[_live_scene] if live_view else [],
+                     study_launcher=launcher if launcher is not None else study_launcher(settings))
     app.include_router(pages_router)
     app.include_router(proxy.router)  # Viser's live view and editor under /viser/
     return app

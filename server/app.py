@@ -19,7 +19,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
-from server.api import compare, live, runs, tracks
+from server.api import compare, live, runs, studies, tracks
 from server.api.deps import AppState
 from server.errors import ServiceError
 from server.settings import Settings, get_settings
@@ -42,7 +42,10 @@ def _seed_tracks(store) -> None:
 Extension = Callable[[FastAPI, AppState], Callable[[], None] | None]
 
 
-def create_api(settings: Settings | None = None, extensions: Sequence[Extension] = ()) -> FastAPI:
+def create_api(settings: Settings | None = None, extensions: Sequence[Extension] = (),
+               study_launcher: object | None = None) -> FastAPI:
+    """`study_launcher`: what starts a posted study (server.services.study_jobs.StudyLauncher),
+    given by the composition root; None: POST /api/studies answers 503."""
     settings = settings or get_settings()
 
     @asynccontextmanager
@@ -50,6 +53,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
         from server.db.store import Store
         from server.services.jobs import JobManager
         from server.services.run_manager import RunManager
+        from server.services.study_jobs import StudyService
 
         store = Store(settings.database_url)
         _seed_tracks(store)
@@ -60,7 +64,8 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             token = secrets.token_urlsafe(18)
             print(f"rollrace: operator token for this server (set ROLLRACE_OPERATOR_TOKEN to choose one): {token}",
                   file=sys.stderr, flush=True)
-        app.state.rollrace = AppState(settings, store, manager, jobs, token)
+        studies_svc = StudyService(store, settings.data_dir, study_launcher)
+        app.state.rollrace = AppState(settings, store, manager, jobs, token, studies_svc)
         stops = [ext(app, app.state.rollrace) for ext in extensions]
         try:
             yield
@@ -68,6 +73,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             for stop in reversed(stops):
                 if stop is not None:
                     stop()
+            studies_svc.close()
             jobs.shutdown(wait=False)
             manager.shutdown()
             store.close()
@@ -109,6 +115,6 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
         # background probe of the store (<= 1 s old), its writer's backlog, its threads.
         return request.app.state.rollrace.manager.health()
 
-    for module in (tracks, runs, compare, live):
+    for module in (tracks, runs, compare, live, studies):
         app.include_router(module.router)
     return app

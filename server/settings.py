@@ -8,6 +8,7 @@
     ROLLRACE_DATA_DIR=data           ROLLRACE_VISER_PORT=8081
     ROLLRACE_MAX_QUEUED_RUNS=8       ROLLRACE_HEARTBEAT_S=5      ROLLRACE_HEARTBEAT_TIMEOUT_S=30
     ROLLRACE_EXECUTOR=local          (local: a process per run; thread: on a thread of the server)
+    ROLLRACE_STUDY_EXECUTOR=ray      (POST /api/studies: ray, pool, sequential, or off)
 
 Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
 e.g. in tests) or build `Settings(...)` directly and inject it.
@@ -61,8 +62,12 @@ class Settings(BaseSettings):
     # default), or "thread", on a thread of the server's process (the old in-process design:
     # shares the server's GIL; for debugging and the `rollrace bench control` baseline).
     executor: Literal["local", "thread"] = "local"
+    # How a study started with POST /api/studies runs its points (rollrace.study's executors,
+    # in a driver process of its own): "ray" (RAY_ADDRESS names a cluster, else a local Ray),
+    # "pool" or "sequential" without Ray; "off": the server starts no studies (503).
+    study_executor: Literal["ray", "pool", "sequential", "off"] = "ray"
 
-    @field_validator("executor", mode="before")
+    @field_validator("executor", "study_executor", mode="before")
     @classmethod
     def _executor_name(cls, value: Any) -> Any:
         return value.strip().lower() if isinstance(value, str) else value

@@ -15,6 +15,7 @@ class AppState:
     manager: object
     jobs: object
     operator_token: str
+    studies: object = None  # server.services.study_jobs.StudyService
 
 
 def state(request: Request) -> AppState:

@@ -1,0 +1,42 @@
+"""Studies: start one from a spec (operator token), list them, one study's progress and rows."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Path, Query, Request
+from fastapi.concurrency import run_in_threadpool
+
+from server.api.deps import AppState, require_operator, state
+
+router = APIRouter(prefix="/api", tags=["studies"])
+
+# The body is read raw (JSON or TOML), so OpenAPI is told what it takes.
+_SPEC_BODY = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": {"type": "object", "description": "the study spec's table (as rollrace study's TOML)"},
+                         "example": {"name": "vmax", "track": "L-track", "plants": ["bicycle"], "roll": ["on", "off"],
+                                     "laps": 1, "seeds": [0], "axes": {"mpc.bounds.v_max": [2.5, 3.0]}}},
+    "application/toml": {"schema": {"type": "string"}},
+    "text/plain": {"schema": {"type": "string"}}}}}
+
+
+@router.post("/studies", status_code=202, dependencies=[Depends(require_operator)], openapi_extra=_SPEC_BODY)
+async def start_study(request: Request, st: AppState = Depends(state)) -> dict:
+    """Check the spec (422 with one line), open the study and start its driver (503 when this
+    server cannot run studies); the study with its progress. `track`: a stored track's id or
+    name, or a file under tracks/. The same spec again resumes the study."""
+    body = await request.body()
+    return await run_in_threadpool(st.studies.start, body, request.headers.get("content-type", ""))
+
+
+@router.get("/studies")
+def list_studies(limit: int = Query(50, ge=1, le=500), offset: int = Query(0, ge=0),
+                 st: AppState = Depends(state)) -> dict:
+    """Studies, newest first: {"items", "total", "limit", "offset"}."""
+    return st.studies.list(limit, offset)
+
+
+@router.get("/studies/{study_id}")
+def get_study(study_id: int = Path(..., ge=1, le=2**63 - 1), rows: bool = True, st: AppState = Depends(state)) -> dict:
+    """The study: spec, status, progress (done / failed / total), its driver as this server
+    knows it, and one result row per run (axes' values, roll, plant, seed, status, metrics,
+    run_id); ?rows=false leaves the rows out (for polling progress)."""
+    return st.studies.detail(study_id, rows=rows)
