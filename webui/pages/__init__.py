@@ -1,11 +1,11 @@
-"""Dashboard pages served by FastAPI: runs, one run, a roll ON / OFF comparison.
+"""Dashboard pages served by FastAPI: runs, one run, a roll ON / OFF comparison, studies.
 
 The pages are static HTML shells; their JavaScript (webui/static/js, plain ES modules, no
 build step) reads everything from the REST API (/api/runs..., /api/compare) and the live
 WebSocket. Plots use the vendored uPlot (webui/static/vendor/uplot); the LTR-vs-a_y scatter
 and the track map are drawn on canvases by our own code. Nothing is fetched from a CDN.
 
-    app.include_router(webui.pages.router)   # GET /, /runs/{id}, /compare, /static/...
+    app.include_router(webui.pages.router)   # GET /, /runs/{id}, /compare, /studies[/{id}], /static/...
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from fastapi.staticfiles import StaticFiles
 
 from controller.laps import LAP_TIME_METRICS, METRIC_KEYS, METRIC_LABELS, SAMPLE_METRICS
 from controller.registry import PLANTS
+from controller.study import METRICS as STUDY_METRICS
 from server.services.run_manager import ACTIVE_STATUSES, RUN_STATUSES, TERMINAL_STATUSES
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
@@ -41,6 +42,8 @@ CONFIG = {
     "metric_labels": dict(METRIC_LABELS),
     "lap_metric_keys": [r[0] for r in SAMPLE_METRICS],
     "lap_time_keys": [k for k, _ in LAP_TIME_METRICS],
+    # a study's result rows: the metrics of each run (controller.study.results.METRICS)
+    "study_metrics": list(STUDY_METRICS),
 }
 
 
@@ -77,3 +80,16 @@ def run_page(run_id: int) -> HTMLResponse:
 def compare_page() -> HTMLResponse:
     """A (roll ON) vs B (roll OFF): the paper's table, LTR vs a_y, laps overlaid, reports."""
     return _page("rollrace: compare", "compare.html", "compare.js")
+
+
+@router.get("/studies", response_class=HTMLResponse)
+def studies_page() -> HTMLResponse:
+    """The studies, newest first, with their progress; start one from a spec."""
+    return _page("rollrace: studies", "studies.html", "studies.js")
+
+
+@router.get("/studies/{study_id}", response_class=HTMLResponse)
+def study_page(study_id: int) -> HTMLResponse:
+    """One study: progress while it runs, a metric against one or two axes (roll ON vs OFF),
+    the runs with links to each run and to compare any two."""
+    return _page(f"rollrace: study {study_id}", "study.html", "study.js")

@@ -30,9 +30,11 @@ function detailText(detail) {
 }
 
 // fetch() as JSON; any failure becomes an ApiError with a message a person can read.
-export async function api(path, { method = "GET", body, auth = false } = {}) {
+// `body` goes as JSON; `raw` (a string) as it is, with `contentType` (a TOML study spec).
+export async function api(path, { method = "GET", body, raw, contentType = "text/plain", auth = false } = {}) {
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
+  else if (raw !== undefined) headers["Content-Type"] = contentType;
   if (auth) {
     const token = getToken();
     if (!token) throw new ApiError(401, "Enter the operator token first (it is printed when the server starts).");
@@ -40,7 +42,7 @@ export async function api(path, { method = "GET", body, auth = false } = {}) {
   }
   let resp;
   try {
-    resp = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+    resp = await fetch(path, { method, headers, body: body === undefined ? raw : JSON.stringify(body) });
   } catch (err) {
     throw new ApiError(0, `The server cannot be reached (${err.message}).`);
   }

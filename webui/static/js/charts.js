@@ -273,3 +273,40 @@ export function legendBar(canvas, scale, label) {
   ctx.textAlign = "left"; ctx.fillText(scale.hi.toFixed(2), x1 + 6, y);
   ctx.textAlign = "center"; ctx.fillText(label, w / 2, y + hh + 6);
 }
+
+// --- heatmap ----------------------------------------------------------------------------
+
+function textOn(color) {
+  const [r, g, b] = (color.match(/\d+/g) || [255, 255, 255]).map(Number);
+  return 0.299 * r + 0.587 * g + 0.114 * b < 140 ? "#ffffff" : COLORS.text;
+}
+
+// Cells colored by value: xs columns and ys rows (their labels), value(i, j) (null: no data);
+// `scale` from colorScale, so two maps can share one.
+export function heatmap(canvas, { xs, ys, value, scale, xLabel = "", yLabel = "", digits = 3 }) {
+  const { ctx, w, h } = prepare(canvas);
+  const m = { l: 78, r: 12, t: 10, b: 44 };
+  const cw = (w - m.l - m.r) / Math.max(1, xs.length), ch = (h - m.t - m.b) / Math.max(1, ys.length);
+  ctx.textAlign = "center"; ctx.textBaseline = "middle";
+  for (let i = 0; i < xs.length; i++) {
+    for (let j = 0; j < ys.length; j++) {
+      const v = value(i, j);
+      const x = m.l + i * cw, y = h - m.b - (j + 1) * ch;
+      const fill = v === null || !Number.isFinite(v) ? "#e5e9ee" : scale.color(v);
+      ctx.fillStyle = fill;
+      ctx.fillRect(x + 1, y + 1, cw - 2, ch - 2);
+      if (fill !== "#e5e9ee" && cw > 44 && ch > 18) {
+        ctx.fillStyle = textOn(fill);
+        ctx.fillText(v.toFixed(digits), x + cw / 2, y + ch / 2);
+      }
+    }
+  }
+  ctx.fillStyle = COLORS.axis; ctx.textBaseline = "top";
+  xs.forEach((t, i) => ctx.fillText(String(t), m.l + (i + 0.5) * cw, h - m.b + 4));
+  ctx.textAlign = "right"; ctx.textBaseline = "middle";
+  ys.forEach((t, j) => ctx.fillText(String(t), m.l - 6, h - m.b - (j + 0.5) * ch));
+  ctx.textAlign = "center"; ctx.textBaseline = "bottom";
+  ctx.fillText(xLabel, (m.l + w - m.r) / 2, h - 4);
+  ctx.save(); ctx.translate(12, (m.t + h - m.b) / 2); ctx.rotate(-Math.PI / 2); ctx.textBaseline = "middle";
+  ctx.fillText(yLabel, 0, 0); ctx.restore();
+}
