@@ -8,6 +8,7 @@
     ROLLRACE_DATA_DIR=data           ROLLRACE_VISER_PORT=8081
     ROLLRACE_MAX_QUEUED_RUNS=8       ROLLRACE_HEARTBEAT_S=5      ROLLRACE_HEARTBEAT_TIMEOUT_S=30
     ROLLRACE_EXECUTOR=local          (local: a process per run; thread: on a thread of the server)
+                                     (ray: an actor per run; ROLLRACE_RAY_ADDRESS, else RAY_ADDRESS, else local)
     ROLLRACE_STUDY_EXECUTOR=ray      (POST /api/studies: ray, pool, sequential, or off)
 
 Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
@@ -60,8 +61,11 @@ class Settings(BaseSettings):
     run_priority: Literal["realtime", "normal"] = "realtime"
     # Where runs execute (server.services.executor): "local", each in its own process (the
     # default), or "thread", on a thread of the server's process (the old in-process design:
-    # shares the server's GIL; for debugging and the `rollrace bench control` baseline).
-    executor: Literal["local", "thread"] = "local"
+    # shares the server's GIL; for debugging and the `rollrace bench control` baseline), or
+    # "ray", each as a Ray actor with one CPU (server.services.executor_ray; needs ray installed).
+    executor: Literal["local", "thread", "ray"] = "local"
+    # The Ray cluster of `executor = "ray"` ("HEAD:6379"); None: Ray's RAY_ADDRESS, else a local Ray.
+    ray_address: str | None = None
     # How a study started with POST /api/studies runs its points (rollrace.study's executors,
     # in a driver process of its own): "ray" (RAY_ADDRESS names a cluster, else a local Ray),
     # "pool" or "sequential" without Ray; "off": the server starts no studies (503).

@@ -41,13 +41,13 @@ def test_the_setting_picks_the_executor(monkeypatch):
     assert Settings().executor == "local"
     monkeypatch.setenv("ROLLRACE_EXECUTOR", "Thread")
     assert Settings().executor == "thread"
-    monkeypatch.setenv("ROLLRACE_EXECUTOR", "ray")
+    monkeypatch.setenv("ROLLRACE_EXECUTOR", "slurm")
     with pytest.raises(ValueError):
         Settings()
     assert isinstance(make_executor("local"), LocalProcessExecutor)
     assert isinstance(make_executor("thread"), ThreadExecutor)
     with pytest.raises(ValueError, match="unknown executor"):
-        make_executor("ray")
+        make_executor("slurm")  # "ray": tests/test_executor_ray.py
 
 
 def test_the_in_process_connection_reads_as_a_pipe():

@@ -2,11 +2,12 @@
 
 The run manager only talks to handles (stop, estop, messages, liveness), so it does not care
 where a run executes. `LocalProcessExecutor` runs each one in its own OS process on this host
-(multiprocessing, "spawn": the server has threads, so it never forks); a Ray executor can
-implement the same two protocols later. `ThreadExecutor` is the old in-process design (the
-run on a thread of the server's own process, sharing its GIL): the baseline of
-`rollrace bench control`, and handy for debugging (a debugger or profiler sees the run).
-`make_executor(name)` picks one by the setting's name (`ROLLRACE_EXECUTOR=local|thread`).
+(multiprocessing, "spawn": the server has threads, so it never forks); `RayExecutor`
+(`executor_ray.py`, imported only when chosen) runs each as a Ray actor on a cluster.
+`ThreadExecutor` is the old in-process design (the run on a thread of the server's own
+process, sharing its GIL): the baseline of `rollrace bench control`, and handy for debugging
+(a debugger or profiler sees the run).
+`make_executor(name)` picks one by the setting's name (`ROLLRACE_EXECUTOR=local|thread|ray`).
 
 A handle's messages are `controller.service.run`'s, read from a one-way pipe whose write end
 only the run process holds: when the process ends (or dies), reading drains what it sent and
@@ -25,7 +26,7 @@ from typing import Any, Protocol
 
 from controller.service import RunSpec, process_main, run_process
 
-EXECUTORS = ("local", "thread")
+EXECUTORS = ("local", "thread", "ray")
 
 
 class RunHandle(Protocol):
@@ -296,11 +297,17 @@ class ThreadExecutor:
         return handle
 
 
-def make_executor(name: str | None = "local") -> Executor:
-    """The executor a setting names: "local" (a process per run, the default) or "thread"."""
+def make_executor(name: str | None = "local", settings=None) -> Executor:
+    """The executor a setting names: "local" (a process per run, the default), "thread", or
+    "ray" (an actor per run on the cluster `settings.ray_address` names, else RAY_ADDRESS, else
+    a local Ray; Ray is imported only here)."""
     key = (name or "local").strip().lower()
     if key == "local":
         return LocalProcessExecutor()
     if key == "thread":
         return ThreadExecutor()
+    if key == "ray":
+        from server.services.executor_ray import RayExecutor
+
+        return RayExecutor(getattr(settings, "ray_address", None))
     raise ValueError(f"unknown executor {name!r}: choose one of {', '.join(EXECUTORS)}")

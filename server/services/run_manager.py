@@ -6,7 +6,8 @@ status. `max_concurrent_runs` worker threads take queued runs in order (at most
 (track, raceline from the store or optimized and saved), starts it on the executor (by
 default, `settings.executor` "local", `LocalProcessExecutor`: each run, its loop, MPC thread,
 low level and plant, in its own OS process running `controller.service.run_process`;
-"thread": `ThreadExecutor`, the same on a thread of the server's process), and then
+"thread": `ThreadExecutor`, the same on a thread of the server's process; "ray":
+`RayExecutor`, an actor per run on a Ray cluster), and then
 supervises it: it reads the process's messages (live samples and plans to `self.live`; laps
 with their samples, the tail and the terminal status to the store writer) and notices at
 once (<= 0.1 s) when the process dies: the run ends `failed` with the exit code or signal,
@@ -127,7 +128,7 @@ class RunManager:
         self.sample_every = max(1, int(sample_every))
         self.mpc_factory = mpc_factory
         self.run_priority = str(getattr(settings, "run_priority", "realtime"))
-        self.executor = executor or make_executor(getattr(settings, "executor", "local"))
+        self.executor = executor or make_executor(getattr(settings, "executor", "local"), settings)
         self.code_version = code_version()
         self._lock = threading.RLock()
         self._active: dict[int, _Active] = {}
@@ -505,7 +506,8 @@ class RunManager:
             h.join(5.0)
         code = h.exitcode
         if outcome is None:
-            self._finish(a, "failed", error=f"run process died ({exit_reason(code)})")
+            why = getattr(h, "end_reason", None) or exit_reason(code)  # a Ray actor's: Ray's words
+            self._finish(a, "failed", error=f"run process died ({why})")
         elif outcome["type"] == "error":
             log.error("run %s failed in its process:\n%s", a.run_id, outcome.get("traceback", ""))
             self._finish(a, "failed", error=outcome["error"])
