@@ -26,6 +26,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -159,15 +160,22 @@ class StudyLauncher:
 
     def close(self, timeout_s: float = 15.0) -> None:
         with self._lock:
-            procs = [d["_proc"] for d in self._drivers.values() if d.get("alive") and "_proc" in d]
-        for p in procs:
+            procs = [(sid, d["_proc"]) for sid, d in self._drivers.items() if d.get("alive") and "_proc" in d]
+        for _, p in procs:
             p.send_signal(signal.SIGINT)  # the driver's own KeyboardInterrupt path: study marked incomplete
-        for p in procs:
-            try:
-                p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
+        deadline = time.monotonic() + timeout_s
+        for sid, p in procs:
+            # Again now and then: a SIGINT that lands inside a CasADi solve comes back as that
+            # solve's error and the run goes on. A kill is safe too: a run is stored whole or not.
+            while p.poll() is None and time.monotonic() < deadline:
+                try:
+                    p.wait(0.5)
+                except subprocess.TimeoutExpired:
+                    p.send_signal(signal.SIGINT)
+            if p.poll() is None:
                 p.kill()
                 p.wait()
+            self._mark_incomplete(sid)
 
 
 def main(argv: list[str]) -> int:

@@ -176,3 +176,38 @@ def test_the_servers_launcher_runs_the_study_in_a_driver_process(tmp_path):
         assert st["driver"]["mode"] == "process" and st["driver"]["exit_code"] == 0
         assert sorted(row["mpc.bounds.v_max"] for row in st["rows"]) == [2.5, 3.0]
         assert st["driver"]["summary"]["parquet_rows"] == 2
+
+
+def test_stopping_the_server_interrupts_its_driver_and_the_same_spec_resumes(tmp_path):
+    spec = {**SPEC, "name": "interrupted", "roll": ["on"], "seeds": [0, 1, 2],
+            "axes": {"mpc.bounds.v_max": [2.5, 3.0]}}
+    with _client(tmp_path, _sequential(False)) as c:
+        r = c.post("/api/studies", json=spec, headers=AUTH)
+        assert r.status_code == 202, r.text
+        sid = r.json()["id"]
+        wait_until(lambda: c.get(f"/api/studies/{sid}?rows=false").json()["progress"]["done"] >= 1, timeout=300,
+                   what="the first run", step=0.05)
+    # The server stopped: its driver got SIGINT, the study is marked and keeps what it stored.
+    with _client(tmp_path, _sequential(False)) as c:
+        st = c.get(f"/api/studies/{sid}").json()
+        assert st["status"] == "incomplete" and 1 <= st["progress"]["done"] < 6, st["progress"]
+        assert st["driver"] is None  # this server did not start it
+        kept = {r["run_id"] for r in st["rows"]}
+        assert c.post("/api/studies", json=spec, headers=AUTH).json()["id"] == sid
+        done = _finished(c, sid)
+        assert done["status"] == "completed" and done["progress"]["done"] == 6
+        assert done["driver"]["summary"]["skipped"] == len(kept)  # nothing run twice
+        assert kept <= {r["run_id"] for r in done["rows"]} and len({r["point"] for r in done["rows"]}) == 6
+
+
+def test_the_app_builds_without_importing_ray(tmp_path):
+    import subprocess
+
+    code = ("import sys; from fastapi.testclient import TestClient; from rollrace.app import create_app; "
+            "from server.settings import Settings; "
+            f"app = create_app(Settings(database_url='sqlite:///{tmp_path / 'x.db'}', data_dir='{tmp_path}', "
+            "operator_token='t'), live_view=False)\n"
+            "with TestClient(app) as c: assert c.get('/api/studies').status_code == 200\n"
+            "assert 'ray' not in sys.modules, 'ray was imported'")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
