@@ -8,11 +8,11 @@ Starts a head with the `ray` CLI (--num-cpus 2, token auth off: only loopback ex
 then drives runs through `RayExecutor` from this process: a 1-lap bicycle lockstep run (every
 message, and an in-process reference run's samples), a realtime run stopped, realtime runs
 e-stopped (timings as wall-clock stamps: the call's return, the actor's receipt, the plant's
-end_run, the run's end), a run whose actor's worker is SIGKILLed, a run on a second node that
-is killed. Then `rollrace serve` with
+end_run, the run's end; the same e-stops on local run processes as the baseline), a run whose
+actor's worker is SIGKILLed, a run on a second node that is killed. Then `rollrace serve` with
 ROLLRACE_EXECUTOR=ray on 127.0.0.1 drives a lap through the run manager (httpx), a run whose
-actor is killed after its first lap, and a realtime run e-stopped with POST /api/estop. What it saw
-goes to REPORT.json. Ray and the server are stopped whatever happens.
+actor is killed after its first lap, and a realtime run e-stopped with POST /api/estop. What
+it saw goes to REPORT.json. Ray, the second node and the server are stopped whatever happens.
 """
 
 from __future__ import annotations
@@ -111,16 +111,17 @@ def lockstep(ex, raceline: dict, reference) -> dict:
 
 def stopped(ex, raceline: dict, run_id: int, how: str, probe: Path) -> dict:
     h = ex.start(spec(raceline, run_id, laps=50, clock="realtime"))
-    pid = h.where()["pid"]
+    pid = h.where()["pid"] if hasattr(h, "where") else h.pid  # a Ray actor's worker, or a run process
     msgs = collect(h, 90, until=driving)
     t_call = time.time()
     getattr(h, how)()
     t_ret = time.time()
     msgs += collect(h, 30)
     out = {"how": how, "joined": h.join(10), "exitcode": h.exitcode, "alive": h.is_alive(), "result": msgs[-1],
-           "call_ms": 1e3 * (t_ret - t_call), "end_ms": 1e3 * (h.ended_at - t_call),
-           "seen_ms": 1e3 * (time.time() - t_call)}
-    if h.estop_at is not None:
+           "call_ms": 1e3 * (t_ret - t_call), "seen_ms": 1e3 * (time.time() - t_call)}
+    if getattr(h, "ended_at", None) is not None:  # the actor's stamps (a run process has none)
+        out["end_ms"] = 1e3 * (h.ended_at - t_call)
+    if getattr(h, "estop_at", None) is not None:
         out["reach_ms"] = 1e3 * (h.estop_at - t_call)
     e = end_run_at(probe, pid)
     out["end_run_ms"] = None if e is None else 1e3 * (e - t_call)
@@ -289,6 +290,7 @@ def scenarios(work: Path, temp_dir: str, report: dict) -> None:
     from controller.raceline.cache import cached_raceline
     from controller.raceline.files import raceline_to_dict
     from controller.track.geometry import load_track
+    from server.services.executor import LocalProcessExecutor
     from server.services.executor_ray import RayExecutor
 
     probe = Path(os.environ["RR_PROBE_DIR"])
@@ -307,6 +309,8 @@ def scenarios(work: Path, temp_dir: str, report: dict) -> None:
     report["lockstep"]["wall_s"] = time.monotonic() - t
     report["stop"] = stopped(ex, raceline, 2, "stop", probe)
     report["estops"] = [stopped(ex, raceline, 3 + i, "estop", probe) for i in range(ESTOPS)]
+    # The same e-stops on run processes, on this machine in this run: the baseline.
+    report["local_estops"] = [stopped(LocalProcessExecutor(), raceline, 20 + i, "estop", probe) for i in range(ESTOPS)]
     report["kill"] = killed(ex, raceline)
     report["node"] = node_died(raceline, report)
     ray.shutdown()

@@ -88,6 +88,8 @@ def report(tmp_path_factory):
     latency = {"estop_ms": [{k: round(e[k], 2) for k in ("call_ms", "reach_ms", "end_run_ms", "end_ms", "seen_ms")}
                             for e in data["estops"]],
                "stop_ms": {k: round(data["stop"][k], 2) for k in ("call_ms", "end_run_ms", "end_ms", "seen_ms")},
+               "local_estop_ms": [{k: round(e[k], 2) for k in ("call_ms", "end_run_ms", "seen_ms")}
+                                  for e in data["local_estops"]],
                "server_estop_response_ms": round(data["server"]["estop_response_ms"], 1)}
     print("ray executor e-stop latency:", json.dumps(latency))  # for the README and `rollrace bench`
     return data
@@ -106,12 +108,12 @@ def test_a_lockstep_lap_gives_a_run_process_messages_and_the_in_process_samples(
 
 @pytest.mark.parametrize("which", ["stop", "estop"])
 def test_stop_and_estop_end_a_realtime_run_and_the_plant_gets_end_run(report, which):
-    for r in [report["stop"]] if which == "stop" else report["estops"]:
+    for r in [report["stop"]] if which == "stop" else report["estops"] + report["local_estops"]:
         assert r["result"]["type"] == "result" and r["result"]["status"] == "stopped", r["result"]
         assert r["result"]["summary"]["completed_laps"] == 0
         assert (r["joined"], r["exitcode"], r["alive"]) == (True, 0, False)
-        assert r["end_run_ms"] is not None and r["end_run_ms"] <= r["end_ms"]  # damped before the run ended
-        if which == "estop":
+        assert r["end_run_ms"] is not None and r["end_run_ms"] <= r.get("end_ms", r["seen_ms"])  # damped first
+        if which == "estop" and "end_ms" in r:  # an actor's (a run process stamps nothing)
             assert r["reach_ms"] is not None  # the actor got it (how fast: printed, never asserted)
 
 
