@@ -42,20 +42,24 @@ def test_the_default_executors_never_import_ray():
     assert out.stdout.strip() == "False"
 
 
-def test_the_mailbox_reads_as_a_pipe_with_back_pressure():
+def test_the_mailbox_reads_as_a_pipe_with_back_pressure_and_answers_a_lost_take_again():
     from server.services.executor_ray import _Mailbox
 
     box = _Mailbox(maxlen=2)
-    assert box.take(0.01, 10) == ([], False)
+    assert box.take(0, 0.01, 10) == ([], False)
     box.send({"n": 1})
     box.send({"n": 2})
     sent = threading.Event()
     threading.Thread(target=lambda: (box.send({"n": 3}), sent.set()), daemon=True).start()
     assert not sent.wait(0.1)  # full: the run's sender waits, as on a full pipe
-    assert box.take(0, 1) == ([{"n": 1}], False)
+    assert box.take(0, 0, 1) == ([(1, {"n": 1})], False)
+    assert box.take(0, 0, 1) == ([(1, {"n": 1})], False)  # that answer was lost: the same again
+    assert not sent.wait(0.1)  # nothing acknowledged yet, no room
+    assert box.take(1, 0, 1) == ([(2, {"n": 2})], False)  # 1 acknowledged: room for 3
     assert sent.wait(5)
     box.close()
-    assert box.take(0, 10) == ([{"n": 2}, {"n": 3}], True)  # the rest, then the end
+    assert box.take(2, 0, 10) == ([(3, {"n": 3})], True)  # the rest, then the end
+    assert box.take(3, 0, 10) == ([], True)
     box2 = _Mailbox()
     box2.abandon()
     with pytest.raises(OSError):  # nobody reads: a broken pipe to the run (it stops)

@@ -12,7 +12,7 @@ the same order, and the same stop path: `stop` / `estop` set the events `run_pro
 
 Transport: the handle long-polls the actor's `take` method, which returns every message
 waiting (up to `batch`) as soon as there is one, or an empty list after `wait_s`; one call is
-kept in flight across `recv`s. Chosen over `ray.util.queue.Queue` because:
+kept in flight across `recv`s, and each acknowledges what the last one brought. Chosen over `ray.util.queue.Queue` because:
 - no second actor per run (a Queue is an actor of its own: one more process, and its life is
   not the run's, so a dead run would not show on it);
 - a dead actor or node fails the pending `take` (and the `run` call) with RayActorError, which
@@ -49,10 +49,15 @@ ORPHAN_S = 30.0  # no poll for this long: the supervisor is gone, the run stops
 
 
 class _Mailbox:
-    """The run's `conn`: `send` / `close` for run_process, `take` for the supervisor."""
+    """The run's `conn`: `send` / `close` for run_process, `take` for the supervisor.
+
+    Messages are numbered and kept until the supervisor acknowledges them (`take(after=n)`
+    drops 1..n), so a take whose answer was lost on the way (ActorUnavailableError) is
+    answered again by the next one: no lap is lost to a network blip."""
 
     def __init__(self, maxlen: int = MAILBOX):
-        self.items: deque = deque()
+        self.items: deque[tuple[int, Any]] = deque()  # (seq, message), not yet acknowledged
+        self.seq = 0
         self.maxlen = max(1, maxlen)
         self.cond = threading.Condition()
         self.closed = False  # the writer's end
@@ -64,7 +69,8 @@ class _Mailbox:
             self.cond.wait_for(lambda: len(self.items) < self.maxlen or self.abandoned or self.closed)
             if self.abandoned or self.closed:
                 raise BrokenPipeError("the supervisor is gone")
-            self.items.append(msg)
+            self.seq += 1
+            self.items.append((self.seq, msg))
             self.cond.notify_all()
 
     def close(self) -> None:
@@ -78,14 +84,17 @@ class _Mailbox:
             self.items.clear()
             self.cond.notify_all()
 
-    def take(self, wait_s: float, batch: int) -> tuple[list, bool]:
-        """(messages, eof): eof once the writer closed and everything was taken."""
+    def take(self, after: int, wait_s: float, batch: int) -> tuple[list[tuple[int, Any]], bool]:
+        """([(seq, message)], eof) past `after` (what the reader has): eof once the writer
+        closed and this answer holds everything left."""
         with self.cond:
             self.last_take = time.monotonic()
+            while self.items and self.items[0][0] <= after:
+                self.items.popleft()
+            self.cond.notify_all()  # room for the sender
             self.cond.wait_for(lambda: self.items or self.closed, wait_s)
-            out = [self.items.popleft() for _ in range(min(batch, len(self.items)))]
-            self.cond.notify_all()
-            return out, self.closed and not self.items
+            out = [self.items[i] for i in range(min(batch, len(self.items)))]
+            return out, self.closed and len(out) == len(self.items)
 
 
 class RunActor:
@@ -126,8 +135,8 @@ class RunActor:
                 self.box.abandon()
                 return
 
-    def take(self, wait_s: float = TAKE_WAIT_S, batch: int = BATCH) -> tuple[list, bool]:
-        return self.box.take(wait_s, batch)
+    def take(self, after: int = 0, wait_s: float = TAKE_WAIT_S, batch: int = BATCH) -> tuple[list, bool]:
+        return self.box.take(after, wait_s, batch)
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -146,6 +155,7 @@ class RayRunHandle:
         self.take_wait_s, self.batch = take_wait_s, batch
         self.done_ref = actor.run.remote()  # resolves when the run ends, fails when the actor dies
         self._buf: deque = deque()
+        self._seq = 0  # the last message received (the next take acknowledges it)
         self._pending = None  # the take in flight
         self._eof = False
         self._outcome: dict | None = None  # run()'s value, once ended
@@ -198,7 +208,10 @@ class RayRunHandle:
     def kill(self) -> None:
         if not self._settle(0):
             self._killed = True
-            ray.kill(self.actor, no_restart=True)
+            try:
+                ray.kill(self.actor, no_restart=True)
+            except (RayError, ValueError):  # already gone (the next settle says how)
+                pass
 
     def where(self, timeout: float = 30.0) -> dict:
         """{"pid", "node_id", "actor_id"} of the actor (blocks: for tests and tools)."""
@@ -211,21 +224,24 @@ class RayRunHandle:
         if self._eof:
             raise EOFError
         if self._pending is None:
-            self._pending = self.actor.take.remote(self.take_wait_s, self.batch)
+            self._pending = self.actor.take.remote(self._seq, self.take_wait_s, self.batch)
         ready, _ = ray.wait([self._pending], timeout=timeout)
         if not ready:
             return None
         ref, self._pending = self._pending, None
         try:
             msgs, eof = ray.get(ref)
-        except ActorUnavailableError:  # unreachable for now: the next recv asks again
+        except ActorUnavailableError:  # unreachable for now: the next take asks for the same again
             return None
         except RayActorError as exc:  # dead: what it sent before is all there is
             self._eof = True
             self._settle(2.0)
             self.end_reason = self.end_reason or f"Ray actor died: {_one_line(exc)}"
             raise EOFError from None
-        self._buf.extend(msgs)
+        fresh = [m for seq, m in msgs if seq > self._seq]
+        if msgs:
+            self._seq = max(self._seq, msgs[-1][0])
+        self._buf.extend(fresh)
         self._eof = eof
         if self._buf:
             return self._buf.popleft()
@@ -272,6 +288,8 @@ class RayExecutor:
             if not ray.is_initialized():
                 ray.init(address=self.address, **self.init_kwargs)
             if self._cls is None:
+                # Never restarted or retried: a restarted actor would drive the run again from
+                # its start, beside the laps already stored; a death fails the run instead.
                 self._cls = ray.remote(num_cpus=self.num_cpus, max_concurrency=4, max_restarts=0,
                                        max_task_retries=0)(RunActor)
             return self._cls
