@@ -33,6 +33,7 @@ import os
 import signal
 import threading
 import time
+import traceback
 from collections import deque
 from typing import Any
 
@@ -119,8 +120,6 @@ class RunActor:
         try:
             run_process(self.spec, self.box, self.stop_event, self.estop_event)
         except BaseException:  # noqa: BLE001 - reported as the exit code, as a process's
-            import traceback
-
             traceback.print_exc()
             code = 1
         finally:
@@ -182,7 +181,7 @@ class RayRunHandle:
             self._outcome = ray.get(self.done_ref)
         except RayError as exc:  # the actor, its worker or its node died (or we killed it)
             code = -signal.SIGKILL if self._killed else 1
-            self._outcome = {"code": code, "ended_at": time.time(), "estop_at": None}
+            self._outcome = {"code": code, "ended_at": None, "estop_at": None}
             self.end_reason = "killed (ray.kill)" if self._killed else f"Ray actor died: {_one_line(exc)}"
         return True
 
