@@ -6,6 +6,7 @@ its start-up hooks in as `extensions`."""
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import secrets
@@ -21,6 +22,7 @@ from fastapi.responses import JSONResponse
 
 from server.api import compare, live, runs, studies, tracks
 from server.api.deps import AppState
+from server.api.read_cache import ReadCache
 from server.errors import ServiceError
 from server.settings import Settings, get_settings
 
@@ -65,8 +67,13 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             print(f"rollrace: operator token for this server (set ROLLRACE_OPERATOR_TOKEN to choose one): {token}",
                   file=sys.stderr, flush=True)
         studies_svc = StudyService(store, settings.data_dir, study_launcher)
-        app.state.rollrace = AppState(settings, store, manager, jobs, token, studies_svc)
+        app.state.rollrace = AppState(settings, store, manager, jobs, token, studies_svc,
+                                      read_cache=ReadCache(max_age_s=settings.read_cache_max_age_s))
         stops = [ext(app, app.state.rollrace) for ext in extensions]
+        # Everything loaded so far (NumPy, CasADi, SQLAlchemy, the app) lives as long as the
+        # server: out of the collector's sight, a full collection no longer walks it (a pause
+        # that showed in the reads' p99 under load).
+        gc.freeze()
         try:
             yield
         finally:
@@ -86,14 +93,9 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
 
     from server.api.limits import BodyLimit  # counts a chunked body too (no Content-Length)
 
+    # Raw ASGI (no BaseHTTPMiddleware, which costs every request a task and a stream): it
+    # answers a Content-Length over the limit with 413 before the app runs.
     app.add_middleware(BodyLimit, max_bytes=MAX_BODY_BYTES)
-
-    @app.middleware("http")
-    async def limit_body(request: Request, call_next):
-        length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > MAX_BODY_BYTES:
-            return JSONResponse({"detail": f"request body over {MAX_BODY_BYTES // (1024 * 1024)} MB"}, status_code=413)
-        return await call_next(request)
 
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError):

@@ -7,6 +7,7 @@
     ROLLRACE_MAX_CONCURRENT_RUNS=2   ROLLRACE_CORS_ORIGINS=http://a,http://b   (or a JSON list)
     ROLLRACE_DATA_DIR=data           ROLLRACE_VISER_PORT=8081
     ROLLRACE_MAX_QUEUED_RUNS=8       ROLLRACE_HEARTBEAT_S=5      ROLLRACE_HEARTBEAT_TIMEOUT_S=30
+    ROLLRACE_READ_CACHE_MAX_AGE_S=2  (0: every read queries the database)
     ROLLRACE_EXECUTOR=local          (local: a process per run; thread: on a thread of the server)
                                      (ray: an actor per run; ROLLRACE_RAY_ADDRESS, else RAY_ADDRESS, else local)
     ROLLRACE_STUDY_EXECUTOR=ray      (POST /api/studies: ray, pool, sequential, or off)
@@ -54,6 +55,10 @@ class Settings(BaseSettings):
     # Closed by default: the dashboard is served by the same origin.
     cors_origins: Annotated[list[str], NoDecode] = []
     data_dir: str = "data"
+    # The hot reads' JSON (runs list, laps, samples) is served from memory until the store
+    # writes (server.api.read_cache); this bounds how stale another server's writes can leave
+    # it [s]. 0: no cache (every read queries the database).
+    read_cache_max_age_s: float = Field(default=2.0, ge=0)
     viser_port: int = Field(default=8081, ge=1, le=65535)
     # How a wall-clock run's process is scheduled (controller.service.run.raise_priority):
     # "realtime" asks for SCHED_FIFO (falls back to a higher nice, then to normal, without

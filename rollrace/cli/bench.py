@@ -94,12 +94,16 @@ def _server() -> dict:
     import os
 
     from rollrace.bench.server import bench_ingest_all, bench_laps_latency
+    from rollrace.bench.server_load import bench_server_load
 
     pg = os.environ.get("ROLLRACE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
-    return {"latency": bench_laps_latency(), "ingest": bench_ingest_all(pg)}
+    return {"load": bench_server_load(), "latency": bench_laps_latency(), "ingest": bench_ingest_all(pg)}
 
 
 def _print_server(r: dict) -> None:
+    from rollrace.bench.server_load import format_server_load
+
+    typer.echo(format_server_load(r["load"]))
     lat, ing = r["latency"], r["ingest"]
     typer.echo(f"GET /api/runs/{{id}}/laps, {lat['clients']} concurrent clients: p50 {lat['laps']['p50_ms']:.1f} ms, "
                f"p99 {lat['laps']['p99_ms']:.1f} ms over {lat['laps']['requests']} requests "
@@ -113,7 +117,8 @@ def _print_server(r: dict) -> None:
 
 @bench_app.command("server")
 def bench_server_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
-    """p99 latency of GET laps under 50 clients (vs /api/health) and sample ingest per database."""
+    """The API under wrk's load while a run is live (read cache on vs off, the goal of 1500 req/s at
+    p99 <= 50 ms), p99 of GET laps under 50 Python clients (vs /api/health), sample ingest per database."""
     r = _server()
     print_json(r) if as_json else _print_server(r)
 

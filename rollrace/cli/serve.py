@@ -10,6 +10,8 @@ def register(app: typer.Typer) -> None:
     def serve(
         host: str = typer.Option(None, "--host", help="Bind address (default 127.0.0.1, or ROLLRACE_HOST)."),
         port: int = typer.Option(None, "--port", min=1, max=65535, help="Port (default 8000, or ROLLRACE_PORT)."),
+        access_log: bool = typer.Option(False, "--access-log/--no-access-log",
+                                        help="Log every HTTP request (off: a polling dashboard makes hundreds a second)."),
     ) -> None:
         """Start the server on the database in DATABASE_URL (default sqlite:///data/rollrace.db)."""
         import uvicorn
@@ -24,4 +26,4 @@ def register(app: typer.Typer) -> None:
 
         typer.echo(f"rollrace: serving on http://{host}:{port} (API docs at /docs), "
                    f"database {mask_url(settings.database_url)}", err=True)
-        uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+        uvicorn.run(create_app(settings), host=host, port=port, log_level="info", access_log=access_log)

@@ -16,9 +16,22 @@ class AppState:
     jobs: object
     operator_token: str
     studies: object = None  # server.services.study_jobs.StudyService
+    read_cache: object = None  # server.api.read_cache.ReadCache (the hot reads' JSON)
+
+    def __post_init__(self) -> None:
+        if self.read_cache is None:
+            from server.api.read_cache import ReadCache
+
+            self.read_cache = ReadCache()
 
 
-def state(request: Request) -> AppState:
+def app_state(request: Request) -> AppState:
+    return request.app.state.rollrace
+
+
+async def state(request: Request) -> AppState:
+    """The routes' dependency. Async on purpose: FastAPI runs a plain-def dependency on its thread
+    pool, a thread hop on every request, even for an async route."""
     return request.app.state.rollrace
 
 
@@ -37,7 +50,7 @@ def token_matches(given: str | None, token: str | None) -> bool:
 def require_operator(request: Request) -> None:
     """Writes (runs: start, stop, e-stop; tracks: create, update, delete, raceline jobs) need
     `Authorization: Bearer <token>`, the one operator token; reads need nothing."""
-    token = state(request).operator_token
+    token = app_state(request).operator_token
     header = request.headers.get("authorization", "")
     scheme, _, given = header.partition(" ")
     if scheme.lower() != "bearer" or not token_matches(given, token):

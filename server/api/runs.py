@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 from controller.registry import lowlevel_choices
 from controller.run_inputs import RUN_LIMITS, limits, with_lowlevel
 from server.api.deps import AppState, require_operator, state
+from server.api.read_cache import cache_key
 from server.db.models import RUN_STATUSES
 
 router = APIRouter(prefix="/api", tags=["runs"])
@@ -71,10 +72,12 @@ def estop(st: AppState = Depends(state)) -> dict:
     return {"stopped": st.manager.estop()}
 
 
-@router.get("/runs")
-def list_runs(track_id: int | None = None, plant: str | None = None, roll: bool | None = None,
-              status: Status | None = None, st: AppState = Depends(state)) -> list[dict]:
-    return st.store.list_runs(track_id=track_id, plant=plant, roll=roll, status=status)
+@router.get("/runs", response_model=list[dict])
+async def list_runs(request: Request, track_id: int | None = None, plant: str | None = None,
+                    roll: bool | None = None, status: Status | None = None, st: AppState = Depends(state)) -> Response:
+    store = st.store
+    return await st.read_cache.respond(cache_key(request), lambda: store.generation, lambda: store.list_runs(
+        track_id=track_id, plant=plant, roll=roll, status=status))
 
 
 @router.get("/runs/{run_id}")
@@ -84,16 +87,21 @@ def get_run(run_id: int, st: AppState = Depends(state)) -> dict:
 
 
 # The store raises NotFound (-> 404) for an unknown run: one query per read, not two.
-@router.get("/runs/{run_id}/laps")
-def get_laps(run_id: int, out_lap: bool = False, st: AppState = Depends(state)) -> list[dict]:
+@router.get("/runs/{run_id}/laps", response_model=list[dict])
+async def get_laps(request: Request, run_id: int, out_lap: bool = False, st: AppState = Depends(state)) -> Response:
     """Timed laps; ?out_lap=true puts the run's untimed out-lap (lap 0) first when it has one."""
-    return st.store.get_laps(run_id, out_lap=out_lap)
+    store = st.store
+    return await st.read_cache.respond(cache_key(request), lambda: store.run_generation(run_id),
+                                       lambda: store.get_laps(run_id, out_lap=out_lap))
 
 
-@router.get("/runs/{run_id}/samples")
-def get_samples(run_id: int, lap: int | None = Query(None, ge=0), st: AppState = Depends(state)) -> dict:
+@router.get("/runs/{run_id}/samples", response_model=dict)
+async def get_samples(request: Request, run_id: int, lap: int | None = Query(None, ge=0),
+                      st: AppState = Depends(state)) -> Response:
     """All samples, or one lap's (lap 0: the out-lap, or the samples outside every lap)."""
-    return st.store.get_samples(run_id, lap=lap)
+    store = st.store
+    return await st.read_cache.respond(cache_key(request), lambda: store.run_generation(run_id),
+                                       lambda: store.get_samples(run_id, lap=lap))
 
 
 @router.get("/runs/{run_id}/delivery")

@@ -33,12 +33,13 @@ from __future__ import annotations
 import os
 import re
 import socket
+import threading
 from datetime import timezone
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from sqlalchemy import delete, func, insert, select, text, update
+from sqlalchemy import delete, event, func, insert, select, text, update
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError, IntegrityError, InterfaceError, OperationalError, StatementError
 from sqlalchemy.orm import Session, sessionmaker
@@ -148,12 +149,32 @@ class Store:
         self.url: URL = normalize_url(url)
         self.engine = make_engine(self.url, echo=echo)
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        # Bumped by every INSERT, UPDATE or DELETE this engine sends (and by the sample writes,
+        # which PostgreSQL's COPY sends past the engine): a read cached at one generation is
+        # what the database held then (server.api.read_cache). Writes by another process are
+        # not seen here; the cache's age limit bounds those.
+        self.generation = 0
+        self._uncounted = threading.local()  # set around a write no read shows (heartbeats)
+        self._run_generation: dict[int, int] = {}  # per run: its laps' and samples' writes
+        event.listen(self.engine, "after_cursor_execute", self._count_write)
         if migrate:
             try:
                 upgrade(self.engine)  # a fresh database gets the schema; an old one, new migrations
             except (OperationalError, InterfaceError) as exc:
                 self.engine.dispose()
                 raise Unavailable(f"database {mask_url(self.url)} unavailable: {one_line(exc)}") from exc
+
+    def run_generation(self, run_id: int) -> int:
+        """Bumped after each commit that changes run_id's laps or samples (or deletes it): the
+        generation of that run's cached laps and samples, which another run's writes leave alone."""
+        return self._run_generation.get(run_id, 0)
+
+    def _run_written(self, run_id: int) -> None:
+        self._run_generation[run_id] = self._run_generation.get(run_id, 0) + 1
+
+    def _count_write(self, conn, cursor, statement: str, params, context, executemany) -> None:
+        if statement.lstrip()[:6].upper() in ("INSERT", "UPDATE", "DELETE") and not getattr(self._uncounted, "on", False):
+            self.generation += 1
 
     @property
     def dialect(self) -> str:
@@ -174,9 +195,12 @@ class Store:
     @contextmanager
     def _tx(self) -> Iterator[Session]:
         """One session, one transaction: committed on success, rolled back on any error."""
+        g0 = self.generation
         try:
             with self._sessions.begin() as session:
                 yield session
+            if self.generation != g0:  # it wrote: once more after the commit, so a read cached
+                self.generation += 1   # between a write and its commit is never served
         except ServiceError:
             raise
         except (OperationalError, InterfaceError) as exc:
@@ -444,7 +468,8 @@ class Store:
             if status in ACTIVE_STATUSES:
                 raise Conflict(f"run {run_id} is {status}; stop it first")
             s.execute(delete(Run).where(Run.id == run_id))  # laps, samples: ON DELETE CASCADE
-            return True
+        self._run_written(run_id)  # its id may come back (SQLite reuses the highest)
+        return True
 
     def abort_stale_runs(self, *, spare_live_local: bool = True,
                          heartbeat_timeout_s: float | None = HEARTBEAT_TIMEOUT_S) -> int:
@@ -488,10 +513,14 @@ class Store:
         ids = [int(r) for r in run_ids]
         if not ids:
             return 0
-        with self._tx() as s:
-            return s.execute(
-                update(Run).where(Run.id.in_(ids), Run.status.in_(ACTIVE_STATUSES)).values(heartbeat_at=utcnow())
-            ).rowcount
+        self._uncounted.on = True  # no read shows heartbeat_at: the cached reads stay good
+        try:
+            with self._tx() as s:
+                return s.execute(
+                    update(Run).where(Run.id.in_(ids), Run.status.in_(ACTIVE_STATUSES)).values(heartbeat_at=utcnow())
+                ).rowcount
+        finally:
+            self._uncounted.on = False
 
     # ------------------------------------------------------- laps and samples
     def add_lap(self, run_id: int, lap: Mapping[str, Any], samples: Mapping[str, Sequence[Any]]) -> dict[str, Any]:
@@ -513,7 +542,9 @@ class Store:
             except IntegrityError as exc:
                 raise Conflict(f"run {run_id} already has lap {values['lap']}") from exc
             _insert_samples(s, run_id, values["lap"], columns, n)
-            return lap_dict(row)
+            out = lap_dict(row)
+        self._run_written(run_id)
+        return out
 
     def add_samples(self, run_id: int, lap: int, samples: Mapping[str, Sequence[Any]]) -> int:
         """Save samples of a lap that did not complete (the tail of a run); returns how many."""
@@ -526,7 +557,9 @@ class Store:
             if s.scalar(select(Lap.id).where(Lap.run_id == run_id, Lap.lap == lap)) is not None:
                 raise Conflict(f"run {run_id} lap {lap} is complete; its samples came with it")
             _insert_samples(s, run_id, lap, columns, n)
-            return n
+        self.generation += 1  # COPY bypasses the engine's events
+        self._run_written(run_id)
+        return n
 
     def get_laps(self, run_id: int, out_lap: bool = False) -> list[dict[str, Any]]:
         """The run's timed laps (1, 2, ...); with out_lap, its untimed out-lap (lap 0) first."""

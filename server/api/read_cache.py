@@ -1,0 +1,100 @@
+"""Cached JSON of the dashboard's hot reads (the runs list, a run's laps and samples).
+
+A dashboard polls the same few URLs many times a second per viewer, and a finished run's laps
+never change. Each response is kept as its JSON bytes under the store's write generation of
+what it shows (server.db.store.Store: `generation`, bumped by every write this server makes,
+for the runs list; `run_generation(id)`, bumped by a run's lap and sample writes, for its laps
+and samples, so a live run's laps leave another run's cached), so a read after a write always
+sees it; `max_age_s` bounds what a second server writing to the same database
+can leave stale. The cache hit never leaves the event loop: no thread hop, no query, no
+serialization.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import threading
+import time
+from collections import OrderedDict
+from typing import Any, Callable
+
+from fastapi import Response
+from starlette.concurrency import run_in_threadpool
+
+MAX_BYTES = 64 * 2**20  # whole cache
+MAX_ENTRY_BYTES = 8 * 2**20  # one response (a long run's samples are larger: not kept)
+
+
+class ReadCache:
+    def __init__(self, max_age_s: float = 2.0, max_bytes: int = MAX_BYTES):
+        self.max_age_s, self.max_bytes = max_age_s, max_bytes
+        self._entries: OrderedDict[str, tuple[int, float, bytes]] = OrderedDict()
+        self._bytes = 0
+        self._lock = threading.Lock()
+        self._inflight: dict[tuple[str, int], asyncio.Future] = {}  # one query per key and generation
+        self.hits = self.misses = 0
+
+    def _get(self, key: str, generation: int) -> bytes | None:
+        with self._lock:
+            e = self._entries.get(key)
+            if e is None or e[0] != generation or not time.monotonic() - e[1] < self.max_age_s:
+                return None
+            self._entries.move_to_end(key)
+            return e[2]
+
+    def _put(self, key: str, generation: int, body: bytes) -> None:
+        if len(body) > MAX_ENTRY_BYTES:
+            return
+        with self._lock:
+            old = self._entries.pop(key, None)
+            if old is not None:
+                self._bytes -= len(old[2])
+            self._entries[key] = (generation, time.monotonic(), body)
+            self._bytes += len(body)
+            while self._bytes > self.max_bytes and self._entries:
+                _, (_, _, b) = self._entries.popitem(last=False)
+                self._bytes -= len(b)
+
+    async def respond(self, key: str, generation_of: Callable[[], int], fetch: Callable[[], Any]) -> Response:
+        """The JSON of fetch() (run on the thread pool on a miss), from the cache while
+        generation_of() (the store's write generation of what fetch reads) has not moved."""
+        if not self.max_age_s > 0:  # off: every request its own query, as without a cache
+            self.misses += 1
+            return Response(content=await run_in_threadpool(lambda: _encode(fetch())), media_type="application/json")
+        generation = generation_of()  # read before the query: a write during it makes this entry old
+        body = self._get(key, generation)
+        if body is not None:
+            self.hits += 1
+            return Response(content=body, media_type="application/json")
+        # Single flight: when an entry goes old, every client polling it misses at once; they
+        # wait for one query instead of queueing fifty on the thread pool (that queue was the
+        # p99 of the cached reads: ~5x their median).
+        flight = self._inflight.get((key, generation))
+        if flight is not None:
+            self.hits += 1
+            return Response(content=await asyncio.shield(flight), media_type="application/json")
+        self.misses += 1
+        flight = asyncio.get_running_loop().create_future()
+        self._inflight[(key, generation)] = flight
+        try:
+            body = await run_in_threadpool(lambda: _encode(fetch()))
+        except BaseException as exc:
+            flight.set_exception(exc)
+            flight.exception()  # retrieved: no "never retrieved" warning when nobody else waited
+            raise
+        finally:
+            self._inflight.pop((key, generation), None)
+        flight.set_result(body)
+        self._put(key, generation, body)
+        return Response(content=body, media_type="application/json")
+
+
+def _encode(obj: Any) -> bytes:
+    return json.dumps(obj, ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode()
+
+
+def cache_key(request) -> str:
+    """The path and query as sent (the whole URL object is not needed, and costs)."""
+    q = request.scope.get("query_string", b"")
+    return request.scope["path"] + ("?" + q.decode("latin-1") if q else "")
