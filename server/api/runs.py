@@ -104,18 +104,25 @@ async def get_samples(request: Request, run_id: int, lap: int | None = Query(Non
                                        lambda: store.get_samples(run_id, lap=lap))
 
 
-@router.get("/runs/{run_id}/delivery")
-def get_delivery(run_id: int, st: AppState = Depends(state)) -> dict:
+@router.get("/runs/{run_id}/delivery", response_model=dict)
+async def get_delivery(request: Request, run_id: int, st: AppState = Depends(state)) -> Response:
     """The run's delivered command identified from its own telemetry (rollrace identify): per
-    input gain, delay and their 95 % bootstrap intervals; the paper's gains beside them."""
+    input gain, delay and their 95 % bootstrap intervals; the paper's gains beside them. The
+    bootstrap takes ~0.3 s for a 10-lap run: kept until the run's samples change."""
+    store = st.store
+    return await st.read_cache.respond(cache_key(request), lambda: store.run_generation(run_id),
+                                       lambda: _delivery(store, run_id))
+
+
+def _delivery(store, run_id: int) -> dict:
     from controller.jsonsafe import clean
     from controller.params import Params, ParamsError, with_overrides
     from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
 
-    run = st.store.get_run(run_id)
+    run = store.get_run(run_id)
     if run is None:
         raise HTTPException(404, f"no run {run_id}")
-    samples = st.store.get_samples(run_id, columns=["t", *STATE_COLUMNS, *COMMAND_COLUMNS])
+    samples = store.get_samples(run_id, columns=["t", *STATE_COLUMNS, *COMMAND_COLUMNS])
     try:
         params = with_overrides(Params(), run.get("params") or {})
     except ParamsError:
