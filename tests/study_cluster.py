@@ -151,9 +151,16 @@ def scenarios(work: Path, temp_dir: str, report: dict) -> None:
 
     cmd = study_cmd(work, "node-kill")
     proc = subprocess.Popen(cmd, env=env(), cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    report["node_kill"] = {"runs_before_kill": wait_runs(db, "node-kill", 2, proc)}
-    report["node_kill"]["node_processes"] = sorted(session_pids(node).values())
+    wait_runs(db, "node-kill", 2, proc)
+    # Kill it while one of its workers drives a point (between two points it may be idle for a
+    # moment: waiting for that, not asserting on a lucky instant, keeps the test off the clock).
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None and not any(
+            cmd.startswith("ray::_ray_point") for cmd in session_pids(node).values()):
+        time.sleep(0.01)
+    report["node_kill"] = {"node_processes": sorted(session_pids(node).values())}
     kill_node(node)
+    report["node_kill"]["runs_before_kill"] = count_runs(db, "node-kill")
     stdout, stderr = proc.communicate(timeout=300)
     try:
         summary = {"rc": proc.returncode, **json.loads(stdout)}
