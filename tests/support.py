@@ -46,3 +46,48 @@ def finished_runs(client, plants=("fourwheel", "bicycle"), laps: int = 1, header
                    timeout=300, what=f"run {rid} to end", step=0.1)
         assert client.get(f"/api/runs/{rid}").json()["status"] == "completed"
     return out
+
+
+def loopback_namespace_missing() -> str | None:
+    """Why a test cannot run Ray in a loopback-only network namespace here (None: it can). Ray
+    listens on the machine's interface address, so its tests run inside `unshare -n`."""
+    import os
+    import shutil
+
+    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
+        return "needs root, unshare and ip for a loopback-only network namespace"
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return "ray is not installed"
+    return None
+
+
+def run_in_loopback_namespace(script: str, work, timeout_s: float = 400) -> dict:
+    """Run tests/<script> WORK REPORT inside `unshare -n` (loopback up, nothing else) in a session
+    of its own, killed whole afterwards (whatever Ray left: its workers have process groups of
+    their own, but stay in the session), and return the JSON report it wrote; a failed assertion
+    shows the script's output when it wrote none or reported an error."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from study_cluster import kill_node
+
+    root = Path(__file__).resolve().parents[1]
+    report = Path(work) / "report.json"
+    cmd = f"ip link set lo up; exec {sys.executable} {root / 'tests' / script} {work} {report}"
+    p = subprocess.Popen(["unshare", "-n", "bash", "-c", cmd], cwd=root, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        output, _ = p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        output = "(timed out)"
+    finally:
+        kill_node(p.pid)  # every process of the script's session
+        p.wait()
+    assert report.exists(), f"{script} wrote no report:\n{output[-3000:]}"
+    data = json.loads(report.read_text())
+    assert "error" not in data, f"{data['error']}\n{data.get('traceback', '')}\n{output[-2000:]}"
+    return data

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from server.settings import Settings
+from support import loopback_namespace_missing, run_in_loopback_namespace
 
 ROOT = Path(__file__).resolve().parents[1]
 ray = pytest.importorskip("ray")
@@ -69,26 +70,10 @@ def test_the_mailbox_reads_as_a_pipe_with_back_pressure_and_answers_a_lost_take_
 # ------------------------------------------------------------------ a real Ray head on loopback
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
-    from test_study import _can_unshare
-
-    why = _can_unshare()
+    why = loopback_namespace_missing()
     if why:
         pytest.skip(why)
-    work = tmp_path_factory.mktemp("ray_executor")
-    path = work / "report.json"
-    script = f"ip link set lo up; exec {sys.executable} {ROOT / 'tests' / 'ray_executor_driver.py'} {work} {path}"
-    p = subprocess.Popen(["unshare", "-n", "bash", "-c", script], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        stdout, stderr = p.communicate(timeout=300)
-    except subprocess.TimeoutExpired:  # the script's own teardown did not run: end its session (Ray, server)
-        from study_cluster import kill_node
-
-        kill_node(p.pid)
-        stdout, stderr = p.communicate()
-    assert path.exists(), f"the driver wrote no report:\n{stdout[-2000:]}\n{stderr[-2000:]}"
-    data = json.loads(path.read_text())
-    assert "error" not in data, f"{data['error']}\n{data.get('traceback', '')}"
+    data = run_in_loopback_namespace("ray_executor_driver.py", tmp_path_factory.mktemp("ray_executor"), 300)
     latency = {"estop_ms": [{k: round(e[k], 2) for k in ("call_ms", "reach_ms", "end_run_ms", "end_ms", "seen_ms")}
                             for e in data["estops"]],
                "stop_ms": {k: round(data["stop"][k], 2) for k in ("call_ms", "end_run_ms", "end_ms", "seen_ms")},

@@ -216,32 +216,12 @@ def test_the_app_builds_without_importing_ray(tmp_path):
 def test_the_default_launcher_runs_a_posted_study_on_ray_in_a_loopback_namespace(tmp_path):
     """The server's default (ROLLRACE_STUDY_EXECUTOR=ray): the driver process starts a local
     Ray, which listens on every interface, so only inside a namespace that has loopback alone."""
-    import os
-    import shutil
-    import signal
-    import subprocess
-    from pathlib import Path
+    from support import loopback_namespace_missing, run_in_loopback_namespace
 
-    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
-        pytest.skip("needs root, unshare and ip for a loopback-only network namespace")
-    pytest.importorskip("ray")
-    import json
-
-    root = Path(__file__).resolve().parents[1]
-    report = tmp_path / "report.json"
-    script = f"ip link set lo up; exec {sys.executable} {root / 'tests' / 'study_api_ray.py'} {tmp_path} {report}"
-    p = subprocess.Popen(["unshare", "-n", "bash", "-c", script], cwd=root, stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    try:
-        output, _ = p.communicate(timeout=400)
-    finally:
-        try:  # whatever Ray left in the session: the script's session only
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    assert report.exists(), output[-3000:]
-    data = json.loads(report.read_text())
-    assert "error" not in data, data["error"]
+    why = loopback_namespace_missing()
+    if why:
+        pytest.skip(why)
+    data = run_in_loopback_namespace("study_api_ray.py", tmp_path)
     assert data["post"][0] == 202, data["post"]
     st = data["study"]
     assert st["status"] == "completed" and st["progress"]["done"] == 2, (st["progress"], st["driver"], data["log"])

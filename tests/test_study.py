@@ -6,8 +6,6 @@ the study resumed."""
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +14,7 @@ import pytest
 
 from controller.study import StudyError, expand, load_spec, parse_spec
 from test_store import db_url, pg_base_url  # noqa: F401 - the store's fixtures: SQLite and PostgreSQL
+from support import loopback_namespace_missing, run_in_loopback_namespace
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = str(ROOT / "tracks" / "l_track.json")
@@ -182,37 +181,13 @@ def test_a_point_run_is_stored_once_on_both_databases(db_url):
 
 
 # ------------------------------------------------------------------ a real Ray cluster on loopback
-def _can_unshare() -> str | None:
-    if os.geteuid() != 0 or shutil.which("unshare") is None or shutil.which("ip") is None:
-        return "needs root, unshare and ip for a loopback-only network namespace"
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return "ray is not installed"
-    return None
-
-
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    why = _can_unshare()
+    why = loopback_namespace_missing()
     if why:
         pytest.skip(why)
     work = tmp_path_factory.mktemp("cluster")
-    report = work / "report.json"
-    script = f"ip link set lo up; exec {sys.executable} {ROOT / 'tests' / 'study_cluster.py'} {work} {report}"
-    p = subprocess.Popen(["unshare", "-n", "bash", "-c", script], cwd=ROOT, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        stdout, stderr = p.communicate(timeout=400)
-    except subprocess.TimeoutExpired:  # the script's own teardown did not run: end its session (the head)
-        from study_cluster import kill_node
-
-        kill_node(p.pid)
-        stdout, stderr = p.communicate()
-    assert report.exists(), f"the cluster script wrote no report:\n{stdout[-2000:]}\n{stderr[-2000:]}"
-    data = json.loads(report.read_text())
-    assert "error" not in data, data["error"]
-    return work, data
+    return work, run_in_loopback_namespace("study_cluster.py", work)
 
 
 def _complete(part: dict) -> None:
