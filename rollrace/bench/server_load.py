@@ -53,7 +53,11 @@ def _one_server(tmp: str, cache_age_s: float, connections: int, seconds: float) 
             time.sleep(0.2)
         live = httpx.post(f"{base}/api/runs", json={"track_id": tid, "laps": 50, "realtime": True},
                           headers=auth, timeout=60).json()["id"]
-        while httpx.get(f"{base}/api/runs/{live}").json()["status"] == "queued":
+        # Measured once it drives: its process start (imports, the MPC's first solve) is not a
+        # live run's steady load.
+        t0 = time.monotonic()
+        while ((httpx.get(f"{base}/api/runs/{live}").json().get("live") or {}).get("sim_time_s", 0.0) < 2.0
+               and time.monotonic() - t0 < 60):
             time.sleep(0.1)
         paths = {"health": "/api/health", "runs": "/api/runs", "laps": f"/api/runs/{done}/laps",
                  "samples_lap": f"/api/runs/{done}/samples?lap=1", "live_laps": f"/api/runs/{live}/laps"}
@@ -82,7 +86,7 @@ def bench_server_load(connections: int = 50, seconds: float = 5.0) -> dict:
 def format_server_load(r: dict) -> str:
     if "error" in r:
         return f"server load: not measured ({r['error']})"
-    lines = [f"wrk, {r['connections']} connections, {r['seconds']:g} s per URL, a realtime run live "
+    lines = [f"wrk, {r['connections']} connections, {r['seconds']:g} s per URL, a realtime run driving "
              f"(its status during the load: {r['cache_on']['live_status']})",
              f"{'URL':<12} {'cache on req/s':>15} {'p50':>7} {'p99 [ms]':>9} {'cache off req/s':>16} {'p99 [ms]':>9} "
              f"{'on/off':>7}"]
