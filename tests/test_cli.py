@@ -143,3 +143,18 @@ def test_params_file_is_applied_and_recorded(tmp_path):
     bad.write_text("[plant]\nlatency = 1\n")
     res = _rollrace("run", "--laps", "1", "--params", str(bad))
     assert res.returncode == 2 and "unknown parameter 'plant.latency'" in res.stderr
+
+
+def test_help_shows_no_type_beside_a_flag():
+    """A flag takes no value: its help line has no type ("--json <bool>" read as if it took one),
+    while an option that takes a value keeps its type."""
+    from typer.testing import CliRunner
+
+    from rollrace.cli import app
+
+    for cmd in (["compare", "--help"], ["run", "--help"], ["identify", "--help"], ["--help"]):
+        out = CliRunner().invoke(app, cmd, terminal_width=160)
+        assert out.exit_code == 0, out.output
+        assert "<bool>" not in out.output, (cmd, out.output)
+    run_help = CliRunner().invoke(app, ["run", "--help"], terminal_width=160).output
+    assert "<int>" in run_help and "--help" in run_help

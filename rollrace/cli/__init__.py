@@ -3,6 +3,18 @@
 from __future__ import annotations
 
 import typer
+from typer.core import TyperOption
+
+_display_type_rich = TyperOption.display_type_rich
+
+
+def _flag_shows_no_type(self, ctx):
+    # Typer 0.29 prints a type beside every option, flags too ("--json <bool>", "--help <bool>"),
+    # which reads as if they took a value. A flag takes none: no type column for it.
+    return None if self.is_flag else _display_type_rich(self, ctx)
+
+
+TyperOption.display_type_rich = _flag_shows_no_type
 
 app = typer.Typer(
     help="rollrace: race a wheeled quadruped with active roll control (raceline, MPC, laps).",
