@@ -44,6 +44,7 @@ _STATE = ("x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta")
 _COMMANDS = ("a_x_cmd", "m_psi_cmd", "m_theta_cmd")
 _STEP_SCHEME = ModelScheme("exp-rk4", 1)  # one sample step (0.02 s): exact lateral pair, RK4 rest
 BETA_MIN_SPEED = 0.5  # below it the measured slip angle is noise (the velocity's direction)
+PRIOR_WEIGHT = 0.01  # of a prior residual against the data's (each run's mean squared error): only flat directions feel it
 
 
 class FitError(ValueError):
@@ -174,15 +175,14 @@ def fit_vehicle(runs: Sequence[Series], prior: VehicleParams, names: Sequence[st
         for s, starts, steps, meas, beta_ok in plan:
             err = (rollout(s, p, starts, steps, force_speed=True) - meas) * (weight / scale)[None, :, None]
             err[:, 1][~beta_ok] = 0.0
-            n_runs = math.sqrt(err.size)  # every run weighs the same whatever its length
-            parts.append(err.ravel() / n_runs)
+            parts.append(err.ravel() / math.sqrt(err.size))  # every run weighs the same whatever its length
             if "w" in names or "h" in names:
                 lt = (s.ltr - ltr(s.a_y, s.z[:, THETA], p)) / ltr_scale
                 parts.append(lt / math.sqrt(lt.size))
         return np.concatenate(parts)
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        return np.concatenate([data_residuals(x), 0.01 * (x - x0) / sigma])
+        return np.concatenate([data_residuals(x), PRIOR_WEIGHT * (x - x0) / sigma])
 
     try:
         span = math.log(bound_factor)
@@ -190,13 +190,13 @@ def fit_vehicle(runs: Sequence[Series], prior: VehicleParams, names: Sequence[st
                             diff_step=1e-4, max_nfev=200)
     except ValueError as exc:  # a trial point the model cannot take (a non-finite rollout)
         raise FitError(f"the fit failed: {exc}") from None
-    share = data_share(sol.jac[:-len(names)], (0.01 / sigma) ** 2)
-    rel_se = dict(zip(names, (float(x) for x in share)))
-    held = tuple(n for n, x in rel_se.items() if x < 0.5)
-    at_bound = tuple(n for n, x, a in zip(names, sol.x, x0) if abs(abs(x - a) - span) < 1e-3)
-    cost_prior = 0.5 * float(np.sum(data_residuals(x0) ** 2))
-    return FitResult(vehicle=vehicle(sol.x), prior=prior, names=names, data_share=rel_se, held_by_prior=held, at_bound=at_bound,
-                     cost=0.5 * float(np.sum(data_residuals(sol.x) ** 2)), cost_prior=cost_prior, nfev=int(sol.nfev))
+    n = len(names)
+    shares = dict(zip(names, (float(x) for x in data_share(sol.jac[:-n], (PRIOR_WEIGHT / sigma) ** 2))))
+    return FitResult(vehicle=vehicle(sol.x), prior=prior, names=names, data_share=shares,
+                     held_by_prior=tuple(k for k, x in shares.items() if x < 0.5),
+                     at_bound=tuple(k for k, x, a in zip(names, sol.x, x0) if abs(abs(x - a) - span) < 1e-3),
+                     cost=0.5 * float(np.sum(sol.fun[:-n] ** 2)),  # the data part of the residuals at the solution
+                     cost_prior=0.5 * float(np.sum(data_residuals(x0) ** 2)), nfev=int(sol.nfev))
 
 
 def data_share(jac_data: np.ndarray, prior_info: float) -> np.ndarray:
