@@ -12,8 +12,76 @@ function plotWidth(container) {
   return Math.max(240, Math.floor(container.clientWidth || container.parentElement.clientWidth || 480));
 }
 
+// --- linked cursor and zoom ------------------------------------------------------------
+// Plots made with the same `sync` key share one cursor (uPlot's own cursor sync, matched by x
+// value, so laps of different lengths line up) and one x range (MoTeC/AiM behaviour: zoom one,
+// all follow). Other views (track maps, replay) listen with onCursor / onZoom and can drive the
+// plots with setCursorX / setZoom.
+const groups = new Map(); // key -> {plots: Set<uPlot>, cursor: Set<fn>, zoom: Set<fn>, busy}
+
+export function linkGroup(key) {
+  let g = groups.get(key);
+  if (!g) { g = { plots: new Set(), cursor: new Set(), zoom: new Set(), busy: false, x: null }; groups.set(key, g); }
+  return {
+    onCursor(fn) { g.cursor.add(fn); return () => g.cursor.delete(fn); },
+    onZoom(fn) { g.zoom.add(fn); return () => g.zoom.delete(fn); },
+    // x: a value on the shared axis, or null to hide the cursor.
+    setCursorX(x) {
+      g.x = x;
+      const u = [...g.plots][0];
+      if (u) {
+        const left = x === null || !Number.isFinite(x) ? -10 : u.valToPos(x, "x");
+        u.setCursor({ left, top: u.cursor.top > 0 ? u.cursor.top : 10 });
+      } else for (const fn of g.cursor) fn(x, null);
+    },
+    setZoom(min, max) { for (const u of g.plots) { u.setScale("x", { min, max }); break; } },
+    resetZoom() { for (const u of g.plots) { const d = u.data[0]; if (d.length) u.setScale("x", { min: d[0], max: d[d.length - 1] }); break; } },
+    get cursorX() { return g.x; },
+    get plots() { return [...g.plots]; },
+  };
+}
+
+function syncHooks(key) {
+  const g = groups.get(key) || (linkGroup(key), groups.get(key));
+  return {
+    g,
+    hooks: {
+      init: [(u) => g.plots.add(u)],
+      destroy: [(u) => g.plots.delete(u)],
+      setCursor: [(u) => {
+        const left = u.cursor.left;
+        const x = left === undefined || left < 0 ? null : u.posToVal(left, "x");
+        if (x === g.x && g.x !== null) return;
+        g.x = x;
+        for (const fn of g.cursor) fn(x, u);
+      }],
+      setScale: [(u, scaleKey) => {
+        if (scaleKey !== "x" || g.busy) return;
+        g.busy = true;
+        const { min, max } = u.scales.x;
+        try {
+          for (const o of g.plots) if (o !== u && (o.scales.x.min !== min || o.scales.x.max !== max)) o.setScale("x", { min, max });
+          for (const fn of g.zoom) fn(min, max, u);
+        } finally { g.busy = false; }
+      }],
+    },
+  };
+}
+
+// y range with a minimum span: a flat channel (a roll OFF run's roll, all ~0) otherwise
+// auto-ranges to nonsense; `minSpan` in the channel's units.
+function paddedRange(minSpan) {
+  return (u, lo, hi) => {
+    if (lo === null || hi === null || !Number.isFinite(lo) || !Number.isFinite(hi)) return [-minSpan / 2, minSpan / 2];
+    const mid = (lo + hi) / 2;
+    const span = Math.max(hi - lo, minSpan);
+    return [mid - span * 0.55, mid + span * 0.55];
+  };
+}
+
 // Curves [{x, y, label, color, dash?}] drawn against a shared x axis (uPlot.join aligns them).
-export function overlayPlot(container, curves, { xLabel = "distance in lap [m]", yLabel = "", height = 220, xTime = false } = {}) {
+// sync: a linkGroup key (cursor + x zoom shared); minSpan: the y axis's smallest span.
+export function overlayPlot(container, curves, { xLabel = "distance in lap [m]", yLabel = "", height = 220, xTime = false, sync = null, minSpan = null } = {}) {
   const old = plots.get(container);
   if (old) old.destroy();
   container.replaceChildren();
@@ -27,9 +95,9 @@ export function overlayPlot(container, curves, { xLabel = "distance in lap [m]",
   const opts = {
     width: plotWidth(container),
     height,
-    scales: { x: { time: xTime } },
+    scales: { x: { time: xTime }, ...(minSpan ? { y: { range: paddedRange(minSpan) } } : {}) },
     legend: { live: true },
-    cursor: { drag: { x: true, y: false } },
+    cursor: { drag: { x: true, y: false }, ...(sync ? { sync: { key: sync, setSeries: false, scales: ["x", null] } } : {}) },
     axes: [
       { label: xLabel, stroke: COLORS.axis, grid: { stroke: COLORS.grid, width: 1 } },
       { label: yLabel, stroke: COLORS.axis, grid: { stroke: COLORS.grid, width: 1 }, size: 56 },
@@ -42,8 +110,14 @@ export function overlayPlot(container, curves, { xLabel = "distance in lap [m]",
       })),
     ],
   };
+  if (sync) opts.hooks = syncHooks(sync).hooks;
   const u = new uPlot(opts, data, container);
   plots.set(container, u);
+  if (sync) {
+    // A plot redrawn while the group is zoomed starts at the group's range, not its own.
+    const peer = [...groups.get(sync).plots].find((o) => o !== u);
+    if (peer && peer.scales.x.min !== null) u.setScale("x", { min: peer.scales.x.min, max: peer.scales.x.max });
+  }
   return u;
 }
 
