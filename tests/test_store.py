@@ -42,7 +42,7 @@ from server.errors import InvalidInput
 from server.settings import Settings, get_settings
 
 PG_DEFAULT_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
-TABLES = {"tracks", "racelines", "runs", "laps", "samples", "alembic_version"}
+TABLES = {"tracks", "racelines", "runs", "laps", "samples", "run_tags", "alembic_version"}
 L_TRACK = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
 
 
@@ -114,7 +114,7 @@ def test_migrations_create_every_table_and_rerun_is_a_noop(db_url):
     try:
         names = set(inspect(store.engine).get_table_names())
         assert TABLES <= names, names
-        assert current(store.engine) == head() == "0004"
+        assert current(store.engine) == head() == "0005"
         upgrade(db_url)  # again: nothing to do, nothing breaks
         upgrade(store.engine)
         assert current(db_url) == head()

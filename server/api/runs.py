@@ -1,8 +1,9 @@
-"""Runs: start, stop, e-stop, and their laps and samples."""
+"""Runs: start, stop, e-stop, their laps and samples; notes, tags, delete; the list in pages."""
 
 from __future__ import annotations
 
 from typing import Any, Literal
+from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
@@ -12,6 +13,7 @@ from controller.run_inputs import RUN_LIMITS, limits, with_lowlevel
 from server.api.deps import AppState, require_operator, state
 from server.api.read_cache import cache_key
 from server.db.models import RUN_STATUSES
+from server.errors import Conflict
 
 router = APIRouter(prefix="/api", tags=["runs"])
 Status = Literal[RUN_STATUSES]  # a tuple subscript is the same as listing them
@@ -37,6 +39,19 @@ class RunIn(BaseModel):
     policy: str | None = None
     realtime: bool = False
     notes: str = Field("", max_length=2000)
+
+
+class RunPatch(BaseModel):
+    """What an operator may change after a run: its notes, its tags (the whole list: it
+    replaces the run's tags). The tags' rules are the store's (server.db.run_reads)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    notes: str | None = Field(None, max_length=2000)
+    tags: list[str] | None = None
+
+
+PAGE_DEFAULT, PAGE_MAX = 50, 500
 
 
 def _run(st: AppState, run_id: int) -> dict:
@@ -74,16 +89,58 @@ def estop(st: AppState = Depends(state)) -> dict:
 
 @router.get("/runs", response_model=list[dict])
 async def list_runs(request: Request, track_id: int | None = None, plant: str | None = None,
-                    roll: bool | None = None, status: Status | None = None, st: AppState = Depends(state)) -> Response:
+                    roll: bool | None = None, status: Status | None = None,
+                    tag: list[str] = Query([], description="runs having every one of these tags (repeatable)"),
+                    limit: int = Query(PAGE_DEFAULT, ge=1, le=PAGE_MAX), offset: int = Query(0, ge=0),
+                    st: AppState = Depends(state)) -> Response:
+    """One page of runs, newest first; `X-Total-Count` says how many match the filters, and a
+    `Link: <...>; rel="next"` header points to the next page while there is one."""
     store = st.store
-    return await st.read_cache.respond(cache_key(request), lambda: store.generation, lambda: store.list_runs(
-        track_id=track_id, plant=plant, roll=roll, status=status))
+    filters = {"track_id": track_id, "plant": plant, "roll": roll, "status": status, "tags": tag}
+    generation = lambda: store.generation  # noqa: E731 - both entries: every write of this server
+    page = await st.read_cache.respond(cache_key(request), generation,
+                                       lambda: store.list_runs(limit=limit, offset=offset, **filters))
+    # The count is cached apart, by the filters alone: every page of one listing shares it.
+    shown = {k: v for k, v in request.query_params.multi_items() if k not in ("limit", "offset")}
+    counted = await st.read_cache.respond(f"{request.scope['path']}#count?{urlencode(shown)}", generation,
+                                          lambda: store.count_runs(**filters))
+    total = int(counted.body)
+    page.headers["X-Total-Count"] = str(total)
+    if offset + limit < total:
+        nxt = [(k, v) for k, v in request.query_params.multi_items() if k not in ("limit", "offset")]
+        nxt += [("limit", str(limit)), ("offset", str(offset + limit))]
+        page.headers["Link"] = f'<{request.scope["path"]}?{urlencode(nxt)}>; rel="next"'
+    return page
 
 
 @router.get("/runs/{run_id}")
 def get_run(run_id: int, st: AppState = Depends(state)) -> dict:
     _run(st, run_id)
     return st.manager.status(run_id)
+
+
+@router.patch("/runs/{run_id}", dependencies=[Depends(require_operator)])
+def patch_run(run_id: int, body: RunPatch, st: AppState = Depends(state)) -> dict:
+    """Edit a run's notes and/or tags (any status: a live run's notes too)."""
+    if body.notes is None and body.tags is None:
+        raise HTTPException(422, "nothing to change: give notes and/or tags")
+    return st.store.update_run(run_id, notes=body.notes, tags=body.tags)
+
+
+@router.delete("/runs/{run_id}", dependencies=[Depends(require_operator)])
+def delete_run(run_id: int, st: AppState = Depends(state)) -> dict:
+    """Delete a finished run with its laps, samples and tags (one transaction); 409 while it
+    is live: queued, running, or stopping (its process not yet ended and its records written)."""
+    _run(st, run_id)
+    if run_id in st.manager.active_ids() or run_id in st.manager.processes():
+        raise Conflict(f"run {run_id} is still live (stopping); wait until it has ended, then delete it")
+    try:
+        deleted = st.store.delete_run(run_id)
+    except Conflict:
+        raise Conflict(f"run {run_id} is live (queued or running); stop it first, then delete it") from None
+    if not deleted:  # gone meanwhile
+        raise HTTPException(404, f"run {run_id} not found")
+    return {"deleted": run_id}
 
 
 # The store raises NotFound (-> 404) for an unknown run: one query per read, not two.

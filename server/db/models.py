@@ -7,7 +7,7 @@ check that autogenerate finds no difference between the two.
 
 Deletion rules (enforced by the database, foreign keys ON for SQLite too):
   track -> racelines: CASCADE;  track -> runs: RESTRICT (delete the runs first);
-  run -> laps, samples: CASCADE;  study -> runs: RESTRICT.
+  run -> laps, samples, tags: CASCADE;  study -> runs: RESTRICT.
 """
 
 from __future__ import annotations
@@ -208,6 +208,22 @@ class Run(Base):
     # A study's run: its study and its point's key (controller.study.Point.key); NULL otherwise.
     study_id: Mapped[int | None] = mapped_column(CheckedInteger, ForeignKey("studies.id", ondelete="RESTRICT"))
     study_point: Mapped[str | None] = mapped_column(String(64))
+
+
+# A run's tags (migration 0005): short labels an operator filters the runs by.
+TAG_MAX_LEN = 40
+TAGS_MAX = 20
+
+
+class RunTag(Base):
+    """One tag of a run; a row per (run, tag), so "runs having every one of these tags" is an
+    indexed lookup per tag on both backends (no JSON operators, which differ between them)."""
+
+    __tablename__ = "run_tags"
+    __table_args__ = (Index("ix_run_tags_tag", "tag"),)
+
+    run_id: Mapped[int] = mapped_column(CheckedInteger, ForeignKey("runs.id", ondelete="CASCADE"), primary_key=True)
+    tag: Mapped[str] = mapped_column(String(TAG_MAX_LEN), primary_key=True)
 
 
 class Lap(Base):

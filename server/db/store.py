@@ -16,6 +16,9 @@ Rules the store keeps (the database enforces the same ones):
     its raceline, which no longer fits it.
   * text and JSON strings with a NUL character are refused (PostgreSQL cannot store them);
     integers beyond their column (ids, laps: 32 bits; seed: 64 bits) are refused (InvalidInput).
+  * tags (`set_run_tags`, `update_run`): at most 20 per run, each 1-40 characters of
+    [A-Za-z0-9_.:-]; a run dict lists them sorted (`tags`); `list_runs(tags=...)` finds the runs
+    having all of them. Deleting a run deletes its tags, laps and samples.
   * run status: queued -> running -> completed | stopped | aborted | failed (queued may end
     directly); a run in a terminal state never changes again (Conflict).
   * `add_lap` writes the lap row and all of its samples in one transaction: a crash or kill
@@ -60,6 +63,8 @@ from server.db.models import (
     Track,
     utcnow,
 )
+from server.db import run_reads
+from server.db.run_reads import require_tags, run_query as _run_query  # noqa: F401 - studies.py reads runs with it
 from server.db.rows import (
     finite, lap_dict, lap_values, no_nul, one_line, raceline_dict, require_dict, require_name, require_text, run_dict,
     sample_columns, track_dict,
@@ -104,13 +109,6 @@ def _owner_alive(owner: str | None) -> bool:
     """Whether `owner` ("host:pid") is another process that is alive on this host."""
     pid = _local_pid(owner)
     return pid is not None and pid != os.getpid() and _pid_alive(pid)
-
-
-def _run_query():
-    # timed laps only: an out-lap is stored as lap 0 (its samples kept, outside every lap)
-    laps_completed = (select(func.count(Lap.id)).where(Lap.run_id == Run.id, Lap.lap >= 1)
-                      .correlate(Run).scalar_subquery())
-    return select(Run, Track.name, laps_completed).join(Track, Track.id == Run.track_id)
 
 
 def _insert_samples(s: Session, run_id: int, lap: int, columns: dict[str, list[float | None]], n: int) -> None:
@@ -380,7 +378,7 @@ class Store:
                 raise NotFound(f"no track {track_id}")
             s.add(run)
             s.flush()
-            return run_dict(run, track.name, 0)
+            return {**run_dict(run, track.name, 0), "tags": []}
 
     def set_run_status(
         self,
@@ -415,23 +413,33 @@ class Store:
             return self._run_in(s, run_id)
 
     def set_run_notes(self, run_id: int, notes: str) -> dict[str, Any]:
+        return self.update_run(run_id, notes=notes)
+
+    def set_run_tags(self, run_id: int, tags: Sequence[str]) -> dict[str, Any]:
+        return self.update_run(run_id, tags=tags)
+
+    def update_run(self, run_id: int, notes: str | None = None, tags: Sequence[str] | None = None) -> dict[str, Any]:
+        """Set the run's notes and/or replace its tags (None: left as they are), in one
+        transaction, whatever the run's status; the run after it. NotFound for no such run."""
+        notes = None if notes is None else require_text(notes, "notes")
+        tags = None if tags is None else require_tags(tags)
         with self._tx() as s:
-            notes = require_text(notes, "notes")
-            if s.execute(update(Run).where(Run.id == run_id).values(notes=notes)).rowcount == 0:
+            if notes is not None and s.execute(update(Run).where(Run.id == run_id).values(notes=notes)).rowcount == 0:
                 raise NotFound(f"no run {run_id}")
+            if tags is not None:
+                run_reads.set_tags(s, run_id, tags)
             return self._run_in(s, run_id)
 
     @staticmethod
     def _run_in(s: Session, run_id: int) -> dict[str, Any]:
-        row = s.execute(_run_query().where(Run.id == run_id).execution_options(populate_existing=True)).first()
-        if row is None:
+        run = run_reads.run_in(s, run_id, fresh=True)
+        if run is None:
             raise NotFound(f"no run {run_id}")
-        return run_dict(*row)
+        return run
 
     def get_run(self, run_id: int) -> dict[str, Any] | None:
         with self._tx() as s:
-            row = s.execute(_run_query().where(Run.id == run_id)).first()
-            return None if row is None else run_dict(*row)
+            return run_reads.run_in(s, run_id)
 
     def list_runs(
         self,
@@ -440,24 +448,26 @@ class Store:
         roll: bool | None = None,
         status: str | None = None,
         limit: int | None = None,
+        offset: int = 0,
+        tags: Sequence[str] | None = None,
     ) -> list[dict[str, Any]]:
-        """Runs matching every given filter, newest first."""
-        q = _run_query()
-        if track_id is not None:
-            q = q.where(Run.track_id == track_id)
-        if plant is not None:
-            q = q.where(Run.plant == plant)
-        if roll is not None:
-            q = q.where(Run.roll == bool(roll))
-        if status is not None:
-            if status not in RUN_STATUSES:
-                raise InvalidInput(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
-            q = q.where(Run.status == status)
-        q = q.order_by(Run.created_at.desc(), Run.id.desc())
-        if limit is not None:
-            q = q.limit(max(0, int(limit)))
+        """Runs matching every given filter (tags: having all of them), newest first; a page
+        of `limit` runs from `offset` when given (None: all)."""
         with self._tx() as s:
-            return [run_dict(*row) for row in s.execute(q)]
+            return run_reads.list_runs(s, limit=limit, offset=offset, track_id=track_id, plant=plant, roll=roll,
+                                       status=status, tags=tags)
+
+    def count_runs(
+        self,
+        track_id: int | None = None,
+        plant: str | None = None,
+        roll: bool | None = None,
+        status: str | None = None,
+        tags: Sequence[str] | None = None,
+    ) -> int:
+        """How many runs list_runs would give without a limit."""
+        with self._tx() as s:
+            return run_reads.count_runs(s, track_id=track_id, plant=plant, roll=roll, status=status, tags=tags)
 
     def delete_run(self, run_id: int) -> bool:
         """Delete a run with its laps and samples; False when absent; a live run: Conflict."""
@@ -467,7 +477,7 @@ class Store:
                 return False
             if status in ACTIVE_STATUSES:
                 raise Conflict(f"run {run_id} is {status}; stop it first")
-            s.execute(delete(Run).where(Run.id == run_id))  # laps, samples: ON DELETE CASCADE
+            s.execute(delete(Run).where(Run.id == run_id))  # laps, samples, tags: ON DELETE CASCADE
         self._run_written(run_id)  # its id may come back (SQLite reuses the highest)
         return True
 
