@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from server.reports._doc import ReportError, filename_stem, slug
+from server.reports._doc import ReportError, compare_stem, filename_stem
 from server.reports.html import compare_report_html, run_report_html
 from server.reports.pdf import compare_report_pdf, run_report_pdf
 from server.reports.rrd import RRD_MAGIC, run_recording_rrd
@@ -64,8 +64,7 @@ def build_compare_report(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp
         data = compare_report_html(doc_a, doc_b, cmp, track=track).encode("utf-8")
     else:
         data = compare_report_pdf(doc_a, doc_b, cmp, track=track)
-    name = slug(f"compare-{filename_stem(doc_a)}-vs-{filename_stem(doc_b)}")
-    return data, MEDIA_TYPES[f], f"{name}.{f}"
+    return data, MEDIA_TYPES[f], f"{compare_stem(doc_a, doc_b)}.{f}"
 
 
 __all__ = [

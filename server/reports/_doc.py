@@ -132,9 +132,60 @@ def slug(text: str) -> str:
     return s or "run"
 
 
+def _label_without_id(doc: Mapping[str, Any]) -> str:
+    """The label's slug less a leading "run <id>" (the server's labels start with it)."""
+    rid, text = run_id(doc), slug(label(doc))
+    if rid:
+        head = slug(f"run {rid}")
+        if text == head:
+            return ""
+        text = text.removeprefix(head + "-")
+    return text
+
+
 def filename_stem(doc: Mapping[str, Any]) -> str:
-    rid = run_id(doc)
-    return slug(f"run-{rid}-{label(doc)}" if rid else label(doc))
+    """run-1-roll-on-bicycle: the run id once, then what the run is (a run file: the label alone)."""
+    rid, rest = run_id(doc), _label_without_id(doc)
+    if not rid:
+        return rest or "run"
+    return slug(f"run-{rid}-{rest}") if rest else slug(f"run-{rid}")
+
+
+def compare_stem(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any]) -> str:
+    """compare-3-vs-4-roll-on-vs-roll-off-bicycle: ids once each, a tail both runs share once."""
+    ia, ib = run_id(doc_a), run_id(doc_b)
+    ta, tb = _label_without_id(doc_a).split("-"), _label_without_id(doc_b).split("-")
+    common = 0  # the shared tail (the plant, usually) is written once, at the end
+    while common < min(len(ta), len(tb)) - 1 and ta[-1 - common] == tb[-1 - common]:
+        common += 1
+    tail = ta[len(ta) - common:]
+    ta, tb = ta[:len(ta) - common], tb[:len(tb) - common]
+    ids = [f"{ia}-vs-{ib}"] if ia and ib else []
+    parts = ["compare", *ids, *ta, "vs", *tb, *tail] if ta != tb else ["compare", *ids, *ta, *tail]
+    return slug("-".join(p for p in parts if p))
+
+
+def human_time(value: Any) -> str | None:
+    """A timestamp as people read it: '2026-12-22 05:31 UTC' (ISO strings, datetimes, epoch
+    seconds; naive ones are taken as UTC). Anything else comes back as its text; None stays None."""
+    import datetime as _dt
+
+    if value is None or value == "":
+        return None
+    t = None
+    if isinstance(value, _dt.datetime):
+        t = value
+    elif isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        t = _dt.datetime.fromtimestamp(float(value), _dt.timezone.utc)
+    elif isinstance(value, str):
+        try:
+            t = _dt.datetime.fromisoformat(value.strip().replace("Z", "+00:00"))
+        except ValueError:
+            return value
+    if t is None:
+        return str(value)
+    t = t.replace(tzinfo=_dt.timezone.utc) if t.tzinfo is None else t.astimezone(_dt.timezone.utc)
+    return t.strftime("%Y-%m-%d %H:%M UTC")
 
 
 def fnum(x: Any, digits: int = 3) -> str:
@@ -181,7 +232,7 @@ PARAM_SUMMARY: tuple[tuple[str, str], ...] = (
     ("mpc.n", "MPC horizon N"),
     ("mpc.dt", "MPC dt [s]"),
     ("mpc.bounds.m_theta_max", "M_theta max [N m]"),
-    ("mpc.soft.theta_max", "theta max [rad]"),
+    ("mpc.soft.theta_max", "theta max [deg]"),
     ("rates.mpc_hz", "MPC rate [Hz]"),
     ("rates.policy_hz", "low level rate [Hz]"),
     ("plant.dt", "plant dt [s]"),
@@ -198,8 +249,17 @@ PARAM_SUMMARY: tuple[tuple[str, str], ...] = (
 
 
 def param_summary(m: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """(name, value) of PARAM_SUMMARY found in meta.params; angles labelled [deg] converted from
+    the recorded radians (people read degrees; the data keeps radians)."""
     flat = flatten(m.get("params") or {})
-    return [(name, flat[key]) for key, name in PARAM_SUMMARY if key in flat]
+    out = []
+    for key, name in PARAM_SUMMARY:
+        if key in flat:
+            v = flat[key]
+            if name.endswith("[deg]") and isinstance(v, (int, float)) and not isinstance(v, bool):
+                v = round(math.degrees(v), 3)
+            out.append((name, v))
+    return out
 
 
 def track_geometry(doc: Mapping[str, Any], track: Any = None):

@@ -25,9 +25,8 @@ from controller.ltr_kinds import headline_kind  # noqa: E402
 from controller.plots import compare_bin_lines, ltr_figure  # noqa: E402
 from controller.params import LapParams  # noqa: E402
 from server.reports import _doc  # noqa: E402
+from server.reports.colors import COLOR_A, COLOR_B, roll_color  # noqa: E402,F401 - the builders take them from here
 
-# Candidate (roll ON, A) red, baseline (roll OFF, B) blue, as in every compare figure.
-COLOR_A, COLOR_B = "tab:red", "tab:blue"
 LTR_CMAP = "viridis"
 
 
@@ -64,7 +63,7 @@ class RunView:
         return f"lap {self.lap.lap}, {self.lap.time_s:.2f} s"
 
 
-def run_view(doc: Mapping[str, Any], tag: str = "", color: str = "tab:blue", track: Any = None) -> RunView:
+def run_view(doc: Mapping[str, Any], tag: str = "", color: str = COLOR_A, track: Any = None) -> RunView:
     cols = _doc.samples(doc)
     return RunView(tag, _doc.label(doc), color, doc, cols, _doc.fastest_lap(doc, cols), _doc.track_geometry(doc, track))
 

@@ -24,27 +24,29 @@ from server.reports.figures import (
     lap_traces,
     ltr_vs_lateral_accel,
     own_bins,
+    roll_color,
     run_view,
     svg_text,
     track_map,
 )
+from server.reports.ltr_bins import headline_note, ltr_headline
 from server.reports.ltr_kinds import headline_text, kind_rows, with_ltr_kinds
 from server.reports.replay import replay_html
 from server.reports.replay3d import replay3d_html
 from server.reports.tables import lap_rows
 
 _CSS = """
-:root { --fg:#1d2430; --muted:#5b6472; --line:#d8dde5; --head:#f2f4f7; --a:#d62728; --b:#1f77b4; }
+:root { --fg:#1d2430; --muted:#5b6472; --line:#d8dde5; --head:#f2f4f7; --a:__A__; --b:__B__; }
 * { box-sizing: border-box; }
 body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; color: var(--fg);
        margin: 0 auto; padding: 24px; max-width: 1100px; }
 h1 { font-size: 1.6em; margin: 0 0 4px; } h2 { font-size: 1.2em; margin: 28px 0 8px; border-bottom: 1px solid var(--line); padding-bottom: 4px; }
 .sub { color: var(--muted); margin: 0 0 12px; }
-table { border-collapse: collapse; margin: 6px 0 10px; font-variant-numeric: tabular-nums; }
-th, td { border: 1px solid var(--line); padding: 3px 9px; text-align: right; }
-th { background: var(--head); font-weight: 600; }
-td.k, th.k { text-align: left; }
-tr.aux td { color: var(--muted); }
+table.report-table { border-collapse: collapse; margin: 6px 0 10px; font-variant-numeric: tabular-nums; font-size: 13px; }
+.report-table th, .report-table td { border: 1px solid var(--line); padding: 3px 9px; text-align: right; }
+.report-table th { background: var(--head); font-weight: 600; }
+.report-table td.k, .report-table th.k { text-align: left; }
+.report-table tr.aux td { color: var(--muted); }
 td.pos { color: #1a7f37; } td.neg { color: #b3261e; }
 .fig { max-width: 100%; height: auto; display: block; }
 figure { margin: 10px 0 18px; } figcaption { color: var(--muted); font-size: .92em; }
@@ -62,8 +64,9 @@ figure { margin: 10px 0 18px; } figcaption { color: var(--muted); font-size: .92
 details pre { font: 11px/1.35 ui-monospace, "DejaVu Sans Mono", monospace; max-height: 420px; overflow: auto; background: var(--head); padding: 8px; }
 footer { margin-top: 32px; color: var(--muted); font-size: .85em; }
 @media print { .replay, .replay3d { display: none; } h2 { break-after: avoid; } figure { break-inside: avoid; } }
-"""
+""".replace("__A__", COLOR_A).replace("__B__", COLOR_B)
 
+TABLE_CLASS = "report-table"
 e = _html.escape
 log = logging.getLogger("rollrace.reports")
 
@@ -84,7 +87,8 @@ def _table(head: Sequence[str], rows: Iterable[str], table_id: str = "", left: i
     k_cls = ' class="k"'
     ths = "".join(f"<th{k_cls if i < left else ''}>{e(h)}</th>" for i, h in enumerate(head))
     tid = f' id="{e(table_id)}"' if table_id else ""
-    return f"<table{tid}><thead><tr>{ths}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    # one class for every table of a report: one look, whatever the table holds
+    return f'<table class="{TABLE_CLASS}"{tid}><thead><tr>{ths}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
 
 
 def _kv_rows(pairs: Iterable[tuple[str, Any]]) -> list[str]:
@@ -119,7 +123,7 @@ def _figures(runs: Sequence[RunView], bins: list[dict] | None) -> str:
     what = "each run's" if len(runs) > 1 else "the run's"
     parts = [
         _figure(svg_text(lap_traces(runs), "lap-traces"),
-                f"Speed, LTR, roll angle (dotted: the steady-state roll theta* = -v psi_dot / g) and lateral "
+                f"Speed, LTR, roll angle [deg] (dotted: the steady-state roll theta* = -v psi_dot / g) and lateral "
                 f"acceleration against distance along {what} fastest lap."),
         _figure(svg_text(track_map(runs), "track-map"),
                 f"{what.capitalize()} fastest lap on the track, colored by |LTR| on one scale."),
@@ -188,7 +192,7 @@ def _meta_pairs(doc: Mapping[str, Any]) -> list[tuple[str, Any]]:
         ("MPC solve median / p99 / max [ms]", " / ".join(_doc.fnum(solve.get(k), 2) for k in ("median", "p99", "max")) if solve else None),
         ("Deadline misses / solve failures", f"{s.get('deadline_misses', '-')} / {s.get('solve_failures', '-')}"),
         ("Lift-offs / rollovers / off-track", f"{s.get('lift_offs', '-')} / {s.get('rollovers', '-')} / {s.get('off_tracks', '-')}"),
-        ("Code version", m.get("code_version")), ("Created", m.get("created_at")),
+        ("Code version", m.get("code_version")), ("Created", _doc.human_time(m.get("created_at"))),
     ]
     return pairs
 
@@ -201,7 +205,7 @@ def _params_details(m: Mapping[str, Any]) -> str:
             + e(json.dumps(params, indent=2, sort_keys=False, default=str)) + "</pre></details>")
 
 
-def _events(doc: Mapping[str, Any]) -> str:
+def _events(doc: Mapping[str, Any], table_id: str = "events-table") -> str:
     ev = doc.get("events") or []
     if not ev:
         return '<p class="note">No events (lift-off, rollover, off-track, deadline miss).</p>'
@@ -212,7 +216,7 @@ def _events(doc: Mapping[str, Any]) -> str:
         kind = x.pop("kind", None) or x.pop("type", None) or x.pop("event", None)
         rows.append(f'<tr>{_num_td(t, 2)}<td class="k">{e(_text(kind))}</td><td class="k">{e(json.dumps(x, default=str))}</td></tr>')
     more = f'<p class="note">{len(ev) - 200} more not shown.</p>' if len(ev) > 200 else ""
-    return _table(("t [s]", "Event", "Detail"), rows, "events-table", left=0) + more
+    return _table(("t [s]", "Event", "Detail"), rows, table_id, left=0) + more
 
 
 def _run_metrics(doc: Mapping[str, Any], view: RunView) -> dict[str, Any]:
@@ -233,7 +237,7 @@ def run_report_html(doc: Mapping[str, Any], track: Any = None, replay3d: bool = 
     without one the map shows the driven path only). replay3d=False leaves the 3D replay out
     (about 0.9 MB and half a second less).
     """
-    view = run_view(doc, "", COLOR_B if _doc.meta(doc).get("roll") is False else COLOR_A, track)
+    view = run_view(doc, "", roll_color(_doc.meta(doc).get("roll")), track)
     m = _doc.meta(doc)
     summ = _run_metrics(doc, view)
     rows = [f'<tr data-key="{k}"><td class="k">{e(METRIC_LABELS[k])}</td>{_num_td(summ.get(k))}</tr>' for k in METRIC_KEYS]
@@ -258,7 +262,7 @@ def run_report_html(doc: Mapping[str, Any], track: Any = None, replay3d: bool = 
         + _params_details(m) + "</section>"
     )
     subtitle = " · ".join(str(x) for x in (m.get("track"), m.get("plant"), f"roll {_doc.roll_name(m.get('roll'))}",
-                                             f"seed {m.get('seed')}", m.get("created_at")) if x is not None)
+                                             f"seed {m.get('seed')}", _doc.human_time(m.get("created_at"))) if x is not None)
     return _page(f"rollrace run: {_doc.label(doc)}", subtitle, body,
                  f"rollrace report · code version {m.get('code_version', 'unknown')}")
 
@@ -302,7 +306,35 @@ def _kinds_html(cmp: Mapping[str, Any]) -> str:
     notes = "; ".join(f'{r["kind"]}: {r["note"]}' for r in kind_rows(cmp))
     return (_table(_KINDS_HEAD, rows, "ltr-kinds")
             + f'<p class="note">{e(notes)}. Over the completed laps; best cut = the largest (B - A) / B of the '
-              f'matched |a_y| bins of that kind. {e(headline_text(cmp))}</p>')
+              f'stable matched |a_y| bins of that kind (the rule below). {e(headline_text(cmp))}</p>')
+
+
+_BINS_HEAD = ("|a_y| bin [m/s²]", "n (B)", "Mean |LTR| (B)", "n (A)", "Mean |LTR| (A)", "Reduction", "In headline")
+
+
+def _bins_html(cmp: Mapping[str, Any], bins: list[dict]) -> str:
+    """The matched-|a_y| bins (B, then A, then the reduction) with the bins the headline leaves
+    out marked (server.reports.ltr_bins), and the headline under them."""
+    if not bins:
+        return '<p class="note">No |a_y| bin has enough samples in both runs.</p>'
+    h = ltr_headline(bins)
+    rows = []
+    for b in h["bins"]:
+        red = b["reduction_pct"]
+        red_td = f'<td data-value="{e(repr(float(red)))}">{red:.1f}%</td>' if red is not None else "<td>-</td>"
+        mark = "yes" if b["stable"] else f"no: {b['excluded']}"
+        aux = "" if b["stable"] else ' class="aux"'
+        rows.append(f'<tr{aux} data-stable="{str(b["stable"]).lower()}">'
+                    f'<td class="k">{b["ay_lo"]:.2f} - {b["ay_hi"]:.2f}</td><td>{b["n_b"]}</td>{_num_td(b["ltr_b"])}'
+                    f'<td>{b["n_a"]}</td>{_num_td(b["ltr_a"])}{red_td}<td class="k">{e(mark)}</td></tr>')
+    best = h["best_bin"]
+    where = (f" in the {best['ay_lo']:.2f} - {best['ay_hi']:.2f} m/s² bin" if best is not None
+             else " (no bin is stable enough to make one)")
+    return (_table(_BINS_HEAD, rows, "ltr-bins")
+            + f'<p id="ltr-headline"><b>Max mean |LTR| reduction at matched |a_y| ({e(_short_kind(cmp))}): '
+              f'{_doc.fnum(h["best_pct"], 1)}%</b>{e(where)}.</p>'
+            + f'<p class="note">{e(headline_note(h))} Bin width {_doc.fnum(cmp.get("ltr_bin_width"), 2)} m/s², '
+              f'at least {cmp.get("ltr_bin_min_samples", "-")} samples per run for a bin to be listed.</p>')
 
 
 def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mapping[str, Any] | None = None,
@@ -323,20 +355,7 @@ def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp:
     results = _table(("Metric", head_b, head_a, "Delta %"), rows, "results")
 
     bins = cmp.get("ltr_bins") or []
-    brows = [
-        f'<tr><td class="k">{b["ay_lo"]:.2f} - {b["ay_hi"]:.2f}</td><td>{b["n_b"]}</td><td>{b["n_a"]}</td>'
-        f'{_num_td(b["ltr_b"])}{_num_td(b["ltr_a"])}'
-        + (f'<td data-value="{e(repr(float(b["reduction_pct"])))}">{b["reduction_pct"]:.1f}%</td>' if b["reduction_pct"] is not None else "<td>-</td>")
-        + "</tr>"
-        for b in bins
-    ]
-    best = cmp.get("ltr_reduction_max_pct")
-    bins_html = (
-        _table(("|a_y| bin [m/s²]", "n (B)", "n (A)", "Mean |LTR| (B)", "Mean |LTR| (A)", "Reduction"), brows, "ltr-bins")
-        if bins else '<p class="note">No |a_y| bin has enough samples in both runs.</p>'
-    ) + (f'<p><b>Max mean |LTR| reduction at matched |a_y| ({e(_short_kind(cmp))}): {_doc.fnum(best, 1)}%</b> '
-         f'(bin width {_doc.fnum(cmp.get("ltr_bin_width"), 2)} m/s², at least {cmp.get("ltr_bin_min_samples", "-")} '
-         f'samples per run per bin; reduction = (B - A) / B).</p>')
+    bins_html = _bins_html(cmp, bins)
 
     ma, mb = _doc.meta(doc_a), _doc.meta(doc_b)
     pa_, pb_ = _meta_pairs(doc_a), _meta_pairs(doc_b)
@@ -358,13 +377,14 @@ def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp:
         f'<h3>Mean |LTR| at matched |a_y| ({e(_short_kind(cmp))})</h3>{bins_html}'
         f'<h3>LTR by kind</h3>{_kinds_html(cmp)}</section>'
         + _replay_section([va, vb]) + _replay3d_section([va, vb], replay3d) + _figures([va, vb], bins)
-        + f'<section id="laps"><h2>Laps</h2><h3>A: {e(va.label)}</h3>{_lap_table(doc_a, "laps-a", va.lap.lap)}'
-        + f'<h3>B: {e(vb.label)}</h3>{_lap_table(doc_b, "laps-b", vb.lap.lap)}</section>'
-        + f'<section id="events"><h2>Events</h2><h3>A</h3>{_events(doc_a)}<h3>B</h3>{_events(doc_b)}</section>'
+        + f'<section id="laps"><h2>Laps</h2><h3>B: {e(vb.label)}</h3>{_lap_table(doc_b, "laps-b", vb.lap.lap)}'
+        + f'<h3>A: {e(va.label)}</h3>{_lap_table(doc_a, "laps-a", va.lap.lap)}</section>'
+        + f'<section id="events"><h2>Events</h2><h3>B</h3>{_events(doc_b, "events-b")}'
+        + f'<h3>A</h3>{_events(doc_a, "events-a")}</section>'
         + '<section id="meta"><h2>Runs</h2>' + _table(("Field", "B", "A"), meta_rows, "meta-table", 3)
         + "<h2>Parameters</h2>" + _table(("Parameter", "B", "A"), prm_rows, "params-table", 3)
         + "<h3>Parameters that differ</h3>" + diff_html
-        + "<h3>A</h3>" + _params_details(ma) + "<h3>B</h3>" + _params_details(mb) + "</section>"
+        + "<h3>B</h3>" + _params_details(mb) + "<h3>A</h3>" + _params_details(ma) + "</section>"
     )
     subtitle = f"A: {va.label} vs. B: {vb.label} · {ma.get('track') or mb.get('track') or ''}"
     versions = sorted({str(ma.get("code_version", "unknown")), str(mb.get("code_version", "unknown"))})

@@ -12,6 +12,7 @@ from typing import Any, Mapping
 
 from controller.jsonsafe import clean
 from controller.ltr_kinds import KINDS, headline_kind, two_ltrs
+from server.reports.ltr_bins import ltr_headline
 
 KIND_NOTES = {
     "formula": "eq. ltr from the measured a_y and roll theta, with the run's h and w",
@@ -58,7 +59,8 @@ def missing_note(cmp: Mapping[str, Any], kind: str) -> str:
 
 def kind_rows(cmp: Mapping[str, Any]) -> list[dict[str, Any]]:
     """One row per LTR kind, in KINDS order: {kind, note, headline, measured, mean/peak (a, b,
-    delta_pct), best_cut_pct}; a kind a run lacks has measured False and `missing` says why."""
+    delta_pct), best_cut_pct (server.reports.ltr_bins' rule)}; a kind a run lacks has measured
+    False and `missing` says why."""
     kinds = cmp.get("ltr_kinds") or {}
     rows = []
     for kind in KINDS:
@@ -70,6 +72,8 @@ def kind_rows(cmp: Mapping[str, Any]) -> list[dict[str, Any]]:
         if r is None:
             row["missing"] = missing_note(cmp, kind)
         else:
-            row |= {"mean": r["mean_abs_ltr"], "peak": r["peak_abs_ltr"], "best_cut_pct": r["ltr_reduction_max_pct"]}
+            # the best cut by the headline's rule (unstable low-|a_y| bins left out) where the bins came along
+            cut = ltr_headline(r["ltr_bins"])["best_pct"] if "ltr_bins" in r else r["ltr_reduction_max_pct"]
+            row |= {"mean": r["mean_abs_ltr"], "peak": r["peak_abs_ltr"], "best_cut_pct": cut}
         rows.append(row)
     return rows

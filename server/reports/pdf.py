@@ -21,6 +21,7 @@ from server.reports.figures import (
     own_bins,
     pdf_document,
     pdf_page,
+    roll_color,
     run_view,
     track_map,
 )
@@ -126,7 +127,7 @@ def _figures(runs: Sequence[RunView], bins: list[dict] | None) -> list[Figure]:
 
 def run_pages(doc: Mapping[str, Any], track: Any = None) -> list[Figure]:
     """The pages of run_report_pdf as Figures: results, laps, LTR bins, run and parameters, figures."""
-    view = run_view(doc, "", COLOR_B if _doc.meta(doc).get("roll") is False else COLOR_A, track)
+    view = run_view(doc, "", roll_color(_doc.meta(doc).get("roll")), track)
     summ = _run_metrics(doc, view)
     f = _Flow()
     f.text(f"rollrace run: {_doc.label(doc)}", size=16, bold=True)

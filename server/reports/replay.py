@@ -1,8 +1,7 @@
 """A self-contained 2D replay of the fastest lap: inline SVG plus a few lines of plain JavaScript
 (no libraries, nothing fetched), for reports that must open from disk.
 
-viser's StateSerializer would give the 3D replay the design asks for, but viser is not installed
-in this environment; this is the stand-in until it is. Each run is a robot marker (outline in
+The 3D replay (server.reports.replay3d) sits beside it where viser is installed. Each run is a robot marker (outline in
 the run's color, fill colored by |LTR|) moving along its fastest lap; two runs race side by side.
 """
 
@@ -147,7 +146,7 @@ _JS = r"""
         (-q.psi * 180 / Math.PI).toFixed(2) + ")");
       g.querySelector("rect").style.fill = color(Math.abs(q.ltr) / data.ltr_max);
       lines.push(r.tag + "  t " + Math.min(t, r.t[r.t.length - 1]).toFixed(2) + " s  s " + fmt(q.s, 2) + " m  v " +
-        fmt(q.v, 2) + " m/s  LTR " + fmt(q.ltr, 3) + "  roll " + fmt(q.theta * 180 / Math.PI, 1) + " deg" +
+        fmt(q.v, 2) + " m/s  LTR " + fmt(q.ltr, 3) + "  roll [deg] " + fmt(q.theta * 180 / Math.PI, 1) +
         (q.done ? "  (finished)" : "") + "   " + r.name + ", " + r.lap);
     });
     readout.textContent = lines.join("\n");

@@ -30,7 +30,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from server.reports.figures import COLOR_A, COLOR_B, RunView, run_view
+from server.reports.figures import RunView, roll_color, run_view
 from server.reports.draw import polyline_segments
 
 log = logging.getLogger("rollrace.reports")
@@ -61,7 +61,7 @@ def fastest_lap_replay_html(doc: Mapping[str, Any], track: Any = None, fps: floa
     driven path is drawn."""
     from server.reports import _doc
 
-    color = COLOR_B if _doc.meta(doc).get("roll") is False else COLOR_A
+    color = roll_color(_doc.meta(doc).get("roll"))
     return replay3d_html([run_view(doc, "", color, track)], fps=fps)
 
 

@@ -22,6 +22,7 @@ from fastapi.staticfiles import StaticFiles
 from controller.laps import LAP_TIME_METRICS, METRIC_KEYS, METRIC_LABELS, SAMPLE_METRICS
 from controller.registry import PLANTS
 from controller.study import METRICS as STUDY_METRICS
+from server.reports.colors import COLORS
 from server.services.run_manager import ACTIVE_STATUSES, RUN_STATUSES, TERMINAL_STATUSES
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
@@ -44,6 +45,8 @@ CONFIG = {
     "lap_time_keys": [k for k, _ in LAP_TIME_METRICS],
     # a study's result rows: the metrics of each run (controller.study.results.METRICS)
     "study_metrics": list(STUDY_METRICS),
+    # the run colours of every view: a / roll_on blue, b / roll_off orange (server/reports/colors.py)
+    "colors": dict(COLORS),
 }
 
 
