@@ -100,15 +100,15 @@ async def list_runs(request: Request, track_id: int | None = None, plant: str | 
     generation = lambda: store.generation  # noqa: E731 - both entries: every write of this server
     page = await st.read_cache.respond(cache_key(request), generation,
                                        lambda: store.list_runs(limit=limit, offset=offset, **filters))
-    # The count is cached apart, by the filters alone: every page of one listing shares it.
-    shown = {k: v for k, v in request.query_params.multi_items() if k not in ("limit", "offset")}
+    # The count is cached apart, by the filters alone (repeated tags included): every page of
+    # one listing shares it.
+    shown = [(k, v) for k, v in request.query_params.multi_items() if k not in ("limit", "offset")]
     counted = await st.read_cache.respond(f"{request.scope['path']}#count?{urlencode(shown)}", generation,
                                           lambda: store.count_runs(**filters))
     total = int(counted.body)
     page.headers["X-Total-Count"] = str(total)
     if offset + limit < total:
-        nxt = [(k, v) for k, v in request.query_params.multi_items() if k not in ("limit", "offset")]
-        nxt += [("limit", str(limit)), ("offset", str(offset + limit))]
+        nxt = [*shown, ("limit", str(limit)), ("offset", str(offset + limit))]
         page.headers["Link"] = f'<{request.scope["path"]}?{urlencode(nxt)}>; rel="next"'
     return page
 
