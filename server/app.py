@@ -22,7 +22,7 @@ from fastapi.responses import JSONResponse
 
 from server.api import compare, live, runs, studies, tracks
 from server.api.deps import AppState
-from server.api.read_cache import ReadCache
+from server.api.read_cache import FastReads, ReadCache
 from server.errors import ServiceError
 from server.settings import Settings, get_settings
 
@@ -85,8 +85,14 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             manager.shutdown()
             store.close()
 
+    # FastAPI's native OpenTelemetry: nothing here exports it, and its per-request provider
+    # checks were ~10 % of a cached read's time.
     app = FastAPI(title="rollrace mission control", version="0.1.0", lifespan=lifespan,
-                  description="Tracks, racelines, roll ON/OFF runs, live telemetry and lap reports.")
+                  description="Tracks, racelines, roll ON/OFF runs, live telemetry and lap reports.",
+                  telemetry={"tracing": False, "metrics": False, "logs": False})
+    # Innermost of ours (inside CORS, which adds its headers per request): cached reads answered
+    # before routing.
+    app.add_middleware(FastReads)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
                            allow_headers=["*"])

@@ -74,3 +74,28 @@ def test_a_heartbeat_leaves_the_cached_reads_alone_and_a_status_change_does_not(
     store.set_run_status(run["id"], "completed")
     assert store.generation > g
     assert next(r for r in client.get("/api/runs").json() if r["id"] == run["id"])["status"] == "completed"
+
+
+def test_repeats_are_answered_before_routing_with_the_routes_own_headers(client):
+    """FastReads: the second and later reads of a current entry never reach the route; they
+    carry the headers the route sent (a runs page's X-Total-Count), and a write sends the next
+    read to the route again."""
+    st = client.app.state.rollrace
+    cache, store = st.read_cache, st.store
+    run = make_run(store, store.get_track_by_name("L-track")["id"])
+    url = "/api/runs?limit=2"
+    first = client.get(url)
+    fast = cache.fast_hits
+    again = client.get(url)
+    assert cache.fast_hits == fast + 1
+    assert again.content == first.content and again.headers["x-total-count"] == first.headers["x-total-count"]
+    assert again.headers["content-type"] == "application/json"
+    store.set_run_notes(run["id"], "after")
+    fresh = client.get(url)
+    assert cache.fast_hits == fast + 1  # the write: routed, queried anew
+    assert next(r for r in fresh.json() if r["id"] == run["id"])["notes"] == "after"
+    # A 404 is never kept, so never answered early.
+    fast = cache.fast_hits
+    for _ in range(2):
+        assert client.get("/api/runs/999998/laps").status_code == 404
+    assert cache.fast_hits == fast

@@ -622,11 +622,16 @@ class LiveScene:
                 if sub.ended:
                     break
                 now = time.monotonic()
+                # Nobody watching: the dirty flags wait for the first client instead (rendering
+                # for no one held the GIL ~3 % of the time and showed in the API's p99).
+                watched = bool(self.server.get_clients())
                 if now >= next_render:
-                    self.render()
+                    if watched:
+                        self.render()
                     next_render = max(next_render + render_dt, now)
                 if now >= next_plot:
-                    self.update_plots()
+                    if watched:
+                        self.update_plots()
                     next_plot = max(next_plot + plot_dt, now)
                 if now >= next_refresh:
                     self._refresh_lists()

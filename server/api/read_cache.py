@@ -8,6 +8,12 @@ and samples, so a live run's laps leave another run's cached), so a read after a
 sees it; `max_age_s` bounds what a second server writing to the same database
 can leave stale. The cache hit never leaves the event loop: no thread hop, no query, no
 serialization.
+
+`FastReads` (raw ASGI middleware) answers a GET whose entry is current before the app routes
+it: under load, routing, dependency solving and the response machinery were ~80 % of a cached
+read's server time. It only serves what a route stored through `respond` and then answered with
+status 200 (headers included, e.g. a page's X-Total-Count), under that route's own generation
+rule, so it can serve nothing the route would not have.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import json
 import threading
 import time
 from collections import OrderedDict
+from contextvars import ContextVar
 from typing import Any, Callable
 
 from fastapi import Response
@@ -25,15 +32,21 @@ from starlette.concurrency import run_in_threadpool
 MAX_BYTES = 64 * 2**20  # whole cache
 MAX_ENTRY_BYTES = 8 * 2**20  # one response (a long run's samples are larger: not kept)
 
+# Per request, set by FastReads: key -> generation of each entry `respond` served or stored, so
+# the middleware attaches the response's headers to exactly that entry.
+_served: ContextVar[dict[str, int] | None] = ContextVar("read_cache_served", default=None)
+
 
 class ReadCache:
     def __init__(self, max_age_s: float = 2.0, max_bytes: int = MAX_BYTES):
         self.max_age_s, self.max_bytes = max_age_s, max_bytes
-        self._entries: OrderedDict[str, tuple[int, float, bytes]] = OrderedDict()
+        # key -> [generation, stored at, body, generation_of, headers (None until FastReads saw
+        # the route answer it)]
+        self._entries: OrderedDict[str, list] = OrderedDict()
         self._bytes = 0
         self._lock = threading.Lock()
         self._inflight: dict[tuple[str, int], asyncio.Future] = {}  # one query per key and generation
-        self.hits = self.misses = 0
+        self.hits = self.misses = self.fast_hits = 0
 
     def _get(self, key: str, generation: int) -> bytes | None:
         with self._lock:
@@ -43,18 +56,38 @@ class ReadCache:
             self._entries.move_to_end(key)
             return e[2]
 
-    def _put(self, key: str, generation: int, body: bytes) -> None:
+    def _put(self, key: str, generation: int, body: bytes, generation_of: Callable[[], int]) -> None:
         if len(body) > MAX_ENTRY_BYTES:
             return
         with self._lock:
             old = self._entries.pop(key, None)
             if old is not None:
                 self._bytes -= len(old[2])
-            self._entries[key] = (generation, time.monotonic(), body)
+            self._entries[key] = [generation, time.monotonic(), body, generation_of, None]
             self._bytes += len(body)
             while self._bytes > self.max_bytes and self._entries:
                 _, (_, _, b) = self._entries.popitem(last=False)
                 self._bytes -= len(b)
+
+    def fast_get(self, key: str) -> tuple[list, bytes] | None:
+        """(headers, body) of a current entry the route has answered with, else None."""
+        with self._lock:
+            e = self._entries.get(key)
+            if e is None or e[4] is None or not time.monotonic() - e[1] < self.max_age_s:
+                return None
+            generation, body, generation_of, headers = e[0], e[2], e[3], e[4]
+        if generation_of() != generation:
+            return None
+        self.hits += 1  # fast_hits: the part of the hits answered before routing
+        self.fast_hits += 1
+        return headers, body
+
+    def attach(self, key: str, generation: int, headers: list) -> None:
+        """The route answered `key` at `generation` with these headers (status 200)."""
+        with self._lock:
+            e = self._entries.get(key)
+            if e is not None and e[0] == generation:
+                e[4] = list(headers)
 
     async def respond(self, key: str, generation_of: Callable[[], int], fetch: Callable[[], Any]) -> Response:
         """The JSON of fetch() (run on the thread pool on a miss), from the cache while
@@ -63,6 +96,9 @@ class ReadCache:
             self.misses += 1
             return Response(content=await run_in_threadpool(lambda: _encode(fetch())), media_type="application/json")
         generation = generation_of()  # read before the query: a write during it makes this entry old
+        served = _served.get()
+        if served is not None:
+            served[key] = generation
         body = self._get(key, generation)
         if body is not None:
             self.hits += 1
@@ -86,7 +122,7 @@ class ReadCache:
         finally:
             self._inflight.pop((key, generation), None)
         flight.set_result(body)
-        self._put(key, generation, body)
+        self._put(key, generation, body, generation_of)
         return Response(content=body, media_type="application/json")
 
 
@@ -98,3 +134,47 @@ def cache_key(request) -> str:
     """The path and query as sent (the whole URL object is not needed, and costs)."""
     q = request.scope.get("query_string", b"")
     return request.scope["path"] + ("?" + q.decode("latin-1") if q else "")
+
+
+def _scope_key(scope) -> str:
+    q = scope.get("query_string", b"")
+    return scope["path"] + ("?" + q.decode("latin-1") if q else "")
+
+
+class FastReads:
+    """Raw ASGI middleware: a GET the read cache can answer is answered here, unrouted."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or scope["method"] != "GET":
+            await self.app(scope, receive, send)
+            return
+        state = getattr(getattr(scope.get("app"), "state", None), "rollrace", None)
+        cache = getattr(state, "read_cache", None)
+        if cache is None:
+            await self.app(scope, receive, send)
+            return
+        key = _scope_key(scope)
+        hit = cache.fast_get(key)
+        if hit is not None:
+            headers, body = hit
+            await send({"type": "http.response.start", "status": 200, "headers": headers})
+            await send({"type": "http.response.body", "body": body})
+            return
+        served: dict[str, int] = {}
+        token = _served.set(served)
+        start: dict = {}
+
+        async def watch(message):
+            if message["type"] == "http.response.start":
+                start.update(message)
+            await send(message)
+
+        try:
+            await self.app(scope, receive, watch)
+        finally:
+            _served.reset(token)
+        if start.get("status") == 200 and key in served:
+            cache.attach(key, served[key], start.get("headers", []))
