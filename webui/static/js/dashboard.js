@@ -1,12 +1,22 @@
-// Dashboard: start / stop / e-stop panel and the runs table (filters, select two, compare).
-import { CONFIG, LIVE, api, badge, el, errorText, getToken, num, rollText, setToken, showMsg, when } from "./api.js";
+// Dashboard: start / stop / e-stop panel and the runs table (filters, tags, pages of runs,
+// notes and tags edited in place, delete, select two, compare).
+import {
+  ApiError, CONFIG, LIVE, api, badge, el, errorText, getToken, num, rollText, setToken, showMsg, when,
+} from "./api.js";
 
 const $ = (id) => document.getElementById(id);
-const selected = new Set(); // run ids in the order they were ticked
+const PAGE = 50; // the API's default page (GET /api/runs?limit)
+const TAG = /^[A-Za-z0-9_.:-]{1,40}$/; // the store's rule (server/db/run_reads.py)
+const selected = new Map(); // run id -> run, in the order ticked; kept across pages
 let runs = [];
+let total = 0;
+let offset = 0;
+let tags = []; // the tag filter: runs having all of them
+let editor = null; // {id, node}: the open notes/tags form
 let lastSignature = "";
 let timer = null;
 let loading = false;
+let loadFailed = false; // the runs-msg shows a failed load (cleared by the next good one)
 
 function filterParams() {
   const q = new URLSearchParams();
@@ -14,6 +24,13 @@ function filterParams() {
   if ($("flt-plant").value) q.set("plant", $("flt-plant").value);
   if ($("flt-roll").value) q.set("roll", $("flt-roll").value);
   if ($("flt-status").value) q.set("status", $("flt-status").value);
+  for (const t of tags) q.append("tag", t);
+  return q;
+}
+
+function pageParams() {
+  const q = filterParams();
+  if (offset) q.set("offset", String(offset));
   return q;
 }
 
@@ -22,6 +39,13 @@ function restoreFilters() {
   for (const [id, key] of [["flt-track", "track_id"], ["flt-plant", "plant"], ["flt-roll", "roll"], ["flt-status", "status"]]) {
     if (q.has(key)) $(id).value = q.get(key);
   }
+  tags = q.getAll("tag").filter((t) => TAG.test(t));
+  offset = Math.max(0, Number.parseInt(q.get("offset") || "0", 10) || 0);
+}
+
+function saveFilters() {
+  const q = pageParams().toString();
+  history.replaceState(null, "", q ? `/?${q}` : "/");
 }
 
 function tokenState() {
@@ -48,8 +72,7 @@ async function loadTracks() {
 
 function compareTarget() {
   if (selected.size !== 2) return null;
-  const chosen = [...selected].map((id) => runs.find((r) => r.id === id)).filter(Boolean);
-  if (chosen.length !== 2) return null;
+  const chosen = [...selected.values()];
   const on = chosen.filter((r) => r.roll === true);
   const a = on.length === 1 ? on[0] : chosen[0];
   const b = chosen.find((r) => r !== a);
@@ -65,20 +88,81 @@ function updateCompareButton() {
     : `Select exactly two runs to compare them (A = the roll ON one)${selected.size ? `: ${selected.size} selected` : ""}.`;
 }
 
+// --- tags ---------------------------------------------------------------------------------
+
+function setTagFilter(next) {
+  tags = [...new Set(next)].sort();
+  offset = 0;
+  renderTagFilter();
+  saveFilters();
+  lastSignature = "";
+  refresh();
+}
+
+function renderTagFilter() {
+  const box = $("tag-filter");
+  box.hidden = tags.length === 0;
+  box.replaceChildren(
+    el("span", { class: "muted small" }, "Runs tagged"),
+    ...tags.map((t) => el("span", { class: "chip active", dataset: { tag: t } }, t,
+      el("button", { type: "button", title: `remove ${t} from the filter`, "aria-label": `remove tag filter ${t}`,
+        onclick: () => setTagFilter(tags.filter((x) => x !== t)) }, "×"))),
+    el("button", { type: "button", class: "small", id: "tag-clear", onclick: () => setTagFilter([]) }, "any tag"),
+  );
+}
+
+function addTypedTag() {
+  const input = $("flt-tag");
+  const t = input.value.trim();
+  if (!t) return;
+  if (!TAG.test(t)) {
+    showMsg($("runs-msg"), `"${t}" is not a tag: 1-40 letters, digits and _ . : - only.`);
+    return;
+  }
+  input.value = "";
+  showMsg($("runs-msg"), "");
+  setTagFilter([...tags, t]);
+}
+
+// "12-22 05:41" in local time (the year and seconds in the cell's title): a narrow column, so
+// the table fits its panel.
+function shortWhen(iso) {
+  const d = iso ? new Date(iso) : null;
+  if (!d || Number.isNaN(d.getTime())) return "–";
+  const two = (x) => String(x).padStart(2, "0");
+  return `${two(d.getMonth() + 1)}-${two(d.getDate())} ${two(d.getHours())}:${two(d.getMinutes())}`;
+}
+
+function parseTags(text) {
+  return text.split(/[\s,]+/).filter(Boolean);
+}
+
+// --- the runs table -----------------------------------------------------------------------
+
 function row(r) {
   const live = LIVE.includes(r.status);
   const box = el("input", {
     type: "checkbox", class: "pick", "aria-label": `select run ${r.id}`, checked: selected.has(r.id),
     onchange: (e) => {
-      if (e.target.checked) selected.add(r.id); else selected.delete(r.id);
+      if (e.target.checked) selected.set(r.id, r); else selected.delete(r.id);
       e.target.closest("tr").classList.toggle("picked", e.target.checked);
       updateCompareButton();
     },
   });
   const summary = r.summary || {};
-  const stop = live
-    ? el("button", { type: "button", class: "small danger-outline", onclick: () => stopRun(r.id) }, "Stop")
-    : null;
+  const chips = (r.tags || []).map((t) => el("button", {
+    type: "button", class: "chip", dataset: { tag: t }, title: `show the runs tagged ${t}`,
+    onclick: () => { if (!tags.includes(t)) setTagFilter([...tags, t]); },
+  }, t));
+  const actions = [
+    live ? el("button", { type: "button", class: "small danger-outline", onclick: () => stopRun(r.id) }, "Stop") : null,
+    el("button", { type: "button", class: "small edit-btn", title: "Edit the notes and tags", onclick: () => openEditor(r) }, "Edit"),
+    el("button", {
+      type: "button", class: "small danger-outline delete-btn", disabled: live,
+      title: live ? "A live run cannot be deleted: stop it first" : "Delete the run with its laps and samples",
+      onclick: () => deleteRun(r),
+    }, "Delete"),
+  ];
   return el("tr", { dataset: { runId: String(r.id), status: r.status }, class: selected.has(r.id) ? "picked" : "" },
     el("td", {}, box),
     el("td", {}, el("a", { href: `/runs/${r.id}` }, `#${r.id}`)),
@@ -87,23 +171,105 @@ function row(r) {
     el("td", {}, el("span", { class: r.roll ? "roll-on" : "roll-off" }, rollText(r.roll))),
     el("td", { class: "status-cell", title: r.error || "" }, badge(r.status), r.error ? el("span", { class: "err-note" }, " ⚠") : null),
     el("td", { class: "num" }, `${r.laps_completed}/${r.laps_requested}`),
-    el("td", { class: "num" }, num(r.v_max, 2)),
+    el("td", { class: "num col-vmax" }, num(r.v_max, 2)),
     el("td", { class: "num" }, num(summary.fastest_lap_s, 2)),
-    el("td", { class: "num" }, num(summary.mean_abs_ltr, 3)),
-    el("td", { class: "small" }, when(r.created_at)),
-    el("td", {}, stop),
+    el("td", { class: "num col-ltr" }, num(summary.mean_abs_ltr, 3)),
+    el("td", { class: "tags" }, chips),
+    el("td", { class: "notes", title: r.notes || "" }, r.notes || ""),
+    el("td", { class: "small col-created", title: when(r.created_at) }, shortWhen(r.created_at)),
+    el("td", { class: "actions" }, el("div", {}, actions)),
   );
 }
 
+function openEditor(r) {
+  if (editor && editor.id === r.id) return;
+  const notes = el("textarea", { name: "notes", maxlength: "2000", "aria-label": `notes of run ${r.id}` });
+  notes.value = r.notes || "";
+  const tagInput = el("input", { type: "text", name: "tags", spellcheck: "false", value: (r.tags || []).join(" "),
+    placeholder: "wind tyres:new", "aria-label": `tags of run ${r.id}` });
+  const msg = el("div", { class: "msg", role: "status" });
+  const form = el("form", { class: "edit-form", autocomplete: "off" },
+    el("label", {}, "Notes", notes),
+    el("label", { title: "Separated by spaces or commas; each 1-40 letters, digits and _ . : -" }, "Tags", tagInput),
+    el("button", { type: "submit", class: "primary small" }, "Save"),
+    el("button", { type: "button", class: "small", onclick: closeEditor }, "Cancel"),
+    msg);
+  form.addEventListener("submit", (e) => { e.preventDefault(); saveEdit(r.id, notes.value, parseTags(tagInput.value), msg); });
+  const node = el("tr", { class: "edit-row", dataset: { runId: String(r.id) } }, el("td", { colspan: "14" }, form));
+  editor = { id: r.id, node };
+  render();
+  notes.focus();
+}
+
+function closeEditor() {
+  editor = null;
+  render();
+}
+
+async function saveEdit(id, notes, newTags, msg) {
+  const bad = newTags.find((t) => !TAG.test(t));
+  if (bad !== undefined) { showMsg(msg, `"${bad}" is not a tag: 1-40 letters, digits and _ . : - only.`); return; }
+  try {
+    await api(`/api/runs/${id}`, { method: "PATCH", body: { notes, tags: newTags }, auth: true });
+    editor = null;
+    showMsg($("runs-msg"), `Run ${id}: notes and tags saved.`, "ok");
+    lastSignature = "";
+    await refresh();
+  } catch (err) {
+    showMsg(msg, `Could not save run ${id}: ${errorText(err)}`);
+  }
+}
+
+async function deleteRun(r) {
+  const what = `Delete run ${r.id} (${r.plant}, ${rollText(r.roll)}, ${r.status}) with its laps and samples? This cannot be undone.`;
+  if (!window.confirm(what)) return;
+  try {
+    await api(`/api/runs/${r.id}`, { method: "DELETE", auth: true });
+    selected.delete(r.id);
+    if (editor && editor.id === r.id) editor = null;
+    showMsg($("runs-msg"), `Run ${r.id} deleted.`, "ok");
+    lastSignature = "";
+    await refresh();
+  } catch (err) {
+    showMsg($("runs-msg"), `Could not delete run ${r.id}: ${errorText(err)}`);
+  }
+}
+
+function renderPager() {
+  const first = runs.length ? offset + 1 : 0;
+  $("runs-range").textContent = total ? `runs ${first}-${offset + runs.length} of ${total}` : "";
+  $("page-prev").disabled = offset === 0;
+  $("page-next").disabled = offset + runs.length >= total;
+  $("runs-range").closest(".pager").hidden = total === 0;
+}
+
 function render() {
-  const ids = new Set(runs.map((r) => r.id));
-  for (const id of [...selected]) if (!ids.has(id)) selected.delete(id);
-  $("runs-body").replaceChildren(...runs.map(row));
+  const rows = [];
+  for (const r of runs) {
+    if (selected.has(r.id)) selected.set(r.id, r);
+    rows.push(row(r));
+    if (editor && editor.id === r.id) rows.push(editor.node);
+  }
+  $("runs-body").replaceChildren(...rows);
   const empty = $("runs-empty");
   empty.hidden = runs.length > 0;
   empty.textContent = filterParams().toString() ? "No runs match these filters." : "No runs yet: start one above.";
   $("runs-table").classList.toggle("is-empty", runs.length === 0);
+  renderPager();
   updateCompareButton();
+}
+
+// One page of the list; the total comes in the X-Total-Count header, which api() does not show.
+async function fetchRuns(path) {
+  let resp;
+  try {
+    resp = await fetch(path, { headers: { Accept: "application/json" } });
+  } catch (err) {
+    throw new ApiError(0, `The server cannot be reached (${err.message}).`);
+  }
+  const data = await resp.json().catch(() => null);
+  if (!resp.ok) throw new ApiError(resp.status, (data && typeof data.detail === "string" && data.detail) || `${resp.status} ${resp.statusText}`);
+  return { page: data, count: Number(resp.headers.get("X-Total-Count") ?? data.length) };
 }
 
 async function refresh() {
@@ -111,18 +277,36 @@ async function refresh() {
   loading = true;
   clearTimeout(timer);
   try {
-    const q = filterParams();
-    runs = await api(`/api/runs${q.toString() ? `?${q}` : ""}`);
-    const signature = JSON.stringify(runs.map((r) => [r.id, r.status, r.laps_completed, r.error, r.summary && r.summary.fastest_lap_s]));
-    if (signature !== lastSignature) { lastSignature = signature; render(); }
-    showMsg($("runs-msg"), "");
+    const q = pageParams();
+    let got = await fetchRuns(`/api/runs${q.toString() ? `?${q}` : ""}`);
+    if (!got.page.length && offset > 0 && got.count > 0) { // the last page emptied (a delete): step back
+      offset = Math.floor((got.count - 1) / PAGE) * PAGE;
+      saveFilters();
+      got = await fetchRuns(`/api/runs?${pageParams()}`);
+    }
+    runs = got.page;
+    total = got.count;
+    const signature = JSON.stringify([offset, total, runs.map((r) => [r.id, r.status, r.laps_completed, r.error, r.notes, r.tags,
+      r.summary && r.summary.fastest_lap_s])]);
+    // An open edit form keeps its row while the user types in it (re-rendering would move the focus).
+    const typing = editor && editor.node.contains(document.activeElement);
+    if (signature !== lastSignature && !typing) { lastSignature = signature; render(); }
+    if (loadFailed) { loadFailed = false; showMsg($("runs-msg"), ""); }
   } catch (err) {
+    loadFailed = true;
     showMsg($("runs-msg"), `Could not load the runs: ${errorText(err)}`);
   } finally {
     loading = false;
     // Fast while a run is live, slow otherwise (runs started elsewhere still show up).
     timer = setTimeout(refresh, runs.some((r) => LIVE.includes(r.status)) ? 1000 : 5000);
   }
+}
+
+function goPage(delta) {
+  offset = Math.max(0, offset + delta * PAGE);
+  saveFilters();
+  lastSignature = "";
+  refresh();
 }
 
 async function stopRun(id) {
@@ -220,17 +404,22 @@ function init() {
   $("start-form").addEventListener("submit", startRun);
   $("f-lowlevel").addEventListener("change", lowlevelState);
   $("estop-btn").addEventListener("click", estop);
-  $("filters").addEventListener("change", () => {
-    const q = filterParams().toString();
-    history.replaceState(null, "", q ? `/?${q}` : "/");
+  $("filters").addEventListener("change", (e) => {
+    if (e.target.id === "flt-tag") return; // a typed tag counts on Enter
+    offset = 0;
+    saveFilters();
     lastSignature = "";
     refresh();
   });
+  $("filters").addEventListener("submit", (e) => { e.preventDefault(); addTypedTag(); });
+  $("page-prev").addEventListener("click", () => goPage(-1));
+  $("page-next").addEventListener("click", () => goPage(1));
   $("compare-btn").addEventListener("click", () => {
     const t = compareTarget();
     if (t) location.href = `/compare?a=${t.a}&b=${t.b}`;
   });
   loadTracks().then(() => restoreFilters());
+  renderTagFilter();
   refresh();
 }
 
