@@ -78,13 +78,15 @@ def objective(summary: dict, laps: int) -> float:
 
 def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int = 40, fit_laps: int = 3,
               report_laps: int = 10, progress: Callable[[str], None] | None = None,
-              params_on: Params | None = None, start: dict | None = None, start_on: dict | None = None) -> dict:
+              params_on: Params | None = None, start: dict | None = None, start_on: dict | None = None,
+              lap_progress: Callable[[str, int], Callable] | None = None) -> dict:
     """Fit CALIBRATED[plant] on roll OFF runs, then drive roll OFF and ON with the result; the
     preset (params TOML), calibration.json and report.md land in out_dir. params_on: the roll ON
     run's parameters where they differ (its own identified MPC model), the fitted plant knobs put
     on them too; the fit never drives roll ON. start, start_on: the override tables params and
     params_on came from, written into the presets (calibrated_PLANT.toml for roll OFF,
-    calibrated_PLANT_roll_on.toml where params_on is given) so that each is one --params file."""
+    calibrated_PLANT_roll_on.toml where params_on is given) so that each is one --params file.
+    lap_progress: (run name, laps) -> on_lap for the two final runs (the CLI's progress lines)."""
     from scipy.optimize import minimize
 
     if plant not in CALIBRATED:
@@ -95,8 +97,9 @@ def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int
     raceline = cached_raceline(track, base)
     history: list[dict] = []
 
-    def drive(p: Params, roll: bool, laps: int) -> dict:
-        return run_laps(track, raceline, make_plant(plant, p), p, roll=roll, laps=laps).summary
+    def drive(p: Params, roll: bool, laps: int, name: str | None = None) -> dict:
+        on_lap = lap_progress(name, laps) if name and lap_progress else None
+        return run_laps(track, raceline, make_plant(plant, p), p, roll=roll, laps=laps, on_lap=on_lap).summary
 
     def f(x: np.ndarray) -> float:
         ov = _overrides(knobs, x)
@@ -117,7 +120,7 @@ def calibrate(track, plant: str, params: Params, out_dir: Path, evaluations: int
     say(f"fitted; driving {report_laps} laps roll OFF and roll ON with it")
     fitted_on = fitted if params_on is None else with_overrides(
         with_overrides(with_overrides(params_on, FIXED[plant]), {"laps": {"out_lap": True}}), best["overrides"])
-    sim = {False: drive(fitted, False, report_laps), True: drive(fitted_on, True, report_laps)}
+    sim = {False: drive(fitted, False, report_laps, "roll OFF"), True: drive(fitted_on, True, report_laps, "roll ON")}
     out_dir.mkdir(parents=True, exist_ok=True)
     preset = out_dir / f"calibrated_{plant}.toml"
     fixed = (FIXED[plant], best["overrides"], {"laps": {"out_lap": True}})

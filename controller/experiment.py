@@ -22,6 +22,8 @@ from controller.raceline.cache import cached_raceline
 from controller.runfile import run_document, write_run
 
 Progress = Callable[[str], None]
+# (run name, laps) -> the run's on_lap callback: the CLI shows each lap as it completes
+LapProgress = Callable[[str, int], Callable]
 
 
 @dataclass(frozen=True)
@@ -31,9 +33,11 @@ class PlantSpec:
     seed: int = 0
 
 
-def _drive(track, raceline, spec: PlantSpec, params: Params, roll: bool, laps: int) -> tuple[RunResult, dict]:
+def _drive(track, raceline, spec: PlantSpec, params: Params, roll: bool, laps: int,
+           lap_progress: LapProgress | None = None, name: str = "") -> tuple[RunResult, dict]:
     plant = make_plant(spec.name, params, seed=spec.seed, robot_model=spec.robot_model)
-    res = run_laps(track, raceline, plant, params, roll=roll, laps=laps, seed=spec.seed)
+    on_lap = lap_progress(name or f"roll {'ON' if roll else 'OFF'}", laps) if lap_progress else None
+    res = run_laps(track, raceline, plant, params, roll=roll, laps=laps, seed=spec.seed, on_lap=on_lap)
     doc = run_document(res, track=track, raceline=raceline, plant=spec.name, roll=roll, seed=spec.seed,
                        params=params, clock="lockstep", roll_model=getattr(plant, "roll_model", None))
     doc["meta"]["robot_model"] = spec.robot_model
@@ -48,13 +52,15 @@ BASELINE_NOTE = {
 
 
 def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path,
-                progress: Progress | None = None, baseline: str = "paper", params_off: Params | None = None) -> dict:
+                progress: Progress | None = None, baseline: str = "paper", params_off: Params | None = None,
+                lap_progress: LapProgress | None = None) -> dict:
     """Roll OFF and roll ON, `laps` laps each; the runs, the table and the LTR figure in out_dir.
 
     baseline: "paper", "fair" or "both" (controller.mpc.roll_off): with both, two roll OFF runs
     and two tables against the same roll ON run; `compare` is the paper baseline's, `compares`
     has each. params_off: the roll OFF runs' parameters where they differ (a model identified on
-    roll OFF maneuvers: rollrace identify --model); the raceline is params' for both."""
+    roll OFF maneuvers: rollrace identify --model); the raceline is params' for both.
+    lap_progress: (run name, laps) -> that run's on_lap callback (the CLI's progress lines)."""
     wanted = BASELINES if baseline == "both" else (baseline,)
     roll_off = {b: roll_off_params(params_off or params, b) for b in wanted}  # refuses an unknown baseline first
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -63,14 +69,15 @@ def paper_table(track, spec: PlantSpec, params: Params, laps: int, out_dir: Path
     offs = {}
     for b in wanted:
         say(f"{spec.name}: {laps} laps roll OFF" + ("" if b == "paper" else f" ({b} baseline)"))
-        _, doc = _drive(track, rl, spec, roll_off[b], False, laps)
+        _, doc = _drive(track, rl, spec, roll_off[b], False, laps, lap_progress,
+                        "roll OFF" + ("" if b == "paper" else f" ({b})"))
         doc["meta"]["baseline"] = b
         if b != "paper":
             doc["meta"]["label"] = f"roll OFF, {b} ({spec.name})"
         write_run(doc, out_dir / ("run_roll_off.json" if b == "paper" else f"run_roll_off_{b}.json"))
         offs[b] = doc
     say(f"{spec.name}: {laps} laps roll ON")
-    _, on = _drive(track, rl, spec, params, True, laps)
+    _, on = _drive(track, rl, spec, params, True, laps, lap_progress)
     write_run(on, out_dir / "run_roll_on.json")
     compares, texts, figs = {}, [], []
     for b, off in offs.items():
@@ -102,7 +109,7 @@ def _clean_run(doc: dict, laps: int) -> bool:
 
 
 def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], laps: int, out_dir: Path,
-                progress: Progress | None = None) -> dict:
+                progress: Progress | None = None, lap_progress: LapProgress | None = None) -> dict:
     """For roll ON and OFF, the highest v_max at which `laps` laps finish clean: no lift-off, no
     rollover (off-track moments are counted in each row).
 
@@ -119,7 +126,7 @@ def speed_sweep(track, spec: PlantSpec, params: Params, vmaxes: list[float], lap
         for roll in (True, False):
             key = "on" if roll else "off"
             say(f"v_max {vmax:.2f} m/s, roll {key.upper()}")
-            _, doc = _drive(track, rl, spec, p, roll, laps)
+            _, doc = _drive(track, rl, spec, p, roll, laps, lap_progress, f"v_max {vmax:.2f}, roll {key.upper()}")
             s = doc["summary"]
             clean = _clean_run(doc, laps)
             rows.append({"v_max": vmax, "roll": key, "clean": clean, "completed_laps": s["completed_laps"],

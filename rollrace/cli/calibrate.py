@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rollrace.cli.common import fail
+from rollrace.cli.progress import Progress
 from rollrace.cli.setup import load_params_checked, load_track_checked
 
 
@@ -40,9 +41,20 @@ def register(app: typer.Typer) -> None:
         params = load_params_checked(params_file, None, plant)
         params_on = None if params_on_file is None else load_params_checked(params_on_file, None, plant)
         trk = load_track_checked(track, params)
-        say = None if quiet else (lambda msg: typer.echo(msg, err=True))
-        result = calibrate(trk, plant, params, out, evaluations=evaluations, fit_laps=fit_laps, report_laps=laps,
-                           progress=say, params_on=params_on, start=_table(params_file), start_on=_table(params_on_file))
+        # steps: the fit's runs (at most --evaluations; Nelder-Mead may stop sooner), then the two final runs
+        with Progress("calibrate", evaluations + 2, "runs", quiet=quiet) as bar:
+            def say(msg: str) -> None:
+                bar.step(msg) if msg.startswith("[") else bar.note(msg)  # "[k/N] objective ...": one fit run
+
+            def final_laps(name: str, n: int):
+                def cb(lap) -> None:
+                    text = f"{name}: lap {lap.lap}/{n} {lap.time_s:.2f} s" if lap.lap > 0 else f"{name}: out-lap done"
+                    bar.step(text) if lap.lap == n else bar.note(text)
+                return cb
+
+            result = calibrate(trk, plant, params, out, evaluations=evaluations, fit_laps=fit_laps, report_laps=laps,
+                               progress=say, params_on=params_on, start=_table(params_file),
+                               start_on=_table(params_on_file), lap_progress=final_laps)
         typer.echo(format_report(result))
         typer.echo(f"\npreset: {result['preset']} (use it with --params); report.md and calibration.json in {out}")
 

@@ -8,6 +8,7 @@ from typing import Optional
 import typer
 
 from rollrace.cli.common import fail, print_json
+from rollrace.cli.progress import Progress
 from rollrace.cli.setup import (LOWLEVEL_HELP, OUT_LAP_HELP, START_HELP, POLICY_HELP, load_params_checked, load_track_checked, run_counts,
                                 v_max_option)
 
@@ -67,8 +68,10 @@ def paper_table_cmd(
     params_off = None if params_off_file is None else load_params_checked(
         params_off_file, v_max_option(v_max, v_max_old), plant, lowlevel, policy, start, out_lap)
     trk = load_track_checked(track, params)
-    say = None if as_json else (lambda msg: typer.echo(msg, err=True))
-    result = paper_table(trk, spec, params, laps, out, progress=say, baseline=baseline, params_off=params_off)
+    n_runs = (len(BASELINES) if baseline == "both" else 1) + 1
+    with Progress("paper-table", n_runs * laps, "laps", quiet=as_json) as bar:
+        result = paper_table(trk, spec, params, laps, out, progress=bar.note, baseline=baseline, params_off=params_off,
+                             lap_progress=bar.on_lap)
     if as_json:
         print_json(result["compare"] if baseline != "both" else result["compares"])
     else:
@@ -105,8 +108,8 @@ def sweep_cmd(
     vmaxes = [round(vmax_from + i * step, 6) for i in range(n) if vmax_from + i * step <= vmax_to + 1e-9]
     for v in (vmaxes[0], vmaxes[-1]):  # the sweep's ends: the same rules as one run's --v-max
         load_params_checked(params_file, v, None, lowlevel, policy)
-    say = None if as_json else (lambda msg: typer.echo(msg, err=True))
-    result = speed_sweep(trk, spec, params, vmaxes, laps, out, progress=say)
+    with Progress("sweep", 2 * len(vmaxes) * laps, "laps", quiet=as_json) as bar:
+        result = speed_sweep(trk, spec, params, vmaxes, laps, out, progress=bar.note, lap_progress=bar.on_lap)
     print_json(result) if as_json else typer.echo(format_sweep(result))
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Optional
 
@@ -82,12 +81,10 @@ def register(app: typer.Typer) -> None:
 
 
 def _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet: bool):
-    if quiet or not sys.stderr.isatty():
-        return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed)
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    """The run with its laps shown on stderr as they complete (a bar in a terminal, else a line
+    per lap, with the ETA); nothing under --json."""
+    from rollrace.cli.progress import Progress
 
-    with Progress(TextColumn("[bold]laps"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TimeElapsedColumn(), transient=True) as bar:
-        task = bar.add_task("laps", total=laps)
+    with Progress("run", laps, "laps", quiet=quiet) as progress:
         return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed,
-                        on_lap=lambda lap: bar.update(task, completed=lap.lap))
+                        on_lap=progress.on_lap(f"roll {'ON' if roll_on else 'OFF'}", laps))
