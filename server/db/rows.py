@@ -11,6 +11,8 @@ from collections.abc import Mapping, Sequence
 from datetime import datetime
 from typing import Any
 
+import numpy as np
+
 from server.errors import InvalidInput
 from controller.telemetry import ISSUED_COLUMNS, SAMPLE_COLUMNS, WHEEL_COLUMNS
 from server.db.models import LAP_METRICS, Lap, Raceline, Run, Track
@@ -130,6 +132,22 @@ def lap_values(lap: Mapping[str, Any]) -> dict[str, Any]:
     return values
 
 
+def _all_finite(values: list) -> list[float] | None:
+    """The column as floats when every value is a finite number, in one NumPy pass; None
+    otherwise (a None, a NaN, text...), for the per-value checks and their messages. A lap is
+    ~400 x 30 values, and the per-value loop was a quarter of add_lap's time, under the GIL the
+    API's reads wait on."""
+    if not values or type(values[0]) is not float:
+        return None
+    try:
+        arr = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if arr.ndim != 1 or not np.isfinite(arr).all():
+        return None
+    return arr.tolist()
+
+
 def sample_columns(samples: Mapping[str, Sequence[Any]]) -> tuple[dict[str, list[float | None]], int]:
     """Validated telemetry columns (every input column, wheel loads NULL where absent) and n.
 
@@ -155,6 +173,10 @@ def sample_columns(samples: Mapping[str, Sequence[Any]]) -> tuple[dict[str, list
             n = len(values)
         elif len(values) != n:
             raise InvalidInput(f"sample column '{name}' has {len(values)} values, expected {n}")
+        fast = _all_finite(values)
+        if fast is not None:
+            columns[name] = fast
+            continue
         out: list[float | None] = []
         for v in values:
             if v is None:

@@ -132,8 +132,18 @@ def _insert_samples(s: Session, run_id: int, lap: int, columns: dict[str, list[f
         finally:
             cursor.close()
         return
-    s.execute(insert(_SAMPLE_TABLE), [dict(zip(names, vals), run_id=run_id, lap=lap)
-                                      for vals in zip(*columns.values())])
+    mark = {"qmark": "?", "format": "%s", "pyformat": "%s"}.get(conn.dialect.paramstyle)
+    if mark is None:
+        s.execute(insert(_SAMPLE_TABLE), [dict(zip(names, vals), run_id=run_id, lap=lap)
+                                          for vals in zip(*columns.values())])
+        return
+    # The driver's executemany on plain tuples: SQLAlchemy's per-row parameter processing was
+    # ~40 % of a lap's write (the engine's cursor events, which count writes, still run).
+    prep = conn.dialect.identifier_preparer
+    cols = ", ".join(prep.quote(c) for c in ("run_id", "lap", *names))
+    statement = (f"INSERT INTO {prep.format_table(_SAMPLE_TABLE)} ({cols}) "
+                 f"VALUES ({', '.join([mark] * (len(names) + 2))})")
+    conn.exec_driver_sql(statement, [(run_id, lap, *vals) for vals in zip(*columns.values())])
 
 
 class Store:
