@@ -7,10 +7,13 @@ from fastapi.responses import Response
 
 from controller.laps import LapsError, compare
 from controller.params import ParamsError
+from server.api import compare_laps
 from server.api.deps import AppState, state
 from server.api.documents import run_document
+from server.services.compare_view import compare_view
 
 router = APIRouter(prefix="/api", tags=["reports"])
+router.include_router(compare_laps.router)  # GET /api/compare/laps: any laps against a reference
 
 
 def _doc(st: AppState, run_id: int) -> dict:
@@ -35,8 +38,12 @@ def _compare(st: AppState, a: int, b: int) -> tuple[dict, dict, dict]:
 def compare_runs(a: int, b: int, st: AppState = Depends(state)) -> dict:
     """A = candidate (roll ON), B = baseline (roll OFF): the paper's table and LTR bins, and both
     LTRs by kind (`ltr_kinds`: formula and contact, None for a kind a run lacks); `ltr_kind` (and
-    `a.ltr_kind`, `b.ltr_kind`) names the kind of the headline |LTR| numbers."""
-    return _compare(st, a, b)[2]
+    `a.ltr_kind`, `b.ltr_kind`) names the kind of the headline |LTR| numbers. For the page:
+    `nothing_to_compare` (why, when a run completed no lap), `events` (off-track, deadline
+    misses... of each run's summary), each bin's `unstable` and `ltr_headline_pct` (the largest
+    reduction over the stable bins), `track_outline` (edges and start of each run's track)."""
+    da, db, cmp = _compare(st, a, b)
+    return cmp | compare_view(da, db, cmp)
 
 
 @router.get("/runs/{run_id}/report.{fmt}")
@@ -58,3 +65,4 @@ def compare_report(fmt: str, a: int, b: int, st: AppState = Depends(state)) -> R
     da, db, cmp = _compare(st, a, b)
     data, media_type, filename = build_compare_report(da, db, cmp, fmt)
     return Response(data, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+

@@ -1,0 +1,71 @@
+"""GET /api/compare/laps: any laps of any runs against one reference lap (the N-lap page)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Query, Request, Response
+
+from controller import channel_math
+from server.api.deps import AppState, state
+from server.api.documents import run_document
+from server.api.read_cache import cache_key
+from server.errors import InvalidInput, NotFound
+from server.services.lap_compare import MAX_RUNS, compare_laps, parse_picks, parse_runs, track_outline
+
+router = APIRouter(tags=["reports"])  # included by server.api.compare under its /api prefix
+
+
+def _expr(name: str, text: str) -> str:
+    try:
+        channel_math.parse(text)
+    except channel_math.ChannelMathError as exc:
+        raise InvalidInput(f"{name} '{text[:60]}': {exc}") from None
+    return text.strip()
+
+
+@router.get("/compare/laps")
+async def get_compare_laps(
+    request: Request,
+    laps: str = Query("", description="picked laps, RUN:LAP,RUN:LAP (none: the fastest lap of each run)"),
+    runs: str = Query("", description="more runs, RUN,RUN: their laps listed, histogram and theoretical best"),
+    ref: str | None = Query(None, description="the reference lap RUN:LAP, one of the picks (default: the fastest)"),
+    channel: str = Query("v", description="channel or channel-math expression of the traces"),
+    hist: str = Query("abs(ltr)", description="channel or expression of the histograms"),
+    sectors: int = Query(3, ge=2, le=12),
+    points: int = Query(500, ge=50, le=2000),
+    bins: int = Query(30, ge=5, le=100),
+    st: AppState = Depends(state),
+) -> Response:
+    """Traces of `channel` per picked lap and their delta time to the reference against
+    distance (normalised to the reference lap's length when track lengths differ), the lap
+    table with sector times, the theoretical best lap (of the picks and of each run), the
+    histograms of `hist` per run, and each track's edges for the maps. Cached per write
+    generation of the runs it reads."""
+    picks = parse_picks(laps)
+    ref_pick = parse_picks(ref, "ref") if ref else []
+    if len(ref_pick) > 1:
+        raise InvalidInput("ref: one lap, RUN:LAP")
+    ids = parse_runs(runs)
+    ids += [r for r, _ in picks if r not in ids]
+    if not ids:
+        raise InvalidInput("no runs to compare: give laps=RUN:LAP,... or runs=RUN,...")
+    if len(ids) > MAX_RUNS:
+        raise InvalidInput(f"at most {MAX_RUNS} runs at once, got {len(ids)}")
+    channel, hist = _expr("channel", channel), _expr("hist", hist)
+    store = st.store
+
+    def fetch() -> dict:
+        docs, tracks, outlines = {}, {}, {}
+        for rid in ids:
+            run = store.get_run(rid)
+            if run is None:
+                raise NotFound(f"run {rid} not found")
+            docs[rid] = run_document(store, run)
+            track = store.get_track(run["track_id"])
+            tracks[rid] = {"id": track["id"], "version": track.get("version")}
+            if track["id"] not in outlines:
+                outlines[track["id"]] = {"name": track["name"], "version": track.get("version"),
+                                         **track_outline(track["data"])}
+        out = compare_laps(docs, picks, ref_pick[0] if ref_pick else None, channel, hist, sectors, points, bins, tracks)
+        return out | {"tracks": {str(k): v for k, v in outlines.items()}}
+
+    return await st.read_cache.respond(cache_key(request), lambda: sum(store.run_generation(r) for r in ids), fetch)
