@@ -7,8 +7,11 @@ The browser part loads the relayed page in Chromium (Playwright) and needs /usr/
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -192,6 +195,61 @@ def test_control_needs_the_token_and_a_live_run_is_followed(env):
 # --- editor -----------------------------------------------------------------------------------
 
 
+@contextmanager
+def viser_peer(port: int, width: int = 1280, height: int = 800):
+    """A Viser client without a browser, straight to the server's port: it reports a camera
+    (viser counts a client as connected after its first camera message) and drains what the
+    server sends. Yields send(message): one viser message to the server, in order."""
+    import msgspec
+    import viser
+    from viser import _messages
+    from websockets.asyncio.client import connect
+
+    loop = asyncio.new_event_loop()
+    ready, stop, box = threading.Event(), asyncio.Event(), {}
+
+    async def main():
+        async with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
+                           max_size=None) as ws:
+            box["ws"] = ws
+            await send(_messages.ViewerCameraMessage(
+                wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, -9.0, 11.0), fov=1.0, near=0.01, far=100.0,
+                image_height=height, image_width=width, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0)))
+            ready.set()
+            while not stop.is_set():
+                try:
+                    await asyncio.wait_for(ws.recv(), 0.1)
+                except asyncio.TimeoutError:
+                    pass
+
+    async def send(message):
+        await box["ws"].send(msgspec.msgpack.encode(message.as_serializable_dict()))
+
+    thread = threading.Thread(target=lambda: loop.run_until_complete(main()), daemon=True)
+    thread.start()
+    assert ready.wait(20.0), "the viser peer did not connect"
+    try:
+        yield lambda message: asyncio.run_coroutine_threadsafe(send(message), loop).result(10.0)
+    finally:
+        loop.call_soon_threadsafe(stop.set)
+        thread.join(10.0)
+
+
+@contextmanager
+def edit_session(editor, **peer):
+    """An editor session of a viser peer: (session, send)."""
+    before = set(editor.sessions)
+    with viser_peer(editor.port, **peer) as send:
+        wait_until(lambda: set(editor.sessions) - before, timeout=20.0, what="the editor session")
+        yield editor.sessions[max(set(editor.sessions) - before)], send
+
+
+def enode(session, name):
+    h = session.scene.get_handle_by_name(name)
+    assert h is not None, f"no scene node {name} in the session's scene"
+    return h
+
+
 def click(editor, x, y, delete=False):
     """A click on the ground, as the browser sends it: a ray from above."""
     editor._on_scene_click(SimpleNamespace(ray_origin=(x + 1.0, y - 2.0, 6.0), ray_direction=(-1.0, 2.0, -6.0)),
@@ -208,9 +266,16 @@ def drag(editor, k, x, y):
                                             end_position=(ex, ey, 0.05)))
 
 
-def test_editor_points_validity_save_and_raceline(env):
-    ed = env.scene.editor
-    assert ed is not None and ed.port and ed.port != env.scene.port
+@pytest.fixture
+def session(env):
+    editor = env.scene.editor
+    assert editor is not None and editor.port and editor.port != env.scene.port
+    with edit_session(editor) as (ed, _send):
+        yield ed
+
+
+def test_editor_points_validity_save_and_raceline(env, session):
+    ed = session
     ed.new()
     octagon = [(3.0 * math.cos(k * math.pi / 4), 2.0 * math.sin(k * math.pi / 4)) for k in range(8)]
     for x, y in octagon:
@@ -218,22 +283,22 @@ def test_editor_points_validity_save_and_raceline(env):
     assert len(ed.points) == 8
     assert np.allclose(ed.points, octagon, atol=1e-9)  # the ray met the ground at the clicked point
     for k in range(8):
-        assert node(env.scene.editor, f"/editor/points/p{k}").position[2] == 0.0
+        assert enode(ed, f"/editor/points/p{k}").position[2] == 0.0
     ed.set_width(1.0)
     assert ed.analysis.ok, ed.analysis.message
-    assert ed._valid_md.content.startswith("**valid**")
-    left = node(ed, "/editor/left")
+    assert ed.panel.valid_md.content.startswith("**valid**")
+    left = enode(ed, "/editor/left")
     assert len(left.points) > 100
-    assert ed.server.scene.get_handle_by_name("/editor/problems") is None
+    assert ed.scene.get_handle_by_name("/editor/problems") is None
 
     # drag point 0 across the track: the centerline crosses itself, shown in red
     drag(ed, 0, -4.5, 0.3)
     assert ed.points[0] == pytest.approx([-4.5, 0.3])
-    assert node(ed, "/editor/points/p0").position == pytest.approx((-4.5, 0.3, 0.0))
+    assert enode(ed, "/editor/points/p0").position == pytest.approx((-4.5, 0.3, 0.0))
     assert not ed.analysis.ok
     assert "crosses itself" in ed.analysis.message
-    assert ed._valid_md.content.startswith("**not valid:**")
-    marks = node(ed, "/editor/problems")
+    assert ed.panel.valid_md.content.startswith("**not valid:**")
+    marks = enode(ed, "/editor/problems")
     assert len(marks.points) >= 2
     with pytest.raises(Exception, match="not saved: .*crosses itself"):
         ed.save("octagon", token=TOKEN)
@@ -243,7 +308,7 @@ def test_editor_points_validity_save_and_raceline(env):
     # too narrow: the message, and the boundaries drawn red
     ed.set_width(0.3)
     assert not ed.analysis.ok and "too narrow" in ed.analysis.message
-    red = np.all(node(ed, "/editor/left").colors == np.array([230, 30, 40], np.uint8), axis=-1)
+    red = np.all(enode(ed, "/editor/left").colors == np.array([230, 30, 40], np.uint8), axis=-1)
     assert red.all()
     ed.set_width(1.0)
     assert ed.analysis.ok
@@ -251,12 +316,12 @@ def test_editor_points_validity_save_and_raceline(env):
     # a folding boundary: a sharp corner at width 2.4 m
     ed.set_width(2.4)
     assert not ed.analysis.ok and "folds" in ed.analysis.message
-    bad = np.all(node(ed, "/editor/left").colors == np.array([230, 30, 40], np.uint8), axis=-1) | \
-        np.all(node(ed, "/editor/right").colors == np.array([230, 30, 40], np.uint8), axis=-1)
+    bad = np.all(enode(ed, "/editor/left").colors == np.array([230, 30, 40], np.uint8), axis=-1) | \
+        np.all(enode(ed, "/editor/right").colors == np.array([230, 30, 40], np.uint8), axis=-1)
     assert 0 < bad.sum() < bad.size  # only the folded stretches
     ed.set_width(1.0)
 
-    # shift+click deletes a point, a click adds it back (appended: same order)
+    # shift+click deletes a point, a click adds it back (into the nearest segment: same order)
     click(ed, *octagon[7], delete=True)
     assert len(ed.points) == 7
     click(ed, *octagon[7])
@@ -279,8 +344,8 @@ def test_editor_points_validity_save_and_raceline(env):
         ed.compute_raceline(token="wrong")
     job_id = ed.compute_raceline(wait=True, timeout=60.0, token=TOKEN)
     assert ed.job["status"] == "done", ed.job
-    assert ed._progress.value == 100.0
-    rl = node(ed, "/editor/raceline")
+    assert ed.panel.progress.value == 100.0
+    rl = enode(ed, "/editor/raceline")
     assert len(rl.points) == len(env.store.get_raceline(row["id"])["data"]["x"])
     assert len({tuple(c) for c in rl.colors.reshape(-1, 3)}) > 5
     assert env.jobs.get(job_id)["progress"] == 1.0
@@ -289,7 +354,7 @@ def test_editor_points_validity_save_and_raceline(env):
     text = ed.export_json()
     assert json.loads(text) == {"name": "octagon", **stored["data"]}
     drag(ed, 2, 0.2, 2.5)
-    assert ed.dirty and ed.server.scene.get_handle_by_name("/editor/raceline") is None
+    assert ed.dirty and ed.scene.get_handle_by_name("/editor/raceline") is None
     msg = ed.import_json(text)
     assert "8 points" in msg and ed.track_id is None and ed.points == stored["data"]["points"]
     with pytest.raises(Exception, match="not JSON"):
@@ -300,8 +365,8 @@ def test_editor_points_validity_save_and_raceline(env):
     assert ed.analysis.ok, ed.analysis.message
 
 
-def test_editor_saves_an_edit_of_a_track_with_runs_as_a_new_version(env):
-    ed = env.scene.editor
+def test_editor_saves_an_edit_of_a_track_with_runs_as_a_new_version(env, session):
+    ed = session
     ed.new()
     for k in range(8):
         click(ed, 3.2 * math.cos(k * math.pi / 4), 2.2 * math.sin(k * math.pi / 4))
@@ -311,13 +376,13 @@ def test_editor_saves_an_edit_of_a_track_with_runs_as_a_new_version(env):
         ed.set_width(1.2)
         row = ed.save(token=TOKEN)
         assert row["id"] != first["id"] and row["parent_id"] == first["id"] and row["name"] == "octagon with runs (v2)"
-        assert "new version" in ed._save_md.content and ed.track_id == row["id"]
+        assert "new version" in ed.panel.save_md.content and ed.track_id == row["id"]
         assert env.store.get_track(first["id"]) == first  # the run's track is as it ran
         # a stored raceline of other geometry is not drawn as this track's
         env.store.save_raceline(row["id"], env.store.get_raceline(env.track_id)["data"], 1.0)
         ed.load_track(row["id"])
-        assert ed.server.scene.get_handle_by_name("/editor/raceline") is None
-        assert "does not fit" in ed._rl_md.content
+        assert ed.scene.get_handle_by_name("/editor/raceline") is None
+        assert "does not fit" in ed.panel.rl_md.content
     finally:
         env.store.set_run_status(run["id"], "aborted", error="test run, never driven")
 
@@ -432,19 +497,22 @@ def stored_octagon(env):
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 def test_browser_edits_a_track_by_mouse(env, http, stored_octagon):
     pytest.importorskip("playwright.sync_api")
-    ed = env.scene.editor
-    ed.load_track(stored_octagon["id"])
-    assert ed.server.scene.get_handle_by_name("/editor/raceline") is not None  # the stored raceline
-    before = set(ed.server.get_clients())
+    editor = env.scene.editor
+    before = set(editor.server.get_clients())
     with chromium() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         # Chromium's notice for the Viser client's own pointer handling during the drag
         console = Console(page, ignore=(PASSIVE_LISTENER,))
         page.goto(f"http://{http}/viser/editor/", wait_until="load", timeout=30_000)
-        wait_until(lambda: set(ed.server.get_clients()) - before, timeout=20.0,
+        wait_until(lambda: set(editor.server.get_clients()) - before, timeout=20.0,
                    what="the editor's WebSocket through the relay", step=0.05)
-        client = ed.server.get_clients()[next(iter(set(ed.server.get_clients()) - before))]
-        wait_until(lambda: camera_ready(client), timeout=20.0, what="the browser's camera", step=0.05)
+        client = editor.server.get_clients()[next(iter(set(editor.server.get_clients()) - before))]
+        wait_until(lambda: camera_ready(client) and client.client_id in editor.sessions, timeout=20.0,
+                   what="the browser's camera and session", step=0.05)
+        ed = editor.sessions[client.client_id]
+        ed.load_track(stored_octagon["id"])
+        assert ed.scene.get_handle_by_name("/editor/raceline") is not None  # the stored raceline
+        page.get_by_text("stored raceline").wait_for(timeout=20_000)
         page.wait_for_timeout(3000)
         page.screenshot(path=str(SCREENSHOT.with_name("track_editor.png")))
         box = page.locator("canvas").first.bounding_box()
@@ -460,13 +528,13 @@ def test_browser_edits_a_track_by_mouse(env, http, stored_octagon):
         page.mouse.up()
         wait_until(lambda: math.hypot(ed.points[k][0] + 3.6, ed.points[k][1] - 0.6) < 0.1, timeout=30.0,
                    what=f"point {k} dragged to (-3.6, 0.6), at {ed.points[k]}", step=0.05)
-        assert ed.server.scene.get_handle_by_name("/editor/raceline") is None  # outdated by the edit
-        # a click on empty ground adds a point there
+        assert ed.scene.get_handle_by_name("/editor/raceline") is None  # outdated by the edit
+        # a click on the ground near the segment from point 6 (0, -2) to point 7 goes into it
         n = len(ed.points)
-        u, v = project(client.camera, (-1.0, -0.5, 0.0))
+        u, v = project(client.camera, (1.0, -1.9, 0.0))
         page.mouse.click(ox + u, oy + v)
         wait_until(lambda: len(ed.points) == n + 1, timeout=30.0, what="a point added by a click", step=0.05)
-        assert math.hypot(ed.points[-1][0] + 1.0, ed.points[-1][1] + 0.5) < 0.1
+        assert math.hypot(ed.points[7][0] - 1.0, ed.points[7][1] + 1.9) < 0.1, ed.points
     console.check("track editor", page_messages=False)
 
 

@@ -3,7 +3,8 @@
 Viser runs its own server (HTTP for its single-file client page, WebSocket for the scene)
 on 127.0.0.1 and cannot be mounted in FastAPI, so this router relays it:
 
-    GET /viser/            the live view's index.html (the whole client: one file)
+    GET /viser/            the live view's index.html (the whole client: one file);
+                           /viser/?run=ID&t=12.3 opens the replay of finished run ID at t = 12.3 s
     GET /viser/editor/     the track editor's index.html
     GET /viser/{path}      any other file the client asks for (today: none)
     WS  /viser             the live view's WebSocket, frames relayed both ways
@@ -11,7 +12,10 @@ on 127.0.0.1 and cannot be mounted in FastAPI, so this router relays it:
 
 The client derives its WebSocket URL from the page URL (ws://host/viser for a page at
 http://host/viser/), and offers the subprotocol `viser-v<version>`, which is passed through
-to Viser (it refuses a mismatched client). The upstream ports come from
+to Viser (it refuses a mismatched client). The client drops the page's query from that URL,
+so the live view's page carries a few lines of script (REPLAY_QUERY_JS) that hand `run` and `t`
+to it as viser's own `?websocket=` override, which keeps them: the WebSocket relay passes its
+query on to Viser's, where `webui.scene.LiveScene` reads it per client. The upstream ports come from
 `app.state.viser`: an object with `upstream_port(name)` for name "live" / "editor"
 (`webui.scene.LiveScene`).
 """
@@ -19,9 +23,11 @@ to Viser (it refuses a mismatched client). The upstream ports come from
 from __future__ import annotations
 
 import asyncio
+import gzip as gzip_codec
 import logging
 import urllib.error
 import urllib.request
+from urllib.parse import urlencode
 
 from fastapi import APIRouter, HTTPException, Request, WebSocket
 from fastapi.responses import RedirectResponse, Response
@@ -32,6 +38,20 @@ log = logging.getLogger("rollrace.webui")
 router = APIRouter(include_in_schema=False)
 UPSTREAM_HOST = "127.0.0.1"
 _cache: dict[tuple[int, str, bool], tuple[bytes, str, str]] = {}  # the client page never changes
+QUERY_KEYS = ("run", "t")  # what the live view's page hands to its WebSocket
+# Runs before viser's client (first in <head>): a page opened with ?run= or ?t= connects with
+# ?websocket=ws(s)://host/viser?run=..&t=.. (the override viser's client reads), replacing the URL
+# without reloading the page.
+REPLAY_QUERY_JS = """<script>(function () {
+  var q = new URLSearchParams(location.search);
+  if (q.has("websocket") || !(q.has("run") || q.has("t"))) return;
+  var own = new URLSearchParams();
+  ["run", "t"].forEach(function (k) { if (q.has(k)) own.set(k, q.get(k)); });
+  var ws = (location.protocol === "https:" ? "wss://" : "ws://") + location.host
+    + location.pathname.replace(/\/+$/, "") + "?" + own.toString();
+  q.set("websocket", ws);
+  history.replaceState(null, "", location.pathname + "?" + q.toString() + location.hash);
+})();</script>"""
 
 
 def _port(app, name: str) -> int:
@@ -50,13 +70,22 @@ def _fetch(port: int, path: str, gzip: bool) -> tuple[bytes, str, str]:
                 resp.headers.get("Content-Encoding", "identity"))
 
 
+def _fetch_index(port: int, path: str, gzip: bool) -> tuple[bytes, str, str]:
+    """The live view's page with REPLAY_QUERY_JS first in its <head>."""
+    body, ctype, _ = _fetch(port, path, False)
+    page = body.decode("utf-8").replace("<head>", "<head>" + REPLAY_QUERY_JS, 1)
+    data = page.encode("utf-8")
+    return (gzip_codec.compress(data, 6), ctype, "gzip") if gzip else (data, ctype, "identity")
+
+
 async def _relay_get(request: Request, name: str, path: str) -> Response:
     port = _port(request.app, name)
     gzip = "gzip" in request.headers.get("accept-encoding", "")
     key = (port, path, gzip)
     if key not in _cache:
+        fetch = _fetch_index if name == "live" and path == "" else _fetch
         try:
-            _cache[key] = await asyncio.to_thread(_fetch, port, path, gzip)
+            _cache[key] = await asyncio.to_thread(fetch, port, path, gzip)
         except urllib.error.HTTPError as exc:
             raise HTTPException(status_code=exc.code, detail="not found") from None
         except OSError as exc:
@@ -98,15 +127,16 @@ async def viser_asset(request: Request, path: str) -> Response:
     return await _relay_get(request, "live", path)
 
 
-async def relay_websocket(websocket: WebSocket, port: int) -> None:
-    """Relay one browser WebSocket to ws://127.0.0.1:port, frames both ways, until either closes."""
+async def relay_websocket(websocket: WebSocket, port: int, query: str = "") -> None:
+    """Relay one browser WebSocket to ws://127.0.0.1:port[/?query], frames both ways, until either closes."""
     from websockets.asyncio.client import connect
     from websockets.exceptions import ConnectionClosed
 
     offered = list(websocket.scope.get("subprotocols") or [])
     protocols = [p for p in offered if p.startswith("viser-v")] or offered
     try:
-        upstream = await connect(f"ws://{UPSTREAM_HOST}:{port}", subprotocols=protocols or None,
+        url = f"ws://{UPSTREAM_HOST}:{port}/" + (f"?{query}" if query else "")
+        upstream = await connect(url, subprotocols=protocols or None,
                                  max_size=None, compression=None, open_timeout=10, ping_interval=None)
     except Exception as exc:  # noqa: BLE001 - refused, timed out, bad handshake
         log.warning("viser relay: upstream %s refused: %s", port, exc)
@@ -159,7 +189,8 @@ async def viser_ws(websocket: WebSocket) -> None:
     except HTTPException:
         await websocket.close(code=1013)
         return
-    await relay_websocket(websocket, port)
+    query = urlencode([(k, v) for k, v in websocket.query_params.multi_items() if k in QUERY_KEYS])
+    await relay_websocket(websocket, port, query)
 
 
 @router.websocket("/viser/editor")

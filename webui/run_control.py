@@ -8,13 +8,13 @@ followed, and what to do when a run starts (follow it).
 
 from __future__ import annotations
 
-import secrets
 from typing import Callable
 
 from controller.params import ParamsError, Params, with_overrides
 from controller.registry import PLANTS, check_lowlevel, lowlevel_choices
 from controller.run_inputs import RUN_LIMITS, ui_v_max_range, with_lowlevel
 from server.reports.draw import esc
+from webui.secret_field import SecretField, token_matches
 
 # The panel's fields: the run-input limits every entry checks (controller.run_inputs), with the
 # first v_max step above v_min (v_min itself is refused), and a short default run.
@@ -30,9 +30,10 @@ class ControlError(Exception):
 class RunControl:
     def __init__(self, manager, operator_token: str | None, default_v_max: float, *,
                  shown_track: Callable[[], int | None], followed_run: Callable[[], int | None],
-                 on_started: Callable[[dict], None]):
+                 on_started: Callable[[dict], None], token_source: str = "printed on the server's console at start-up"):
         self.manager = manager
         self.operator_token = operator_token
+        self.token_source = token_source
         self.default_v_max = default_v_max
         self._shown_track, self._followed_run, self._on_started = shown_track, followed_run, on_started
         self.controls: dict[int, dict] = {}  # client id -> that browser's panel handles
@@ -40,16 +41,13 @@ class RunControl:
     # --- actions ------------------------------------------------------------------------------
 
     def check_token(self, given: str | None) -> bool:
-        token = self.operator_token
-        if not token or not given:
-            return False
-        return secrets.compare_digest(str(given).strip().encode(), token.encode())
+        return token_matches(self.operator_token, given)
 
     def _require(self, token: str | None) -> None:
         if not self.operator_token:
             raise ControlError("this server has no operator token: control is disabled")
         if not self.check_token(token):
-            raise ControlError("operator token missing or wrong")
+            raise ControlError(f"operator token {'wrong' if token else 'missing'} (it is {self.token_source})")
 
     def start_run(self, token: str | None, plant: str, roll: bool, laps: int, v_max: float | None = None,
                   realtime: bool = True, track_id: int | None = None, *, lowlevel: str | None = None,
@@ -94,8 +92,10 @@ class RunControl:
         choices = lowlevel_choices()  # what GET /api/limits serves the dashboard
         with folder:
             g = client.gui
+            # masked: the browser holds dots, the token stays here (webui.secret_field)
+            token = SecretField(g, "Operator token", "unlocks Start, Stop and E-stop in this browser")
             c = {
-                "token": g.add_text("Operator token", "", hint="unlocks Start, Stop and E-stop in this browser"),
+                "token": token,
                 "plant": g.add_dropdown("Plant", list(PLANTS), initial_value="bicycle"),
                 "roll": g.add_checkbox("Roll control ON", True),
                 "laps": g.add_number("Laps", LAPS_FIELD["initial"], min=LAPS_FIELD["min"], max=LAPS_FIELD["max"],
@@ -116,12 +116,14 @@ class RunControl:
             }
         self.controls[client.client_id] = c
 
-        @c["token"].on_update
-        def _(_event) -> None:
-            ok = self.check_token(c["token"].value)
+        def on_token(value: str) -> None:
+            ok = self.check_token(value)
             for k in ("start", "stop", "estop"):
                 c[k].disabled = not ok
-            c["msg"].content = "unlocked" if ok else "_locked: type the operator token_"
+            c["msg"].content = ("unlocked" if ok else "_locked: type the operator token_" if not value
+                                else f"**wrong token** (it is {esc(self.token_source)})")
+
+        token.on_change = on_token
 
         @c["lowlevel"].on_update
         def _(_event) -> None:

@@ -20,7 +20,10 @@ What is drawn:
   messages (10 Hz), roll theta vs theta* side by side
   (readout and a uPlot), uPlots of LTR, a_y, v and solve time.
 - per browser: run control (`webui.run_control`: plant, roll ON/OFF, laps, v_max, Start, Stop,
-  E-stop), unlocked only by the operator token typed into that browser's token field.
+  E-stop), unlocked only by the operator token typed into that browser's (masked) token field;
+  the replay of a finished run (`webui.replay`: timeline, play/pause, speed), opened from its
+  folder or by the page URL `/viser/?run=ID&t=12.3` (the query reaches Viser through
+  `webui.proxy`; `client_query` reads it).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import threading
 import time
 from collections import deque
 from typing import Any
+from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 
@@ -53,7 +57,10 @@ from server.reports.draw import (
     track_lines,
     track_view,
 )
+from webui.replay import ReplayPanel
 from webui.run_control import RunControl
+from webui.secret_field import token_source
+from webui.track_design import speed_range
 from webui.trail import LtrTrail
 
 log = logging.getLogger("rollrace.webui")
@@ -70,6 +77,18 @@ PLOT_SERIES = {  # key -> (title, column, y range or None)
 }
 WHEELS = ("fr", "fl", "rr", "rl")
 SILENT_S = 3.0  # a followed run silent this long gives way to any run that speaks
+
+
+def client_query(server, client) -> dict[str, str]:
+    """The query of the URL a client's WebSocket reached Viser with (webui.proxy passes the page's
+    `run` and `t` on). Viser 1.1 keeps each client's websockets connection, with its request, in
+    its WebSocket server; there is no public accessor, so this reads it and gives {} if it moved."""
+    try:
+        conn = server._websock_server._live_connections.get(client.client_id)
+        path = conn.request.path if conn is not None and conn.request is not None else ""
+    except AttributeError:
+        return {}
+    return {k: v[0] for k, v in parse_qs(urlsplit(path).query).items() if v}
 
 
 class LiveScene:
@@ -123,7 +142,8 @@ class LiveScene:
         self._horizon_dirty = False
         self.control = RunControl(manager, self.operator_token, self.default_v_max,
                                   shown_track=lambda: self.track_id, followed_run=lambda: self.run_id,
-                                  on_started=self._follow_started)
+                                  on_started=self._follow_started, token_source=token_source(settings))
+        self.replays: dict[int, ReplayPanel] = {}  # client id -> that browser's replay
 
     # --- lifecycle ----------------------------------------------------------------------------
 
@@ -141,7 +161,7 @@ class LiveScene:
         self.trail = LtrTrail(self.server.scene)
         self._build_gui()
         self.server.on_client_connect(self._on_connect)
-        self.server.on_client_disconnect(lambda client: self.control.forget(client.client_id))
+        self.server.on_client_disconnect(self._on_disconnect)
         tracks = self.store.list_tracks()
         if tracks:
             self.show_track(tracks[0]["id"])
@@ -191,7 +211,8 @@ class LiveScene:
         gui = self.server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_logo=False,
                             show_share_button=False)
-        gui.add_markdown("**rollrace live view** · [track editor](editor/)")
+        # the page is /viser/: ../ is the dashboard
+        gui.add_markdown("**rollrace live view** · [← dashboard](../) · [track editor](editor/)")
         with gui.add_folder("Track and run"):
             self._track_dd = gui.add_dropdown("Track", ["(no tracks)"], initial_value="(no tracks)")
             self._run_dd = gui.add_dropdown("Follow", [AUTO], initial_value=AUTO)
@@ -246,6 +267,20 @@ class LiveScene:
         if self.track is not None:
             self._frame_camera(client)
         self.control.add_panel(client, self._control_folder)
+        query = client_query(self.server, client)
+        replay = ReplayPanel(self, client, order=self._control_folder.order + 0.5, expand="run" in query)
+        self.replays[client.client_id] = replay
+        if "run" in query:
+            try:
+                replay.open(int(query["run"]), float(query["t"]) if "t" in query else None)
+            except (ValueError, LookupError) as exc:  # a bad ?run= / ?t=, or no such run: said in the panel
+                replay.msg.content = f"**cannot replay {esc(query['run'])}: {esc(str(exc))}**"
+            except Exception as exc:  # noqa: BLE001 - NotFound and store errors, one line
+                replay.msg.content = f"**cannot replay {esc(query['run'])}: {esc(str(exc))}**"
+
+    def _on_disconnect(self, client) -> None:
+        self.control.forget(client.client_id)
+        self.replays.pop(client.client_id, None)
 
     def _follow_started(self, run: dict) -> None:
         with self._lock:  # the operator watches the run just started
@@ -334,11 +369,12 @@ class LiveScene:
             return
         d = row["data"]
         x, y, v = (np.asarray(d[k], float) for k in ("x", "y", "v"))
-        v_lo, v_hi = float(np.min(v)), float(np.max(v))
+        v_lo, v_hi = speed_range(v)  # never stretched over a few cm/s
         scene.add_line_segments("/track/raceline", polyline_segments(x, y, 0.006),
                                 segment_colors(speed_colors(v, v_lo, v_hi)), thickness=0.07)
-        self._speed_legend.content = legend_html(f"raceline speed (lap {row.get('lap_time_s') or float('nan'):.2f} s)",
-                                                 SPEED_STOPS, v_lo, v_hi, "m/s")
+        title = (f"raceline speed {np.min(v):.2f}-{np.max(v):.2f} m/s, scale {v_lo:.2f}-{v_hi:.2f} "
+                 f"(lap {row.get('lap_time_s') or float('nan'):.2f} s)")
+        self._speed_legend.content = legend_html(title, SPEED_STOPS, v_lo, v_hi)
         self._raceline_id = row["id"]
 
     @staticmethod
@@ -633,8 +669,12 @@ class LiveScene:
                     if watched:
                         self.update_plots()
                     next_plot = max(next_plot + plot_dt, now)
+                for replay in list(self.replays.values()):
+                    replay.tick(now)
                 if now >= next_refresh:
                     self._refresh_lists()
+                    for replay in list(self.replays.values()):
+                        replay.refresh_runs()
                     next_refresh = now + refresh_dt
             except Exception:  # noqa: BLE001 - the view must outlive any one bad message
                 self.stats["errors"] += 1

@@ -101,3 +101,34 @@ def points_from_track_data(data: dict, name: str = "track") -> tuple[list[list[f
     x, y, _, _ = trk.interp(s)
     note = f"converted from {len(d['segments'])} segments to {n} control points"
     return [[round(float(a), 4), round(float(b), 4)] for a, b in zip(x, y)], width, note
+
+
+# The raceline's speed colors span at least this much: a nearly constant speed (2.97-3.00 m/s)
+# would otherwise stretch the whole ramp over 3 cm/s and read as one color per step of noise.
+SPEED_MIN_SPAN = 1.0  # m/s
+
+
+def speed_range(v, min_span: float = SPEED_MIN_SPAN) -> tuple[float, float]:
+    """(lo, hi) of the speed color scale: the speeds' range, widened about its middle to min_span."""
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    if not len(v):
+        return 0.0, min_span
+    lo, hi = float(v.min()), float(v.max())
+    if hi - lo < min_span:
+        lo = max(0.0, 0.5 * (lo + hi) - 0.5 * min_span)
+        hi = lo + min_span
+    return lo, hi
+
+
+def insertion_index(points, x: float, y: float) -> int:
+    """Where a new point goes in the closed loop: into the segment it lengthens least (the
+    nearest segment; a tie between two segments sharing the nearest vertex goes to the one the
+    point lies along). Fewer than 3 points: appended."""
+    p = np.asarray(points, float).reshape(-1, 2)
+    if len(p) < 3:
+        return len(p)
+    a, b = p, np.roll(p, -1, axis=0)
+    q = np.array([x, y], float)
+    added = np.hypot(*(q - a).T) + np.hypot(*(q - b).T) - np.hypot(*(b - a).T)
+    return int(np.argmin(added)) + 1
