@@ -17,6 +17,12 @@ def register(app: typer.Typer) -> None:
     app.add_typer(bench_app, name="bench")
 
 
+def _starting(as_json: bool, what: str) -> None:
+    """One line on stderr before a benchmark that runs for a while (none under --json)."""
+    if not as_json:
+        typer.echo(f"bench: {what} ...", err=True)
+
+
 def _mpc(track: Path, raceline: Optional[Path], laps: int) -> dict:
     from rollrace.bench.mpc import bench_mpc
 
@@ -42,6 +48,7 @@ def bench_mpc_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """Closed-loop MPC solve times on the raceline vs a plain IPOPT build of the same problem."""
+    _starting(as_json, f"MPC: {laps} closed-loop laps with our solver, then the IPOPT baseline")
     r = _mpc(track, raceline, laps)
     print_json(r) if as_json else _print_mpc(r)
 
@@ -54,6 +61,7 @@ def bench_raceline_cmd(
     """Cold raceline solve time vs the same NLP from a naive initial guess."""
     from rollrace.bench.raceline import bench_raceline
 
+    _starting(as_json, "raceline: a cold solve and one from a naive initial guess")
     r = bench_raceline(str(track))
     if as_json:
         print_json(r)
@@ -86,6 +94,7 @@ def bench_plants_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """Closed-loop real-time factor of each plant (MPC + low level + physics) on the L-track."""
+    _starting(as_json, f"plants: {laps} lap(s) on each plant")
     r = _plants(robot_model, laps)
     print_json(r) if as_json else _print_plants(r)
 
@@ -119,6 +128,7 @@ def _print_server(r: dict) -> None:
 def bench_server_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """The API under wrk's load while a run is live (read cache on vs off, the goal of 1500 req/s at
     p99 <= 50 ms), p99 of GET laps under 50 Python clients (vs /api/health), sample ingest per database."""
+    _starting(as_json, "server: laps reads and sample ingest while a run is live")
     r = _server()
     print_json(r) if as_json else _print_server(r)
 
@@ -293,6 +303,7 @@ def bench_study_cmd(
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """A 16-run study sequential, on a process pool of 2 and on local Ray with 2 CPUs; study-run ingest."""
+    _starting(as_json, "study: 16 runs sequential, on a process pool and on local Ray")
     r = _study(pg)
     print_json(r) if as_json else _print_study(r)
 
@@ -301,30 +312,30 @@ def bench_study_cmd(
 def bench_all(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Every benchmark (what `make bench` runs)."""
     from rollrace.bench.raceline import bench_raceline
+    from rollrace.cli.progress import Progress
 
-    r = {"raceline": bench_raceline("tracks/l_track.json"), "mpc": _mpc(Path("tracks/l_track.json"), None, 2),
-         "plants": _plants(None, 1), "server": _server()}
-    for name in ("stop", "scene", "dds", "micro"):
-        try:
-            r[name] = _latency(name)
-        except Exception as exc:  # noqa: BLE001 - e.g. no cyclonedds here: the other numbers still count
-            r[name] = {"error": f"{type(exc).__name__}: {exc}"}
-    try:
-        r["policy"] = _policy()
-    except Exception as exc:  # noqa: BLE001 - e.g. no onnxruntime here: the other numbers still count
-        r["policy"] = {"error": f"{type(exc).__name__}: {exc}"}
-    try:
-        r["live"] = _live(10.0)
-    except Exception as exc:  # noqa: BLE001 - no Chromium or Playwright here: the other numbers still count
-        r["live"] = {"error": f"{type(exc).__name__}: {exc}"}
-    try:
-        r["control"] = _control()
-    except Exception as exc:  # noqa: BLE001 - no wrk / Chromium / MuJoCo here: the other numbers still count
-        r["control"] = {"error": f"{type(exc).__name__}: {exc}"}
-    try:
-        r["study"] = _study("postgresql://postgres@127.0.0.1:5432/test")
-    except Exception as exc:  # noqa: BLE001 - e.g. no Ray here: the other numbers still count
-        r["study"] = {"error": f"{type(exc).__name__}: {exc}"}
+    def guarded(fn):
+        # e.g. no cyclonedds, onnxruntime, Chromium, wrk or Ray here: the other numbers still count
+        def run():
+            try:
+                return fn()
+            except Exception as exc:  # noqa: BLE001
+                return {"error": f"{type(exc).__name__}: {exc}"}
+        return run
+
+    stages = [("raceline", lambda: bench_raceline("tracks/l_track.json")),
+              ("mpc", lambda: _mpc(Path("tracks/l_track.json"), None, 2)), ("plants", lambda: _plants(None, 1)),
+              ("server", _server)]
+    stages += [(name, guarded(lambda name=name: _latency(name))) for name in ("stop", "scene", "dds", "micro")]
+    stages += [("policy", guarded(_policy)), ("live", guarded(lambda: _live(10.0))), ("control", guarded(_control)),
+               ("study", guarded(lambda: _study("postgresql://postgres@127.0.0.1:5432/test")))]
+    r = {}
+    # plain lines, never the bar: its refresh thread would take CPU from what is being timed
+    with Progress("bench", len(stages), "benchmarks", quiet=as_json, tty=False, eta=False) as bar:
+        for name, fn in stages:
+            bar.note(f"{name} ...")
+            r[name] = fn()
+            bar.step(f"{name} done" + (" (not measured)" if isinstance(r[name], dict) and "error" in r[name] else ""))
     if as_json:
         print_json(r)
         return

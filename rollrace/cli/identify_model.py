@@ -16,7 +16,7 @@ from rollrace.cli.common import fail, print_json
 def run_maneuver_cmd(plant_name: str, kind: str, duration_s: float, seed: int, roll: bool,
                      params_file: Optional[Path], robot_model: Optional[Path], out: Optional[Path]) -> Path:
     """Drive one maneuver, write its run file; the path written."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    import math
 
     from controller.params import ParamsError, load_params
     from controller.registry import make_plant
@@ -31,19 +31,17 @@ def run_maneuver_cmd(plant_name: str, kind: str, duration_s: float, seed: int, r
     except (ParamsError, ValueError) as exc:
         fail(str(exc))
     out = out or Path(f"maneuver_{plant_name}_{kind}_{seed}.json")
-    with Progress(TextColumn(f"[bold]maneuver {kind} on {plant_name}"), BarColumn(),
-                  TextColumn("{task.completed:.0f}/{task.total:.0f} s"), TimeElapsedColumn(),
-                  transient=True) as bar:
-        task = bar.add_task("", total=duration_s)
-        result = run_maneuver(plant, params, maneuver, roll=roll,
-                              on_progress=lambda t, total: bar.update(task, completed=t))
+    from rollrace.cli.progress import Progress
+
+    with Progress(f"maneuver {kind} on {plant_name}", round(duration_s), "s simulated") as bar:
+        result = run_maneuver(plant, params, maneuver, roll=roll, on_progress=lambda t, total: bar.set(round(t)))
     try:
         write_run(maneuver_document(result, plant=plant_name, params=params, maneuver=maneuver, roll=roll), out)
     except OSError as exc:
         fail(f"cannot write {out}: {exc.strerror or exc}")
     s = result["samples"]
     typer.echo(f"{out}: {result['status']}, {len(s['t'])} samples over {s['t'][-1]:.1f} s "
-               f"(|psi_dot| <= {abs(s['psi_dot']).max():.2f} rad/s, |theta| <= {abs(s['theta']).max():.3f} rad)")
+               f"(|psi_dot| <= {abs(s['psi_dot']).max():.2f} rad/s, |theta| <= {math.degrees(abs(s['theta']).max()):.2f} [deg])")
     return out
 
 
@@ -88,12 +86,18 @@ def fit_model_cmd(runs: Sequence[Path], checks: Sequence[Path], names: str, hori
         fail(str(exc))
     chosen = tuple(n.strip() for n in names.split(",") if n.strip())
     chans = tuple(c.strip() for c in channels.split(",") if c.strip())
-    typer.echo(f"fitting {', '.join(chosen)} to {len(runs)} run(s) on {', '.join(chans)} ...", err=True)
+    import time
+
+    t0 = time.monotonic()
+    if not as_json:  # the fit has no progress of its own: say what runs, and when it ends
+        typer.echo(f"fitting {', '.join(chosen)} to {len(runs)} run(s) on {', '.join(chans)} ...", err=True)
     try:
         fit = fit_vehicle([s for s, _ in fitted], prior, chosen, horizon_s=horizon_s, channels=chans,
                           bound_factor=bound_factor)
     except FitError as exc:
         fail(str(exc))
+    if not as_json:
+        typer.echo(f"fitted in {time.monotonic() - t0:.1f} s", err=True)
     errors = {}
     for path, (series, _) in zip([*runs, *checks], [*fitted, *checked]):
         errors[path.name] = {"prior": prediction_errors(series, prior), "identified": prediction_errors(series, fit.vehicle)}

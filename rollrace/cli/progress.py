@@ -24,16 +24,19 @@ def _hms(seconds: float) -> str:
 
 class Progress:
     """`total` steps of `unit` (laps, runs, benchmarks); None when the total is not known (no ETA).
+    tty: force the bar (True) or plain lines (False; no refresh thread), default: the stream's.
+    eta=False: steps too unlike for a mean pace to say anything (benchmarks).
 
     note(text): a status line (a new run starts); step(text): one step done. Use as a context
     manager so that the terminal bar is closed however the command ends."""
 
     def __init__(self, what: str, total: int | None, unit: str = "laps", quiet: bool = False,
-                 stream: TextIO | None = None, tty: bool | None = None) -> None:
-        self.what, self.total, self.unit, self.quiet = what, total, unit, quiet
+                 stream: TextIO | None = None, tty: bool | None = None, eta: bool = True) -> None:
+        self.what, self.total, self.unit, self.quiet, self.show_eta = what, total, unit, quiet, eta
         self.stream = stream or sys.stderr
         self.done = 0
         self.t0 = time.monotonic()
+        self._last_line = -1e9
         self._bar = self._task = None
         is_tty = self.stream.isatty() if tty is None else tty
         if not quiet and is_tty:
@@ -61,13 +64,14 @@ class Progress:
 
     def eta(self) -> float | None:
         """Seconds left at the mean pace so far; None before the first step or without a total."""
-        if not self.total or not self.done:
+        if not self.total or not self.done or not self.show_eta:
             return None
         return self.elapsed() / self.done * max(0, self.total - self.done)
 
     def _line(self, text: str) -> None:
         self.stream.write(text + "\n")
         self.stream.flush()
+        self._last_line = time.monotonic()
 
     def note(self, text: str) -> None:
         if self.quiet:
@@ -89,6 +93,19 @@ class Progress:
         eta = self.eta()
         tail = f"{count} {self.unit}, {_hms(self.elapsed())} elapsed" + (f", ETA {_hms(eta)}" if eta is not None else "")
         self._line(f"{self.what}: {text} | {tail}" if text else f"{self.what}: {tail}")
+
+    def set(self, done: float, text: str = "", every_s: float = 2.0) -> None:
+        """Progress as a level (a solver's fraction of its work, scaled to `total`) that may be
+        reported many times a second: the bar follows each call, plain lines come at most every
+        `every_s` seconds (and at the end)."""
+        self.done = done
+        if self.quiet:
+            return
+        if self._bar is not None:
+            self._bar.update(self._task, completed=done, description=text)
+            return
+        if time.monotonic() - self._last_line >= every_s or (self.total and done >= self.total):
+            self.step(text, n=0)
 
     def on_lap(self, run: str, laps: int) -> _LapCallback:
         """A run loop's on_lap callback for one run of `laps` timed laps: a step per timed lap

@@ -10,19 +10,14 @@ import typer
 from rollrace.cli.common import fail, print_json
 
 
-def _solve_with_progress(track, params):
-    """optimize_raceline with a rich progress bar on stderr (stdout stays clean)."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
+def _solve_with_progress(track, params, quiet: bool = False):
+    """optimize_raceline with its progress on stderr (stdout stays clean): a bar in a terminal,
+    else a line every few seconds; nothing when quiet (--json)."""
     from controller.raceline.solve import optimize_raceline
+    from rollrace.cli.progress import Progress
 
-    console = Console(stderr=True)
-    with Progress(TextColumn("raceline"), BarColumn(), TextColumn("{task.description}"),
-                  TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task("starting", total=1.0)
-        return optimize_raceline(track, params,
-                                 progress=lambda f, msg: bar.update(task, completed=f, description=msg))
+    with Progress("raceline", 100, "%", quiet=quiet) as bar:
+        return optimize_raceline(track, params, progress=lambda f, msg: bar.set(round(100 * f), msg))
 
 
 def raceline_cmd(
@@ -35,7 +30,7 @@ def raceline_cmd(
     """Optimize the minimum-lap-time raceline of TRACK (the paper's dynamics and bounds)."""
     from rollrace.cli.setup import load_params_checked, load_track_checked
     from controller.raceline.files import save_raceline_csv, save_raceline_json
-    from controller.raceline.solve import RacelineError, optimize_raceline
+    from controller.raceline.solve import RacelineError
 
     params = load_params_checked(params_file, None)
     trk = load_track_checked(Path(track), params)
@@ -43,7 +38,7 @@ def raceline_cmd(
         if path is not None and (path.is_dir() or not path.parent.is_dir()):
             fail(f"cannot write {path}: " + ("it is a directory" if path.is_dir() else "no such directory"))
     try:
-        rl = optimize_raceline(trk, params) if as_json else _solve_with_progress(trk, params)
+        rl = _solve_with_progress(trk, params, quiet=as_json)
     except RacelineError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1)
