@@ -68,7 +68,8 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
                   file=sys.stderr, flush=True)
         studies_svc = StudyService(store, settings.data_dir, study_launcher)
         app.state.rollrace = AppState(settings, store, manager, jobs, token, studies_svc,
-                                      read_cache=ReadCache(max_age_s=settings.read_cache_max_age_s))
+                                      read_cache=ReadCache(max_age_s=settings.read_cache_max_age_s),
+                                      token_source="environment" if settings.operator_token else "printed")
         stops = [ext(app, app.state.rollrace) for ext in extensions]
         # Everything loaded so far (NumPy, CasADi, SQLAlchemy, the app) lives as long as the
         # server: out of the collector's sight, a full collection no longer walks it (a pause
@@ -125,4 +126,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
 
     for module in (tracks, runs, compare, live, studies):
         app.include_router(module.router)
+    from server.api import operator
+
+    app.include_router(operator.router)
     return app

@@ -17,6 +17,9 @@ class AppState:
     operator_token: str
     studies: object = None  # server.services.study_jobs.StudyService
     read_cache: object = None  # server.api.read_cache.ReadCache (the hot reads' JSON)
+    # Where an operator finds the token: "environment" (ROLLRACE_OPERATOR_TOKEN, the settings) or
+    # "printed" (made at start-up and printed to the server's stderr).
+    token_source: str = "environment"
 
     def __post_init__(self) -> None:
         if self.read_cache is None:
@@ -47,12 +50,23 @@ def token_matches(given: str | None, token: str | None) -> bool:
     return secrets.compare_digest(given_bytes, token.encode("utf-8"))
 
 
+TOKEN_HINTS = {
+    "environment": "it is the ROLLRACE_OPERATOR_TOKEN the server was started with",
+    "printed": "it was printed to the server's terminal when it started",
+}
+
+
+def token_hint(st: AppState) -> str:
+    return TOKEN_HINTS.get(st.token_source, TOKEN_HINTS["environment"])
+
+
 def require_operator(request: Request) -> None:
     """Writes (runs: start, stop, e-stop; tracks: create, update, delete, raceline jobs) need
     `Authorization: Bearer <token>`, the one operator token; reads need nothing."""
-    token = app_state(request).operator_token
+    st = app_state(request)
     header = request.headers.get("authorization", "")
     scheme, _, given = header.partition(" ")
-    if scheme.lower() != "bearer" or not token_matches(given, token):
-        raise HTTPException(status_code=401, detail="operator token missing or wrong (Authorization: Bearer <token>)",
+    if scheme.lower() != "bearer" or not token_matches(given, st.operator_token):
+        raise HTTPException(status_code=401,
+                            detail=f"operator token missing or wrong (Authorization: Bearer <token>): {token_hint(st)}",
                             headers={"WWW-Authenticate": "Bearer"})

@@ -29,6 +29,30 @@ function detailText(detail) {
   return detail ? JSON.stringify(detail) : "";
 }
 
+// Where the operator finds the token (GET /api/operator: set by environment, or printed at
+// start-up), asked once per page.
+let hintText = null;
+export async function tokenHint() {
+  if (hintText === null) {
+    try { hintText = (await (await fetch("/api/operator")).json()).hint; } catch { hintText = null; }
+  }
+  return hintText || "it is printed when the server starts, or set by ROLLRACE_OPERATOR_TOKEN";
+}
+
+// Whether `token` is the server's operator token (POST /api/operator/check): null when it is,
+// else the message to show. A page saves a token only after this.
+export async function checkToken(token) {
+  let resp;
+  try {
+    resp = await fetch("/api/operator/check", { method: "POST", headers: { Authorization: `Bearer ${token}` } });
+  } catch (err) {
+    return `The server cannot be reached (${err.message}); the token was not checked.`;
+  }
+  if (resp.ok) return null;
+  if (resp.status === 401) return `That is not this server's operator token: ${await tokenHint()}.`;
+  return `The token could not be checked (HTTP ${resp.status}).`;
+}
+
 // fetch() as JSON; any failure becomes an ApiError with a message a person can read.
 // `body` goes as JSON; `raw` (a string) as it is, with `contentType` (a TOML study spec).
 export async function api(path, { method = "GET", body, raw, contentType = "text/plain", auth = false } = {}) {
@@ -37,7 +61,7 @@ export async function api(path, { method = "GET", body, raw, contentType = "text
   else if (raw !== undefined) headers["Content-Type"] = contentType;
   if (auth) {
     const token = getToken();
-    if (!token) throw new ApiError(401, "Enter the operator token first (it is printed when the server starts).");
+    if (!token) throw new ApiError(401, `Enter the operator token first: ${await tokenHint()}.`);
     headers.Authorization = `Bearer ${token}`;
   }
   let resp;
