@@ -89,7 +89,8 @@ class Progress:
         if self._bar is not None:
             self._bar.update(self._task, advance=n, description=text)
             return
-        count = f"{self.done}/{self.total}" if self.total else f"{self.done}"
+        done = round(self.done)  # set() may report a fraction of a step
+        count = f"{done}/{self.total}" if self.total else f"{done}"
         eta = self.eta()
         tail = f"{count} {self.unit}, {_hms(self.elapsed())} elapsed" + (f", ETA {_hms(eta)}" if eta is not None else "")
         self._line(f"{self.what}: {text} | {tail}" if text else f"{self.what}: {tail}")
