@@ -248,10 +248,12 @@ def test_ab_compare_carries_the_run_summaries_events(client, runs):
 def test_ab_headline_leaves_out_bins_with_a_small_ltr_denominator(client, runs):
     a, b = runs[("fourwheel", True)], runs[("fourwheel", False)]
     cmp = client.get("/api/compare", params={"a": a, "b": b}).json()
-    limit = cmp["ltr_unstable_below"]
-    assert limit == 0.1
+    limit, min_n = cmp["ltr_unstable_below"], cmp["ltr_stable_min_samples"]
+    assert (limit, min_n) == (0.05, 20)  # the reports' rule (server.reports.ltr_bins)
     bins = cmp["ltr_bins"]
-    assert all(x["unstable"] == (x["ltr_b"] < limit) for x in bins)
+    assert all(x["unstable"] == (x["ltr_b"] < limit or min(x["n_a"], x["n_b"]) < min_n) for x in bins)
+    assert all((x["unstable_reason"] is None) != x["unstable"] for x in bins)
+    assert "left out" in cmp["ltr_headline_note"]
     stable = [x["reduction_pct"] for x in bins if not x["unstable"]]
     assert cmp["ltr_headline_pct"] == max(stable)
     # The fourwheel pair's low-|a_y| bins divide by a few hundredths: flagged, and they hold

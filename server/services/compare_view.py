@@ -8,11 +8,6 @@ from typing import Any, Mapping
 
 from server.services.lap_compare import track_outline
 
-# A bin's reduction 100 (B - A) / B divides by B's mean |LTR|: at low |a_y| that is a few
-# hundredths, and noise of the same size reads as -400 % or +90 %. Below this B mean the
-# bin is shown but marked unstable and left out of the headline.
-LTR_UNSTABLE_BELOW = 0.1
-
 # Counts of each run's summary (controller.loop.RunLoop.result), in the page's row order.
 EVENT_ROWS: tuple[tuple[str, str], ...] = (
     ("off_tracks", "Off-track events"),
@@ -36,17 +31,21 @@ def compare_view(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mappin
                "completed laps)") if empty else None
     sa, sb = doc_a.get("summary") or {}, doc_b.get("summary") or {}
     events = {key: {"label": label, "b": _count(sb, key), "a": _count(sa, key)} for key, label in EVENT_ROWS}
-    stable = []
-    for b in cmp["ltr_bins"]:
-        b["unstable"] = not b["ltr_b"] >= LTR_UNSTABLE_BELOW
-        if not b["unstable"] and b["reduction_pct"] is not None:
-            stable.append(b["reduction_pct"])
+    # The reports' rule (one for every view): a bin's reduction 100 (B - A) / B divides by B's
+    # mean |LTR|, a few hundredths at low |a_y|, where noise reads as -400 %; such bins are
+    # shown, marked unstable, and left out of the headline.
+    from server.reports.ltr_bins import headline_note, ltr_headline
+
+    h = ltr_headline(cmp["ltr_bins"])
+    for b, row in zip(cmp["ltr_bins"], h["bins"]):
+        b["unstable"], b["unstable_reason"] = not row["stable"], row["excluded"]
     return {
         "nothing_to_compare": nothing,
         "events": events,
-        # The headline: the largest reduction over the bins with enough samples in both runs
-        # whose B mean |LTR| is at least LTR_UNSTABLE_BELOW.
-        "ltr_headline_pct": max(stable) if stable and not nothing else None,
-        "ltr_unstable_below": LTR_UNSTABLE_BELOW,
+        # the largest reduction over the stable bins (enough samples, B's |LTR| not tiny)
+        "ltr_headline_pct": None if nothing else h["best_pct"],
+        "ltr_headline_note": headline_note(h),
+        "ltr_unstable_below": h["min_ltr_b"],
+        "ltr_stable_min_samples": h["min_samples"],
         "track_outline": {"a": track_outline(doc_a["track"]), "b": track_outline(doc_b["track"])},
     }
