@@ -13,63 +13,117 @@ function plotWidth(container) {
 }
 
 // --- linked cursor and zoom ------------------------------------------------------------
-// Plots made with the same `sync` key share one cursor (uPlot's own cursor sync, matched by x
-// value, so laps of different lengths line up) and one x range (MoTeC/AiM behaviour: zoom one,
-// all follow). Other views (track maps, replay) listen with onCursor / onZoom and can drive the
-// plots with setCursorX / setZoom.
-const groups = new Map(); // key -> {plots: Set<uPlot>, cursor: Set<fn>, zoom: Set<fn>, busy}
+// Plots made with the same `sync` key share one cursor (matched by x value, so laps of
+// different lengths line up) and one x range (MoTeC/AiM behaviour: zoom one, all follow).
+// Other views (track maps, replay) listen with onCursor / onZoom and drive the plots with
+// setCursorX / setZoom / resetZoom.
+const groups = new Map(); // key -> group state
+
+function group(key) {
+  let g = groups.get(key);
+  if (!g) {
+    // range: the shared x range, null while not zoomed (each new plot then shows all its data).
+    g = { plots: new Set(), cursor: new Set(), zoom: new Set(), busy: false, building: false, x: null, range: null };
+    groups.set(key, g);
+  }
+  return g;
+}
+
+// The x extent of all the group's data: every plot gets the same one on reset, not its own.
+function fullRange(g) {
+  let min = Infinity, max = -Infinity;
+  for (const u of g.plots) {
+    const xs = u.data[0];
+    if (xs && xs.length) { min = Math.min(min, xs[0]); max = Math.max(max, xs[xs.length - 1]); }
+  }
+  return Number.isFinite(min) ? { min, max } : null;
+}
+
+function applyRange(g, range, src) {
+  g.range = range;
+  const r = range || fullRange(g);
+  if (!r) return;
+  g.busy = true;
+  try {
+    for (const u of g.plots) if (u.scales.x.min !== r.min || u.scales.x.max !== r.max) u.setScale("x", { min: r.min, max: r.max });
+  } finally { g.busy = false; }
+  for (const fn of g.zoom) fn(r.min, r.max, src);
+}
+
+function notifyCursor(g, x, src) {
+  // Every synced plot reports the one cursor, at the same x up to rounding: tell listeners once.
+  const span = g.plots.size ? (([...g.plots][0].scales.x.max - [...g.plots][0].scales.x.min) || 1) : 1;
+  if (x === null ? g.x === null : g.x !== null && Math.abs(x - g.x) <= span * 1e-9) return;
+  g.x = x;
+  for (const fn of g.cursor) fn(x, src);
+}
 
 export function linkGroup(key) {
-  let g = groups.get(key);
-  if (!g) { g = { plots: new Set(), cursor: new Set(), zoom: new Set(), busy: false, x: null }; groups.set(key, g); }
+  const g = group(key);
   return {
+    // fn(x, plot): x on the shared axis, null when the cursor left; plot: the source, null when set here.
     onCursor(fn) { g.cursor.add(fn); return () => g.cursor.delete(fn); },
+    // fn(min, max, plot): the range every plot now shows.
     onZoom(fn) { g.zoom.add(fn); return () => g.zoom.delete(fn); },
     // x: a value on the shared axis, or null to hide the cursor.
     setCursorX(x) {
-      g.x = x;
-      const u = [...g.plots][0];
-      if (u) {
-        const left = x === null || !Number.isFinite(x) ? -10 : u.valToPos(x, "x");
-        u.setCursor({ left, top: u.cursor.top > 0 ? u.cursor.top : 10 });
-      } else for (const fn of g.cursor) fn(x, null);
+      const v = x === null || x === undefined || !Number.isFinite(x) ? null : x;
+      g.busy = true;
+      try {
+        for (const u of g.plots) {
+          const { min, max } = u.scales.x;
+          const left = v === null || v < min || v > max ? -10 : u.valToPos(v, "x");
+          // no pub: each plot is placed here, at its own pixel for v
+          u.setCursor({ left, top: u.cursor.top > 0 ? u.cursor.top : 10 }, true, false);
+        }
+      } finally { g.busy = false; }
+      g.x = v;
+      for (const fn of g.cursor) fn(v, null);
     },
-    setZoom(min, max) { for (const u of g.plots) { u.setScale("x", { min, max }); break; } },
-    resetZoom() { for (const u of g.plots) { const d = u.data[0]; if (d.length) u.setScale("x", { min: d[0], max: d[d.length - 1] }); break; } },
+    setZoom(min, max) { if (Number.isFinite(min) && Number.isFinite(max) && max > min) applyRange(g, { min, max }, null); },
+    resetZoom() { applyRange(g, null, null); },
     get cursorX() { return g.x; },
+    get range() { return g.range ? { ...g.range } : fullRange(g); },
+    get zoomed() { return g.range !== null; },
     get plots() { return [...g.plots]; },
   };
 }
 
-function syncHooks(key) {
-  const g = groups.get(key) || (linkGroup(key), groups.get(key));
+function syncHooks(g) {
   return {
-    g,
-    hooks: {
-      init: [(u) => g.plots.add(u)],
-      destroy: [(u) => g.plots.delete(u)],
-      setCursor: [(u) => {
-        const left = u.cursor.left;
-        const x = left === undefined || left < 0 ? null : u.posToVal(left, "x");
-        if (x === g.x && g.x !== null) return;
-        g.x = x;
-        for (const fn of g.cursor) fn(x, u);
-      }],
-      setScale: [(u, scaleKey) => {
-        if (scaleKey !== "x" || g.busy) return;
-        g.busy = true;
-        const { min, max } = u.scales.x;
-        try {
-          for (const o of g.plots) if (o !== u && (o.scales.x.min !== min || o.scales.x.max !== max)) o.setScale("x", { min, max });
-          for (const fn of g.zoom) fn(min, max, u);
-        } finally { g.busy = false; }
-      }],
-    },
+    init: [(u) => g.plots.add(u)],
+    destroy: [(u) => g.plots.delete(u)],
+    setCursor: [(u) => {
+      if (g.busy) return;
+      const left = u.cursor.left;
+      notifyCursor(g, left === undefined || left === null || left < 0 ? null : u.posToVal(left, "x"), u);
+    }],
+    setScale: [(u, scaleKey) => {
+      if (scaleKey !== "x" || g.busy || g.building) return;
+      // A user's zoom (drag) or reset (double-click) on u: the others follow; covering all the
+      // data counts as not zoomed.
+      const { min, max } = u.scales.x;
+      const full = fullRange(g);
+      applyRange(g, full && min <= full.min && max >= full.max ? null : { min, max }, u);
+    }],
   };
 }
 
-// y range with a minimum span: a flat channel (a roll OFF run's roll, all ~0) otherwise
-// auto-ranges to nonsense; `minSpan` in the channel's units.
+// uPlot.join leaves nulls where another curve has a sample: the legend's value of a curve at
+// such an index is interpolated between its neighbours instead of shown as missing.
+function valueAt(u, si, idx) {
+  const xs = u.data[0], ys = u.data[si];
+  if (idx === null || idx === undefined || !ys) return null;
+  if (ys[idx] !== null && ys[idx] !== undefined) return ys[idx];
+  let lo = idx - 1, hi = idx + 1;
+  while (lo >= 0 && (ys[lo] === null || ys[lo] === undefined)) lo--;
+  while (hi < ys.length && (ys[hi] === null || ys[hi] === undefined)) hi++;
+  if (lo < 0 || hi >= ys.length) return null;
+  return ys[lo] + ((xs[idx] - xs[lo]) / (xs[hi] - xs[lo])) * (ys[hi] - ys[lo]);
+}
+
+// y range with a minimum span: a flat channel (a roll OFF run's roll, exactly 0) otherwise
+// gets uPlot's fallback range for zero data, 0 to 100; `minSpan` in the channel's units.
 function paddedRange(minSpan) {
   return (u, lo, hi) => {
     if (lo === null || hi === null || !Number.isFinite(lo) || !Number.isFinite(hi)) return [-minSpan / 2, minSpan / 2];
@@ -97,7 +151,9 @@ export function overlayPlot(container, curves, { xLabel = "distance in lap [m]",
     height,
     scales: { x: { time: xTime }, ...(minSpan ? { y: { range: paddedRange(minSpan) } } : {}) },
     legend: { live: true },
-    cursor: { drag: { x: true, y: false }, ...(sync ? { sync: { key: sync, setSeries: false, scales: ["x", null] } } : {}) },
+    // synced plots: a vertical cursor only (a horizontal line at the mouse's height means
+    // nothing in the other plots)
+    cursor: { drag: { x: true, y: false }, ...(sync ? { y: false, sync: { key: sync, setSeries: false, scales: ["x", null] } } : {}) },
     axes: [
       { label: xLabel, stroke: COLORS.axis, grid: { stroke: COLORS.grid, width: 1 } },
       { label: yLabel, stroke: COLORS.axis, grid: { stroke: COLORS.grid, width: 1 }, size: 56 },
@@ -106,17 +162,23 @@ export function overlayPlot(container, curves, { xLabel = "distance in lap [m]",
       { label: xLabel, value: (u, v) => (v === null || v === undefined ? "–" : v.toFixed(2)) },
       ...usable.map((c) => ({
         label: c.label, stroke: c.color, width: c.width || 1.5, spanGaps: true, dash: c.dash,
-        value: (u, v) => (v === null || v === undefined ? "–" : v.toFixed(3)),
+        value: (u, v, si, idx) => {
+          const w = v === null || v === undefined ? valueAt(u, si, idx) : v;
+          return w === null || w === undefined ? "–" : w.toFixed(3);
+        },
       })),
     ],
   };
-  if (sync) opts.hooks = syncHooks(sync).hooks;
-  const u = new uPlot(opts, data, container);
+  const g = sync ? group(sync) : null;
+  if (g) opts.hooks = syncHooks(g);
+  let u;
+  if (g) g.building = true;
+  try { u = new uPlot(opts, data, container); } finally { if (g) g.building = false; }
   plots.set(container, u);
-  if (sync) {
+  if (g && g.range) {
     // A plot redrawn while the group is zoomed starts at the group's range, not its own.
-    const peer = [...groups.get(sync).plots].find((o) => o !== u);
-    if (peer && peer.scales.x.min !== null) u.setScale("x", { min: peer.scales.x.min, max: peer.scales.x.max });
+    g.busy = true;
+    try { u.setScale("x", { ...g.range }); } finally { g.busy = false; }
   }
   return u;
 }
@@ -302,14 +364,24 @@ export function bounds(paths) {
   return Number.isFinite(x0) ? [x0, x1, y0, y1] : [0, 1, 0, 1];
 }
 
-// The driven path colored by a channel; `context` paths (other laps) in light gray beneath.
-export function trackMap(canvas, { path, context = [], scale, box }) {
-  const { ctx, w, h } = prepare(canvas);
-  const [x0, x1, y0, y1] = box || bounds([path, ...context].filter(Boolean));
-  const pad = 18;
+// The map's projection: world (x, y) [m] to the canvas's CSS pixels and back; y up, equal aspect.
+export function mapView(w, h, [x0, x1, y0, y1], pad = 18) {
   const k = Math.min((w - 2 * pad) / (x1 - x0 || 1), (h - 2 * pad) / (y1 - y0 || 1));
   const ox = (w - k * (x1 - x0)) / 2, oy = (h - k * (y1 - y0)) / 2;
-  const X = (x) => ox + (x - x0) * k, Y = (y) => h - oy - (y - y0) * k; // y up, equal aspect
+  return {
+    w, h, k, pad,
+    X: (x) => ox + (x - x0) * k,
+    Y: (y) => h - oy - (y - y0) * k,
+    toWorld: (px, py) => [x0 + (px - ox) / k, y0 + (h - oy - py) / k],
+  };
+}
+
+// The driven path colored by a channel; `context` paths (other laps) in light gray beneath.
+// Returns the map's projection (mapView), for markers drawn on top (mapOverlay).
+export function trackMap(canvas, { path, context = [], scale, box }) {
+  const { ctx, w, h } = prepare(canvas);
+  const view = mapView(w, h, box || bounds([path, ...context].filter(Boolean)));
+  const { X, Y, k, pad } = view;
   ctx.lineCap = "round";
   ctx.strokeStyle = "#cfd6de"; ctx.lineWidth = 1;
   for (const p of context) {
@@ -320,7 +392,7 @@ export function trackMap(canvas, { path, context = [], scale, box }) {
   if (!path || !path.x.length) {
     ctx.fillStyle = COLORS.axis; ctx.textAlign = "center";
     ctx.fillText("no samples", w / 2, h / 2);
-    return;
+    return view;
   }
   ctx.lineWidth = 4;
   for (let i = 1; i < path.x.length; i++) {
@@ -333,6 +405,50 @@ export function trackMap(canvas, { path, context = [], scale, box }) {
   ctx.fillRect(pad, h - pad, k, 2);
   ctx.textAlign = "left"; ctx.textBaseline = "bottom";
   ctx.fillText("1 m", pad, h - pad - 3);
+  return view;
+}
+
+// A transparent canvas stacked on a map canvas (same CSS box) for markers that move with a
+// cursor or a replay: redrawing them leaves the map itself alone. Call place() after the map
+// was redrawn or resized; draw(markers): [{x, y, color, ring?, heading?, headingColor?}] in world metres.
+export function mapOverlay(base, overlay) {
+  let view = null;
+  const api = {
+    place(v) {
+      view = v;
+      const ratio = window.devicePixelRatio || 1;
+      Object.assign(overlay.style, {
+        left: `${base.offsetLeft + base.clientLeft}px`, top: `${base.offsetTop + base.clientTop}px`,
+        width: `${base.clientWidth}px`, height: `${base.clientHeight}px`,
+      });
+      overlay.width = Math.round(base.clientWidth * ratio);
+      overlay.height = Math.round(base.clientHeight * ratio);
+    },
+    get view() { return view; },
+    draw(markers) {
+      const ratio = window.devicePixelRatio || 1;
+      const ctx = overlay.getContext("2d");
+      ctx.setTransform(1, 0, 0, 1, 0, 0);
+      ctx.clearRect(0, 0, overlay.width, overlay.height);
+      if (!view) return;
+      ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
+      for (const m of markers) {
+        if (!Number.isFinite(m.x) || !Number.isFinite(m.y)) continue;
+        const px = view.X(m.x), py = view.Y(m.y);
+        if (Number.isFinite(m.heading)) {
+          // heading psi: counter-clockwise from +x, y up (the canvas's y points down)
+          ctx.strokeStyle = m.headingColor || m.color; ctx.lineWidth = 3; ctx.lineCap = "round";
+          ctx.beginPath(); ctx.moveTo(px, py);
+          ctx.lineTo(px + 16 * Math.cos(m.heading), py - 16 * Math.sin(m.heading)); ctx.stroke();
+        }
+        ctx.beginPath(); ctx.arc(px, py, m.ring ? 8 : 7, 0, 2 * Math.PI);
+        ctx.fillStyle = "#ffffff"; ctx.fill();
+        ctx.beginPath(); ctx.arc(px, py, m.ring ? 6 : 5, 0, 2 * Math.PI);
+        if (m.ring) { ctx.strokeStyle = m.color; ctx.lineWidth = 3; ctx.stroke(); } else { ctx.fillStyle = m.color; ctx.fill(); }
+      }
+    },
+  };
+  return api;
 }
 
 export function legendBar(canvas, scale, label) {

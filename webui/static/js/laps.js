@@ -1,12 +1,23 @@
 // Lap geometry from 50 Hz telemetry columns: per-lap slices against distance, time at a
 // distance, sector times and the delta-time trace. Pure functions, arrays in and out.
 
+// Plotted channels in their view units: `scale` turns the data's unit (the API's, SI: roll in
+// rad) into the view's (roll in degrees, the product's convention for every human view);
+// `minSpan` is the smallest y span a plot gives the channel (in view units), so a flat trace
+// (a roll OFF run's roll, exactly 0) is drawn as flat instead of auto-ranged to 0-100.
+export const DEG = 180 / Math.PI;
 export const CHANNELS = {
-  v: { label: "Speed v [m/s]", signed: false },
-  ltr: { label: "LTR [-]", signed: true },
-  theta: { label: "Roll θ [rad]", signed: true },
-  a_y: { label: "Lateral acceleration a_y [m/s²]", signed: true },
+  v: { label: "Speed v [m/s]", signed: false, minSpan: 0.5 },
+  ltr: { label: "LTR [-]", signed: true, minSpan: 0.1 },
+  theta: { label: "Roll θ [deg]", signed: true, scale: DEG, minSpan: 4 },
+  a_y: { label: "Lateral acceleration a_y [m/s²]", signed: true, minSpan: 0.5 },
 };
+
+// One value of channel ch in its view unit (unknown channels pass through).
+export function toView(ch, value) {
+  const k = CHANNELS[ch] && CHANNELS[ch].scale;
+  return k && value !== null && value !== undefined ? value * k : value;
+}
 
 // Running maximum of the unwrapped progress: noise can make it dip, distance never does.
 function monotone(p) {
@@ -66,7 +77,8 @@ export class RunTrace {
 
   timeAt(progress) { return interp(this.p, this.t, progress); }
 
-  // Columns of lap k against the distance travelled in the lap (progress_m - lap start).
+  // Columns of lap k against the distance travelled in the lap (progress_m - lap start);
+  // CHANNELS columns in their view units (roll in degrees), other columns as stored.
   lap(k, channels = Object.keys(CHANNELS)) {
     const r = this.index.get(k);
     if (!r) return null;
@@ -75,9 +87,28 @@ export class RunTrace {
     const out = { s: [], t: [], x: this.samples.x.slice(i0, i1), y: this.samples.y.slice(i0, i1) };
     const t0 = this.timeAt(s0);
     for (let i = i0; i < i1; i++) { out.s.push(this.samples.progress_m[i] - s0); out.t.push(this.t[i] - t0); }
-    for (const c of channels) out[c] = (this.samples[c] || []).slice(i0, i1);
+    for (const c of channels) {
+      const col = (this.samples[c] || []).slice(i0, i1);
+      out[c] = CHANNELS[c] && CHANNELS[c].scale ? col.map((v) => toView(c, v)) : col;
+    }
     return out;
   }
+
+  // Index of the sample in force at time t (the last one at or before t; clamped to the run).
+  indexAt(t) {
+    const ts = this.t, n = ts.length;
+    if (!n || t <= ts[0]) return 0;
+    if (t >= ts[n - 1]) return n - 1;
+    let lo = 0, hi = n - 1;
+    while (hi - lo > 1) {
+      const mid = (lo + hi) >> 1;
+      if (ts[mid] <= t) lo = mid; else hi = mid;
+    }
+    return lo;
+  }
+
+  // Distance into its lap of sample i (progress_m - the lap's start).
+  distanceAt(i) { return this.samples.progress_m[i] - this.lapStart(this.samples.lap[i]); }
 
   lapTime(k) {
     const l = this.laps.find((x) => x.lap === k);

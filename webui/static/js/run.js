@@ -2,15 +2,20 @@
 import { CONFIG, LIVE, api, el, errorText, metricDigits, num, numCell, rollText, showMsg, when } from "./api.js";
 import { COLORS, bounds, colorScale, legendBar, livePlot, overlayPlot, trackMap, watchSize } from "./charts.js";
 import { CHANNELS, RunTrace } from "./laps.js";
+import { runReplay } from "./replay.js";
+import { SYNC, runCursor } from "./run_cursor.js";
 
 const $ = (id) => document.getElementById(id);
 const runId = Number((location.pathname.match(/\/runs\/(\d+)/) || [])[1]);
-const LAP_PALETTE = ["#1f6fb4", "#e8780c", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
+// Laps of one run: never the A/B blue and orange, which mean roll ON / roll OFF on every page.
+const LAP_PALETTE = ["#2ca02c", "#9467bd", "#d62728", "#8c564b", "#e377c2", "#17becf", "#7f7f7f", "#bcbd22", "#393b79", "#637939"];
 let run = null;
 let trace = null;
 let socket = null;
 let live = null;
 let reloadTimer = null;
+let cursor = null; // the linked cursor, map markers and readout (run_cursor.js)
+let replay = null; // the finished run's replay (replay.js)
 
 function renderHead() {
   $("run-title").textContent = `Run ${run.id}: ${rollText(run.roll)}, ${run.plant}`;
@@ -77,26 +82,26 @@ function renderPlots() {
   const total = trace ? trace.laps.length : 0;
   $("plots-note").textContent = laps.length < total
     ? `${laps.length} of ${total} laps: the fastest, the slowest and the latest.` : "";
+  const cols = laps.map((k, i) => ({ k, color: LAP_PALETTE[i % LAP_PALETTE.length], cols: trace.lap(k) })).filter((l) => l.cols);
   for (const ch of Object.keys(CHANNELS)) {
-    const curves = laps.map((k, i) => {
-      const lap = trace.lap(k, [ch]);
-      return lap && { x: lap.s, y: lap[ch], label: `lap ${k}`, color: LAP_PALETTE[i % LAP_PALETTE.length] };
-    }).filter(Boolean);
-    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label });
+    const curves = cols.map(({ k, color, cols: lap }) => ({ x: lap.s, y: lap[ch], label: `lap ${k}`, color }));
+    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label, sync: SYNC, minSpan: CHANNELS[ch].minSpan });
   }
+  const best = trace ? trace.fastestLap() : null;
+  cursor.setLaps(cols, best === null ? null : trace.lap(best, []));
   renderMap();
 }
 
 function renderMap() {
   const canvas = $("track-map");
   const ch = $("map-channel").value;
-  if (!trace || !trace.laps.length) { trackMap(canvas, { path: null, scale: null }); $("map-legend").hidden = true; return; }
+  if (!trace || !trace.laps.length) { cursor.placeMap(trackMap(canvas, { path: null, scale: null })); $("map-legend").hidden = true; return; }
   $("map-legend").hidden = false;
   const best = trace.fastestLap();
   const lap = trace.lap(best, [ch]);
   const others = overlaidLaps().filter((k) => k !== best).map((k) => trace.lap(k, []));
   const scale = colorScale(lap[ch], CHANNELS[ch].signed);
-  trackMap(canvas, { path: { x: lap.x, y: lap.y, c: lap[ch] }, context: others, scale, box: bounds([lap, ...others]) });
+  cursor.placeMap(trackMap(canvas, { path: { x: lap.x, y: lap.y, c: lap[ch] }, context: others, scale, box: bounds([lap, ...others]) }));
   canvas.dataset.channel = ch;
   legendBar($("map-legend"), scale, CHANNELS[ch].label);
   $("map-cap").textContent = `Track map: fastest lap (${best}) colored by ${CHANNELS[ch].label}; other laps in gray`;
@@ -159,6 +164,7 @@ async function loadAll() {
   } catch (err) {
     showMsg($("run-msg"), `Could not load the laps and samples: ${errorText(err)}`);
   }
+  replay.load(LIVE.includes(run.status) ? null : trace);
   if (LIVE.includes(run.status)) connect(); else { loadCompareChoices(); await loadDelivery(); }
   document.body.dataset.ready = LIVE.includes(run.status) ? "live" : "true";
 }
@@ -216,6 +222,9 @@ async function stopRun() {
 }
 
 function init() {
+  cursor = runCursor({ map: $("track-map"), overlay: $("map-overlay"), readout: $("readout-table"), where: $("cursor-s"), resetBtn: $("reset-zoom") });
+  replay = runReplay({ box: $("replay-box"), scrub: $("replay-scrub"), playBtn: $("replay-play"), speedSel: $("replay-speed"),
+    readout: $("replay-readout"), clock: $("replay-clock"), cursor });
   $("map-channel").replaceChildren(...Object.entries(CHANNELS).map(([k, c]) => el("option", { value: k }, c.label)));
   $("map-channel").value = "ltr";
   $("map-channel").addEventListener("change", renderMap);

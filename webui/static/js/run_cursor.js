@@ -1,0 +1,81 @@
+// The run page's linked cursor: the four plots share one cursor and one x zoom (charts.js
+// linkGroup); the track map shows where the reference (fastest) lap is at the cursor's
+// distance, on a marker layer above the map, and hovering the map moves the plots' cursor to
+// the nearest point of that lap; a readout lists every plotted lap's values at the cursor.
+import { el } from "./api.js";
+import { linkGroup, mapOverlay } from "./charts.js";
+import { interp } from "./laps.js";
+
+export const SYNC = "run";
+export const CURSOR_COLOR = "#1f2933"; // the reference lap at the cursor's distance (a ring)
+export const ROBOT_COLOR = "#c2185b";  // the robot at the replay's time (a dot with its heading)
+
+// Readout columns: key, digits (values in view units: roll in degrees).
+const COLUMNS = [["t", 2], ["v", 2], ["ltr", 3], ["theta", 2], ["a_y", 2]];
+
+export function runCursor({ map, overlay, readout, where, resetBtn }) {
+  const link = linkGroup(SYNC);
+  const layer = mapOverlay(map, overlay);
+  let ref = null;  // the reference lap's columns {s, x, y}
+  let laps = [];   // plotted laps: [{k, color, cols}], cols with s, t and the channels
+  let robot = null;
+
+  function drawMarkers() {
+    const s = link.cursorX;
+    const markers = [];
+    if (s !== null && ref && ref.s.length) markers.push({ x: interp(ref.s, ref.x, s), y: interp(ref.s, ref.y, s), color: CURSOR_COLOR, ring: true });
+    if (robot) markers.push({ ...robot, color: ROBOT_COLOR, headingColor: "#6d0d33" });
+    layer.draw(markers);
+    // where the markers are, in world metres, for readers of the page (and its tests)
+    overlay.dataset.cursor = markers[0] && markers[0].ring ? `${markers[0].x},${markers[0].y}` : "";
+    overlay.dataset.robot = robot ? `${robot.x},${robot.y}` : "";
+  }
+
+  function renderReadout() {
+    const s = link.cursorX;
+    where.textContent = s === null ? "move over a plot or the map" : `${s.toFixed(2)} m into the lap`;
+    where.dataset.s = s === null ? "" : String(s);
+    readout.tBodies[0].replaceChildren(...laps.map(({ k, color, cols }) => {
+      const inLap = s !== null && cols.s.length && s >= cols.s[0] - 1e-9 && s <= cols.s[cols.s.length - 1] + 1e-9;
+      return el("tr", { dataset: { lap: String(k) } },
+        el("td", {}, el("span", { class: "swatch", style: `background:${color}` }), `lap ${k}`),
+        ...COLUMNS.map(([c, d]) => {
+          const v = inLap ? interp(cols.s, cols[c], s) : null;
+          return el("td", { class: "num", dataset: { ch: c, value: v === null ? "" : String(v) } }, v === null ? "–" : v.toFixed(d));
+        }));
+    }));
+  }
+
+  link.onCursor(() => { renderReadout(); drawMarkers(); });
+  link.onZoom(() => { resetBtn.disabled = !link.zoomed; });
+  resetBtn.addEventListener("click", () => link.resetZoom());
+
+  // The map's nearest point of the reference lap (in pixels, as the user sees it).
+  map.addEventListener("mousemove", (e) => {
+    const view = layer.view;
+    if (!view || !ref || !ref.s.length) return;
+    let best = -1, bestD = Infinity;
+    for (let i = 0; i < ref.x.length; i++) {
+      const d = (view.X(ref.x[i]) - e.offsetX) ** 2 + (view.Y(ref.y[i]) - e.offsetY) ** 2;
+      if (d < bestD) { bestD = d; best = i; }
+    }
+    link.setCursorX(ref.s[best]);
+  });
+  map.addEventListener("mouseleave", () => link.setCursorX(null));
+
+  return {
+    link,
+    // After the plots were drawn: the plotted laps and the reference lap (columns from RunTrace.lap).
+    setLaps(plotted, reference) {
+      laps = plotted;
+      ref = reference;
+      resetBtn.disabled = !link.zoomed;
+      renderReadout();
+      drawMarkers();
+    },
+    // After the map was drawn (its projection from trackMap).
+    placeMap(view) { layer.place(view); drawMarkers(); },
+    // The replay's robot: {x, y, heading} in world metres and rad, or null.
+    setRobot(r) { robot = r; drawMarkers(); },
+  };
+}
