@@ -9,7 +9,10 @@ import numpy as np
 from matplotlib.figure import Figure
 
 SCATTER_MAX = 2500  # scatter points drawn per series (an even subset beyond that)
-COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple")
+# The product's run colours, the one source (server.reports.colors, the pages' CONFIG.colors read
+# these): A / roll ON blue, B / roll OFF orange.
+COLOR_A, COLOR_B = "#1f6fb4", "#e8780c"
+COLORS = (COLOR_A, COLOR_B, "tab:green", "tab:purple")
 
 
 KIND_LABELS = {"contact": "contact LTR (wheel loads)", "formula": "formula LTR (eq. ltr)",

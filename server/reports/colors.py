@@ -5,8 +5,8 @@ them with these, so a reader who learnt blue = roll ON on one view reads every o
 The web pages get them as CONFIG.colors (webui/pages/__init__.py).
 """
 
-COLOR_A = "#1f6fb4"  # A, roll ON: blue
-COLOR_B = "#e8780c"  # B, roll OFF: orange
+# defined once in the lowest layer, so the CLI's experiment figures (controller.plots) share them
+from controller.plots import COLOR_A, COLOR_B  # A, roll ON: blue #1f6fb4; B, roll OFF: orange #e8780c
 
 COLORS = {"a": COLOR_A, "b": COLOR_B, "roll_on": COLOR_A, "roll_off": COLOR_B}
 
