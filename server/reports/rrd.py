@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from server.reports import _doc
+from server.reports.colors import roll_color
 
 # Time series logged on the "time" timeline (seconds since the run started): (column, entity, scale, name).
 SERIES: tuple[tuple[str, str, float, str], ...] = (
@@ -39,9 +40,10 @@ def _meta_markdown(doc: Mapping[str, Any]) -> str:
     m = _doc.meta(doc)
     s = doc.get("summary") or {}
     lines = [f"# {_doc.label(doc)}", ""]
+    shown = {"roll": _doc.roll_name, "created_at": _doc.human_time}  # as the other reports print them
     for k in ("track", "plant", "roll", "roll_model", "seed", "clock", "status", "code_version", "created_at"):
         if k in m:
-            lines.append(f"- **{k}**: {m[k]}")
+            lines.append(f"- **{k}**: {shown.get(k, lambda v: v)(m[k])}")
     laps = doc.get("laps") or []
     if laps:
         lines += ["", "| lap | time [s] |", "|---:|---:|"] + [f"| {r['lap']} | {_doc.fnum(r.get('time_s'))} |" for r in laps]
@@ -97,7 +99,8 @@ def run_recording_rrd(doc: Mapping[str, Any], track: Any = None) -> bytes:
             if ok.any():
                 rec.send_columns("world/robot", indexes=[rr.TimeColumn("time", duration=t[ok])],
                                  columns=rr.Points3D.columns(positions=xyz[ok] + [0.0, 0.0, 0.05]))
-                rec.log("world/robot", rr.Points3D.from_fields(radii=0.08, colors=[[220, 40, 40]]), static=True)
+                rgb = [int(roll_color(_doc.meta(doc).get("roll"))[i:i + 2], 16) for i in (1, 3, 5)]  # the run's colour
+                rec.log("world/robot", rr.Points3D.from_fields(radii=0.08, colors=[rgb]), static=True)
         for col, entity, scale, name in SERIES:
             if col not in cols:
                 continue
