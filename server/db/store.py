@@ -34,7 +34,6 @@ Rules the store keeps (the database enforces the same ones):
 from __future__ import annotations
 
 import os
-import re
 import socket
 import threading
 from datetime import timezone
@@ -42,7 +41,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from sqlalchemy import delete, event, func, insert, select, text, update
+from sqlalchemy import delete, event, insert, select, text, update
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError, IntegrityError, InterfaceError, OperationalError, StatementError
 from sqlalchemy.orm import Session, sessionmaker
@@ -57,17 +56,16 @@ from server.db.models import (
     TERMINAL_STATUSES,
     Lap,
     OutOfRange,
-    Raceline,
     Run,
     Sample,
     Track,
     utcnow,
 )
 from server.db import run_reads
+from server.db.track_store import TrackStore
 from server.db.run_reads import require_tags, run_query as _run_query  # noqa: F401 - studies.py reads runs with it
 from server.db.rows import (
-    finite, lap_dict, lap_values, no_nul, one_line, raceline_dict, require_dict, require_name, require_text, run_dict,
-    sample_columns, track_dict,
+    finite, lap_dict, lap_values, no_nul, one_line, require_dict, require_text, run_dict, sample_columns,
 )
 
 STALE_RUN_ERROR = "server stopped during the run"
@@ -146,8 +144,9 @@ def _insert_samples(s: Session, run_id: int, lap: int, columns: dict[str, list[f
     conn.exec_driver_sql(statement, [(run_id, lap, *vals) for vals in zip(*columns.values())])
 
 
-class Store:
-    """Persistence for the mission-control server (SQLite or PostgreSQL, by URL)."""
+class Store(TrackStore):
+    """Persistence for the mission-control server (SQLite or PostgreSQL, by URL); the tracks'
+    and racelines' methods are TrackStore's (server/db/track_store.py)."""
 
     def __init__(self, url: str | URL | None = None, *, migrate: bool = True, echo: bool = False):
         if url is None:
@@ -231,127 +230,6 @@ class Store:
         except Exception as exc:  # noqa: BLE001 - health reports, never raises
             out["error"] = one_line(exc)
         return out
-
-    # ------------------------------------------------------------------ tracks
-    def create_track(self, name: str, data: Mapping[str, Any]) -> dict[str, Any]:
-        name, data = require_name(name), require_dict(data, "track data")
-        with self._unique_name(name) as s:
-            if s.scalar(select(Track.id).where(Track.name == name)) is not None:
-                raise Conflict(f"a track named '{name}' already exists")
-            now = utcnow()
-            track = Track(name=name, data=data, created_at=now, updated_at=now)
-            s.add(track)
-            s.flush()
-            return track_dict(track)
-
-    @contextmanager
-    def _unique_name(self, name: str) -> Iterator[Session]:
-        """A transaction that writes a track name: a concurrent writer's duplicate (the unique
-        index firing at commit) reads as the same conflict as the one checked up front."""
-        try:
-            with self._tx() as s:
-                yield s
-        except ServiceError as exc:
-            if isinstance(exc.__cause__, IntegrityError):
-                raise Conflict(f"a track named '{name}' already exists") from exc
-            raise
-
-    def list_tracks(self) -> list[dict[str, Any]]:
-        with self._tx() as s:
-            return [track_dict(t) for t in s.scalars(select(Track).order_by(Track.name, Track.id))]
-
-    def get_track(self, track_id: int) -> dict[str, Any] | None:
-        with self._tx() as s:
-            track = s.get(Track, track_id)
-            return None if track is None else track_dict(track)
-
-    def get_track_by_name(self, name: str) -> dict[str, Any] | None:
-        with self._tx() as s:
-            track = s.scalar(select(Track).where(Track.name == name.strip()))
-            return None if track is None else track_dict(track)
-
-    def update_track(self, track_id: int, name: str, data: Mapping[str, Any]) -> dict[str, Any] | None:
-        """Rename and/or replace the data; None when there is no such track.
-
-        A track with runs is immutable (its runs keep the geometry they ran on): new data for
-        it makes a new track, one version up, whose parent is this one, named `name`, or
-        "<name> (vN)" when `name` is this track's own; this track stays as it was, with its
-        runs and its raceline. The returned row is the new track then (another id). Renaming a
-        track with runs, its data unchanged, renames it in place.
-        """
-        name, data = require_name(name), require_dict(data, "track data")
-        with self._unique_name(name) as s:
-            # FOR UPDATE: a run being created on this track (its FK's KEY SHARE lock) waits.
-            track = s.scalar(select(Track).where(Track.id == track_id).with_for_update())
-            if track is None:
-                return None
-            clash = s.scalar(select(Track.id).where(Track.name == name, Track.id != track_id))
-            if clash is not None:
-                raise Conflict(f"a track named '{name}' already exists")
-            has_runs = s.scalar(select(func.count(Run.id)).where(Run.track_id == track_id)) > 0
-            if data != track.data and has_runs:
-                return self._new_version(s, track, name, data)
-            if data != track.data:
-                s.execute(delete(Raceline).where(Raceline.track_id == track_id))  # no longer fits
-            track.name, track.data = name, data
-            track.updated_at = utcnow()
-            s.flush()
-            return track_dict(track)
-
-    @staticmethod
-    def _new_version(s: Session, parent: Track, name: str, data: dict[str, Any]) -> dict[str, Any]:
-        version = parent.version + 1
-        if name == parent.name:
-            base = re.sub(r" \(v\d+\)$", "", name)
-            while True:
-                name = f"{base[: 200 - len(f' (v{version})')]} (v{version})"
-                if s.scalar(select(Track.id).where(Track.name == name)) is None:
-                    break
-                version += 1
-        now = utcnow()
-        track = Track(name=name, data=data, version=version, parent_id=parent.id, created_at=now, updated_at=now)
-        s.add(track)
-        s.flush()
-        return track_dict(track)
-
-    def delete_track(self, track_id: int) -> bool:
-        """Delete a track and its raceline; False when absent; Conflict when it has runs."""
-        conflict = Conflict(f"track {track_id} has runs; delete them first")
-        try:
-            with self._tx() as s:
-                n_runs = s.scalar(select(func.count(Run.id)).where(Run.track_id == track_id))
-                if n_runs:
-                    raise Conflict(f"track {track_id} has {n_runs} run(s); delete them first")
-                return s.execute(delete(Track).where(Track.id == track_id)).rowcount > 0
-        except ServiceError as exc:
-            if isinstance(exc.__cause__, IntegrityError):  # a run was added meanwhile (RESTRICT)
-                raise conflict from exc
-            raise
-
-    # --------------------------------------------------------------- racelines
-    def save_raceline(self, track_id: int, data: Mapping[str, Any], lap_time_s: float | None) -> dict[str, Any]:
-        """Store the track's raceline, replacing the one it had."""
-        data = require_dict(data, "raceline data")
-        lap_time = finite(lap_time_s, "lap_time_s", optional=True)
-        for attempt in (1, 2):  # a concurrent save of the same track can win the unique key once
-            try:
-                with self._tx() as s:
-                    if s.get(Track, track_id) is None:
-                        raise NotFound(f"no track {track_id}")
-                    s.execute(delete(Raceline).where(Raceline.track_id == track_id))
-                    raceline = Raceline(track_id=track_id, data=data, lap_time_s=lap_time)
-                    s.add(raceline)
-                    s.flush()
-                    return raceline_dict(raceline)
-            except ServiceError as exc:
-                if attempt == 2 or not isinstance(exc.__cause__, IntegrityError):
-                    raise
-        raise AssertionError("unreachable")
-
-    def get_raceline(self, track_id: int) -> dict[str, Any] | None:
-        with self._tx() as s:
-            raceline = s.scalar(select(Raceline).where(Raceline.track_id == track_id))
-            return None if raceline is None else raceline_dict(raceline)
 
     # -------------------------------------------------------------------- runs
     def create_run(
