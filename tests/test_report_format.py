@@ -13,6 +13,7 @@ import re
 import pypdf
 import pytest
 
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, chromium
 from server.reports import COMPARE_FORMATS, REPORT_FORMATS, compare_report_html
 from server.reports.ltr_bins import MIN_BASELINE_LTR, ltr_headline
 from support import finished_runs
@@ -256,3 +257,47 @@ def test_compare_html_marks_unstable_bins_and_says_what_the_headline_is(client, 
     head = re.sub(r"<[^>]+>", "", re.search(r'<p id="ltr-headline">(.*?)</p>', text, re.S).group(1))
     assert "55.0%" in head and "1.00 - 1.20" in head and "97.5" not in head
     assert "left out (3 of 5 here" in html_mod.unescape(text) and "largest reduction of a single |a_y| bin" in text
+
+
+# ----------------------------------------------------------------------------- in the browser
+
+
+def _near(img, rgb: str, tol: int = 40) -> int:
+    import numpy as np
+
+    want = np.array([int(rgb[i:i + 2], 16) for i in (1, 3, 5)])
+    return int((np.abs(img[..., :3].astype(int) - want).max(axis=2) < tol).sum())
+
+
+@pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+def test_saved_compare_report_reads_b_then_a_in_the_run_colours(downloads, tmp_path):
+    """The compare report opened from disk in Chromium: the results and bins tables' columns lie
+    B, A, delta from left to right, the headline line is shown, and the lap traces are drawn in
+    blue (A) and orange (B). Screenshot: report_compare.png."""
+    pytest.importorskip("playwright.sync_api")
+    import numpy as np
+    from PIL import Image
+
+    path = tmp_path / "compare.html"
+    path.write_bytes(downloads["compare.html"].content)
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with chromium(["--allow-file-access-from-files"]) as browser:
+        page = browser.new_page(viewport={"width": 1200, "height": 1400})
+        console = Console(page)
+        page.goto(path.as_uri(), wait_until="load", timeout=30_000)
+        for tid, b_head, a_head, d_head in (("results", "Roll OFF (B)", "Roll ON (A)", "Delta %"),
+                                            ("ltr-bins", "Mean |LTR| (B)", "Mean |LTR| (A)", "Reduction")):
+            xs = [page.locator(f"#{tid} th", has_text=h).first.bounding_box()["x"] for h in (b_head, a_head, d_head)]
+            assert xs[0] < xs[1] < xs[2], (tid, xs)
+        headline = page.locator("#ltr-headline").inner_text()
+        assert headline.startswith("Max mean |LTR| reduction at matched |a_y|") and "%" in headline
+        assert page.locator("#results").evaluate("t => getComputedStyle(t).borderCollapse") == "collapse"
+        page.screenshot(path=str(SHOTS / "report_compare.png"))
+        fig = page.locator('svg[aria-label="lap-traces"]')
+        fig.scroll_into_view_if_needed()
+        shot = tmp_path / "traces.png"
+        page.screenshot(path=str(shot), clip=fig.bounding_box())
+        console.check("compare report", page_messages=False)
+    img = np.asarray(Image.open(shot).convert("RGB"))
+    assert _near(img, BLUE) > 300 and _near(img, ORANGE) > 300, (_near(img, BLUE), _near(img, ORANGE))
+    assert _near(img, "#d62728") < 30  # no tab:red left

@@ -306,7 +306,7 @@ def _kinds_html(cmp: Mapping[str, Any]) -> str:
     notes = "; ".join(f'{r["kind"]}: {r["note"]}' for r in kind_rows(cmp))
     return (_table(_KINDS_HEAD, rows, "ltr-kinds")
             + f'<p class="note">{e(notes)}. Over the completed laps; best cut = the largest (B - A) / B of the '
-              f'stable matched |a_y| bins of that kind (the rule below). {e(headline_text(cmp))}</p>')
+              f'stable matched |a_y| bins of that kind (the rule above). {e(headline_text(cmp))}</p>')
 
 
 _BINS_HEAD = ("|a_y| bin [m/s²]", "n (B)", "Mean |LTR| (B)", "n (A)", "Mean |LTR| (A)", "Reduction", "In headline")
