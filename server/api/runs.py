@@ -101,9 +101,9 @@ async def list_runs(request: Request, track_id: int | None = None, plant: str | 
     page = await st.read_cache.respond(cache_key(request), generation,
                                        lambda: store.list_runs(limit=limit, offset=offset, **filters))
     # The count is cached apart, by the filters alone (repeated tags included): every page of
-    # one listing shares it.
+    # one listing shares it. Its key starts without "/", so it is never a request's path.
     shown = [(k, v) for k, v in request.query_params.multi_items() if k not in ("limit", "offset")]
-    counted = await st.read_cache.respond(f"{request.scope['path']}#count?{urlencode(shown)}", generation,
+    counted = await st.read_cache.respond(f"count:{request.scope['path']}?{urlencode(shown)}", generation,
                                           lambda: store.count_runs(**filters))
     total = int(counted.body)
     page.headers["X-Total-Count"] = str(total)
