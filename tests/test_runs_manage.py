@@ -266,11 +266,11 @@ def test_a_live_run_is_refused_until_it_has_ended(client):
     assert r.status_code == 202, r.text
     rid = r.json()["id"]
     r = client.delete(f"/api/runs/{rid}", headers=AUTH)  # queued or already running: live either way
-    assert r.status_code == 409 and ("stop it first" in _one_line(r) or "still live" in _one_line(r)), r.text
+    assert r.status_code == 409 and "stop it first" in _one_line(r), r.text
     wait_until(lambda: client.get(f"/api/runs/{rid}").json()["status"] == "running", timeout=60, what="the run to drive",
                step=0.05)
     r = client.delete(f"/api/runs/{rid}", headers=AUTH)
-    assert r.status_code == 409, r.text
+    assert r.status_code == 409 and f"run {rid} is running; stop it first" in _one_line(r), r.text
     # Notes and tags of a live run may change (a remark while it drives).
     assert client.patch(f"/api/runs/{rid}", json={"tags": ["live"]}, headers=AUTH).json()["tags"] == ["live"]
     client.post(f"/api/runs/{rid}/stop", headers=AUTH)

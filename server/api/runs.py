@@ -12,7 +12,7 @@ from controller.registry import lowlevel_choices
 from controller.run_inputs import RUN_LIMITS, limits, with_lowlevel
 from server.api.deps import AppState, require_operator, state
 from server.api.read_cache import cache_key
-from server.db.models import RUN_STATUSES
+from server.db.models import ACTIVE_STATUSES, RUN_STATUSES
 from server.errors import Conflict
 
 router = APIRouter(prefix="/api", tags=["runs"])
@@ -131,9 +131,11 @@ def patch_run(run_id: int, body: RunPatch, st: AppState = Depends(state)) -> dic
 def delete_run(run_id: int, st: AppState = Depends(state)) -> dict:
     """Delete a finished run with its laps, samples and tags (one transaction); 409 while it
     is live: queued, running, or stopping (its process not yet ended and its records written)."""
-    _run(st, run_id)
+    run = _run(st, run_id)
     if run_id in st.manager.active_ids() or run_id in st.manager.processes():
-        raise Conflict(f"run {run_id} is still live (stopping); wait until it has ended, then delete it")
+        if run["status"] in ACTIVE_STATUSES:
+            raise Conflict(f"run {run_id} is {run['status']}; stop it first, then delete it")
+        raise Conflict(f"run {run_id} is stopping; wait until it has ended, then delete it")
     try:
         deleted = st.store.delete_run(run_id)
     except Conflict:
