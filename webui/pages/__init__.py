@@ -85,6 +85,13 @@ def compare_page() -> HTMLResponse:
     return _page("rollrace: compare", "compare.html", "compare.js")
 
 
+@router.get("/compare/laps", response_class=HTMLResponse)
+def compare_laps_page() -> HTMLResponse:
+    """Any laps of any runs against a reference lap: traces, delta time, sectors, theoretical
+    best, a delta-time map with the track's edges, histograms, channel math."""
+    return _page("rollrace: compare laps", "compare_laps.html", "compare_laps.js")
+
+
 @router.get("/studies", response_class=HTMLResponse)
 def studies_page() -> HTMLResponse:
     """The studies, newest first, with their progress; start one from a spec."""

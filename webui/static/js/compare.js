@@ -1,8 +1,10 @@
 // Compare A (candidate, roll ON) with B (baseline, roll OFF): everything from /api/compare
 // and /api/runs/{id}[/laps|/samples]: the paper's table, LTR at matched a_y, laps overlaid,
-// delta time, track maps and sector times; both LTRs by kind (formula and contact) side by side.
+// delta time, track maps (with the track's edges and direction) and sector times; both LTRs by
+// kind (formula and contact) side by side; the runs' events. Tables put B (the baseline) first.
 import { CONFIG, RUN_REPORTS, api, el, errorText, metricDigits, num, numCell, pct, rollText, showMsg } from "./api.js";
-import { COLORS, bounds, colorScale, legendBar, overlayPlot, scatterPlot, trackMap, watchSize } from "./charts.js";
+import { COLORS, colorScale, legendBar, overlayPlot, scatterPlot, watchSize } from "./charts.js";
+import { edgedTrackMap, outlineBounds } from "./compare_charts.js";
 import { CHANNELS, RunTrace, completedSamples, deltaTime } from "./laps.js";
 
 const $ = (id) => document.getElementById(id);
@@ -25,6 +27,7 @@ function renderHead() {
   const qs = `a=${ids.a}&b=${ids.b}`;
   $("dl-cmp-html").href = `/api/compare/report.html?${qs}`;
   $("dl-cmp-pdf").href = `/api/compare/report.pdf?${qs}`;
+  $("cmp-laps-link").href = `/compare/laps?runs=${ids.b},${ids.a}`;
   $("run-downloads").replaceChildren(...["a", "b"].map((s) => el("div", { class: "downloads" },
     el("span", {}, `Run ${runs[s].id} (${side(s)}):`),
     ...RUN_REPORTS.map(([fmt, label]) => el("a", { href: `/api/runs/${runs[s].id}/report.${fmt}`, download: "", dataset: { side: s, fmt } }, label)))));
@@ -50,20 +53,38 @@ function renderResults() {
   $("results-table").tBodies[0].replaceChildren(...rows);
 }
 
+// Off-track events, deadline misses... of each run's summary: B, A, and A - B.
+function renderEvents() {
+  $("ev-col-a").textContent = `${rollHead(cmp.a.roll)} (A)`;
+  $("ev-col-b").textContent = `${rollHead(cmp.b.roll)} (B)`;
+  $("events-table").tBodies[0].replaceChildren(...Object.entries(cmp.events || {}).map(([key, e]) => {
+    const d = e.a === null || e.b === null ? null : e.a - e.b;
+    return el("tr", { dataset: { event: key } }, el("th", {}, e.label),
+      numCell(`events.${key}.b`, e.b, e.b === null ? "–" : String(e.b)),
+      numCell(`events.${key}.a`, e.a, e.a === null ? "–" : String(e.a)),
+      el("td", { class: "num" }, d === null ? "–" : `${d > 0 ? "+" : ""}${d}`));
+  }));
+}
+
 function renderBins() {
   const bins = cmp.ltr_bins;
-  $("bins-table").tBodies[0].replaceChildren(...bins.map((b, i) => el("tr", {},
+  // B (baseline) before A, as every A/B table; an unstable bin (B's |LTR| near zero, so its
+  // reduction is noise over a small denominator) is shown greyed and not counted.
+  $("bins-table").tBodies[0].replaceChildren(...bins.map((b, i) => el("tr", { class: b.unstable ? "unstable" : "", dataset: { bin: String(i), unstable: String(!!b.unstable) } },
     el("td", {}, `${b.ay_lo.toFixed(2)}–${b.ay_hi.toFixed(2)}`),
-    numCell(`ltr_bins.${i}.n_a`, b.n_a, String(b.n_a)),
     numCell(`ltr_bins.${i}.n_b`, b.n_b, String(b.n_b)),
-    numCell(`ltr_bins.${i}.ltr_a`, b.ltr_a, num(b.ltr_a, 3)),
+    numCell(`ltr_bins.${i}.n_a`, b.n_a, String(b.n_a)),
     numCell(`ltr_bins.${i}.ltr_b`, b.ltr_b, num(b.ltr_b, 3)),
-    numCell(`ltr_bins.${i}.reduction_pct`, b.reduction_pct, b.reduction_pct === null ? "–" : `${b.reduction_pct.toFixed(1)}%`))));
+    numCell(`ltr_bins.${i}.ltr_a`, b.ltr_a, num(b.ltr_a, 3)),
+    Object.assign(numCell(`ltr_bins.${i}.reduction_pct`, b.reduction_pct, b.reduction_pct === null ? "–" : `${b.reduction_pct.toFixed(1)}%`),
+      { className: "num reduction" }),
+    el("td", { class: "bin-status" }, b.unstable ? `unstable: ${b.unstable_reason}` : "counts"))));
   $("bins-empty").hidden = bins.length > 0;
-  const best = cmp.ltr_reduction_max_pct;
-  $("bins-best").replaceChildren(`Max mean |LTR| reduction at matched |a_y| (${headlineKind()}): `,
-    el("strong", { dataset: { key: "ltr_reduction_max_pct", value: best === null ? "null" : String(best) } }, best === null ? "–" : `${best.toFixed(1)}%`),
-    ` (bins of ${cmp.ltr_bin_width} m/s², at least ${cmp.ltr_bin_min_samples} samples in each run)`);
+  const best = cmp.ltr_headline_pct;
+  $("bins-best").replaceChildren(`Headline: the largest mean |LTR| reduction over the stable |a_y| bins (${headlineKind()}): `,
+    el("strong", { dataset: { key: "ltr_headline_pct", value: best === null ? "null" : String(best) } }, best === null ? "–" : `${best.toFixed(1)}%`),
+    ` (bins of ${cmp.ltr_bin_width} m/s²)`);
+  $("bins-note").textContent = cmp.ltr_headline_note || "";
 
   const pts = {};
   for (const s of ["a", "b"]) {
@@ -77,8 +98,8 @@ function renderBins() {
       { ...pts.a, color: COLORS.a, label: `A: ${rollText(cmp.a.roll)}` },
     ],
     lines: [
-      { x: centers, y: bins.map((b) => b.ltr_b), color: "#9a4a00", label: "B binned mean" },
-      { x: centers, y: bins.map((b) => b.ltr_a), color: "#0b3d66", label: "A binned mean" },
+      { x: centers, y: bins.map((b) => b.ltr_b), color: COLORS.b, label: "B binned mean" },
+      { x: centers, y: bins.map((b) => b.ltr_a), color: COLORS.a, label: "A binned mean" },
     ],
     xLabel: "|a_y| [m/s²]", yLabel: "|LTR| [-]",
   });
@@ -136,13 +157,14 @@ function renderOverlays() {
     const curves = [];
     if (la) curves.push({ x: la.s, y: la[ch], label: `A lap ${chosenLap("a")}`, color: COLORS.a });
     if (lb) curves.push({ x: lb.s, y: lb[ch], label: `B lap ${chosenLap("b")}`, color: COLORS.b });
-    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label });
+    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label, sync: "compare-ab" });
+    $(`plot-${ch}`).previousElementSibling.textContent = CHANNELS[ch].label;
   }
   const d = la && lb ? deltaTime(traces.a, chosenLap("a"), traces.b, chosenLap("b")) : { s: [], dt: [] };
   // The trace's last value (the lap-time difference) for readers and tests.
   $("plot-dt").dataset.end = d.dt.length ? String(d.dt[d.dt.length - 1]) : "";
   overlayPlot($("plot-dt"), [{ x: d.s, y: d.dt, label: `A lap ${chosenLap("a")} - B lap ${chosenLap("b")} [s]`, color: "#6b3fa0", width: 2 }],
-    { yLabel: "Δt [s] (> 0: A behind)" });
+    { yLabel: "Δt [s] (> 0: A behind)", sync: "compare-ab" });
 }
 
 function renderMaps() {
@@ -150,10 +172,11 @@ function renderMaps() {
   const la = traces.a.lap(chosenLap("a"), [ch]), lb = traces.b.lap(chosenLap("b"), [ch]);
   const values = [...(la ? la[ch] : []), ...(lb ? lb[ch] : [])];
   const scale = colorScale(values, CHANNELS[ch].signed);
-  const box = bounds([la, lb].filter(Boolean));
+  const outlines = cmp.track_outline || {};
+  const box = outlineBounds([outlines.a, outlines.b], [la, lb].filter(Boolean));
   for (const [s, lap] of [["a", la], ["b", lb]]) {
     const canvas = $(`map-${s}`);
-    trackMap(canvas, { path: lap && { x: lap.x, y: lap.y, c: lap[ch] }, scale, box });
+    edgedTrackMap(canvas, { outline: outlines[s], path: lap && { x: lap.x, y: lap.y, c: lap[ch] }, scale, box });
     canvas.dataset.channel = ch;
     $(`map-${s}-cap`).textContent = `${side(s)}: run ${runs[s].id}, ${rollText(runs[s].roll)}, lap ${chosenLap(s)}`;
   }
@@ -167,7 +190,7 @@ function renderSectors() {
   table.tHead.replaceChildren(el("tr", {}, el("th", {}, "Run"), el("th", {}, "Lap"),
     ...Array.from({ length: n }, (_, j) => el("th", {}, `S${j + 1} [s]`)), el("th", {}, "Lap [s]")));
   const rows = [];
-  for (const s of ["a", "b"]) {
+  for (const s of ["b", "a"]) {
     const t = traces[s];
     const table_ = t.laps.map((l) => ({ lap: l.lap, time: l.time_s, sec: t.sectors(l.lap, n) })).filter((r) => r.sec);
     if (!table_.length) continue;
@@ -175,7 +198,7 @@ function renderSectors() {
     const bestLap = Math.min(...table_.map((r) => r.time));
     for (const r of table_) {
       rows.push(el("tr", { class: `side-${s}-row ${r.lap === chosenLap(s) ? "chosen" : ""}`, dataset: { side: s, lap: String(r.lap) } },
-        el("td", {}, `${side(s)} (run ${runs[s].id})`), el("td", {}, String(r.lap)),
+        el("td", { class: `side-${s}` }, `${side(s)} (run ${runs[s].id})`), el("td", {}, String(r.lap)),
         ...r.sec.map((v, j) => el("td", { class: `num ${v === best[j] ? "best-cell" : ""}` }, v.toFixed(3))),
         el("td", { class: `num ${r.time === bestLap ? "best-cell" : ""}` }, r.time.toFixed(3))));
     }
@@ -210,9 +233,18 @@ async function load() {
     $("cmp-downloads").hidden = true;
     return;
   }
-  $("cmp-body").hidden = false;
   renderHead();
+  if (cmp.nothing_to_compare) {
+    // No lap times, no metrics over laps: the table would be the whole run's samples and its
+    // deltas would read as results. Say so instead.
+    showMsg($("cmp-msg"), `Nothing to compare: ${cmp.nothing_to_compare}.`.replace(": nothing to compare", ""), "warn");
+    $("cmp-downloads").hidden = true;
+    document.body.dataset.ready = "true";
+    return;
+  }
+  $("cmp-body").hidden = false;
   renderResults();
+  renderEvents();
   lapOptions($("lap-a"), traces.a);
   lapOptions($("lap-b"), traces.b);
   renderBins();
