@@ -1,0 +1,138 @@
+// Linked uPlot plots: plots made with the same sync key share one cursor and one x range;
+// the legend's value of a joined curve between its own samples; y ranges with a minimum span.
+// charts.js builds the plots (overlayPlot) and re-exports linkGroup.
+
+// Plots made with the same `sync` key share one cursor (matched by x value, so laps of
+// different lengths line up) and one x range (MoTeC/AiM behaviour: zoom one, all follow).
+// Other views (track maps, replay) listen with onCursor / onZoom and drive the plots with
+// setCursorX / setZoom / resetZoom.
+const groups = new Map(); // key -> group state
+
+function group(key) {
+  let g = groups.get(key);
+  if (!g) {
+    // range: the shared x range, null while not zoomed (each new plot then shows all its data).
+    g = { plots: new Set(), cursor: new Set(), zoom: new Set(), busy: false, building: false, x: null, range: null };
+    groups.set(key, g);
+  }
+  return g;
+}
+
+// The x extent of all the group's data: every plot gets the same one on reset, not its own.
+function fullRange(g) {
+  let min = Infinity, max = -Infinity;
+  for (const u of g.plots) {
+    const xs = u.data[0];
+    if (xs && xs.length) { min = Math.min(min, xs[0]); max = Math.max(max, xs[xs.length - 1]); }
+  }
+  return Number.isFinite(min) ? { min, max } : null;
+}
+
+function applyRange(g, range, src) {
+  g.range = range;
+  const r = range || fullRange(g);
+  if (!r) return;
+  g.busy = true;
+  try {
+    for (const u of g.plots) if (u.scales.x.min !== r.min || u.scales.x.max !== r.max) u.setScale("x", { min: r.min, max: r.max });
+  } finally { g.busy = false; }
+  for (const fn of g.zoom) fn(r.min, r.max, src);
+}
+
+function notifyCursor(g, x, src) {
+  // Every synced plot reports the one cursor, at the same x up to rounding: tell listeners once.
+  const span = g.plots.size ? (([...g.plots][0].scales.x.max - [...g.plots][0].scales.x.min) || 1) : 1;
+  if (x === null ? g.x === null : g.x !== null && Math.abs(x - g.x) <= span * 1e-9) return;
+  g.x = x;
+  for (const fn of g.cursor) fn(x, src);
+}
+
+export function linkGroup(key) {
+  const g = group(key);
+  return {
+    // fn(x, plot): x on the shared axis, null when the cursor left; plot: the source, null when set here.
+    onCursor(fn) { g.cursor.add(fn); return () => g.cursor.delete(fn); },
+    // fn(min, max, plot): the range every plot now shows.
+    onZoom(fn) { g.zoom.add(fn); return () => g.zoom.delete(fn); },
+    // x: a value on the shared axis, or null to hide the cursor.
+    setCursorX(x) {
+      const v = x === null || x === undefined || !Number.isFinite(x) ? null : x;
+      g.busy = true;
+      try {
+        for (const u of g.plots) {
+          const { min, max } = u.scales.x;
+          const left = v === null || v < min || v > max ? -10 : u.valToPos(v, "x");
+          // no pub: each plot is placed here, at its own pixel for v
+          u.setCursor({ left, top: u.cursor.top > 0 ? u.cursor.top : 10 }, true, false);
+        }
+      } finally { g.busy = false; }
+      g.x = v;
+      for (const fn of g.cursor) fn(v, null);
+    },
+    setZoom(min, max) { if (Number.isFinite(min) && Number.isFinite(max) && max > min) applyRange(g, { min, max }, null); },
+    resetZoom() { applyRange(g, null, null); },
+    get cursorX() { return g.x; },
+    get range() { return g.range ? { ...g.range } : fullRange(g); },
+    get zoomed() { return g.range !== null; },
+    get plots() { return [...g.plots]; },
+  };
+}
+
+function syncHooks(g) {
+  return {
+    init: [(u) => g.plots.add(u)],
+    destroy: [(u) => g.plots.delete(u)],
+    setCursor: [(u) => {
+      if (g.busy) return;
+      const left = u.cursor.left;
+      notifyCursor(g, left === undefined || left === null || left < 0 ? null : u.posToVal(left, "x"), u);
+    }],
+    setScale: [(u, scaleKey) => {
+      if (scaleKey !== "x" || g.busy || g.building) return;
+      // A user's zoom (drag) or reset (double-click) on u: the others follow; covering all the
+      // data counts as not zoomed.
+      const { min, max } = u.scales.x;
+      const full = fullRange(g);
+      applyRange(g, full && min <= full.min && max >= full.max ? null : { min, max }, u);
+    }],
+  };
+}
+
+// uPlot.join leaves nulls where another curve has a sample: the legend's value of a curve at
+// such an index is interpolated between its neighbours instead of shown as missing.
+export function valueAt(u, si, idx) {
+  const xs = u.data[0], ys = u.data[si];
+  if (idx === null || idx === undefined || !ys) return null;
+  if (ys[idx] !== null && ys[idx] !== undefined) return ys[idx];
+  let lo = idx - 1, hi = idx + 1;
+  while (lo >= 0 && (ys[lo] === null || ys[lo] === undefined)) lo--;
+  while (hi < ys.length && (ys[hi] === null || ys[hi] === undefined)) hi++;
+  if (lo < 0 || hi >= ys.length) return null;
+  return ys[lo] + ((xs[idx] - xs[lo]) / (xs[hi] - xs[lo])) * (ys[hi] - ys[lo]);
+}
+
+// y range with a minimum span: a flat channel (a roll OFF run's roll, exactly 0) otherwise
+// gets uPlot's fallback range for zero data, 0 to 100; `minSpan` in the channel's units.
+export function paddedRange(minSpan) {
+  return (u, lo, hi) => {
+    if (lo === null || hi === null || !Number.isFinite(lo) || !Number.isFinite(hi)) return [-minSpan / 2, minSpan / 2];
+    const mid = (lo + hi) / 2;
+    const span = Math.max(hi - lo, minSpan);
+    return [mid - span * 0.55, mid + span * 0.55];
+  };
+}
+
+// Build a plot of group `key`: build(hooks) makes the uPlot with the group's hooks. Its own
+// first autoscale does not reach the others, and a plot redrawn while the group is zoomed
+// starts at the group's range, not its own.
+export function linkedPlot(key, build) {
+  const g = group(key);
+  let u;
+  g.building = true;
+  try { u = build(syncHooks(g)); } finally { g.building = false; }
+  if (g.range) {
+    g.busy = true;
+    try { u.setScale("x", { ...g.range }); } finally { g.busy = false; }
+  }
+  return u;
+}
