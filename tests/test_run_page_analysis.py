@@ -116,11 +116,11 @@ def open_run(browser, base_url: str, rid: int, width: int = 1366):
 
 
 def screenshot(page, name: str) -> None:
-    """The whole page at a laptop's height (the tall test viewport would pad it with blank)."""
+    """The page down to its content's end (the tall test viewport would pad it with blank; a
+    smaller one would move the mouse off the plot it hovers)."""
     SHOTS.mkdir(parents=True, exist_ok=True)
-    page.set_viewport_size({"width": page.viewport_size["width"], "height": 900})
-    page.screenshot(path=str(SHOTS / name), full_page=True)
-    page.set_viewport_size({"width": page.viewport_size["width"], "height": 2800})
+    bottom = page.evaluate("Math.ceil(document.querySelector('main').getBoundingClientRect().bottom)")
+    page.screenshot(path=str(SHOTS / name), clip={"x": 0, "y": 0, "width": page.viewport_size["width"], "height": bottom})
 
 
 def group(page) -> dict:

@@ -104,7 +104,7 @@ function renderMap() {
   cursor.placeMap(trackMap(canvas, { path: { x: lap.x, y: lap.y, c: lap[ch] }, context: others, scale, box: bounds([lap, ...others]) }));
   canvas.dataset.channel = ch;
   legendBar($("map-legend"), scale, CHANNELS[ch].label);
-  $("map-cap").textContent = `Track map: fastest lap (${best}) colored by ${CHANNELS[ch].label}; other laps in gray`;
+  $("map-cap").textContent = `Track map: fastest lap (${best}) colored by ${CHANNELS[ch].label}; other laps in gray; ring: lap ${best} at the cursor`;
 }
 
 async function loadCompareChoices() {
