@@ -45,7 +45,7 @@ def env(tmp_path_factory, l_raceline):
     manager = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=tmp))
     jobs = JobManager(store, manager.racelines)
     scene = LiveScene(store, manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
-                      operator_token=TOKEN, port=0).start()
+                      operator_token=TOKEN, port=0, render_unwatched=True).start()
     yield SimpleNamespace(store=store, manager=manager, jobs=jobs, scene=scene, track_id=track["id"],
                           raceline=l_raceline)
     scene.stop()

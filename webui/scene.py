@@ -94,13 +94,16 @@ def client_query(server, client) -> dict[str, str]:
 class LiveScene:
     def __init__(self, store, manager, jobs=None, settings=None, *, operator_token: str | None = None,
                  host: str = "127.0.0.1", port: int | None = None, editor: bool = True,
-                 render_hz: float = 30.0, plot_hz: float = 10.0, plot_window_s: float = 10.0):
+                 render_hz: float = 30.0, plot_hz: float = 10.0, plot_window_s: float = 10.0,
+                 render_unwatched: bool = False):
         self.store, self.manager, self.jobs, self.settings = store, manager, jobs, settings
         self.operator_token = operator_token if operator_token is not None else getattr(settings, "operator_token", None)
         self.host = host
         self.requested_port = int(port if port is not None else getattr(settings, "viser_port", 8081))
         self.with_editor = editor
         self.render_hz, self.plot_hz, self.plot_window_s = float(render_hz), float(plot_hz), float(plot_window_s)
+        # False: the scene is drawn only while a browser watches (the server's GIL serves the API).
+        self.render_unwatched = bool(render_unwatched)
         self.server = None
         self.editor = None
         self.robot = None
@@ -660,7 +663,7 @@ class LiveScene:
                 now = time.monotonic()
                 # Nobody watching: the dirty flags wait for the first client instead (rendering
                 # for no one held the GIL ~3 % of the time and showed in the API's p99).
-                watched = bool(self.server.get_clients())
+                watched = self.render_unwatched or bool(self.server.get_clients())
                 if now >= next_render:
                     if watched:
                         self.render()
