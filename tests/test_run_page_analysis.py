@@ -263,6 +263,10 @@ def test_replay_scrub_play_and_stop_at_the_end(app, browser):
         assert st["cells"][ch][0] == run.samples[ch][i], ch
     assert st["cells"]["theta"][1] == f"{math.degrees(run.samples['theta'][i]):.2f}"  # roll shown in degrees
     assert st["cells"]["lap"][1] == str(int(run.samples["lap"][i]))
+    # The Viser live view's replay of this run at this time (webui.replay): a page that is there.
+    href = page.get_attribute("#replay-3d", "href")
+    assert href == f"/viser/?run={run.id}&t={t[i]:.2f}"
+    assert api.get(href).status_code == 200
     # The robot's marker at that sample's position; every plot's cursor at its distance in its lap.
     xy = run.samples["x"][i], run.samples["y"][i]
     assert [float(v) for v in page.get_attribute("#map-overlay", "data-robot").split(",")] == pytest.approx(xy, abs=1e-9)

@@ -7,7 +7,8 @@ import { DEG } from "./laps.js";
 
 const SHOWN = { t: (v) => num(v, 2), lap: (v) => String(v), v: (v) => num(v, 2), ltr: (v) => num(v, 3), theta: (v) => num(v * DEG, 2) };
 
-export function runReplay({ box, scrub, playBtn, speedSel, readout, clock, cursor }) {
+// link3d: the Viser live view's replay of the same run at the same time (/viser/?run=ID&t=T).
+export function runReplay({ box, scrub, playBtn, speedSel, readout, clock, link3d, runId, cursor }) {
   let trace = null;
   let t = 0, t0 = 0, t1 = 0;
   let playing = false, raf = 0, last = null;
@@ -27,6 +28,7 @@ export function runReplay({ box, scrub, playBtn, speedSel, readout, clock, curso
     readout.dataset.index = String(i);
     readout.dataset.t = String(t);
     clock.textContent = `${num(t - t0, 2)} / ${num(t1 - t0, 2)} s`;
+    link3d.href = `/viser/?run=${runId}&t=${s.t[i].toFixed(2)}`;
     cursor.setRobot({ x: s.x[i], y: s.y[i], heading: s.psi ? s.psi[i] : NaN });
     if (engaged) cursor.link.setCursorX(trace.distanceAt(i));
   }

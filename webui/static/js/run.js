@@ -224,7 +224,7 @@ async function stopRun() {
 function init() {
   cursor = runCursor({ map: $("track-map"), overlay: $("map-overlay"), readout: $("readout-table"), where: $("cursor-s"), resetBtn: $("reset-zoom") });
   replay = runReplay({ box: $("replay-box"), scrub: $("replay-scrub"), playBtn: $("replay-play"), speedSel: $("replay-speed"),
-    readout: $("replay-readout"), clock: $("replay-clock"), cursor });
+    readout: $("replay-readout"), clock: $("replay-clock"), link3d: $("replay-3d"), runId, cursor });
   $("map-channel").replaceChildren(...Object.entries(CHANNELS).map(([k, c]) => el("option", { value: k }, c.label)));
   $("map-channel").value = "ltr";
   $("map-channel").addEventListener("change", renderMap);
