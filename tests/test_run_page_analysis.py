@@ -193,9 +193,20 @@ def test_linked_cursor_map_marker_and_readout(app, browser):
     page.close()
 
 
+def zoom_shade(page, px) -> bool:
+    """Whether the marker layer has the zoom's translucent yellow at map pixel px."""
+    rgba = page.evaluate("""([x, y]) => { const c = document.querySelector('#map-overlay'), r = window.devicePixelRatio || 1;
+      return [...c.getContext('2d').getImageData(Math.round(x * r), Math.round(y * r), 1, 1).data]; }""", [px[0], px[1]])
+    r, g, b, a = rgba
+    return 60 < a < 200 and r > 200 and g > 150 and b < 60
+
+
 def test_zoom_one_plot_zooms_all_and_resets(app, browser):
     base_url, api, ids = app
-    page, console = open_run(browser, base_url, ids[True])
+    run = Run(api, ids[True])
+    page, console = open_run(browser, base_url, run.id)
+    boxes = page.evaluate(BOXES_JS)
+    project = run.projection(boxes["map"]["w"], boxes["map"]["h"])
     full = group(page)["plot-v"]
     assert page.locator("#reset-zoom").is_disabled()
 
@@ -214,11 +225,19 @@ def test_zoom_one_plot_zooms_all_and_resets(app, browser):
     assert full["xmin"] < lo < hi < full["xmax"] and hi - lo < 0.5 * (full["xmax"] - full["xmin"]), (lo, hi, full)
     for p in plots.values():
         assert (p["xmin"], p["xmax"]) == (lo, hi), p["id"]
+    # The map highlights the zoomed part of the fastest lap: its points between lo and hi.
+    ref = run.lap(run.fastest)
+    inside = (ref["s"] >= lo) & (ref["s"] <= hi)
+    mid = np.flatnonzero(inside)[inside.sum() // 2]
+    assert zoom_shade(page, project(ref["x"][mid], ref["y"][mid])), "the zoomed part is not highlighted"
+    far = np.flatnonzero(ref["s"] > hi + 3)[0]
+    assert not zoom_shade(page, project(ref["x"][far], ref["y"][far]))
 
     page.click("#reset-zoom")
     page.wait_for_function("document.querySelector('#reset-zoom').disabled")
     for p in group(page).values():
         assert (p["xmin"], p["xmax"]) == (full["xmin"], full["xmax"]), p["id"]
+    assert not zoom_shade(page, project(ref["x"][mid], ref["y"][mid]))
 
     # Zoom on another plot, undo with a double-click on a third.
     drag("ltr", 0.6, 0.9)

@@ -302,13 +302,22 @@ export function mapOverlay(base, overlay) {
       overlay.height = Math.round(base.clientHeight * ratio);
     },
     get view() { return view; },
-    draw(markers) {
+    // paths: [{x, y, color, width}] beneath the markers (e.g. the part of a lap a plot zooms on).
+    draw(markers, paths = []) {
       const ratio = window.devicePixelRatio || 1;
       const ctx = overlay.getContext("2d");
       ctx.setTransform(1, 0, 0, 1, 0, 0);
       ctx.clearRect(0, 0, overlay.width, overlay.height);
       if (!view) return;
       ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
+      ctx.lineCap = "round"; ctx.lineJoin = "round";
+      for (const p of paths) {
+        if (p.x.length < 2) continue;
+        ctx.strokeStyle = p.color; ctx.lineWidth = p.width || 10;
+        ctx.beginPath();
+        p.x.forEach((x, i) => (i ? ctx.lineTo(view.X(x), view.Y(p.y[i])) : ctx.moveTo(view.X(x), view.Y(p.y[i]))));
+        ctx.stroke();
+      }
       for (const m of markers) {
         if (!Number.isFinite(m.x) || !Number.isFinite(m.y)) continue;
         const px = view.X(m.x), py = view.Y(m.y);

@@ -1,7 +1,8 @@
 // The run page's linked cursor: the four plots share one cursor and one x zoom (charts.js
 // linkGroup); the track map shows where the reference (fastest) lap is at the cursor's
 // distance, on a marker layer above the map, and hovering the map moves the plots' cursor to
-// the nearest point of that lap; a readout lists every plotted lap's values at the cursor.
+// the nearest point of that lap; a readout lists every plotted lap's values at the cursor; the
+// part of the lap the plots are zoomed on is highlighted on the map.
 import { el } from "./api.js";
 import { linkGroup, mapOverlay } from "./charts.js";
 import { interp } from "./laps.js";
@@ -9,6 +10,7 @@ import { interp } from "./laps.js";
 export const SYNC = "run";
 export const CURSOR_COLOR = "#1f2933"; // the reference lap at the cursor's distance (a ring)
 export const ROBOT_COLOR = "#c2185b";  // the robot at the replay's time (a dot with its heading)
+export const ZOOM_COLOR = "rgba(242, 194, 0, 0.45)"; // the part of the lap the plots are zoomed on
 
 // Readout columns: key, digits (values in view units: roll in degrees).
 const COLUMNS = [["t", 2], ["v", 2], ["ltr", 3], ["theta", 2], ["a_y", 2]];
@@ -25,10 +27,19 @@ export function runCursor({ map, overlay, readout, where, resetBtn }) {
     const markers = [];
     if (s !== null && ref && ref.s.length) markers.push({ x: interp(ref.s, ref.x, s), y: interp(ref.s, ref.y, s), color: CURSOR_COLOR, ring: true });
     if (robot) markers.push({ ...robot, color: ROBOT_COLOR, headingColor: "#6d0d33" });
-    layer.draw(markers);
+    layer.draw(markers, zoomedPath());
     // where the markers are, in world metres, for readers of the page (and its tests)
     overlay.dataset.cursor = markers[0] && markers[0].ring ? `${markers[0].x},${markers[0].y}` : "";
     overlay.dataset.robot = robot ? `${robot.x},${robot.y}` : "";
+  }
+
+  // While the plots are zoomed: the reference lap between the zoom's distances, under the markers.
+  function zoomedPath() {
+    if (!link.zoomed || !ref) return [];
+    const { min, max } = link.range;
+    const x = [], y = [];
+    for (let i = 0; i < ref.s.length; i++) if (ref.s[i] >= min && ref.s[i] <= max) { x.push(ref.x[i]); y.push(ref.y[i]); }
+    return [{ x, y, color: ZOOM_COLOR, width: 12 }];
   }
 
   function renderReadout() {
@@ -47,7 +58,7 @@ export function runCursor({ map, overlay, readout, where, resetBtn }) {
   }
 
   link.onCursor(() => { renderReadout(); drawMarkers(); });
-  link.onZoom(() => { resetBtn.disabled = !link.zoomed; });
+  link.onZoom(() => { resetBtn.disabled = !link.zoomed; drawMarkers(); });
   resetBtn.addEventListener("click", () => link.resetZoom());
 
   // The map's nearest point of the reference lap (in pixels, as the user sees it).
