@@ -180,7 +180,8 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
     page.wait_for_function("(n) => [...document.querySelectorAll('#f-track option')].some(o => o.textContent === n)",
                            arg=TRACK_NAME)
     page.fill("#token", TOKEN)
-    page.click("#token-save")
+    page.click("#token-save")  # checked with the server, then kept
+    page.wait_for_function("(t) => localStorage.getItem('rollrace.operatorToken') === t", arg=TOKEN)
     page.select_option("#f-track", label=TRACK_NAME)
     page.select_option("#f-plant", "bicycle")
     page.fill("#f-laps", "2")

@@ -68,22 +68,26 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     page.select_option("#f-lowlevel", "policy")
     assert page.locator("#f-policy").is_enabled()
 
-    # A wrong token: the API's 401 as a readable message, no run started.
+    # A wrong token is checked with the server and refused, saying where the token comes from;
+    # nothing kept, and a start without a token says so before any request.
     page.fill("#token", "not-the-token")
     page.click("#token-save")
-    page.fill("#f-laps", "2")
-    page.click("#start-btn")
     page.wait_for_selector("#control-msg.error")
     msg = page.locator("#control-msg").inner_text()
-    assert "Not authorized" in msg and "operator token" in msg, msg
-    assert api.get("/api/runs").json() == []
+    assert "not this server's operator token" in msg and "ROLLRACE_OPERATOR_TOKEN" in msg, msg
+    assert page.evaluate("localStorage.getItem('rollrace.operatorToken')") is None
     console.take_expected("status of 401", 1)
+    page.fill("#f-laps", "2")
+    page.click("#start-btn")
+    page.wait_for_function("document.querySelector('#control-msg.error')?.textContent.includes('Enter the operator token first')")
+    assert api.get("/api/runs").json() == []
 
     # The right token, kept in localStorage; the policy low level on the bicycle: the API's
     # one line (422), no run started.
     page.fill("#token", TOKEN)
     page.click("#token-save")
-    assert page.evaluate("localStorage.getItem('rollrace.operatorToken')") == TOKEN
+    page.wait_for_function("(t) => localStorage.getItem('rollrace.operatorToken') === t", arg=TOKEN)
+    assert "checked with the server" in page.locator("#control-msg").inner_text()
     page.select_option("#f-plant", "bicycle")
     page.click("#start-btn")
     page.wait_for_function("document.querySelector('#control-msg.error')?.textContent.includes('joint level')")

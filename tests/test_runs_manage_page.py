@@ -49,8 +49,14 @@ def _wait_range(page, text: str) -> None:
 
 
 def _save_token(page, token: str) -> None:
-    page.fill("#token", token)
-    page.click("#token-save")
+    """The server's token through the form; a wrong one straight into localStorage, as a token
+    kept from before the server restarted with another would be (the form checks a typed token
+    with the server and refuses a wrong one: test_pages)."""
+    if token == TOKEN:
+        page.fill("#token", token)
+        page.click("#token-save")
+    else:
+        page.evaluate("(t) => localStorage.setItem('rollrace.operatorToken', t)", token)
     page.wait_for_function("(t) => localStorage.getItem('rollrace.operatorToken') === t", arg=token)
 
 

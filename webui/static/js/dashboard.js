@@ -1,7 +1,7 @@
 // Dashboard: start / stop / e-stop panel and the runs table (filters, tags, pages of runs,
 // notes and tags edited in place, delete, select two, compare).
 import {
-  ApiError, CONFIG, LIVE, api, badge, el, errorText, getToken, num, rollText, setToken, showMsg, when,
+  ApiError, CONFIG, LIVE, api, badge, checkToken, el, errorText, getToken, num, rollText, setToken, showMsg, when,
 } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
@@ -391,14 +391,17 @@ function init() {
   loadLimits();
   restoreFilters();
   tokenState();
-  $("token-form").addEventListener("submit", (e) => {
+  $("token-form").addEventListener("submit", async (e) => {
     e.preventDefault();
     const v = $("token").value.trim();
     if (!v) { showMsg($("control-msg"), "Type the operator token first."); return; }
+    // Checked against the server first: a wrong token is refused here, not at the first start.
+    const wrong = await checkToken(v);
+    if (wrong) { showMsg($("control-msg"), wrong); return; }
     setToken(v);
     $("token").value = "";
     tokenState();
-    showMsg($("control-msg"), "Operator token saved.", "ok");
+    showMsg($("control-msg"), "Operator token checked with the server and saved.", "ok");
   });
   $("token-clear").addEventListener("click", () => { setToken(""); tokenState(); showMsg($("control-msg"), "Operator token forgotten.", "info"); });
   $("start-form").addEventListener("submit", startRun);
