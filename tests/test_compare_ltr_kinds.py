@@ -76,7 +76,7 @@ def test_a_fourwheel_run_against_a_bicycle_run_says_the_headline_is_mixed(client
 
 
 def _kind_rows(html: str) -> dict[str, str]:
-    table = re.search(r'<table id="ltr-kinds">(.*?)</table>', html, re.S)
+    table = re.search(r'<table[^>]*\bid="ltr-kinds"[^>]*>(.*?)</table>', html, re.S)
     assert table, "no 'LTR by kind' table"
     return dict(re.findall(r'<tr[^>]*data-kind="(\w+)"[^>]*>(.*?)</tr>', table.group(1), re.S))
 
