@@ -96,6 +96,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
     app.add_middleware(FastReads)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
+                           expose_headers=["X-Total-Count", "Link"],
                            allow_headers=["*"])
 
     from server.api.limits import BodyLimit  # counts a chunked body too (no Content-Length)

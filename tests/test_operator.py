@@ -40,3 +40,17 @@ def test_a_server_that_made_its_token_says_it_was_printed(tmp_path, capsys):
         assert c.post("/api/operator/check", headers={"Authorization": f"Bearer {token}"}).status_code == 200
         detail = c.post("/api/operator/check", headers={"Authorization": "Bearer x"}).json()["detail"]
         assert "printed" in detail and token not in detail
+
+
+def test_another_origin_may_read_the_runs_pages_headers(tmp_path):
+    """With CORS origins set, a page on that origin can read X-Total-Count and Link (paging)."""
+    from server.app import create_api
+    from server.settings import Settings
+
+    settings = Settings(database_url=f"sqlite:///{tmp_path / 'c.db'}", operator_token=TOKEN, data_dir=str(tmp_path),
+                        cors_origins=["http://elsewhere:3000"])
+    with TestClient(create_api(settings)) as c:
+        r = c.get("/api/runs?limit=1", headers={"Origin": "http://elsewhere:3000"})
+        exposed = {h.strip().lower() for h in r.headers["access-control-expose-headers"].split(",")}
+        assert r.headers["access-control-allow-origin"] == "http://elsewhere:3000"
+        assert {"x-total-count", "link"} <= exposed and "x-total-count" in r.headers
