@@ -151,6 +151,11 @@ def test_a_bad_expression_is_a_one_line_422(client, runs, channel, needle):
     assert needle in detail and "\n" not in detail and "Traceback" not in detail, detail
 
 
+def test_a_bad_histogram_expression_names_its_field(client, runs):
+    r = client.get("/api/compare/laps", params={"laps": f"{runs[('bicycle', True)]}:1", "hist": "abs(roll)"})
+    assert r.status_code == 422 and r.json()["detail"].startswith("hist 'abs(roll)': unknown channel 'roll'"), r.text
+
+
 def test_histograms_share_bins_and_sum_to_one(client, runs):
     on, off = runs[("fourwheel", True)], runs[("fourwheel", False)]
     d = _laps(client, laps=f"{on}:1,{off}:1", hist="abs(ltr)", bins=20)

@@ -138,18 +138,18 @@ def _best(laps: Sequence[_LapData], u: np.ndarray, n: int) -> dict:
             "t": t, "value": value, "x": x, "y": y}
 
 
-def _values(run: _Run, expr: str) -> np.ndarray:
+def _values(run: _Run, expr: str, what: str = "channel") -> np.ndarray:
     try:
         return channel_math.evaluate(expr, run.samples)
     except channel_math.ChannelMathError as exc:
-        raise InvalidInput(f"channel '{expr[:60]}': {exc}") from None
+        raise InvalidInput(f"{what} '{expr[:60]}': {exc}") from None
 
 
 def _histogram(runs: Sequence[_Run], expr: str, bins: int) -> dict:
     """`expr` over each run's completed laps, one set of bins for all, as shares of samples."""
     per = []
     for r in runs:
-        v = _values(r, expr)
+        v = _values(r, expr, "hist")
         mask = in_laps(len(v), r.laps) if r.laps else np.zeros(len(v), bool)
         per.append(v[mask & np.isfinite(v)])
     pooled = np.concatenate(per) if per else np.array([])

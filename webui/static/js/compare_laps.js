@@ -143,7 +143,10 @@ function renderMap(d) {
   const opts = [...others, ...d.laps.filter((l) => l.is_ref)].map((l) => el("option", { value: l.key }, `${lapLabel(l)}${l.is_ref ? " (ref)" : ""}`));
   opts.push(el("option", { value: "best" }, bestTrace(d).label));
   sel.replaceChildren(...opts);
-  if (!state.mapLap || ![...sel.options].some((o) => o.value === state.mapLap)) state.mapLap = (others[0] || d.laps[0]).key;
+  // The reference against itself is all zeros: a lap that became the reference gives way.
+  if (!state.mapLap || state.mapLap === d.ref.key && others.length || ![...sel.options].some((o) => o.value === state.mapLap)) {
+    state.mapLap = (others[0] || d.laps[0]).key;
+  }
   sel.value = state.mapLap;
   const lap = state.mapLap === "best" ? null : d.laps.find((l) => l.key === state.mapLap);
   const trace = lap || bestTrace(d);
