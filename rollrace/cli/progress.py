@@ -92,7 +92,8 @@ class Progress:
         done = round(self.done)  # set() may report a fraction of a step
         count = f"{done}/{self.total}" if self.total else f"{done}"
         eta = self.eta()
-        tail = f"{count} {self.unit}, {_hms(self.elapsed())} elapsed" + (f", ETA {_hms(eta)}" if eta is not None else "")
+        tail = f"{count} {self.unit}, {_hms(self.elapsed())} elapsed"
+        tail += f", ETA {_hms(eta)}" if eta is not None else ""
         self._line(f"{self.what}: {text} | {tail}" if text else f"{self.what}: {tail}")
 
     def set(self, done: float, text: str = "", every_s: float = 2.0) -> None:

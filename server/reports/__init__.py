@@ -13,6 +13,7 @@ from typing import Any, Mapping
 
 from server.reports._doc import ReportError, compare_stem, filename_stem
 from server.reports.html import compare_report_html, run_report_html
+from server.reports.ltr_bins import ltr_headline
 from server.reports.pdf import compare_report_pdf, run_report_pdf
 from server.reports.rrd import RRD_MAGIC, run_recording_rrd
 from server.reports.tables import laps_csv, samples_csv, samples_parquet
@@ -69,6 +70,6 @@ def build_compare_report(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp
 
 __all__ = [
     "COMPARE_FORMATS", "MEDIA_TYPES", "REPORT_FORMATS", "RRD_MAGIC", "ReportError", "build_compare_report",
-    "build_run_report", "compare_report_html", "compare_report_pdf", "laps_csv", "run_recording_rrd",
+    "build_run_report", "compare_report_html", "compare_report_pdf", "laps_csv", "ltr_headline", "run_recording_rrd",
     "run_report_html", "run_report_pdf", "samples_csv", "samples_parquet",
 ]
