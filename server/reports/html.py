@@ -201,7 +201,7 @@ def _params_details(m: Mapping[str, Any]) -> str:
     params = m.get("params")
     if not params:
         return ""
-    return ("<details><summary>All parameters (as recorded with the run)</summary><pre>"
+    return ("<details><summary>All parameters (as recorded with the run: SI units, angles in rad)</summary><pre>"
             + e(json.dumps(params, indent=2, sort_keys=False, default=str)) + "</pre></details>")
 
 
