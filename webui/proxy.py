@@ -42,7 +42,7 @@ QUERY_KEYS = ("run", "t")  # what the live view's page hands to its WebSocket
 # Runs before viser's client (first in <head>): a page opened with ?run= or ?t= connects with
 # ?websocket=ws(s)://host/viser?run=..&t=.. (the override viser's client reads), replacing the URL
 # without reloading the page.
-REPLAY_QUERY_JS = """<script>(function () {
+REPLAY_QUERY_JS = r"""<script>(function () {
   var q = new URLSearchParams(location.search);
   if (q.has("websocket") || !(q.has("run") || q.has("t"))) return;
   var own = new URLSearchParams();

@@ -271,7 +271,8 @@ class LiveScene:
             self._frame_camera(client)
         self.control.add_panel(client, self._control_folder)
         query = client_query(self.server, client)
-        replay = ReplayPanel(self, client, order=self._control_folder.order + 0.5, expand="run" in query)
+        # above Control: a replay opened by its URL is what that browser came for
+        replay = ReplayPanel(self, client, order=self._control_folder.order - 0.5, expand="run" in query)
         self.replays[client.client_id] = replay
         if "run" in query:
             try:
