@@ -193,6 +193,21 @@ def test_linked_cursor_map_marker_and_readout(app, browser):
     page.close()
 
 
+def new_plot_range(page, xs) -> list:
+    """The x range of a plot added to the page's link group (as a live run's page redraws its
+    plots per lap), after its first draw; the plot is removed again."""
+    return page.evaluate("""async (xs) => {
+      const m = await import('/static/js/charts.js');
+      const div = document.createElement('div');
+      document.querySelector('#plots-panel').append(div);
+      const u = m.overlayPlot(div, [{x: xs, y: xs.map((x) => x * x), label: 'extra', color: '#2ca02c'}], {sync: 'run'});
+      await new Promise((res) => requestAnimationFrame(() => setTimeout(res, 50)));
+      const r = [u.scales.x.min, u.scales.x.max];
+      u.destroy(); div.remove();
+      return r;
+    }""", xs)
+
+
 def zoom_shade(page, px) -> bool:
     """Whether the marker layer has the zoom's translucent yellow at map pixel px."""
     rgba = page.evaluate("""([x, y]) => { const c = document.querySelector('#map-overlay'), r = window.devicePixelRatio || 1;
@@ -209,6 +224,12 @@ def test_zoom_one_plot_zooms_all_and_resets(app, browser):
     project = run.projection(boxes["map"]["w"], boxes["map"]["h"])
     full = group(page)["plot-v"]
     assert page.locator("#reset-zoom").is_disabled()
+    # A new plot with less distance than the others, not zoomed: it shows the group's whole
+    # range, and its own first autoscale zooms nobody.
+    assert new_plot_range(page, [2, 5, 10]) == [full["xmin"], full["xmax"]]
+    assert page.locator("#reset-zoom").is_disabled()
+    for p in group(page).values():
+        assert (p["xmin"], p["xmax"]) == (full["xmin"], full["xmax"]), p["id"]
 
     def drag(ch, f0, f1):
         b = over_box(page, ch)
@@ -232,6 +253,12 @@ def test_zoom_one_plot_zooms_all_and_resets(app, browser):
     assert zoom_shade(page, project(ref["x"][mid], ref["y"][mid])), "the zoomed part is not highlighted"
     far = np.flatnonzero(ref["s"] > hi + 3)[0]
     assert not zoom_shade(page, project(ref["x"][far], ref["y"][far]))
+
+    # A plot drawn anew while zoomed (as a live run's page does per lap) starts at the group's
+    # range, and leaves the others' alone (its own first autoscale is not a user's zoom).
+    assert new_plot_range(page, [2, 5, 10]) == [lo, hi]
+    for p in group(page).values():
+        assert (p["xmin"], p["xmax"]) == (lo, hi), p["id"]
 
     page.click("#reset-zoom")
     page.wait_for_function("document.querySelector('#reset-zoom').disabled")

@@ -12,7 +12,8 @@ function group(key) {
   let g = groups.get(key);
   if (!g) {
     // range: the shared x range, null while not zoomed (each new plot then shows all its data).
-    g = { plots: new Set(), cursor: new Set(), zoom: new Set(), busy: false, building: false, x: null, range: null };
+    // settled: plots past their first draw; before it, their own autoscale is nobody's zoom.
+    g = { plots: new Set(), settled: new WeakSet(), cursor: new Set(), zoom: new Set(), busy: false, x: null, range: null };
     groups.set(key, g);
   }
   return g;
@@ -87,8 +88,16 @@ function syncHooks(g) {
       const left = u.cursor.left;
       notifyCursor(g, left === undefined || left === null || left < 0 ? null : u.posToVal(left, "x"), u);
     }],
+    // A new plot (or one redrawn: a live run's next lap) joins at the group's range: the zoom,
+    // or all the group's data, so every plot shows the same distances.
+    draw: [(u) => {
+      if (g.settled.has(u)) return;
+      g.settled.add(u);
+      // after this draw: a scale change made inside uPlot's draw hook did not take
+      queueMicrotask(() => { if (g.plots.has(u)) applyRange(g, g.range, null); });
+    }],
     setScale: [(u, scaleKey) => {
-      if (scaleKey !== "x" || g.busy || g.building) return;
+      if (scaleKey !== "x" || g.busy || !g.settled.has(u)) return;
       // A user's zoom (drag) or reset (double-click) on u: the others follow; covering all the
       // data counts as not zoomed.
       const { min, max } = u.scales.x;
@@ -122,17 +131,7 @@ export function paddedRange(minSpan) {
   };
 }
 
-// Build a plot of group `key`: build(hooks) makes the uPlot with the group's hooks. Its own
-// first autoscale does not reach the others, and a plot redrawn while the group is zoomed
-// starts at the group's range, not its own.
+// A plot of group `key`: build(hooks) makes the uPlot with the group's hooks.
 export function linkedPlot(key, build) {
-  const g = group(key);
-  let u;
-  g.building = true;
-  try { u = build(syncHooks(g)); } finally { g.building = false; }
-  if (g.range) {
-    g.busy = true;
-    try { u.setScale("x", { ...g.range }); } finally { g.busy = false; }
-  }
-  return u;
+  return build(syncHooks(group(key)));
 }
