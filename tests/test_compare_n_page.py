@@ -122,6 +122,27 @@ def test_laps_of_two_runs_against_a_reference(server, browser):
     census = page.evaluate(CENSUS_JS, "#cl-map")
     assert census["green"] > 300 and census["edge"] > 500, census
 
+    # The linked cursor: hovering the map puts the plots' cursor at the nearest point of the
+    # mapped lap, shown as a ring on the map's marker layer with that lap's delta time there;
+    # hovering a plot moves the ring.
+    size = page.evaluate("() => { const c = document.querySelector('#cl-map'); return [c.clientWidth, c.clientHeight]; }")
+    page.locator("#cl-map").hover(position={"x": size[0] / 2, "y": size[1] * 0.85})
+    page.wait_for_function("document.querySelector('#cl-cursor').dataset.s !== ''")
+    s_map = float(page.get_attribute("#cl-cursor", "data-s"))
+    assert 0 <= s_map <= d["ref_length_m"] and page.get_attribute("#cl-map-overlay", "data-cursor")
+    assert "s to the reference" in page.locator("#cl-cursor").inner_text()
+    ring = page.evaluate("() => { const c = document.querySelector('#cl-map-overlay');"
+                         " return c.getContext('2d').getImageData(0, 0, c.width, c.height).data.filter((v, i) => i % 4 === 3 && v > 0).length; }")
+    assert ring > 30, ring
+    over = page.locator("#cl-plot-dt .u-over")
+    over.scroll_into_view_if_needed()
+    plot = over.bounding_box()
+    over.hover(position={"x": plot["width"] * 0.25, "y": plot["height"] / 2})
+    page.wait_for_function("(s) => document.querySelector('#cl-cursor').dataset.s !== '' && "
+                           "Math.abs(+document.querySelector('#cl-cursor').dataset.s - s) > 0.5", arg=s_map)
+    s_plot = float(page.get_attribute("#cl-cursor", "data-s"))
+    assert s_plot == pytest.approx(0.25 * d["ref_length_m"], abs=0.1 * d["ref_length_m"])
+
     # Histograms per run, one colour each (roll ON blue, roll OFF orange), on shared bins.
     hist = pixels(page, "#cl-hist-canvas")
     assert hist["blue"] > 300 and hist["orange"] > 300, hist
@@ -236,6 +257,16 @@ def test_ab_page_events_bins_order_and_track_edges(server, browser):
         census = page.evaluate(CENSUS_JS, f"#map-{s}")
         assert census["edge"] > 500, (s, census)
         assert pixels(page, f"#map-{s}")["colored"] > 300
+    # The linked cursor: hovering a plot puts a ring on both maps at that distance; B's map left.
+    order = page.eval_on_selector_all(".maps canvas.map", "els => els.map(e => e.id)")
+    assert order == ["map-b", "map-a"]
+    over = page.locator("#plot-v .u-over")
+    over.scroll_into_view_if_needed()
+    pb = over.bounding_box()
+    over.hover(position={"x": pb["width"] * 0.5, "y": pb["height"] / 2})
+    page.wait_for_function("document.querySelector('#map-a-overlay').dataset.cursor !== ''")
+    ends = [page.get_attribute(f"#map-{s}-overlay", "data-cursor") for s in ("a", "b")]
+    assert all(ends) and ends[0] != ends[1]  # two laps, two places at one distance
     # The link to the laps page carries both runs.
     assert page.get_attribute("#cmp-laps-link", "href") == f"/compare/laps?runs={b},{a}"
     console.check("compare page, fourwheel pair")

@@ -3,9 +3,9 @@
 // delta time, track maps (with the track's edges and direction) and sector times; both LTRs by
 // kind (formula and contact) side by side; the runs' events. Tables put B (the baseline) first.
 import { CONFIG, RUN_REPORTS, api, el, errorText, metricDigits, num, numCell, pct, rollText, showMsg } from "./api.js";
-import { COLORS, colorScale, legendBar, overlayPlot, scatterPlot, watchSize } from "./charts.js";
+import { COLORS, colorScale, legendBar, linkGroup, mapOverlay, overlayPlot, scatterPlot, watchSize } from "./charts.js";
 import { edgedTrackMap, outlineBounds } from "./compare_charts.js";
-import { CHANNELS, RunTrace, completedSamples, deltaTime } from "./laps.js";
+import { CHANNELS, RunTrace, completedSamples, deltaTime, interp } from "./laps.js";
 
 const $ = (id) => document.getElementById(id);
 const q = new URLSearchParams(location.search);
@@ -15,6 +15,10 @@ const runs = {};   // side -> run
 const traces = {}; // side -> RunTrace
 
 const side = (s) => (s === "a" ? "A" : "B");
+const SYNC = "compare-ab"; // the overlays and the delta time: one cursor, one x zoom
+const link = linkGroup(SYNC);
+const layers = {};   // side -> the map's marker layer
+const mapLaps = {};  // side -> the mapped lap's {s, x, y}
 const rollHead = (roll) => (roll === true ? "Roll ON" : roll === false ? "Roll OFF" : "Run");
 
 function renderHead() {
@@ -157,14 +161,14 @@ function renderOverlays() {
     const curves = [];
     if (la) curves.push({ x: la.s, y: la[ch], label: `A lap ${chosenLap("a")}`, color: COLORS.a });
     if (lb) curves.push({ x: lb.s, y: lb[ch], label: `B lap ${chosenLap("b")}`, color: COLORS.b });
-    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label, sync: "compare-ab" });
+    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label, sync: SYNC });
     $(`plot-${ch}`).previousElementSibling.textContent = CHANNELS[ch].label;
   }
   const d = la && lb ? deltaTime(traces.a, chosenLap("a"), traces.b, chosenLap("b")) : { s: [], dt: [] };
   // The trace's last value (the lap-time difference) for readers and tests.
   $("plot-dt").dataset.end = d.dt.length ? String(d.dt[d.dt.length - 1]) : "";
   overlayPlot($("plot-dt"), [{ x: d.s, y: d.dt, label: `A lap ${chosenLap("a")} - B lap ${chosenLap("b")} [s]`, color: "#6b3fa0", width: 2 }],
-    { yLabel: "Δt [s] (> 0: A behind)", sync: "compare-ab" });
+    { yLabel: "Δt [s] (> 0: A behind)", sync: SYNC });
 }
 
 function renderMaps() {
@@ -176,12 +180,39 @@ function renderMaps() {
   const box = outlineBounds([outlines.a, outlines.b], [la, lb].filter(Boolean));
   for (const [s, lap] of [["a", la], ["b", lb]]) {
     const canvas = $(`map-${s}`);
-    edgedTrackMap(canvas, { outline: outlines[s], path: lap && { x: lap.x, y: lap.y, c: lap[ch] }, scale, box });
+    const view = edgedTrackMap(canvas, { outline: outlines[s], path: lap && { x: lap.x, y: lap.y, c: lap[ch] }, scale, box });
+    mapLaps[s] = lap;
+    layers[s].place(view);
     canvas.dataset.channel = ch;
     $(`map-${s}-cap`).textContent = `${side(s)}: run ${runs[s].id}, ${rollText(runs[s].roll)}, lap ${chosenLap(s)}`;
   }
   legendBar($("map-legend"), scale, CHANNELS[ch].label);
+  drawCursor();
   $("map-legend").dataset.channel = ch;
+}
+
+// Where each mapped lap is at the plots' cursor distance: a ring on its map's marker layer.
+function drawCursor() {
+  const d = link.cursorX;
+  for (const s of ["a", "b"]) {
+    const lap = mapLaps[s];
+    const ok = d !== null && lap && lap.s.length;
+    const m = ok ? { x: interp(lap.s, lap.x, d), y: interp(lap.s, lap.y, d), color: COLORS[s], ring: true } : null;
+    layers[s].draw(m ? [m] : []);
+    $(`map-${s}-overlay`).dataset.cursor = m ? `${m.x},${m.y}` : "";
+  }
+}
+
+// Hovering a map: the plots' cursor to the nearest point of that map's lap.
+function hoverMap(s, e) {
+  const view = layers[s].view, lap = mapLaps[s];
+  if (!view || !lap || !lap.s.length) return;
+  let best = -1, bestD = Infinity;
+  for (let i = 0; i < lap.x.length; i++) {
+    const q = (view.X(lap.x[i]) - e.offsetX) ** 2 + (view.Y(lap.y[i]) - e.offsetY) ** 2;
+    if (q < bestD) { bestD = q; best = i; }
+  }
+  link.setCursorX(lap.s[best]);
 }
 
 function renderSectors() {
@@ -262,6 +293,12 @@ function init() {
   for (const s of ["a", "b"]) $(`lap-${s}`).addEventListener("change", () => { renderOverlays(); renderMaps(); renderSectors(); });
   $("n-sectors").addEventListener("change", renderSectors);
   for (const id of ["plot-v", "plot-ltr", "plot-theta", "plot-a_y", "plot-dt"]) watchSize($(id));
+  for (const s of ["a", "b"]) {
+    layers[s] = mapOverlay($(`map-${s}`), $(`map-${s}-overlay`));
+    $(`map-${s}`).addEventListener("mousemove", (e) => hoverMap(s, e));
+    $(`map-${s}`).addEventListener("mouseleave", () => link.setCursorX(null));
+  }
+  link.onCursor(drawCursor);
   let t = null;
   window.addEventListener("resize", () => {
     clearTimeout(t);

@@ -1,6 +1,7 @@
 // Canvas drawing of the compare pages beyond charts.js: a track map with both edges, the
 // start line and the direction of travel under a colored path; the diverging gain/loss
 // scale of delta time and its legend; overlaid histograms as shares of samples.
+import { mapView } from "./charts.js";
 
 const FONT = "12px system-ui, -apple-system, Segoe UI, Roboto, sans-serif";
 const INK = "#1f2933", AXIS = "#4a5563", GRID = "#d9dee5";
@@ -80,14 +81,11 @@ function polyline(ctx, pts, X, Y, close) {
 
 // The track (surface between its edges, both edges, the start line and an arrow along the
 // direction of travel) with `path` {x, y, c} colored by scale.color(c) on top. Returns the
-// world-to-canvas transform {X, Y} (CSS px) for markers drawn afterwards.
+// map's projection (charts.js mapView), for markers on a layer above it (mapOverlay).
 export function edgedTrackMap(canvas, { outline, path, scale, box, empty = "no samples" }) {
   const { ctx, w, h } = prepare(canvas);
-  const [x0, x1, y0, y1] = box || outlineBounds([outline], [path]);
-  const pad = 20;
-  const k = Math.min((w - 2 * pad) / (x1 - x0 || 1), (h - 2 * pad) / (y1 - y0 || 1));
-  const ox = (w - k * (x1 - x0)) / 2, oy = (h - k * (y1 - y0)) / 2;
-  const X = (x) => ox + (x - x0) * k, Y = (y) => h - oy - (y - y0) * k; // y up, equal aspect
+  const view = mapView(w, h, box || outlineBounds([outline], [path]), 20);
+  const { X, Y, k, pad } = view;
   ctx.lineCap = "round"; ctx.lineJoin = "round";
   if (outline) {
     // surface: the left edge forward, the right edge back (a ring for a closed track)
@@ -141,7 +139,7 @@ export function edgedTrackMap(canvas, { outline, path, scale, box, empty = "no s
   ctx.fillRect(pad, h - pad, k, 2);
   ctx.textAlign = "left"; ctx.textBaseline = "bottom";
   ctx.fillText("1 m", pad, h - pad - 3);
-  return { X, Y };
+  return view;
 }
 
 // --- histograms ---------------------------------------------------------------------------

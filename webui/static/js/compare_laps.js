@@ -3,8 +3,9 @@
 // the lap table with sectors and theoretical bests, histograms per run, the tracks' edges).
 // The page's state lives in its address (?runs=&laps=&ref=&channel=&hist=&sectors=).
 import { api, el, errorText, num, numCell, rollText, showMsg } from "./api.js";
-import { overlayPlot, watchSize } from "./charts.js";
+import { linkGroup, mapOverlay, overlayPlot, watchSize } from "./charts.js";
 import { deltaLegend, deltaScale, edgedTrackMap, histogramPlot, outlineBounds, shadePicker } from "./compare_charts.js";
+import { interp } from "./laps.js";
 
 const $ = (id) => document.getElementById(id);
 const SYNC = "compare-laps"; // the traces and the delta time share one cursor and x zoom
@@ -33,6 +34,10 @@ const state = {
 };
 let data = null;
 let pending = 0;
+const link = linkGroup(SYNC);
+let layer = null;    // the map's marker layer (charts.js mapOverlay)
+let mapTrace = null; // the mapped lap on the grid: {s, x, y, dt, label}
+const CURSOR_HINT = "Move over a plot or the map: where the mapped lap is at that distance, and its Δt.";
 
 function query() {
   const p = new URLSearchParams();
@@ -154,11 +159,44 @@ function renderMap(d) {
   const outline = d.tracks[String((lap || refLap).track_id)];
   const path = { x: trace.x, y: trace.y, c: trace.dt };
   const scale = deltaScale(trace.dt);
-  edgedTrackMap($("cl-map"), { outline, path, scale, box: outlineBounds([outline], [path]) });
+  const view = edgedTrackMap($("cl-map"), { outline, path, scale, box: outlineBounds([outline], [path]) });
+  mapTrace = { s: d.s_m, x: trace.x, y: trace.y, dt: trace.dt, label: lap ? lapLabel(lap) : trace.label };
+  layer.place(view);
+  drawCursor();
   deltaLegend($("cl-map-legend"), scale, `Δt of ${lap ? lapLabel(lap) : trace.label} to ${lapLabel(refLap)} (ref) [s]`);
   Object.assign($("cl-map").dataset, { lap: state.mapLap, dtEnd: String(trace.dt[trace.dt.length - 1]) });
   $("cl-map-cap").textContent = `${outline.name}${outline.version ? ` v${outline.version}` : ""}: both edges, the start line and ` +
     "the direction of travel; the path green where it gains time on the reference, red where it loses.";
+}
+
+// The plots' cursor (distance along the reference lap) as a ring on the map, and the mapped
+// lap's delta time there; hovering the map moves the plots' cursor to the nearest point.
+function drawCursor() {
+  const s = link.cursorX;
+  const where = $("cl-cursor");
+  if (s === null || !mapTrace) {
+    layer.draw([]);
+    where.textContent = CURSOR_HINT;
+    where.dataset.s = "";
+    $("cl-map-overlay").dataset.cursor = "";
+    return;
+  }
+  const x = interp(mapTrace.s, mapTrace.x, s), y = interp(mapTrace.s, mapTrace.y, s), dt = interp(mapTrace.s, mapTrace.dt, s);
+  layer.draw([{ x, y, color: "#1f2933", ring: true }]);
+  where.textContent = `${s.toFixed(2)} m: ${mapTrace.label} ${dt > 0 ? "+" : ""}${dt.toFixed(3)} s to the reference`;
+  Object.assign(where.dataset, { s: String(s), dt: String(dt) });
+  $("cl-map-overlay").dataset.cursor = `${x},${y}`;
+}
+
+function hoverMap(e) {
+  const view = layer.view;
+  if (!view || !mapTrace) return;
+  let best = -1, bestD = Infinity;
+  for (let i = 0; i < mapTrace.x.length; i++) {
+    const d = (view.X(mapTrace.x[i]) - e.offsetX) ** 2 + (view.Y(mapTrace.y[i]) - e.offsetY) ** 2;
+    if (d < bestD) { bestD = d; best = i; }
+  }
+  if (best >= 0) link.setCursorX(mapTrace.s[best]);
 }
 
 function renderHist(d, colors) {
@@ -316,6 +354,10 @@ function init() {
   $("cl-best").addEventListener("change", () => { state.best = $("cl-best").value; if (data) { const c = colorsOf(data); renderTraces(data, c); renderMap(data); } });
   $("cl-map-lap").addEventListener("change", () => { state.mapLap = $("cl-map-lap").value; if (data) renderMap(data); });
   for (const id of ["cl-plot-value", "cl-plot-dt"]) watchSize($(id));
+  layer = mapOverlay($("cl-map"), $("cl-map-overlay"));
+  link.onCursor(drawCursor);
+  $("cl-map").addEventListener("mousemove", hoverMap);
+  $("cl-map").addEventListener("mouseleave", () => link.setCursorX(null));
   let t = null;
   window.addEventListener("resize", () => {
     clearTimeout(t);
