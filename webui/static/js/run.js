@@ -95,7 +95,12 @@ function renderPlots() {
 function renderMap() {
   const canvas = $("track-map");
   const ch = $("map-channel").value;
-  if (!trace || !trace.laps.length) { cursor.placeMap(trackMap(canvas, { path: null, scale: null })); $("map-legend").hidden = true; return; }
+  if (!trace || !trace.laps.length) {
+    trackMap(canvas, { path: null, scale: null });
+    cursor.placeMap(null); // no lap drawn, so no scale for the markers either
+    $("map-legend").hidden = true;
+    return;
+  }
   $("map-legend").hidden = false;
   const best = trace.fastestLap();
   const lap = trace.lap(best, [ch]);
