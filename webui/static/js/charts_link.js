@@ -1,17 +1,15 @@
-// Linked uPlot plots: plots made with the same sync key share one cursor and one x range;
-// the legend's value of a joined curve between its own samples; y ranges with a minimum span.
-// charts.js builds the plots (overlayPlot) and re-exports linkGroup.
-
-// Plots made with the same `sync` key share one cursor (matched by x value, so laps of
-// different lengths line up) and one x range (MoTeC/AiM behaviour: zoom one, all follow).
-// Other views (track maps, replay) listen with onCursor / onZoom and drive the plots with
-// setCursorX / setZoom / resetZoom.
+// Linked uPlot plots (charts.js overlayPlot builds them and re-exports linkGroup): plots made
+// with the same `sync` key share one cursor (matched by x value, so laps of different lengths
+// line up) and one x range (MoTeC/AiM behaviour: zoom one, all follow). Other views (track
+// maps, replay) listen with onCursor / onZoom and drive the plots with setCursorX / setZoom /
+// resetZoom. Also: a joined curve's legend value between its own samples, and y ranges with
+// a minimum span.
 const groups = new Map(); // key -> group state
 
 function group(key) {
   let g = groups.get(key);
   if (!g) {
-    // range: the shared x range, null while not zoomed (each new plot then shows all its data).
+    // range: the shared x range, null while not zoomed (every plot then shows all the group's data).
     // settled: plots past their first draw; before it, their own autoscale is nobody's zoom.
     g = { plots: new Set(), settled: new WeakSet(), cursor: new Set(), zoom: new Set(), busy: false, x: null, range: null };
     groups.set(key, g);
