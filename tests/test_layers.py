@@ -18,7 +18,7 @@ LAYERS = ("controller", "server", "webui", "rollrace")
 
 # Lowest first. A unit is a controller sub-package or top-level module.
 CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
-    ("params", "telemetry", "symbolic", "plots", "jsonsafe"),
+    ("params", "telemetry", "symbolic", "plots", "jsonsafe", "channel_math"),
     ("model", "robot", "laps", "run_inputs"),
     ("track", "policy", "ltr_kinds"),
     ("lowlevel",),
