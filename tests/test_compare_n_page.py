@@ -271,3 +271,40 @@ def test_ab_page_events_bins_order_and_track_edges(server, browser):
     assert page.get_attribute("#cmp-laps-link", "href") == f"/compare/laps?runs={b},{a}"
     console.check("compare page, fourwheel pair")
     page.close()
+
+
+def test_runs_are_added_and_removed_from_the_page(server, browser):
+    url, api, runs = server
+    on, off = runs[("bicycle", True)], runs[("bicycle", False)]
+    page = browser.new_page(viewport={"width": 1360, "height": 900})
+    console = Console(page)
+    page.goto(f"{url}/compare/laps")
+    page.wait_for_selector("#cl-msg.info", timeout=30_000)
+    assert page.locator("#cl-body").is_hidden()
+    # The select lists the runs with a completed lap (not the one stopped before its first).
+    page.wait_for_function("document.querySelectorAll('#cl-add-run option').length > 1")
+    listed = page.eval_on_selector_all("#cl-add-run option", "els => els.map(e => e.value).filter(Boolean)")
+    assert str(on) in listed and str(off) in listed and str(runs["no_lap"]) not in listed
+    page.select_option("#cl-add-run", str(on))
+    page.click("#cl-add-btn")
+    page.wait_for_selector("#cl-body:not([hidden])")
+    fastest = {rid: min(api.get(f"/api/runs/{rid}/laps").json(), key=lambda l: l["time_s"])["lap"] for rid in (on, off)}
+    assert page.eval_on_selector_all("#cl-laps-table tr[data-lap]", "els => els.map(e => e.dataset.lap)") == [f"{on}:{fastest[on]}"]
+    # A typed id: that run comes with its fastest lap picked.
+    page.fill("#cl-run-ids", str(off))
+    page.click("#cl-add-btn")
+    page.wait_for_function("document.querySelectorAll('#cl-laps-table tr[data-lap]').length === 2")
+    assert sorted(page.eval_on_selector_all("#cl-laps-table tr[data-lap]", "els => els.map(e => e.dataset.lap)")) == \
+        sorted([f"{on}:{fastest[on]}", f"{off}:{fastest[off]}"])
+    # A typo is said, not sent.
+    page.fill("#cl-run-ids", "7x")
+    page.click("#cl-add-btn")
+    page.wait_for_selector("#cl-msg.error")
+    assert "Not a run id: 7x" in page.locator("#cl-msg").inner_text()
+    # Removing a run drops its laps; the address keeps the state.
+    page.click(f"#cl-picker button[data-remove='{on}']")
+    page.wait_for_function("document.querySelectorAll('#cl-laps-table tr[data-lap]').length === 1")
+    assert page.get_attribute("#cl-laps-table tr[data-lap]", "data-lap") == f"{off}:{fastest[off]}"
+    assert f"runs={off}&" in page.url and "laps=" in page.url
+    console.check("compare laps page, adding runs")  # the typo's message gone with the next answer
+    page.close()
