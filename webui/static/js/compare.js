@@ -159,8 +159,8 @@ function renderOverlays() {
   const la = traces.a.lap(chosenLap("a")), lb = traces.b.lap(chosenLap("b"));
   for (const ch of Object.keys(CHANNELS)) {
     const curves = [];
-    if (la) curves.push({ x: la.s, y: la[ch], label: `A lap ${chosenLap("a")}`, color: COLORS.a });
     if (lb) curves.push({ x: lb.s, y: lb[ch], label: `B lap ${chosenLap("b")}`, color: COLORS.b });
+    if (la) curves.push({ x: la.s, y: la[ch], label: `A lap ${chosenLap("a")}`, color: COLORS.a });
     overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label, sync: SYNC });
     $(`plot-${ch}`).previousElementSibling.textContent = CHANNELS[ch].label;
   }
