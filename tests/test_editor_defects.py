@@ -65,6 +65,7 @@ def open_editor(browser, app, width=1280, height=800):
 
 
 BOXES: dict = {}  # page -> its 3D canvas's bounding box
+TWO_FRAMES = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r())))"
 
 
 def click_ground(page, client, x, y):
@@ -218,14 +219,17 @@ def test_two_browsers_do_not_see_each_others_unsaved_points(app, browser):
             con_c.check("third editor", page_messages=False)
         finally:
             ctx_c.close()
-        # quick clicks in one browser, 40 ms apart: all six land
+        # quick clicks in one browser: each as soon as the page has drawn a frame (viser's client
+        # keeps only the last of the clicks its main thread handles within 20 ms: with software
+        # WebGL at 3-6 frames/s, pointer events queued behind one frame arrive together), not
+        # waiting for the server, which is still checking and drawing the previous ones
         sb.new()
         box = BOXES[page_b]
         ring = [(2.4 * math.cos(2 * math.pi * k / 6), 1.6 * math.sin(2 * math.pi * k / 6)) for k in range(6)]
-        for x, y in ring:
-            u, v = project(client_b.camera, (x, y, 0.0))
+        uv = [project(client_b.camera, (x, y, 0.0)) for x, y in ring]
+        for u, v in uv:
             page_b.mouse.click(box["x"] + u, box["y"] + v)
-            page_b.wait_for_timeout(40)
+            page_b.evaluate(TWO_FRAMES)
         wait_until(lambda: len(sb.points) == 6, timeout=30.0, what=f"6 quick clicks, have {len(sb.points)}", step=0.02)
         assert sb.wait_idle()
         for (x, y), p in zip(ring, sb.points):
@@ -241,9 +245,9 @@ def test_two_browsers_do_not_see_each_others_unsaved_points(app, browser):
 def test_the_token_is_masked_checked_and_a_wrong_one_does_not_save(app, browser):
     ctx, page, console, s, client = open_editor(browser, app)
     try:
-        for x, y in OVAL:
+        for k, (x, y) in enumerate(OVAL):
             click_ground(page, client, x, y)
-        wait_until(lambda: len(s.points) == 8, timeout=30.0, what="8 points", step=0.02)
+            wait_until(lambda: len(s.points) == k + 1, timeout=30.0, what=f"click {k}", step=0.02)
         name = input_after(page, "Name")
         name.fill("token oval")
         name.press("Enter")
@@ -298,7 +302,7 @@ def test_at_800_px_the_panel_leaves_the_track_free(app, browser):
     try:
         wait_until(lambda: s.panel.narrow, timeout=30.0, what="the narrow layout", step=0.05)
         s.load_track(row["id"])
-        page.get_by_text(re.compile(r"'L-track': \d+ points")).wait_for(timeout=30_000)
+        page.get_by_text(re.compile(r"valid · \d+\.\d+ m, \d+ points")).wait_for(timeout=30_000)
         page.wait_for_timeout(2500)  # the camera move and the small panel
         panel = page.get_by_text("rollrace track editor").locator(
             "xpath=ancestor::*[contains(@class, 'mantine-Paper-root')][1]")
