@@ -124,9 +124,11 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
     before = set(editor.server.get_clients())
     _open_editor(page, base_url)
     client = _new_viser_client(editor.server, before)
+    wait_until(lambda: client.client_id in editor.sessions, timeout=30.0, what="the editor session", step=0.05)
+    session = editor.sessions[client.client_id]  # this browser's own unsaved track
     page.get_by_role("button", name="Save to database").wait_for(timeout=30_000)
     page.wait_for_timeout(1500)  # the first software-WebGL frames
-    assert editor.points == []
+    assert session.points == []
 
     # --- 2. a track by mouse clicks on the ground ----------------------------------------------
     box = page.locator("canvas").first.bounding_box()
@@ -134,23 +136,23 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
         u, v = project(client.camera, (x, y, 0.0))
         assert 0 < u < 0.68 * box["width"] and 0 < v < box["height"], f"point {k} off the free canvas at {(u, v)}"
         page.mouse.click(box["x"] + u, box["y"] + v)
-        wait_until(lambda: len(editor.points) == k + 1, timeout=30.0, what=f"click {k} added a point", step=0.02)
-        px, py = editor.points[k]
+        wait_until(lambda: len(session.points) == k + 1, timeout=30.0, what=f"click {k} added a point", step=0.02)
+        px, py = session.points[k]
         assert math.hypot(px - x, py - y) < 0.1, f"click {k} aimed at {(x, y)} landed at {(px, py)}"
     page.get_by_text(re.compile(r"\d+\.\d+ m, 8 points, width 1\.10 m")).wait_for(timeout=30_000)
-    assert editor.analysis.ok, editor.analysis.message
+    assert session.analysis.ok, session.analysis.message
 
     # The GUI's text field has no accessible name: the input after its "Name" label.
     name_box = page.get_by_text("Name", exact=True).locator("xpath=following::input[1]")
     assert name_box.input_value() == "new track"
     name_box.fill(TRACK_NAME)
     name_box.press("Enter")
-    wait_until(lambda: editor.name == TRACK_NAME, timeout=30.0, what="the name typed", step=0.02)
+    wait_until(lambda: session.name == TRACK_NAME, timeout=30.0, what="the name typed", step=0.02)
     # Saving is a write: the operator token, typed into the editor's own field.
     token_box = page.get_by_text("Operator token", exact=True).locator("xpath=following::input[1]")
     token_box.fill(TOKEN)
     token_box.press("Enter")
-    wait_until(lambda: editor._token.value == TOKEN, timeout=30.0, what="the token typed", step=0.02)
+    wait_until(lambda: session.panel.token.value == TOKEN, timeout=30.0, what="the token typed", step=0.02)
     page.get_by_role("button", name="Save to database").click()
     page.get_by_text(re.compile(rf"saved as '{TRACK_NAME}' \(#\d+\)")).wait_for(timeout=30_000)
     rl_button = page.get_by_role("button", name="Compute raceline")
@@ -168,7 +170,7 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
     track_id = tracks[TRACK_NAME]["id"]
     stored = api.get(f"/api/tracks/{track_id}").json()
     assert stored["data"]["width_m"] == pytest.approx(1.1) and len(stored["data"]["points"]) == 8
-    assert stored["data"]["points"] == [[round(x, 4), round(y, 4)] for x, y in editor.points]
+    assert stored["data"]["points"] == [[round(x, 4), round(y, 4)] for x, y in session.points]
     r = api.get(f"/api/tracks/{track_id}/raceline")
     assert r.status_code == 200, r.text
     rl = r.json()

@@ -14,6 +14,7 @@ from controller.track.geometry import TrackError
 from server.errors import ServiceError
 from server.reports.draw import SPEED_STOPS, esc, legend_html
 from webui.secret_field import SecretField
+from webui.track_design import EditorError, slug
 
 log = logging.getLogger("rollrace.webui")
 
@@ -23,10 +24,7 @@ NONE = "(none)"
 
 class EditorPanel:
     def __init__(self, session, client):
-        from webui.editor_session import EditorError, slug
-
         self.session, self.client = session, client
-        self._slug = slug
         editor = session.editor
         gui = client.gui
         self._labels: dict[str, int] = {}
@@ -238,6 +236,6 @@ class EditorPanel:
         return "exported to the text area"
 
     def _download(self) -> str:
-        name = self._slug(self.session.name)
+        name = slug(self.session.name)
         self.client.send_file_download(f"{name}.json", self.session.export_json().encode("utf-8"))
         return f"sent {name}.json"

@@ -24,25 +24,18 @@ from collections import deque
 
 import numpy as np
 
-from controller.track.geometry import TrackError
 from server.errors import ServiceError
 from server.services.racelines import checked_track, stored_raceline_fits
 from webui.editor_draw import draw_polygon, draw_raceline, draw_track, point_color, POINT_RADIUS
-from webui.track_design import Analysis, analyze, ground_point, insertion_index, points_from_track_data
+from webui.editor_panel import EditorPanel
+from webui.track_design import (Analysis, EditorError, analyze, ground_point, insertion_index,
+                                points_from_track_data)
 
 log = logging.getLogger("rollrace.webui")
 
 PICK_RADIUS = 0.2  # a click this close to a point selects it instead of adding one
 EMPTY = "click on the ground to add control points (at least 4)"
 POLL_S = 0.02  # the raceline job's progress is read this often: IPOPT iterates every few ms
-
-
-class EditorError(Exception):
-    """An editor action that cannot be done (the message says why)."""
-
-
-def slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "track"
 
 
 class EditSession:
@@ -69,8 +62,6 @@ class EditSession:
         self._closed = False
         self.panel = None
         if client is not None:
-            from webui.editor_panel import EditorPanel
-
             self.panel = EditorPanel(self, client)
             self._worker = threading.Thread(target=self._drain, name=f"editor-{client.client_id}", daemon=True)
             self._worker.start()

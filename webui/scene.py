@@ -526,7 +526,8 @@ class LiveScene:
                          else f"{len(self.laps)} laps done")
         if self.run_final is not None:
             err = self.run_final.get("error")
-            lines.append(f"**{self.run_final.get('status')}**" + (f": {esc(str(err))}" if err else ""))
+            lines.append(f"**{self.run_final.get('status')}**" + (f": {esc(str(err))}" if err else "")
+                         + f" · [replay it](?run={self.run_id})")  # this page again, with the replay open
         else:
             lines.append("live")
         self._status.content = "  \n".join(lines)

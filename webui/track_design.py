@@ -6,6 +6,7 @@ too narrow boundaries), and control points for a stored or imported track.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +16,15 @@ from controller.track.check import first_crossing, validate_track
 from controller.track.files import check_track_dict
 
 CONVERT_SPACING_M = 0.5  # a segments track is edited as control points this far apart
+
+
+class EditorError(Exception):
+    """A track editor action that cannot be done (the message says why)."""
+
+
+def slug(name: str) -> str:
+    """A file name for a track name."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "track"
 
 
 def ground_point(origin, direction, z: float = 0.0) -> tuple[float, float] | None:
