@@ -31,6 +31,7 @@ TRAIL_CHUNK = 200
 PLOT_WINDOW_S = 10.0
 PLOT_EVERY_S = 0.1  # the plot and readout follow playback at 10 Hz at most
 FINISHED = ("completed", "stopped", "failed", "aborted")
+RUNS_LISTED = 200  # the newest runs looked at for the dropdown
 ROLL_COLORS = {True: (31, 111, 180), False: (232, 120, 12)}  # roll ON #1f6fb4, roll OFF #e8780c
 LIVE_NODES = ("/robot", "/trail", "/loads", "/mpc")  # the live view's nodes a replaying browser hides
 
@@ -162,8 +163,10 @@ class ReplayPanel:
 
     # --- runs -----------------------------------------------------------------------------------
 
-    def refresh_runs(self) -> None:
-        rows = [r for r in self.live.store.list_runs() if r.get("status") in FINISHED][:100]
+    def refresh_runs(self, rows: list[dict] | None = None) -> None:
+        """The run dropdown from the store's newest runs (rows: as read once for every browser)."""
+        rows = self.live.store.list_runs(limit=RUNS_LISTED) if rows is None else rows
+        rows = [r for r in rows if r.get("status") in FINISHED]
         opts = [f"#{r['id']} · {r.get('plant')} · roll {'ON' if r.get('roll') else 'OFF'}" for r in rows]
         opts = opts or ["(no finished run)"]
         if tuple(opts) != tuple(self.run_dd.options):

@@ -57,7 +57,7 @@ from server.reports.draw import (
     track_lines,
     track_view,
 )
-from webui.replay import ReplayPanel
+from webui.replay import RUNS_LISTED, ReplayPanel
 from webui.run_control import RunControl
 from webui.secret_field import token_source
 from webui.track_design import speed_range
@@ -678,8 +678,11 @@ class LiveScene:
                     replay.tick(now)
                 if now >= next_refresh:
                     self._refresh_lists()
-                    for replay in list(self.replays.values()):
-                        replay.refresh_runs()
+                    replays = list(self.replays.values())
+                    if replays:  # one read of the runs for every browser's replay list
+                        rows = self.store.list_runs(limit=RUNS_LISTED)
+                        for replay in replays:
+                            replay.refresh_runs(rows)
                     next_refresh = now + refresh_dt
             except Exception:  # noqa: BLE001 - the view must outlive any one bad message
                 self.stats["errors"] += 1
