@@ -33,6 +33,7 @@ def test_unwatched_telemetry_is_kept_but_not_drawn_until_a_client_connects(tmp_p
     scene = LiveScene(store, manager, None, SimpleNamespace(viser_port=0, operator_token=None),
                       operator_token="t", port=0, editor=False).start()
     stop = threading.Event()
+    viewer = None
     try:
         for k in range(50):
             manager.live.publish(FAKE_RUN, {"type": "sample", "run_id": FAKE_RUN, "lap": 1, "sample": _sample(0.02 * k, 0.01 * k)})
@@ -61,6 +62,8 @@ def test_unwatched_telemetry_is_kept_but_not_drawn_until_a_client_connects(tmp_p
                         await asyncio.wait_for(ws.recv(), 0.2)
                     except asyncio.TimeoutError:
                         pass
+                    except websockets.ConnectionClosed:  # the scene stopped first
+                        return
 
         viewer = threading.Thread(target=lambda: asyncio.run(watch()), daemon=True)
         viewer.start()
@@ -69,6 +72,8 @@ def test_unwatched_telemetry_is_kept_but_not_drawn_until_a_client_connects(tmp_p
         wait_until(lambda: scene.stats["renders"] > renders, timeout=30.0, what="the render counted")
     finally:
         stop.set()
+        if viewer is not None:
+            viewer.join(5.0)
         scene.stop()
         manager.shutdown()
         store.close()
