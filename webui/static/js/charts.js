@@ -107,7 +107,7 @@ export function watchSize(container) { ro.observe(container); }
 // --- canvas helpers ---------------------------------------------------------------------
 
 // Size the canvas backing store to its CSS box (times devicePixelRatio); a 2-D context in CSS px.
-function prepare(canvas) {
+export function prepare(canvas) {
   const ratio = window.devicePixelRatio || 1;
   const cssW = Math.max(200, Math.floor(canvas.clientWidth || canvas.width));
   const aspect = Number(canvas.dataset.aspect || canvas.height / canvas.width);

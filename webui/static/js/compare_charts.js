@@ -1,28 +1,9 @@
 // Canvas drawing of the compare pages beyond charts.js: a track map with both edges, the
 // start line and the direction of travel under a colored path; the diverging gain/loss
 // scale of delta time and its legend; overlaid histograms as shares of samples.
-import { mapView } from "./charts.js";
+import { mapView, prepare } from "./charts.js";
 
-const FONT = "12px system-ui, -apple-system, Segoe UI, Roboto, sans-serif";
 const INK = "#1f2933", AXIS = "#4a5563", GRID = "#d9dee5";
-
-// Backing store at the CSS size times devicePixelRatio; a 2-D context in CSS pixels.
-function prepare(canvas) {
-  const ratio = window.devicePixelRatio || 1;
-  const cssW = Math.max(200, Math.floor(canvas.clientWidth || canvas.width));
-  const aspect = Number(canvas.dataset.aspect || canvas.height / canvas.width);
-  if (!canvas.dataset.aspect) canvas.dataset.aspect = String(aspect);
-  const cssH = Math.round(cssW * aspect);
-  canvas.width = Math.round(cssW * ratio);
-  canvas.height = Math.round(cssH * ratio);
-  canvas.style.height = `${cssH}px`;
-  const ctx = canvas.getContext("2d");
-  ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
-  ctx.fillStyle = "#ffffff";
-  ctx.fillRect(0, 0, cssW, cssH);
-  ctx.font = FONT;
-  return { ctx, w: cssW, h: cssH };
-}
 
 // --- delta-time colors ------------------------------------------------------------------
 
