@@ -20,7 +20,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
-from server.api import compare, live, runs, studies, tracks
+from server.api import compare, live, operator, runs, studies, tracks
 from server.api.deps import AppState
 from server.api.read_cache import FastReads, ReadCache
 from server.errors import ServiceError
@@ -125,9 +125,6 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
         # background probe of the store (<= 1 s old), its writer's backlog, its threads.
         return request.app.state.rollrace.manager.health()
 
-    for module in (tracks, runs, compare, live, studies):
+    for module in (tracks, runs, compare, live, studies, operator):
         app.include_router(module.router)
-    from server.api import operator
-
-    app.include_router(operator.router)
     return app

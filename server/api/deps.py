@@ -35,7 +35,7 @@ def app_state(request: Request) -> AppState:
 async def state(request: Request) -> AppState:
     """The routes' dependency. Async on purpose: FastAPI runs a plain-def dependency on its thread
     pool, a thread hop on every request, even for an async route."""
-    return request.app.state.rollrace
+    return app_state(request)
 
 
 def token_matches(given: str | None, token: str | None) -> bool:

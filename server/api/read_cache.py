@@ -132,8 +132,7 @@ def _encode(obj: Any) -> bytes:
 
 def cache_key(request) -> str:
     """The path and query as sent (the whole URL object is not needed, and costs)."""
-    q = request.scope.get("query_string", b"")
-    return request.scope["path"] + ("?" + q.decode("latin-1") if q else "")
+    return _scope_key(request.scope)
 
 
 def _scope_key(scope) -> str:
