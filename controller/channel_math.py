@@ -26,10 +26,6 @@ class ChannelMathError(ValueError):
     """An expression that cannot be evaluated; the message is one line for the person who typed it."""
 
 
-def _clip(x, lo, hi):
-    return np.clip(x, lo, hi)
-
-
 # name -> (function, number of arguments: (min, max))
 FUNCTIONS: dict[str, tuple[Callable, tuple[int, int]]] = {
     "abs": (np.abs, (1, 1)),
@@ -44,7 +40,7 @@ FUNCTIONS: dict[str, tuple[Callable, tuple[int, int]]] = {
     "rad": (np.radians, (1, 1)),
     "min": (np.minimum, (2, 2)),  # elementwise, of two channels or a channel and a number
     "max": (np.maximum, (2, 2)),
-    "clip": (_clip, (3, 3)),
+    "clip": (np.clip, (3, 3)),
 }
 CONSTANTS = {"pi": math.pi, "g": 9.81}
 
