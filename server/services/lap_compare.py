@@ -98,9 +98,9 @@ class _LapData:
     y: np.ndarray
 
 
-def _lap_data(run: _Run, lap_no: int, u: np.ndarray, values: np.ndarray, n_sectors: int) -> _LapData:
-    lap = next(lp for lp in run.laps if lp.lap == lap_no)
-    p0 = (run.meta.get("out_laps", 0) + lap_no - 1) * run.length
+def _lap_data(run: _Run, lap, u: np.ndarray, values: np.ndarray, n_sectors: int) -> _LapData:
+    """`lap` (a controller.laps.Lap of `run`) sampled on the grid `u`."""
+    p0 = (run.meta.get("out_laps", 0) + lap.lap - 1) * run.length
     t = run.samples["t"]
 
     def time_at(frac):
@@ -111,7 +111,7 @@ def _lap_data(run: _Run, lap_no: int, u: np.ndarray, values: np.ndarray, n_secto
     bounds = time_at(np.arange(1, n_sectors) / n_sectors)
     edges = np.concatenate([[0.0], bounds, [lap.time_s]])
     prog = p0 + u * run.length
-    return _LapData(run, lap_no, lap.time_s, [float(v) for v in np.diff(edges)], tl,
+    return _LapData(run, lap.lap, lap.time_s, [float(v) for v in np.diff(edges)], tl,
                     np.interp(prog, run.p_max, values), np.interp(prog, run.p_max, run.samples["x"]),
                     np.interp(prog, run.p_max, run.samples["y"]))
 
@@ -207,7 +207,7 @@ def compare_laps(docs: Mapping[int, Mapping[str, Any]], picks: Sequence[Pick], r
         raise InvalidInput("no lap to compare: none of the runs completed a lap")
     u = np.linspace(0.0, 1.0, points + 1)
     values = {rid: _values(r, channel) for rid, r in runs.items()}
-    data = {(rid, lp.lap): _lap_data(r, lp.lap, u, values[rid], n_sectors) for rid, r in runs.items() for lp in r.laps}
+    data = {(rid, lp.lap): _lap_data(r, lp, u, values[rid], n_sectors) for rid, r in runs.items() for lp in r.laps}
     picked = [data[p] for p in picks]
     if ref is None:
         ref = min(picks, key=lambda p: data[p].time_s)
