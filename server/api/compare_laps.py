@@ -45,7 +45,7 @@ async def get_compare_laps(
     if len(ref_pick) > 1:
         raise InvalidInput("ref: one lap, RUN:LAP")
     ids = parse_runs(runs)
-    ids += [r for r, _ in picks if r not in ids]
+    ids += [r for r in dict.fromkeys(r for r, _ in picks) if r not in ids]  # each run once
     if not ids:
         raise InvalidInput("no runs to compare: give laps=RUN:LAP,... or runs=RUN,...")
     if len(ids) > MAX_RUNS:
