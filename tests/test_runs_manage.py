@@ -7,14 +7,12 @@ test_store.py's pg_base_url)."""
 from __future__ import annotations
 
 import json
-import uuid
 
 import pytest
-from sqlalchemy import func, select, text
-from sqlalchemy.engine import make_url
+from sqlalchemy import func, select
 
 from support import wait_until
-from test_store import make_run, pg_base_url, synthetic_lap  # noqa: F401 - pg_base_url is a fixture
+from test_store import make_run, pg_base_url, pg_schema, synthetic_lap  # noqa: F401 - pg_base_url is a fixture
 
 TOKEN = "runs-manage-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -37,21 +35,8 @@ def client(request, tmp_path_factory):
         with _client(f"sqlite:///{tmp / 'api.db'}", tmp) as c:
             yield c
         return
-    from server.db.engine import make_engine
-
-    base = request.getfixturevalue("pg_base_url")
-    schema = f"rr_manage_{uuid.uuid4().hex[:12]}"
-    admin = make_engine(base, connect_timeout_s=2)
-    with admin.begin() as conn:
-        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    try:
-        url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
-        with _client(url.render_as_string(hide_password=False), tmp) as c:
-            yield c
-    finally:
-        with admin.begin() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
+    with pg_schema(request.getfixturevalue("pg_base_url"), "rr_manage") as url, _client(url, tmp) as c:
+        yield c
 
 
 def _store(client):

@@ -15,6 +15,8 @@ import subprocess
 import sys
 import threading
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import datetime, timedelta
 from pathlib import Path
 
@@ -62,13 +64,11 @@ def pg_base_url() -> str:
     return url
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
-def db_url(request, tmp_path):
-    if request.param == "sqlite":
-        yield f"sqlite:///{tmp_path / 'nested' / 'dir' / 'rollrace.db'}"  # parent dirs do not exist yet
-        return
-    base = request.getfixturevalue("pg_base_url")
-    schema = f"rr_test_{uuid.uuid4().hex[:12]}"
+@contextmanager
+def pg_schema(base: str, prefix: str) -> Iterator[str]:
+    """The URL of a fresh schema `<prefix>_<random>` on the server at `base` (its search_path),
+    dropped with everything in it afterwards."""
+    schema = f"{prefix}_{uuid.uuid4().hex[:12]}"
     admin = make_engine(base, connect_timeout_s=2)
     with admin.begin() as conn:
         conn.execute(text(f'CREATE SCHEMA "{schema}"'))
@@ -79,6 +79,15 @@ def db_url(request, tmp_path):
         with admin.begin() as conn:
             conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
         admin.dispose()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def db_url(request, tmp_path):
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'nested' / 'dir' / 'rollrace.db'}"  # parent dirs do not exist yet
+        return
+    with pg_schema(request.getfixturevalue("pg_base_url"), "rr_test") as url:
+        yield url
 
 
 @pytest.fixture
