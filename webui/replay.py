@@ -23,11 +23,10 @@ import time
 import numpy as np
 
 from server.reports.draw import esc, ltr_colors, polyline_segments, segment_colors
+from webui.trail import TRAIL_CHUNK, TRAIL_STEP_M  # the live trail's spacing and node size
 
 SPEEDS = {"0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
 COLUMNS = ("lap", "t", "x", "y", "psi", "theta", "theta_star", "lean_target", "v", "a_y", "ltr")
-TRAIL_STEP_M = 0.02  # a trail point every 2 cm, as the live trail
-TRAIL_CHUNK = 200
 PLOT_WINDOW_S = 10.0
 PLOT_EVERY_S = 0.1  # the plot and readout follow playback at 10 Hz at most
 FINISHED = ("completed", "stopped", "failed", "aborted")
@@ -231,15 +230,17 @@ class ReplayPanel:
         # the run's color on the trunk (a plate on its top), as in the reports' 3D replay
         self._tag = scene.add_box(f"{self.robot.trunk_name}/tag", color=color, dimensions=(0.24, 0.08, 0.02),
                                   position=(0.0, 0.0, 0.066))
-        c = self.samples.cols
         self._trail_idx = idx = self.samples.trail_points()
-        x, y, ltr = c["x"][idx], c["y"][idx], np.nan_to_num(np.abs(c["ltr"][idx]))
         for k, j in enumerate(range(0, max(len(idx) - 1, 0), TRAIL_CHUNK)):
-            sl = slice(j, min(j + TRAIL_CHUNK, len(idx) - 1) + 1)
-            seg = polyline_segments(x[sl], y[sl], 0.009, closed=False)
-            col = segment_colors(ltr_colors(ltr[sl]), closed=False)
+            seg, col = self._trail_lines(idx[j:min(j + TRAIL_CHUNK, len(idx) - 1) + 1])
             self._chunks.append(scene.add_line_segments(f"/replay/trail/c{k}", seg, col, thickness=0.035,
                                                         visible=False))
+
+    def _trail_lines(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(segments, colors) of the trail through samples idx, colored by |LTR|."""
+        c = self.samples.cols
+        seg = polyline_segments(c["x"][idx], c["y"][idx], 0.009, closed=False)
+        return seg, segment_colors(ltr_colors(np.nan_to_num(np.abs(c["ltr"][idx]))), closed=False)
 
     def _draw_trail(self, i: int) -> None:
         """Full chunks before the trail point of sample i shown, the chunk holding it cut there."""
@@ -253,10 +254,7 @@ class ReplayPanel:
             self._head = None
         rest = segs - full * TRAIL_CHUNK
         if rest > 0:
-            c = self.samples.cols
-            sl = self._trail_idx[full * TRAIL_CHUNK: full * TRAIL_CHUNK + rest + 1]
-            seg = polyline_segments(c["x"][sl], c["y"][sl], 0.009, closed=False)
-            col = segment_colors(ltr_colors(np.nan_to_num(np.abs(c["ltr"][sl]))), closed=False)
+            seg, col = self._trail_lines(self._trail_idx[full * TRAIL_CHUNK: full * TRAIL_CHUNK + rest + 1])
             self._head = self.client.scene.add_line_segments("/replay/trail/head", seg, col, thickness=0.035)
 
     # --- time -----------------------------------------------------------------------------------
