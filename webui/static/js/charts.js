@@ -301,7 +301,17 @@ export function mapOverlay(base, overlay) {
       overlay.width = Math.round(base.clientWidth * ratio);
       overlay.height = Math.round(base.clientHeight * ratio);
     },
-    get view() { return view; },
+    // The distance s of `lap` {s, x, y} at its point nearest a mouse event on the map (in
+    // pixels, as the user sees it); null before the map was placed or without points.
+    nearest(lap, e) {
+      if (!view || !lap || !lap.s.length) return null;
+      let best = -1, bestD = Infinity;
+      for (let i = 0; i < lap.x.length; i++) {
+        const d = (view.X(lap.x[i]) - e.offsetX) ** 2 + (view.Y(lap.y[i]) - e.offsetY) ** 2;
+        if (d < bestD) { bestD = d; best = i; }
+      }
+      return best >= 0 ? lap.s[best] : null;
+    },
     // paths: [{x, y, color, width}] beneath the markers (e.g. the part of a lap a plot zooms on).
     draw(markers, paths = []) {
       const ratio = window.devicePixelRatio || 1;

@@ -205,14 +205,8 @@ function drawCursor() {
 
 // Hovering a map: the plots' cursor to the nearest point of that map's lap.
 function hoverMap(s, e) {
-  const view = layers[s].view, lap = mapLaps[s];
-  if (!view || !lap || !lap.s.length) return;
-  let best = -1, bestD = Infinity;
-  for (let i = 0; i < lap.x.length; i++) {
-    const q = (view.X(lap.x[i]) - e.offsetX) ** 2 + (view.Y(lap.y[i]) - e.offsetY) ** 2;
-    if (q < bestD) { bestD = q; best = i; }
-  }
-  link.setCursorX(lap.s[best]);
+  const d = layers[s].nearest(mapLaps[s], e);
+  if (d !== null) link.setCursorX(d);
 }
 
 function renderSectors() {

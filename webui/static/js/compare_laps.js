@@ -189,14 +189,8 @@ function drawCursor() {
 }
 
 function hoverMap(e) {
-  const view = layer.view;
-  if (!view || !mapTrace) return;
-  let best = -1, bestD = Infinity;
-  for (let i = 0; i < mapTrace.x.length; i++) {
-    const d = (view.X(mapTrace.x[i]) - e.offsetX) ** 2 + (view.Y(mapTrace.y[i]) - e.offsetY) ** 2;
-    if (d < bestD) { bestD = d; best = i; }
-  }
-  if (best >= 0) link.setCursorX(mapTrace.s[best]);
+  const s = layer.nearest(mapTrace, e);
+  if (s !== null) link.setCursorX(s);
 }
 
 function renderHist(d, colors) {

@@ -63,14 +63,8 @@ export function runCursor({ map, overlay, readout, where, resetBtn }) {
 
   // The map's nearest point of the reference lap (in pixels, as the user sees it).
   map.addEventListener("mousemove", (e) => {
-    const view = layer.view;
-    if (!view || !ref || !ref.s.length) return;
-    let best = -1, bestD = Infinity;
-    for (let i = 0; i < ref.x.length; i++) {
-      const d = (view.X(ref.x[i]) - e.offsetX) ** 2 + (view.Y(ref.y[i]) - e.offsetY) ** 2;
-      if (d < bestD) { bestD = d; best = i; }
-    }
-    link.setCursorX(ref.s[best]);
+    const s = layer.nearest(ref, e);
+    if (s !== null) link.setCursorX(s);
   });
   map.addEventListener("mouseleave", () => link.setCursorX(null));
 
