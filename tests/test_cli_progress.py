@@ -74,3 +74,14 @@ def test_progress_lines_count_eta_and_throttle():
     q = Progress("job", 2, quiet=True, stream=quiet, tty=False)
     q.note("x"), q.step("y"), q.on_lap("roll ON", 2)(type("Lap", (), {"lap": 1, "time_s": 8.0})())
     assert quiet.getvalue() == "" and q.done == 2
+
+
+def test_on_lap_per_run_counts_a_run_at_its_last_lap():
+    out = io.StringIO()
+    p = Progress("calibrate", 2, "runs", stream=out, tty=False)
+    cb = p.on_lap("roll ON", 2, per_run=True)
+    for n in (0, 1, 2):
+        cb(type("Lap", (), {"lap": n, "time_s": 8.0})())
+    lines = out.getvalue().splitlines()
+    assert lines[:2] == ["calibrate: roll ON: out-lap done 8.00 s", "calibrate: roll ON: lap 1/2 8.00 s"]
+    assert lines[2].startswith("calibrate: roll ON: lap 2/2 8.00 s | 1/2 runs") and p.done == 1

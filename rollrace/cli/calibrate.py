@@ -46,15 +46,10 @@ def register(app: typer.Typer) -> None:
             def say(msg: str) -> None:
                 bar.step(msg) if msg.startswith("[") else bar.note(msg)  # "[k/N] objective ...": one fit run
 
-            def final_laps(name: str, n: int):
-                def cb(lap) -> None:
-                    text = f"{name}: lap {lap.lap}/{n} {lap.time_s:.2f} s" if lap.lap > 0 else f"{name}: out-lap done"
-                    bar.step(text) if lap.lap == n else bar.note(text)
-                return cb
-
             result = calibrate(trk, plant, params, out, evaluations=evaluations, fit_laps=fit_laps, report_laps=laps,
                                progress=say, params_on=params_on, start=_table(params_file),
-                               start_on=_table(params_on_file), lap_progress=final_laps)
+                               start_on=_table(params_on_file),
+                               lap_progress=lambda name, n: bar.on_lap(name, n, per_run=True))
         typer.echo(format_report(result))
         typer.echo(f"\npreset: {result['preset']} (use it with --params); report.md and calibration.json in {out}")
 

@@ -109,9 +109,10 @@ class Progress:
         if time.monotonic() - self._last_line >= every_s or (self.total and done >= self.total):
             self.step(text, n=0)
 
-    def on_lap(self, run: str, laps: int) -> _LapCallback:
+    def on_lap(self, run: str, laps: int, per_run: bool = False) -> _LapCallback:
         """A run loop's on_lap callback for one run of `laps` timed laps: a step per timed lap
-        (out-laps, numbered 0, are noted without counting)."""
+        (out-laps, numbered 0, are noted without counting); per_run: the steps are runs, so
+        only the run's last lap counts and the others are noted."""
 
         def cb(lap) -> None:
             n = int(getattr(lap, "lap", 0))
@@ -119,6 +120,8 @@ class Progress:
             took = f" {t:.2f} s" if isinstance(t, (int, float)) else ""
             if n <= 0:
                 self.note(f"{run}: out-lap done{took}")
+            elif per_run and n < laps:
+                self.note(f"{run}: lap {n}/{laps}{took}")
             else:
                 self.step(f"{run}: lap {n}/{laps}{took}")
 
