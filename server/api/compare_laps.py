@@ -4,22 +4,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 
-from controller import channel_math
 from server.api.deps import AppState, state
 from server.api.documents import run_document
 from server.api.read_cache import cache_key
 from server.errors import InvalidInput, NotFound
-from server.services.lap_compare import MAX_RUNS, compare_laps, parse_picks, parse_runs, track_outline
+from server.services.lap_compare import MAX_RUNS, checked_expression, compare_laps, parse_picks, parse_runs, track_outline
 
 router = APIRouter(tags=["reports"])  # included by server.api.compare under its /api prefix
-
-
-def _expr(name: str, text: str) -> str:
-    try:
-        channel_math.parse(text)
-    except channel_math.ChannelMathError as exc:
-        raise InvalidInput(f"{name} '{text[:60]}': {exc}") from None
-    return text.strip()
 
 
 @router.get("/compare/laps")
@@ -50,7 +41,7 @@ async def get_compare_laps(
         raise InvalidInput("no runs to compare: give laps=RUN:LAP,... or runs=RUN,...")
     if len(ids) > MAX_RUNS:
         raise InvalidInput(f"at most {MAX_RUNS} runs at once, got {len(ids)}")
-    channel, hist = _expr("channel", channel), _expr("hist", hist)
+    channel, hist = checked_expression("channel", channel), checked_expression("hist", hist)
     store = st.store
 
     def fetch() -> dict:

@@ -138,11 +138,22 @@ def _best(laps: Sequence[_LapData], u: np.ndarray, n: int) -> dict:
             "t": t, "value": value, "x": x, "y": y}
 
 
-def _values(run: _Run, expr: str, what: str = "channel") -> np.ndarray:
+def _math(what: str, expr: str, fn, *args):
+    """fn(expr, *args) of controller.channel_math, its error as InvalidInput naming `what`."""
     try:
-        return channel_math.evaluate(expr, run.samples)
+        return fn(expr, *args)
     except channel_math.ChannelMathError as exc:
         raise InvalidInput(f"{what} '{expr[:60]}': {exc}") from None
+
+
+def checked_expression(what: str, expr: str) -> str:
+    """`expr` stripped, once it parses as channel math (InvalidInput naming `what` if not)."""
+    _math(what, expr, channel_math.parse)
+    return expr.strip()
+
+
+def _values(run: _Run, expr: str, what: str = "channel") -> np.ndarray:
+    return _math(what, expr, channel_math.evaluate, run.samples)
 
 
 def _histogram(runs: Sequence[_Run], expr: str, bins: int) -> dict:
