@@ -132,14 +132,14 @@ function niceStep(span, count) {
   return (f < 1.5 ? 1 : f < 3 ? 2 : f < 7 ? 5 : 10) * mag;
 }
 
-function ticks(lo, hi, count) {
+export function ticks(lo, hi, count) {
   const step = niceStep(hi - lo || 1, count);
   const out = [];
   for (let v = Math.ceil(lo / step) * step; v <= hi + step * 1e-9; v += step) out.push(Math.abs(v) < step * 1e-9 ? 0 : v);
   return { out, step };
 }
 
-function decimals(step) { return Math.max(0, -Math.floor(Math.log10(step) + 1e-9)); }
+export function decimals(step) { return Math.max(0, -Math.floor(Math.log10(step) + 1e-9)); }
 
 // Scatter points and lines with axes. sets: [{x, y, color, label}] (points),
 // lines: [{x, y, color, label}] (binned means, drawn on top with markers).
@@ -190,10 +190,14 @@ export function scatterPlot(canvas, { sets = [], lines = [], xLabel = "", yLabel
     ctx.stroke();
     s.x.forEach((v, i) => { ctx.beginPath(); ctx.arc(X(v), Y(s.y[i]), 4, 0, 2 * Math.PI); ctx.fill(); });
   }
-  // legend
-  let lx = m.l + 6;
+  legendRow(ctx, m.l + 6, [...sets, ...lines]);
+}
+
+// A row of color swatches and labels above a plot, from x0; sets without a label are left out.
+export function legendRow(ctx, x0, sets) {
+  let lx = x0;
   ctx.textAlign = "left"; ctx.textBaseline = "middle";
-  for (const s of [...sets, ...lines]) {
+  for (const s of sets) {
     if (!s.label) continue;
     ctx.fillStyle = s.color;
     ctx.fillRect(lx, 11, 12, 8);

@@ -1,9 +1,9 @@
 // Canvas drawing of the compare pages beyond charts.js: a track map with both edges, the
 // start line and the direction of travel under a colored path; the diverging gain/loss
 // scale of delta time and its legend; overlaid histograms as shares of samples.
-import { mapView, prepare } from "./charts.js";
+import { COLORS, decimals, legendRow, mapView, prepare, ticks } from "./charts.js";
 
-const INK = "#1f2933", AXIS = "#4a5563", GRID = "#d9dee5";
+const INK = COLORS.text, AXIS = COLORS.axis, GRID = COLORS.grid;
 
 // --- delta-time colors ------------------------------------------------------------------
 
@@ -142,16 +142,15 @@ export function histogramPlot(canvas, { edges, sets, xLabel = "" }) {
   const Y = (v) => h - m.b - (v / top) * (h - m.t - m.b);
   ctx.strokeStyle = GRID; ctx.fillStyle = AXIS; ctx.lineWidth = 1;
   ctx.textAlign = "right"; ctx.textBaseline = "middle";
-  const ystep = niceStep(top, 5);
-  for (let v = 0; v <= top; v += ystep) {
+  const ty = ticks(0, top, 5), tx = ticks(lo, hi, 6);
+  for (const v of ty.out) {
     ctx.beginPath(); ctx.moveTo(m.l, Y(v)); ctx.lineTo(w - m.r, Y(v)); ctx.stroke();
-    ctx.fillText(`${v.toFixed(ystep < 1 ? 1 : 0)}`, m.l - 6, Y(v));
+    ctx.fillText(`${v.toFixed(ty.step < 1 ? 1 : 0)}`, m.l - 6, Y(v));
   }
   ctx.textAlign = "center"; ctx.textBaseline = "top";
-  const xstep = niceStep(hi - lo || 1, 6);
-  for (let v = Math.ceil(lo / xstep) * xstep; v <= hi + 1e-9; v += xstep) {
+  for (const v of tx.out) {
     ctx.beginPath(); ctx.moveTo(X(v), m.t); ctx.lineTo(X(v), h - m.b); ctx.stroke();
-    ctx.fillText(fmt(v, xstep), X(v), h - m.b + 4);
+    ctx.fillText(v.toFixed(decimals(tx.step)), X(v), h - m.b + 4);
   }
   ctx.strokeStyle = AXIS; ctx.strokeRect(m.l, m.t, w - m.l - m.r, h - m.t - m.b);
   ctx.textBaseline = "bottom"; ctx.fillText(xLabel, (m.l + w - m.r) / 2, h - 4);
@@ -165,25 +164,7 @@ export function histogramPlot(canvas, { edges, sets, xLabel = "" }) {
     s.share.forEach((v, i) => { ctx.lineTo(X(edges[i]), Y(v * 100)); ctx.lineTo(X(edges[i + 1]), Y(v * 100)); });
     ctx.lineTo(X(edges[edges.length - 1]), Y(0)); ctx.stroke();
   }
-  let lx = m.l + 6;
-  ctx.textAlign = "left"; ctx.textBaseline = "middle";
-  for (const s of sets) {
-    ctx.fillStyle = s.color; ctx.fillRect(lx, 11, 12, 8);
-    ctx.fillStyle = INK; ctx.fillText(s.label, lx + 16, 15);
-    lx += ctx.measureText(s.label).width + 32;
-  }
-}
-
-function niceStep(span, count) {
-  const raw = span / Math.max(1, count);
-  const mag = 10 ** Math.floor(Math.log10(raw));
-  const f = raw / mag;
-  return (f < 1.5 ? 1 : f < 3 ? 2 : f < 7 ? 5 : 10) * mag;
-}
-
-function fmt(v, step) {
-  const d = Math.max(0, -Math.floor(Math.log10(step) + 1e-9));
-  return (Math.abs(v) < step * 1e-9 ? 0 : v).toFixed(d);
+  legendRow(ctx, m.l + 6, sets);
 }
 
 // --- run and lap colors -------------------------------------------------------------------
