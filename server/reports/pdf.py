@@ -68,8 +68,7 @@ class _Flow:
     def space(self, h: float = 0.012) -> None:
         self.y -= h
 
-    def table(self, head: Sequence[str], rows: list[list[str]], title: str, col_widths: Sequence[float] | None = None,
-              width: float | None = None) -> None:
+    def table(self, head: Sequence[str], rows: list[list[str]], title: str, col_widths: Sequence[float] | None = None) -> None:
         fontsize = TABLE_FONT
         row_h = fontsize * 1.9 / 72 / A4[1]
         title_h = 0.006 + 11 * 1.4 / 72 / A4[1]
@@ -85,7 +84,7 @@ class _Flow:
         chunk, rest = rows[:fit], rows[fit:]
         h = (len(chunk) + 1) * row_h
         self.y -= h + 0.004
-        ax = self.fig.add_axes([self.LEFT, self.y, width or self.WIDTH, h])
+        ax = self.fig.add_axes([self.LEFT, self.y, self.WIDTH, h])
         ax.axis("off")
         tbl = ax.table(cellText=chunk, colLabels=list(head), bbox=[0, 0, 1, 1], cellLoc="right", colLoc="center",
                        colWidths=list(col_widths) if col_widths else None)
@@ -101,7 +100,7 @@ class _Flow:
                 cell.PAD = 0.02
         if rest:
             self._new_page()
-            self.table(head, rest, f"{title} (continued)", col_widths, width)
+            self.table(head, rest, f"{title} (continued)", col_widths)
 
 
 def _meta_fields(doc: Mapping[str, Any]) -> list[tuple[str, Any]]:
