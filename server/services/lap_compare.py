@@ -161,8 +161,7 @@ def _histogram(runs: Sequence[_Run], expr: str, bins: int) -> dict:
     per = []
     for r in runs:
         v = _values(r, expr, "hist")
-        mask = in_laps(len(v), r.laps) if r.laps else np.zeros(len(v), bool)
-        per.append(v[mask & np.isfinite(v)])
+        per.append(v[in_laps(len(v), r.laps) & np.isfinite(v)])
     pooled = np.concatenate(per) if per else np.array([])
     if not len(pooled):
         return {"expr": expr, "edges": [], "runs": [{"run_id": r.run_id, "n": 0, "share": []} for r in runs]}
