@@ -63,7 +63,7 @@ from server.db.models import (
 )
 from server.db import run_reads
 from server.db.track_store import TrackStore
-from server.db.run_reads import require_tags, run_query as _run_query  # noqa: F401 - studies.py reads runs with it
+from server.db.run_reads import require_tags
 from server.db.rows import (
     finite, lap_dict, lap_values, no_nul, one_line, require_dict, require_text, run_dict, sample_columns,
 )

@@ -18,8 +18,9 @@ from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 
 from server.db.models import TERMINAL_STATUSES, Lap, Run, Study, Track, utcnow
-from server.db.rows import finite, iso, lap_values, require_dict, run_dict, sample_columns
-from server.db.store import Store, _insert_samples, _owner, _run_query
+from server.db.rows import finite, iso, lap_values, require_dict, sample_columns
+from server.db.run_reads import run_dicts, run_query
+from server.db.store import Store, _insert_samples, _owner
 from server.errors import Conflict, InvalidInput, NotFound, ServiceError
 
 STUDY_STATUSES = ("running", "completed", "incomplete")
@@ -91,10 +92,6 @@ class StudyStore:
             st = s.get(Study, study_id)
             return None if st is None else study_dict(st, self._count(s, study_id))
 
-    def list_studies(self) -> list[dict[str, Any]]:
-        with self.store._tx() as s:
-            return [study_dict(st, self._count(s, st.id)) for st in s.scalars(select(Study).order_by(Study.id))]
-
     def done_points(self, study_id: int) -> set[str]:
         """The keys of the points that have their run."""
         with self.store._tx() as s:
@@ -102,13 +99,12 @@ class StudyStore:
 
     def study_runs(self, study_id: int) -> list[dict[str, Any]]:
         with self.store._tx() as s:
-            rows = s.execute(_run_query().where(Run.study_id == study_id).order_by(Run.id)).all()
-            return [run_dict(*row) for row in rows]
+            return run_dicts(s, s.execute(run_query().where(Run.study_id == study_id).order_by(Run.id)).all())
 
     def run_of_point(self, study_id: int, point: str) -> dict[str, Any] | None:
         with self.store._tx() as s:
-            row = s.execute(_run_query().where(Run.study_id == study_id, Run.study_point == point)).first()
-            return None if row is None else run_dict(*row)
+            rows = s.execute(run_query().where(Run.study_id == study_id, Run.study_point == point)).all()
+            return run_dicts(s, rows)[0] if rows else None
 
     def add_point_run(self, study_id: int, point: str, *, track_id: int, plant: str, roll: bool, laps: int,
                       v_max: float | None, seed: int | None, params: Mapping[str, Any], code_version: str,

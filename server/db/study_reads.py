@@ -31,6 +31,10 @@ def _with_counts(st: Study, counts: dict[str, int]) -> dict[str, Any]:
     return {**study_dict(st, sum(counts.values())), "by_status": counts}
 
 
+def _one(s, st: Study | None) -> dict[str, Any] | None:
+    return None if st is None else _with_counts(st, _counts(s, [st.id])[st.id])
+
+
 def page_studies(store: Store, limit: int, offset: int) -> tuple[list[dict[str, Any]], int]:
     """(studies newest first, from `offset`, at most `limit`; how many studies there are)."""
     with store._tx() as s:
@@ -43,11 +47,9 @@ def page_studies(store: Store, limit: int, offset: int) -> tuple[list[dict[str, 
 def get_study_counts(store: Store, study_id: int) -> dict[str, Any] | None:
     """The study with its runs counted by status (no runs read); None when there is none."""
     with store._tx() as s:
-        st = s.get(Study, study_id)
-        return None if st is None else _with_counts(st, _counts(s, [study_id])[study_id])
+        return _one(s, s.get(Study, study_id))
 
 
 def study_by_name(store: Store, name: str) -> dict[str, Any] | None:
     with store._tx() as s:
-        st = s.scalar(select(Study).where(Study.name == name))
-        return None if st is None else _with_counts(st, _counts(s, [st.id])[st.id])
+        return _one(s, s.scalar(select(Study).where(Study.name == name)))

@@ -17,6 +17,7 @@ import hashlib
 import json
 import re
 import tomllib
+from collections import Counter
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -155,9 +156,7 @@ class StudyService:
             raise NotFound(f"no study {study_id}")
         if rows:  # progress from the same read as the rows, so the two always agree
             runs = StudyStore(self.store).study_runs(study_id)
-            st["by_status"] = {}
-            for r in runs:
-                st["by_status"][r["status"]] = st["by_status"].get(r["status"], 0) + 1
+            st["by_status"] = dict(Counter(r["status"] for r in runs))
         out = self._summary(st)
         out["metrics"] = list(METRICS)
         if rows:
