@@ -6,7 +6,6 @@ run stopped before its first lap."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
