@@ -2,10 +2,12 @@
 // sync key: charts_link.js); our own canvas drawing for the LTR-vs-a_y scatter, the track map
 // colored by a channel with a marker layer on top, and heatmaps.
 
+import { CONFIG } from "./api.js";
 import { linkedPlot, paddedRange, valueAt } from "./charts_link.js";
 
-// Run colours, the product's convention: A / roll ON blue, B / roll OFF orange.
-export const COLORS = { a: "#1f6fb4", b: "#e8780c", grid: "#d9dee5", axis: "#4a5563", text: "#1f2933" };
+// Run colours, the product's convention (server/reports/colors.py, CONFIG.colors): A / roll ON
+// blue, B / roll OFF orange.
+export const COLORS = { a: CONFIG.colors.a, b: CONFIG.colors.b, grid: "#d9dee5", axis: "#4a5563", text: "#1f2933" };
 // the linked cursor and zoom (charts_link.js), here for the pages that import charts.js
 export { linkGroup } from "./charts_link.js";
 

@@ -172,8 +172,8 @@ export function histogramPlot(canvas, { edges, sets, xLabel = "" }) {
 // Roll ON blue, roll OFF orange (the product's A/B colors), a lighter or darker shade per
 // further lap or run of the same roll setting; a run of unknown roll in grays.
 const SHADES = {
-  on: ["#1f6fb4", "#0b3d66", "#5fa2dc", "#164f80", "#8fc1ea", "#2d86cf"],
-  off: ["#e8780c", "#9a4a00", "#f4a65a", "#c25f00", "#f7c48e", "#d46a08"],
+  on: [COLORS.a, "#0b3d66", "#5fa2dc", "#164f80", "#8fc1ea", "#2d86cf"],
+  off: [COLORS.b, "#9a4a00", "#f4a65a", "#c25f00", "#f7c48e", "#d46a08"],
   other: ["#555f6b", "#8a949f", "#333a42"],
 };
 
