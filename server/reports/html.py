@@ -29,7 +29,7 @@ from server.reports.figures import (
     svg_text,
     track_map,
 )
-from server.reports.ltr_bins import headline_note, ltr_headline
+from server.reports.ltr_bins import headline_note, in_headline, ltr_headline
 from server.reports.ltr_kinds import headline_text, kind_rows, with_ltr_kinds
 from server.reports.replay import replay_html
 from server.reports.replay3d import replay3d_html
@@ -322,7 +322,7 @@ def _bins_html(cmp: Mapping[str, Any], bins: list[dict]) -> str:
     for b in h["bins"]:
         red = b["reduction_pct"]
         red_td = f'<td data-value="{e(repr(float(red)))}">{red:.1f}%</td>' if red is not None else "<td>-</td>"
-        mark = "yes" if b["stable"] else f"no: {b['excluded']}"
+        mark = in_headline(b)
         aux = "" if b["stable"] else ' class="aux"'
         rows.append(f'<tr{aux} data-stable="{str(b["stable"]).lower()}">'
                     f'<td class="k">{b["ay_lo"]:.2f} - {b["ay_hi"]:.2f}</td><td>{b["n_b"]}</td>{_num_td(b["ltr_b"])}'

@@ -53,6 +53,11 @@ def ltr_headline(bins: Sequence[Mapping[str, Any]], min_ltr_b: float = MIN_BASEL
             "n_stable": len(stable), "min_ltr_b": min_ltr_b, "min_samples": min_samples}
 
 
+def in_headline(row: Mapping[str, Any]) -> str:
+    """The "In headline" cell of a row of ltr_headline's bins: yes, or no and why."""
+    return "yes" if row["stable"] else f"no: {row['excluded']}"
+
+
 def headline_note(h: Mapping[str, Any]) -> str:
     """One sentence saying what the headline is and which bins it leaves out, and why."""
     left_out = len(h["bins"]) - h["n_stable"]
@@ -62,4 +67,4 @@ def headline_note(h: Mapping[str, Any]) -> str:
             f"at low |a_y| B's |LTR| is near zero, so dividing by it turns noise into swings like -700 %.")
 
 
-__all__ = ["MIN_BASELINE_LTR", "MIN_BIN_SAMPLES", "headline_note", "ltr_headline", "unstable_reason"]
+__all__ = ["MIN_BASELINE_LTR", "MIN_BIN_SAMPLES", "headline_note", "in_headline", "ltr_headline", "unstable_reason"]

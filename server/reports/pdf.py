@@ -28,7 +28,7 @@ from server.reports.figures import (
     track_map,
 )
 from server.reports.html import _meta_pairs, _run_metrics, _short_kind, _side_head, _text, results_rows
-from server.reports.ltr_bins import headline_note, ltr_headline
+from server.reports.ltr_bins import headline_note, in_headline, ltr_headline
 from server.reports.ltr_kinds import headline_text, kind_rows, with_ltr_kinds
 from server.reports.tables import lap_rows
 
@@ -221,7 +221,7 @@ def compare_pages(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mappi
            size=11, bold=True)
     brows = [[f"{b['ay_lo']:.2f} - {b['ay_hi']:.2f}", str(b["n_b"]), _doc.fnum(b["ltr_b"]), str(b["n_a"]),
               _doc.fnum(b["ltr_a"]), "-" if b["reduction_pct"] is None else f"{b['reduction_pct']:.1f}%",
-              "yes" if b["stable"] else f"no: {b['excluded']}"] for b in h["bins"]]
+              in_headline(b)] for b in h["bins"]]
     f.table(("|a_y| bin [m/s²]", "n (B)", "|LTR| (B)", "n (A)", "|LTR| (A)", "Reduction", "In headline"), brows,
             "Mean |LTR| at matched |a_y| (reduction = 100 (B - A) / B)", [0.16, 0.08, 0.12, 0.08, 0.12, 0.12, 0.32])
     for line in textwrap.wrap(headline_note(h), 130):
