@@ -27,6 +27,7 @@ import json
 import os
 import re
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,6 +57,18 @@ class Prepared:
 class Outcome:
     done: list[dict] = field(default_factory=list)  # execute_point's results
     failed: list[dict] = field(default_factory=list)  # {"point", "label", "error"}
+
+    def settle(self, t: PointTask, result: Callable[[], dict], on: Progress) -> None:
+        """One task's end: its result is done, its exception a failed point (which does not
+        end the study: retries used up, or the point raised)."""
+        try:
+            r = result()
+            self.done.append(r)
+            on("done", r)
+        except Exception as exc:  # noqa: BLE001
+            f = {"point": t.point.key, "label": t.point.label(), "error": _one_line(exc)}
+            self.failed.append(f)
+            on("failed", f)
 
 
 def absolute_url(url: str) -> str:
@@ -125,14 +138,7 @@ def _one_line(exc: BaseException) -> str:
 def run_sequential(tasks: list[PointTask], on: Progress) -> Outcome:
     out = Outcome()
     for t in tasks:
-        try:
-            r = execute_point(t)
-            out.done.append(r)
-            on("done", r)
-        except Exception as exc:  # noqa: BLE001 - one point's failure does not end the study
-            f = {"point": t.point.key, "label": t.point.label(), "error": _one_line(exc)}
-            out.failed.append(f)
-            on("failed", f)
+        out.settle(t, lambda: execute_point(t), on)
     return out
 
 
@@ -144,15 +150,7 @@ def run_pool(tasks: list[PointTask], on: Progress, workers: int = 2) -> Outcome:
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(execute_point, t): t for t in tasks}
         for fut in as_completed(futures):
-            t = futures[fut]
-            try:
-                r = fut.result()
-                out.done.append(r)
-                on("done", r)
-            except Exception as exc:  # noqa: BLE001
-                f = {"point": t.point.key, "label": t.point.label(), "error": _one_line(exc)}
-                out.failed.append(f)
-                on("failed", f)
+            out.settle(futures[fut], fut.result, on)
     return out
 
 
@@ -204,15 +202,7 @@ def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX
     while pending:
         ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
         for ref in ready:
-            t = refs[ref]
-            try:
-                r = ray.get(ref)
-                out.done.append(r)
-                on("done", r)
-            except Exception as exc:  # noqa: BLE001 - retries used up, or the point raised
-                f = {"point": t.point.key, "label": t.point.label(), "error": _one_line(exc)}
-                out.failed.append(f)
-                on("failed", f)
+            out.settle(refs[ref], lambda: ray.get(ref), on)
     return out
 
 
@@ -249,9 +239,7 @@ def finish(prep: Prepared, out: Outcome, parquet: str | Path | None, wall_s: flo
         complete = stored >= len(prep.points)
         studies.set_status(prep.study["id"], "completed" if complete else "incomplete")
     path, n_rows = write_parquet(prep, parquet or Path("data/studies") / f"{slug(prep.spec.name)}.parquet")
-    statuses: dict[str, int] = {}
-    for r in out.done:
-        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    statuses = dict(Counter(r["status"] for r in out.done))
     return {"study_id": prep.study["id"], "name": prep.spec.name, "points": len(prep.points),
             "skipped": prep.skipped, "submitted": len(prep.tasks),
             "ran": sum(1 for r in out.done if r["inserted"]),
