@@ -64,11 +64,11 @@ def draw_track(scene, a) -> None:
         scene.remove_by_name("/editor/problems")
 
 
-def raceline_legend(d: dict) -> tuple[str, float, float]:
-    """(legend HTML, lo, hi) of a raceline's speed colors (webui.track_design.speed_range)."""
-    v = np.asarray(d["v"], float)
+def raceline_legend(v, lap: float) -> tuple[str, float, float]:
+    """(legend HTML, lo, hi) of a raceline's speed colors (webui.track_design.speed_range);
+    the live view's raceline legend too."""
+    v = np.asarray(v, float)
     lo, hi = speed_range(v)
-    lap = d.get("lap_time_s", float("nan"))
     title = f"raceline speed {np.nanmin(v):.2f}-{np.nanmax(v):.2f} m/s, scale {lo:.2f}-{hi:.2f} (lap {lap:.2f} s)"
     return legend_html(title, SPEED_STOPS, lo, hi), lo, hi
 
@@ -76,7 +76,7 @@ def raceline_legend(d: dict) -> tuple[str, float, float]:
 def draw_raceline(scene, d: dict) -> tuple[int, str]:
     """The raceline colored by speed; (its number of points, its legend)."""
     x, y, v = (np.asarray(d[k], float) for k in ("x", "y", "v"))
-    legend, lo, hi = raceline_legend(d)
+    legend, lo, hi = raceline_legend(v, d.get("lap_time_s", float("nan")))
     scene.add_line_segments("/editor/raceline", polyline_segments(x, y, 0.006),
                             segment_colors(speed_colors(v, lo, hi)), thickness=0.04)
     return len(x), legend

@@ -57,10 +57,10 @@ from server.reports.draw import (
     track_lines,
     track_view,
 )
+from webui.editor_draw import raceline_legend
 from webui.replay import RUNS_LISTED, ReplayPanel
 from webui.run_control import RunControl
 from webui.secret_field import token_source
-from webui.track_design import speed_range
 from webui.trail import LtrTrail
 
 log = logging.getLogger("rollrace.webui")
@@ -277,9 +277,7 @@ class LiveScene:
         if "run" in query:
             try:
                 replay.open(int(query["run"]), float(query["t"]) if "t" in query else None)
-            except (ValueError, LookupError) as exc:  # a bad ?run= / ?t=, or no such run: said in the panel
-                replay.msg.content = f"**cannot replay {esc(query['run'])}: {esc(str(exc))}**"
-            except Exception as exc:  # noqa: BLE001 - NotFound and store errors, one line
+            except Exception as exc:  # noqa: BLE001 - a bad ?run= / ?t=, no such run, store errors: said in the panel
                 replay.msg.content = f"**cannot replay {esc(query['run'])}: {esc(str(exc))}**"
 
     def _on_disconnect(self, client) -> None:
@@ -373,12 +371,10 @@ class LiveScene:
             return
         d = row["data"]
         x, y, v = (np.asarray(d[k], float) for k in ("x", "y", "v"))
-        v_lo, v_hi = speed_range(v)  # never stretched over a few cm/s
+        # the editor's legend: a scale never stretched over a few cm/s (webui.track_design.speed_range)
+        self._speed_legend.content, v_lo, v_hi = raceline_legend(v, row.get("lap_time_s") or float("nan"))
         scene.add_line_segments("/track/raceline", polyline_segments(x, y, 0.006),
                                 segment_colors(speed_colors(v, v_lo, v_hi)), thickness=0.07)
-        title = (f"raceline speed {np.min(v):.2f}-{np.max(v):.2f} m/s, scale {v_lo:.2f}-{v_hi:.2f} "
-                 f"(lap {row.get('lap_time_s') or float('nan'):.2f} s)")
-        self._speed_legend.content = legend_html(title, SPEED_STOPS, v_lo, v_hi)
         self._raceline_id = row["id"]
 
     @staticmethod
