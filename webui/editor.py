@@ -105,13 +105,13 @@ class TrackEditor:
     def check_token(self, given: str | None) -> bool:
         return token_matches(self.operator_token, given)
 
-    def require_token(self, given: str | None, what: str, error=EditorError) -> None:
+    def require_token(self, given: str | None, what: str) -> None:
         if not self.operator_token:
-            raise error(f"{what}: this server has no operator token, so writes are disabled")
+            raise EditorError(f"{what}: this server has no operator token, so writes are disabled")
         if not given:
-            raise error(f"{what}: type the operator token under Save (it is {self.token_source})")
+            raise EditorError(f"{what}: type the operator token under Save (it is {self.token_source})")
         if not self.check_token(given):
-            raise error(f"{what}: the operator token is wrong (it is {self.token_source})")
+            raise EditorError(f"{what}: the operator token is wrong (it is {self.token_source})")
 
     def saved(self, row: dict) -> None:
         """A session saved a track: every browser's stored-tracks list learns it."""

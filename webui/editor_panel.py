@@ -25,7 +25,6 @@ NONE = "(none)"
 class EditorPanel:
     def __init__(self, session, client):
         self.session, self.client = session, client
-        editor = session.editor
         gui = client.gui
         self._labels: dict[str, int] = {}
         self._narrow: bool | None = None

@@ -21,13 +21,10 @@ POLL_S = 0.02  # the raceline job's progress is read this often: IPOPT iterates 
 
 
 class StoreActions:
-    def _require_token(self, token: str | None, what: str) -> None:
-        self.editor.require_token(token, what, EditorError)
-
     def save(self, name: str | None = None, as_new: bool = False, token: str | None = None) -> dict:
         """Save the (valid) track: update the loaded one (a new version of it when it has
         runs: the returned row's id is then another), or create a new one. Needs the token."""
-        self._require_token(self._token(token), "not saved")
+        self.editor.require_token(self._token(token), "not saved")
         store = self.editor.store
         with self._lock:
             if not self.analysis.ok:
@@ -68,7 +65,7 @@ class StoreActions:
         jobs = self.editor.jobs
         if jobs is None:
             raise EditorError("no job manager: the raceline cannot be computed here")
-        self._require_token(self._token(token), "no raceline job")
+        self.editor.require_token(self._token(token), "no raceline job")
         with self._lock:
             if not self.analysis.ok:
                 raise EditorError(f"the track is not valid: {self.analysis.message}")
