@@ -102,6 +102,13 @@ export function rollText(roll) {
   return roll === true ? "roll ON" : roll === false ? "roll OFF" : "roll ?";
 }
 
+// Two selected runs {roll} as [A, B] for /compare: A the roll ON one when exactly one is, else the first.
+export function abPair(two) {
+  const on = two.filter((r) => r.roll === true);
+  const a = on.length === 1 ? on[0] : two[0];
+  return [a, two.find((r) => r !== a)];
+}
+
 export function when(iso) {
   if (!iso) return "–";
   const d = new Date(iso);

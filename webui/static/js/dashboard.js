@@ -1,7 +1,7 @@
 // Dashboard: start / stop / e-stop panel and the runs table (filters, tags, pages of runs,
 // notes and tags edited in place, delete, select two, compare).
 import {
-  ApiError, CONFIG, LIVE, api, badge, checkToken, el, errorText, getToken, num, rollText, setToken, showMsg, when,
+  ApiError, CONFIG, LIVE, abPair, api, badge, checkToken, el, errorText, getToken, num, rollText, setToken, showMsg, when,
 } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
@@ -72,10 +72,7 @@ async function loadTracks() {
 
 function compareTarget() {
   if (selected.size !== 2) return null;
-  const chosen = [...selected.values()];
-  const on = chosen.filter((r) => r.roll === true);
-  const a = on.length === 1 ? on[0] : chosen[0];
-  const b = chosen.find((r) => r !== a);
+  const [a, b] = abPair([...selected.values()]);
   return { a: a.id, b: b.id };
 }
 

@@ -1,7 +1,7 @@
 // One study, from GET /api/studies/{id} (polled while it runs): progress, a metric against
 // one axis (lines) or two (heatmaps), roll ON vs OFF, and its runs with links to each run and
 // to the compare page for any two.
-import { CONFIG, api, badge, el, errorText, metricDigits, num, numCell, rollText, showMsg, when } from "./api.js";
+import { CONFIG, abPair, api, badge, el, errorText, metricDigits, num, numCell, rollText, showMsg, when } from "./api.js";
 import { COLORS, colorScale, heatmap, legendBar, overlayPlot, watchSize } from "./charts.js";
 
 const $ = (id) => document.getElementById(id);
@@ -132,9 +132,8 @@ function compareTarget() {
   if (selected.size !== 2) return null;
   const chosen = [...selected].map((id) => study.rows.find((r) => r.run_id === id)).filter(Boolean);
   if (chosen.length !== 2) return null;
-  const on = chosen.filter((r) => r.roll === true);
-  const a = on.length === 1 ? on[0] : chosen[0];
-  return { a: a.run_id, b: chosen.find((r) => r !== a).run_id };
+  const [a, b] = abPair(chosen);
+  return { a: a.run_id, b: b.run_id };
 }
 
 function updateCompare() {
