@@ -54,10 +54,10 @@ export function outlineBounds(outlines = [], paths = []) {
   return Number.isFinite(x0) ? [x0, x1, y0, y1] : [0, 1, 0, 1];
 }
 
-function polyline(ctx, pts, X, Y, close) {
-  ctx.beginPath();
+// A closed subpath through pts (world metres) on the current path.
+function ring(ctx, pts, X, Y) {
   pts.forEach(([x, y], i) => (i ? ctx.lineTo(X(x), Y(y)) : ctx.moveTo(X(x), Y(y))));
-  if (close) ctx.closePath();
+  ctx.closePath();
 }
 
 // The track (surface between its edges, both edges, the start line and an arrow along the
@@ -71,17 +71,13 @@ export function edgedTrackMap(canvas, { outline, path, scale, box, empty = "no s
   if (outline) {
     // surface: the left edge forward, the right edge back (a ring for a closed track)
     ctx.fillStyle = "#eef1f4";
-    ctx.beginPath();
-    outline.left.forEach(([x, y], i) => (i ? ctx.lineTo(X(x), Y(y)) : ctx.moveTo(X(x), Y(y))));
-    ctx.closePath();
-    outline.right.forEach(([x, y], i) => (i ? ctx.lineTo(X(x), Y(y)) : ctx.moveTo(X(x), Y(y))));
-    ctx.closePath();
+    ctx.beginPath(); ring(ctx, outline.left, X, Y); ring(ctx, outline.right, X, Y);
     ctx.fill("evenodd");
     ctx.strokeStyle = "#6b7785"; ctx.lineWidth = 1.5;
-    polyline(ctx, outline.left, X, Y, true); ctx.stroke();
-    polyline(ctx, outline.right, X, Y, true); ctx.stroke();
+    ctx.beginPath(); ring(ctx, outline.left, X, Y); ctx.stroke();
+    ctx.beginPath(); ring(ctx, outline.right, X, Y); ctx.stroke();
     ctx.strokeStyle = "#c3cad3"; ctx.lineWidth = 1; ctx.setLineDash([4, 4]);
-    polyline(ctx, outline.center, X, Y, true); ctx.stroke();
+    ctx.beginPath(); ring(ctx, outline.center, X, Y); ctx.stroke();
     ctx.setLineDash([]);
   }
   if (path && path.x.length) {
