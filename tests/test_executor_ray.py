@@ -67,6 +67,33 @@ def test_the_mailbox_reads_as_a_pipe_with_back_pressure_and_answers_a_lost_take_
         box2.send({"n": 1})
 
 
+_UNAVAILABLE = ray.exceptions.ActorUnavailableError(
+    "The actor is temporarily unavailable: RpcError: RPC error: recvmsg:Connection reset by peer rpc_code: 14", None)
+_NODE_DIED = ray.exceptions.RayActorError(None, "The actor died because its node has died. Node Id: 4f2a")
+_WORKER_DIED = ray.exceptions.RayActorError(
+    None, "The actor died unexpectedly before finishing this task. The worker process has died (SIGKILL)")
+
+
+@pytest.mark.parametrize("exc, node_alive, cause", [
+    (_NODE_DIED, None, "its node is gone"),  # Ray's words alone
+    (_NODE_DIED, False, "its node is gone"),
+    (_UNAVAILABLE, False, "its node is gone"),  # noticed as an RPC reset: the cluster says which
+    (ray.exceptions.ActorDiedError(), False, "its node is gone"),
+    (ray.exceptions.NodeDiedError("node 4f2a"), None, "its node is gone"),
+    (_WORKER_DIED, True, "its worker process died"),
+    (_WORKER_DIED, None, "its worker process died"),
+    (ray.exceptions.ActorDiedError(), True, "its worker process died"),
+    (ray.exceptions.RayActorError(None, "The actor was killed by ray.kill()"), True, "it was killed (ray.kill)"),
+    (_UNAVAILABLE, None, "it ended without its result"),  # neither the cluster nor Ray says which
+])
+def test_a_death_is_told_in_our_words_then_rays(exc, node_alive, cause):
+    from server.services.executor_ray import death_words
+
+    words = death_words(exc, node_alive)
+    assert words.startswith(f"Ray actor died: {cause} (Ray: {type(exc).__name__}: "), words
+    assert " ".join(str(exc).split())[:80] in words and "\n" not in words
+
+
 # ------------------------------------------------------------------ a real Ray head on loopback
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
@@ -110,14 +137,16 @@ def test_a_killed_actor_is_a_death_with_the_reason(report):
     r = report["kill"]
     assert r["before"] > 0 and "result" not in r["after"]
     assert (r["joined"], r["alive"]) == (True, False) and r["exitcode"] not in (None, 0)
-    assert r["end_reason"].startswith("Ray actor died:") and "worker process has died" in r["end_reason"]
+    assert r["end_reason"].startswith("Ray actor died: its worker process died (Ray: "), r["end_reason"]
 
 
 def test_a_dead_node_is_the_death_of_its_run_with_the_reason(report):
     r = report["node"]
     assert r["before"] > 0 and "result" not in r["after"]
     assert (r["joined"], r["alive"]) == (True, False) and r["exitcode"] not in (None, 0)
-    assert r["end_reason"].startswith("Ray actor died:") and "node has died" in r["end_reason"], r["end_reason"]
+    # Ray words a node's death as "node has died" or as an RPC reset, by when the driver noticed: ours
+    # come from the cluster's view of the node, and only a node's death reads so.
+    assert r["end_reason"].startswith("Ray actor died: its node is gone (Ray: "), r["end_reason"]
 
 
 def test_the_server_marks_a_run_whose_actor_died_failed_and_keeps_its_laps(report):

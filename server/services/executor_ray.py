@@ -17,13 +17,17 @@ kept in flight across `recv`s, and each acknowledges what the last one brought. 
   not the run's, so a dead run would not show on it);
 - a dead actor or node fails the pending `take` (and the `run` call) with RayActorError, which
   the handle turns into the end of the stream with the reason, as a pipe gives EOF on death;
+  ActorUnavailableError (unreachable for now) is not a death: the handle asks again until the
+  actor answers or Ray declares it dead. The reason is ours (`death_words`: "its node is gone",
+  "its worker process died"), decided by the cluster's view of the actor's node where Ray's
+  wording varies with the moment it noticed, and ends with Ray's own text;
 - one RPC carries a batch (a lockstep lap makes ~100 messages/s of sim time), and the
   mailbox's bound (a full one blocks `run_process`'s sender thread, whose outbox then drops
   live-view messages, never laps) applies the pipe's back-pressure across the network;
 - the polls are the supervisor's heartbeat: nothing polled for `orphan_s` -> the run stops
   (the robot is damped), as a run process stops when its supervisor goes.
 
-A threaded actor (max_concurrency 4) lets `take`, `stop` and `estop` run while `run` drives.
+A threaded actor (max_concurrency 6) lets `take`, `outcome`, `where`, `stop` and `estop` run while `run` drives.
 `estop()` only submits the actor call (`.remote()` queues it and returns): it never waits.
 """
 
@@ -38,7 +42,7 @@ from collections import deque
 from typing import Any
 
 import ray
-from ray.exceptions import ActorUnavailableError, RayActorError, RayError
+from ray.exceptions import ActorUnavailableError, NodeDiedError, RayActorError, RayError
 
 from controller.service import RunSpec, run_process
 from controller.service.run import raise_priority
@@ -47,6 +51,7 @@ BATCH = 256  # messages per take at most
 TAKE_WAIT_S = 0.5  # how long one take waits for a message on the actor
 MAILBOX = 256  # messages the actor holds before run_process's sender waits
 ORPHAN_S = 30.0  # no poll for this long: the supervisor is gone, the run stops
+ASK_AGAIN_S = 0.25  # an unreachable actor is asked for the run's end at most this often
 
 
 class _Mailbox:
@@ -106,6 +111,8 @@ class RunActor:
         self.box = _Mailbox()
         self.stop_event, self.estop_event = threading.Event(), threading.Event()
         self.estop_at: float | None = None  # time.time() the e-stop reached the actor
+        self._ended = threading.Event()
+        self._outcome: dict | None = None
 
     def where(self) -> dict:
         ctx = ray.get_runtime_context()
@@ -125,7 +132,15 @@ class RunActor:
         finally:
             done.set()
             self.box.close()
-        return {"code": code, "ended_at": time.time(), "estop_at": self.estop_at}
+        self._outcome = {"code": code, "ended_at": time.time(), "estop_at": self.estop_at}
+        self._ended.set()
+        return self._outcome
+
+    def outcome(self) -> dict:
+        """run()'s value, once the run has ended (waits for it): for a supervisor whose answer
+        to the run call was lost on the way."""
+        self._ended.wait()
+        return self._outcome
 
     def _watch_supervisor(self, done: threading.Event) -> None:
         while not done.wait(1.0):
@@ -153,6 +168,8 @@ class RayRunHandle:
         self.run_id, self.actor = run_id, actor
         self.take_wait_s, self.batch = take_wait_s, batch
         self.done_ref = actor.run.remote()  # resolves when the run ends, fails when the actor dies
+        self._where_ref = actor.where.remote()  # its node, for the words of a death
+        self._asked_at = -float("inf")
         self._buf: deque = deque()
         self._seq = 0  # the last message received (the next take acknowledges it)
         self._pending = None  # the take in flight
@@ -172,18 +189,50 @@ class RayRunHandle:
     # --- liveness
     def _settle(self, timeout: float | None) -> bool:
         """Whether the run has ended (wait up to `timeout` for it); its outcome recorded."""
-        if self._outcome is not None:
-            return True
-        ready, _ = ray.wait([self.done_ref], timeout=timeout)
-        if not ready:
-            return False
-        try:
-            self._outcome = ray.get(self.done_ref)
-        except RayError as exc:  # the actor, its worker or its node died (or we killed it)
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self._outcome is None:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            ready, _ = ray.wait([self.done_ref], timeout=left)
+            if not ready:
+                return False
+            try:
+                self._outcome = ray.get(self.done_ref)
+            except ActorUnavailableError:  # unreachable for now, maybe not dead: ask for the end again
+                if not self._ask_again(deadline):
+                    return False
+            except RayError as exc:  # the actor, its worker or its node died (or we killed it)
+                self._died(exc)
+        return True
+
+    def _ask_again(self, deadline: float | None) -> bool:
+        """done_ref anew (the actor's outcome call), at most every ASK_AGAIN_S; False when the
+        deadline comes first."""
+        wait = self._asked_at + ASK_AGAIN_S - time.monotonic()
+        if wait > 0:
+            if deadline is not None and time.monotonic() + wait > deadline:
+                return False
+            time.sleep(wait)
+        self._asked_at = time.monotonic()
+        self.done_ref = self.actor.outcome.remote()
+        return True
+
+    def _died(self, exc: BaseException) -> None:
+        if self._outcome is None:
             code = -signal.SIGKILL if self._killed else 1
             self._outcome = {"code": code, "ended_at": None, "estop_at": None}
-            self.end_reason = "killed (ray.kill)" if self._killed else f"Ray actor died: {_one_line(exc)}"
-        return True
+        if self.end_reason is None:
+            self.end_reason = "killed (ray.kill)" if self._killed else death_words(exc, self._node_alive())
+
+    def _node_alive(self) -> bool | None:
+        """Whether the cluster holds the actor's node alive (None: not known)."""
+        try:
+            ready, _ = ray.wait([self._where_ref], timeout=0)
+            if not ready:
+                return None
+            node = ray.get(self._where_ref)["node_id"]
+            return next((bool(n["Alive"]) for n in ray.nodes() if n["NodeID"] == node), None)
+        except RayError:  # it died before it said where it was
+            return None
 
     def is_alive(self) -> bool:
         return not self._closed and not self._settle(0)
@@ -214,7 +263,7 @@ class RayRunHandle:
 
     def where(self, timeout: float = 30.0) -> dict:
         """{"pid", "node_id", "actor_id"} of the actor (blocks: for tests and tools)."""
-        return ray.get(self.actor.where.remote(), timeout=timeout)
+        return ray.get(self._where_ref, timeout=timeout)
 
     # --- messages
     def recv(self, timeout: float) -> dict[str, Any] | None:
@@ -234,8 +283,8 @@ class RayRunHandle:
             return None
         except RayActorError as exc:  # dead: what it sent before is all there is
             self._eof = True
-            self._settle(2.0)
-            self.end_reason = self.end_reason or f"Ray actor died: {_one_line(exc)}"
+            if not self._settle(2.0):
+                self._died(exc)
             raise EOFError from None
         fresh = [m for seq, m in msgs if seq > self._seq]
         if msgs:
@@ -260,6 +309,23 @@ class RayRunHandle:
         except (RayError, ValueError):
             pass
         self._closed = True
+
+
+def death_words(exc: BaseException, node_alive: bool | None) -> str:
+    """Why an actor's run ended without its result, in our words, then Ray's. Ray words one
+    death several ways (a node's: "its node has died", or an RPC reset while the cluster had not
+    yet noticed), so the cluster's view of the node decides where it is known."""
+    ray_says = _one_line(exc)
+    text = ray_says.lower()
+    if node_alive is False or isinstance(exc, NodeDiedError) or "node has died" in text:
+        cause = "its node is gone"
+    elif "ray.kill" in text:
+        cause = "it was killed (ray.kill)"
+    elif node_alive is True or "worker process has died" in text:
+        cause = "its worker process died"
+    else:
+        cause = "it ended without its result"
+    return f"Ray actor died: {cause} (Ray: {ray_says})"
 
 
 def _one_line(exc: BaseException) -> str:
@@ -289,7 +355,7 @@ class RayExecutor:
             if self._cls is None:
                 # Never restarted or retried: a restarted actor would drive the run again from
                 # its start, beside the laps already stored; a death fails the run instead.
-                self._cls = ray.remote(num_cpus=self.num_cpus, max_concurrency=4, max_restarts=0,
+                self._cls = ray.remote(num_cpus=self.num_cpus, max_concurrency=6, max_restarts=0,
                                        max_task_retries=0)(RunActor)
             return self._cls
 
