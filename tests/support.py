@@ -16,6 +16,24 @@ def wait_until(predicate, timeout: float = 30.0, what: str = "condition", step: 
     return time.perf_counter() - t0
 
 
+# A real-time test judges its controller only where the simulated robot kept at least this share of
+# the wall clock; below it the machine is too slow for real time, which is not a controller fault.
+KEPT_UP_MIN = 0.6
+
+
+def kept_up_or_skip(kept: float | None, what: str = "the simulated robot", minimum: float = KEPT_UP_MIN) -> float:
+    """The share of the wall clock `what` kept (capped at 1), to scale what the test expects of
+    the controller; skips the test, saying so, where it kept less than `minimum`."""
+    import pytest
+
+    if kept is None:
+        raise AssertionError(f"{what} never reported its clock")
+    if kept < minimum:
+        pytest.skip(f"this machine is too slow for real time: {what} kept {kept:.0%} of the wall clock "
+                    f"(at least {minimum:.0%} needed to judge the controller)")
+    return min(1.0, kept)
+
+
 def api_client(tmp_path_factory, token: str, max_concurrent_runs: int):
     """A TestClient of the API on its own SQLite file (a generator: `yield from` it in a fixture)."""
     from fastapi.testclient import TestClient

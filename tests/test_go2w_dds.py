@@ -5,6 +5,7 @@ Each test uses its own DDS domain so a developer's running robot-sim cannot answ
 """
 
 import dataclasses
+import re
 import signal
 import struct
 import subprocess
@@ -17,13 +18,14 @@ import numpy as np
 import pytest
 
 from controller.loop import run_laps
-from controller.robot.legs import lean_leg_angles
+from controller.robot.legs import JointTargets, lean_leg_angles
 from controller.mpc.solver import MPC
 from controller.params import Params, with_overrides
 from controller.link import msgs
 from controller.plants.base import PlantError
 from controller.link.plant import Go2WDDSPlant
 from controller.link.sim import Go2WSimServer, command_ok, targets_from_lowcmd
+from support import kept_up_or_skip
 
 _DOMAINS = iter(range(41, 90))
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,6 +132,25 @@ def link():
     sim.stop()
 
 
+def test_the_plant_measures_the_robots_clock_against_the_wall_clock(link):
+    p, sim, plant = link
+    assert plant.kept_up() is None  # no run yet
+    robot0, wall0 = sim.plant.t, time.monotonic()  # the run begins after reset: bounds from above
+    plant.reset()
+    assert (plant.stats["robot_s"], plant.stats["wall_s"]) == (0.0, 0.0) and plant.kept_up() is None
+    ll = plant.make_lowlevel(p)
+    stand = JointTargets(q_des=lean_leg_angles(0.0, plant.geometry, p.model_based.knee_margin),
+                         qd_des=np.zeros(16), kp=ll.kp, kd=ll.kd)
+    t_run = time.monotonic()
+    while time.monotonic() - t_run < 0.5:
+        plant.step(stand, p.plant.dt)
+        time.sleep(p.plant.dt)
+    st = plant.stats
+    assert 0.0 < st["robot_s"] <= sim.plant.t - robot0  # the mocap stamps: the robot's own time
+    assert 0.0 < st["wall_s"] <= time.monotonic() - wall0
+    assert plant.kept_up() == pytest.approx(st["robot_s"] / st["wall_s"])
+
+
 def test_reset_stands_the_robot_where_it_is(link):
     p, sim, plant = link
     plant.reset()
@@ -189,9 +210,12 @@ def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline, lowlevel):
         sim.send_signal(signal.SIGINT)
         _, err = sim.communicate(timeout=30)
     s = res.samples
-    why = f"{res.status} {res.events} {err.strip()}"
+    why = f"{res.status} {res.events} {err.strip()} link {plant.stats}"
+    # The robot runs on its own wall clock in another process: on a loaded machine it falls behind
+    # (the controller is not to blame). Judge the drive against the robot seconds it had.
+    kept = kept_up_or_skip(plant.kept_up())
     assert res.status == "timeout" and res.summary["rollovers"] == 0, why
-    assert s["progress_m"][-1] > 2.5, why  # ~4 m in 4 s from a standing start
+    assert s["progress_m"][-1] > 2.5 * kept, why  # ~4 m in 4 s of the robot's time from a standing start
     assert np.max(np.abs(s["cte"])) < 0.5, why
     assert np.all(np.isfinite(s["load_fr"])) and np.mean(s["load_fr"]) > 10.0, why
     assert plant.stats["commands"] > 1000 and plant.stats["states"] > 1000, plant.stats
@@ -227,7 +251,10 @@ def test_robot_sim_command_serves_and_reports(tmp_path):
     out = subprocess.run([exe, "robot-sim", "--domain", str(domain), "--duration", "0.5"], capture_output=True,
                          text=True, timeout=60, cwd=ROOT)
     assert out.returncode == 0, out.stderr
-    assert "robot-sim: 250 steps" in out.stderr
+    assert "robot-sim: 250 steps" in out.stderr and re.search(r"kept \d+% of the wall clock", out.stderr), out.stderr
+    assert "scheduling" in out.stderr
     bad = subprocess.run([exe, "robot-sim", "--track", str(tmp_path / "none.json")], capture_output=True, text=True,
                          timeout=60, cwd=ROOT)
     assert bad.returncode == 2 and bad.stderr.startswith("error:")
+    bad = subprocess.run([exe, "robot-sim", "--priority", "fifo"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert bad.returncode == 2 and "unknown --priority 'fifo'" in bad.stderr

@@ -21,6 +21,10 @@ Runs on the wall clock only. `reset` does not move the robot anywhere: it waits 
 streams, then brings the legs from where they are to the level stance over `dds.stand_s`
 (wheels damped), and the run starts from the measured state (`standing_start`). `end_run`
 sends damping-only commands (Kp 0, Kd `dds.damping_kd`) for `dds.damping_s`.
+The robot's clock against the wall clock: `stats["robot_s"]` / `stats["wall_s"]` are how far
+the mocap stamps moved and how much wall time passed since the run began (`kept_up()`, their
+ratio): a simulated robot on a loaded machine falls behind the wall clock (the controller is not
+to blame), a motion-capture bridge that lags shows the same.
 Stop: `bind_stop(event)` (anything with is_set(), the run's stop event) or `request_stop()`.
 A stop while `reset` waits for the robot or stands it up damps at once (`dds.damping_s`) and
 raises LinkStopped (a PlantError); so does any other failure inside reset (no robot, link lost
@@ -121,6 +125,7 @@ class Go2WDDSPlant:
         self._target: JointTargets | None = None
         self._msg: LowCmd_ | None = None
         self.stats = {"commands": 0, "states": 0, "mocap": 0, "clamped": 0, "damping": 0}
+        self._clock0: tuple[float, float] | None = None  # (mocap stamp, monotonic) when the run began
         self._unsafe_seen = False
 
     # ------------------------------------------------------------------ stop
@@ -160,6 +165,9 @@ class Go2WDDSPlant:
             self.stats["mocap"] += 1
             if mocap.stamp != self._stamp:
                 self._stamp, self._stamp_at = mocap.stamp, now
+                if self._clock0 is not None:
+                    self.stats["robot_s"] = round(mocap.stamp - self._clock0[0], 4)
+                    self.stats["wall_s"] = round(now - self._clock0[1], 4)
 
     def _where(self) -> str:
         return f"DDS domain {self.domain}" + (f", interface {self.interface}" if self.interface else "")
@@ -240,6 +248,8 @@ class Go2WDDSPlant:
             self._damp_for(dp.damping_s)
             raise
         self._t = 0.0
+        self._clock0 = (float(self._stamp), self._stamp_at)
+        self.stats["robot_s"] = self.stats["wall_s"] = 0.0
 
     def _raise_if_stopped(self, during: str, t0: float) -> None:
         if self.stop_requested():
@@ -327,6 +337,12 @@ class Go2WDDSPlant:
     def wheel_loads(self) -> np.ndarray | None:
         f = np.asarray(self._low.foot_force, dtype=float)
         return f if np.max(f) >= self.params.dds.foot_force_min_n else None
+
+    def kept_up(self) -> float | None:
+        """The robot's seconds per wall-clock second since the run began (None before it has
+        run for a tenth of a second)."""
+        wall = self.stats.get("wall_s", 0.0)
+        return self.stats.get("robot_s", 0.0) / wall if wall >= 0.1 else None
 
     def _check_events(self) -> None:
         mp = self.params.mujoco  # the same event limits as the simulated robot

@@ -148,7 +148,9 @@ class Go2WSimServer:
     # ------------------------------------------------------------------ the wall clock
 
     def run(self, duration_s: float | None = None, stop: threading.Event | None = None) -> dict:
-        """Step on the wall clock until `duration_s` passes or `stop` is set; returns the stats."""
+        """Step on the wall clock until `duration_s` passes or `stop` is set; returns the stats
+        and "kept_up": the simulated seconds per wall-clock second it managed (a step behind
+        the clock is followed at once by the next, so a loaded machine shows as < 1)."""
         stop = stop or self._stop
         dt = self.plant.model.opt.timestep
         t0 = time.monotonic()
@@ -161,7 +163,8 @@ class Go2WSimServer:
                 time.sleep(ahead)
             elif ahead < -0.01:
                 self.stats["late_steps"] += 1
-        return dict(self.stats)
+        wall = time.monotonic() - t0
+        return {**self.stats, "kept_up": k * dt / wall if wall > 0 else 1.0}
 
     def start(self) -> "Go2WSimServer":
         """Run in a background thread (tests); `stop()` ends it."""

@@ -19,6 +19,8 @@ def robot_sim(
     interface: Annotated[str, typer.Option("--interface", help="Network interface to bind.")] = "lo",
     duration: Annotated[Optional[float], typer.Option("--duration", help="Stop after this many seconds (default: Ctrl-C).")] = None,
     params_file: Annotated[Optional[Path], typer.Option("--params", help="TOML/JSON parameter overrides.")] = None,
+    priority: Annotated[str, typer.Option("--priority", help="realtime: a higher share of the CPU (nice -10, best "
+                                          "effort), as the robot's firmware has; normal: as any process.")] = "realtime",
 ) -> None:
     """Serve rt/lowstate and rt/rollrace/mocap from MuJoCo and obey rt/lowcmd, on the wall clock.
 
@@ -38,6 +40,8 @@ def robot_sim(
         fail(f"cannot read {track}: {exc.strerror}")
     if robot_model is not None and not robot_model.is_file():
         fail(f"robot model not found: {robot_model}")
+    if priority not in ("realtime", "normal"):
+        fail(f"unknown --priority {priority!r} (use realtime or normal)")
     from controller.link.sim import Go2WSimServer
 
     try:
@@ -48,11 +52,26 @@ def robot_sim(
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    typer.echo(f"robot-sim: Go2-W at the start of {trk.name} on DDS domain {domain}, interface {interface}; Ctrl-C stops",
-               err=True)
+    typer.echo(f"robot-sim: Go2-W at the start of {trk.name} on DDS domain {domain}, interface {interface}, "
+               f"{_raise_share() if priority == 'realtime' else 'normal'} scheduling; Ctrl-C stops", err=True)
     stats = sim.run(duration_s=duration, stop=stop)
     typer.echo(f"robot-sim: {stats['steps']} steps, {stats['commands']} commands taken, "
-               f"{stats['rejected']} rejected (CRC/head), {stats['late_steps']} late steps", err=True)
+               f"{stats['rejected']} rejected (CRC/head), {stats['late_steps']} late steps, "
+               f"kept {stats['kept_up']:.0%} of the wall clock", err=True)
+
+
+def _raise_share() -> str:
+    """A nice level, not SCHED_FIFO: a simulator that falls behind steps flat out to catch up,
+    and at FIFO it would starve the controller it serves on a small machine."""
+    import os
+
+    from controller.service.run import RT_NICE
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, RT_NICE)
+        return f"nice {RT_NICE}"
+    except (AttributeError, PermissionError, OSError):
+        return "normal (no privilege for more)"
 
 
 def register(app: typer.Typer) -> None:
