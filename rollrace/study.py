@@ -135,22 +135,36 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[-1].strip() if lines else ''}"[:300]
 
 
-def run_sequential(tasks: list[PointTask], on: Progress) -> Outcome:
+def _check_stop(stop) -> None:
+    """KeyboardInterrupt once `stop` (anything with is_set(), or None) is set: the study ends
+    between points as on Ctrl-C, its stored runs kept. A SIGINT that lands inside a CasADi solve
+    comes back as that solve's error and the run goes on; the flag it set ends the study here."""
+    if stop is not None and stop.is_set():
+        raise KeyboardInterrupt("the study was asked to stop")
+
+
+def run_sequential(tasks: list[PointTask], on: Progress, stop=None) -> Outcome:
     out = Outcome()
     for t in tasks:
+        _check_stop(stop)
         out.settle(t, lambda: execute_point(t), on)
     return out
 
 
-def run_pool(tasks: list[PointTask], on: Progress, workers: int = 2) -> Outcome:
+def run_pool(tasks: list[PointTask], on: Progress, workers: int = 2, stop=None) -> Outcome:
     import multiprocessing
 
     out = Outcome()
     # spawn: fresh interpreters, as Ray's workers are (and no fork of the driver's threads)
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(execute_point, t): t for t in tasks}
-        for fut in as_completed(futures):
-            out.settle(futures[fut], fut.result, on)
+        try:
+            for fut in as_completed(futures):
+                out.settle(futures[fut], fut.result, on)
+                _check_stop(stop)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)  # the points not started never start
+            raise
     return out
 
 
@@ -187,7 +201,7 @@ def ray_init(address: str | None = None, num_cpus: int | None = None):
     return ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, configure_logging=False)
 
 
-def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX_RETRIES) -> Outcome:
+def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX_RETRIES, stop=None) -> Outcome:
     """The tasks on the Ray cluster this process is connected to (ray_init first)."""
     import ray
 
@@ -199,10 +213,16 @@ def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX
     refs = {remote.remote(t): t for t in tasks}
     out = Outcome()
     pending = list(refs)
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
-        for ref in ready:
-            out.settle(refs[ref], lambda: ray.get(ref), on)
+    try:
+        while pending:
+            _check_stop(stop)
+            ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+            for ref in ready:
+                out.settle(refs[ref], lambda: ray.get(ref), on)
+    except BaseException:
+        for ref in pending:  # the points not done are not run (a running one is stopped)
+            ray.cancel(ref, force=True)
+        raise
     return out
 
 
@@ -251,8 +271,10 @@ def finish(prep: Prepared, out: Outcome, parquet: str | Path | None, wall_s: flo
 
 def run_study(prep: Prepared, executor: str = "ray", on: Progress | None = None, *, address: str | None = None,
               num_cpus: int | None = None, max_retries: int = DEFAULT_MAX_RETRIES, workers: int = 2,
-              parquet: str | Path | None = None) -> dict[str, Any]:
-    """Run a prepared study's remaining points; the summary (see `finish`)."""
+              parquet: str | Path | None = None, stop=None) -> dict[str, Any]:
+    """Run a prepared study's remaining points; the summary (see `finish`). `stop` (anything
+    with is_set()): once set, no further point starts and KeyboardInterrupt ends the study
+    (marked incomplete, resumable), as on Ctrl-C."""
     if executor not in EXECUTORS:
         raise StudyError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
     on = on or (lambda kind, info: None)
@@ -261,11 +283,11 @@ def run_study(prep: Prepared, executor: str = "ray", on: Progress | None = None,
     try:
         if prep.tasks and executor == "ray":
             ray_init(address, num_cpus)
-            out = run_ray(prep.tasks, on, max_retries)
+            out = run_ray(prep.tasks, on, max_retries, stop=stop)
         elif prep.tasks and executor == "pool":
-            out = run_pool(prep.tasks, on, workers)
+            out = run_pool(prep.tasks, on, workers, stop=stop)
         elif prep.tasks:
-            out = run_sequential(prep.tasks, on)
+            out = run_sequential(prep.tasks, on, stop=stop)
     except BaseException:  # interrupted, or no cluster: what is stored stays, the study is resumable
         _mark_incomplete(prep)
         raise

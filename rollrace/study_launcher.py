@@ -185,11 +185,19 @@ def main(argv: list[str]) -> int:
     from rollrace.study import prepare, run_study
 
     job = json.loads(argv[0])
+    stop = threading.Event()
+
+    def interrupt(signum, frame):  # the launcher's SIGINT: at once where Python runs, else between points
+        stop.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
     try:
         prep = prepare(job["spec"], job["database_url"], job["raceline_dir"])
         summary = run_study(prep, job["executor"], address=job.get("address"), num_cpus=job.get("num_cpus"),
                             max_retries=job.get("max_retries", 3), workers=job.get("workers", 2),
-                            parquet=job["parquet"])
+                            parquet=job["parquet"], stop=stop)
     except (StudyError, ServiceError, ConnectionError) as exc:
         print(f"error: {exc}", flush=True)
         return 2

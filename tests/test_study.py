@@ -143,6 +143,38 @@ def test_sequential_study_stores_each_point_once_and_resumes(tmp_path, monkeypat
         prepare(tmp_path / "s.toml", url)
 
 
+def test_a_stop_ends_the_study_between_points_and_it_resumes(tmp_path, monkeypatch):
+    """The driver's stop flag (its SIGINT, whether or not a CasADi solve swallowed the interrupt):
+    no point starts after it, the study is marked incomplete, and a resume runs only the rest."""
+    import threading
+
+    from rollrace.study import prepare, run_study
+    from server.db.store import Store
+    from server.db.studies import StudyStore
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.toml").write_text(f'name = "stopped"\ntrack = "{TRACK}"\nroll = ["on"]\nlaps = 1\n'
+                                     f'[axes]\n"mpc.bounds.v_max" = [2.5, 3.0, 3.5]\n')
+    url = f"sqlite:///{tmp_path / 'db.sqlite'}"
+    prep = prepare(tmp_path / "s.toml", url)
+    stop = threading.Event()
+    seen = []
+
+    def on(kind, info):
+        seen.append(kind)
+        stop.set()  # after the first point, as a SIGINT inside its solves would have
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(prep, "sequential", on=on, stop=stop)
+    assert seen == ["done"]
+    with Store(url, migrate=False) as store:
+        studies = StudyStore(store)
+        assert studies.get_study(prep.study["id"])["status"] == "incomplete"
+        assert len(studies.study_runs(prep.study["id"])) == 1
+    again = prepare(tmp_path / "s.toml", url)
+    assert (len(again.tasks), again.skipped) == (2, 1)
+
+
 def test_a_point_run_is_stored_once_on_both_databases(db_url):
     """Whole runs, one per (study, point), also when two writers race past the first check."""
     from rollrace.bench.ingest import synthetic_lap
