@@ -206,10 +206,24 @@ def test_the_list_comes_in_pages_with_tag_filters(client):
 @pytest.mark.parametrize("query, fragment", [
     ("limit=501", "limit"), ("limit=0", "limit"), ("offset=-1", "offset"), ("limit=many", "limit"),
     ("tag=two%20words", "letters, digits"), (f"tag={'x' * 41}", "longer than 40"), ("status=flying", "status"),
+    # past 2^63 SQLite's driver overflowed (a 500); 1000 tags nested past the database's limit (a 503)
+    ("offset=9223372036854775808", "offset"), ("offset=2147483648", "less than or equal to 2147483647"),
+    ("offset=1e20", "offset"), ("&".join(f"tag=t{i}" for i in range(1000)), "at most 20 tags"),
+    ("&".join(f"tag=t{i}" for i in range(21)), "got 21"),
 ])
 def test_bad_list_queries_are_one_line_422s(client, query, fragment):
     r = client.get(f"/api/runs?{query}")
     assert r.status_code == 422 and fragment in _one_line(r), r.text
+
+
+def test_twenty_tags_and_the_last_offset_are_still_a_list(client):
+    r = client.get("/api/runs?" + "&".join(["tag=t0"] * 1000 + [f"tag=t{i}" for i in range(20)]))
+    assert r.status_code == 200 and r.json() == []  # repeats count once: 20 tags
+    r = client.get("/api/runs?offset=2147483647")
+    assert r.status_code == 200 and r.json() == [] and int(r.headers["X-Total-Count"]) >= 0
+    r = client.get("/api/studies?offset=9223372036854775808")
+    assert r.status_code == 422 and "offset" in _one_line(r), r.text
+    assert client.get("/api/studies?offset=2147483647").json()["items"] == []
 
 
 # --------------------------------------------------------------------------- the read cache

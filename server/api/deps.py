@@ -8,6 +8,11 @@ from dataclasses import dataclass
 from fastapi import HTTPException, Request
 
 
+# A page's offset at most: past it a list is empty anyway, and beyond 2^63 SQLite's driver
+# overflows (a 500) where PostgreSQL answers; the same bound as the ids' (32-bit columns).
+OFFSET_MAX = 2 ** 31 - 1
+
+
 @dataclass
 class AppState:
     settings: object

@@ -10,7 +10,7 @@ from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 from controller.registry import lowlevel_choices
 from controller.run_inputs import RUN_LIMITS, limits, with_lowlevel
-from server.api.deps import AppState, require_operator, state
+from server.api.deps import OFFSET_MAX, AppState, require_operator, state
 from server.api.read_cache import cache_key
 from server.db.models import ACTIVE_STATUSES, RUN_STATUSES
 from server.errors import Conflict
@@ -91,7 +91,7 @@ def estop(st: AppState = Depends(state)) -> dict:
 async def list_runs(request: Request, track_id: int | None = None, plant: str | None = None,
                     roll: bool | None = None, status: Status | None = None,
                     tag: list[str] = Query([], description="runs having every one of these tags (repeatable)"),
-                    limit: int = Query(PAGE_DEFAULT, ge=1, le=PAGE_MAX), offset: int = Query(0, ge=0),
+                    limit: int = Query(PAGE_DEFAULT, ge=1, le=PAGE_MAX), offset: int = Query(0, ge=0, le=OFFSET_MAX),
                     st: AppState = Depends(state)) -> Response:
     """One page of runs, newest first; `X-Total-Count` says how many match the filters, and a
     `Link: <...>; rel="next"` header points to the next page while there is one."""

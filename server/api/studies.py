@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Path, Query, Request
 from fastapi.concurrency import run_in_threadpool
 
-from server.api.deps import AppState, require_operator, state
+from server.api.deps import OFFSET_MAX, AppState, require_operator, state
 
 router = APIRouter(prefix="/api", tags=["studies"])
 
@@ -28,7 +28,7 @@ async def start_study(request: Request, st: AppState = Depends(state)) -> dict:
 
 
 @router.get("/studies")
-def list_studies(limit: int = Query(50, ge=1, le=500), offset: int = Query(0, ge=0),
+def list_studies(limit: int = Query(50, ge=1, le=500), offset: int = Query(0, ge=0, le=OFFSET_MAX),
                  st: AppState = Depends(state)) -> dict:
     """Studies, newest first: {"items", "total", "limit", "offset"}."""
     return st.studies.list(limit, offset)

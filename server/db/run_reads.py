@@ -65,7 +65,10 @@ def filtered(q, track_id: int | None = None, plant: str | None = None, roll: boo
         if status not in RUN_STATUSES:
             raise InvalidInput(f"unknown run status '{status}' (one of {', '.join(RUN_STATUSES)})")
         q = q.where(Run.status == status)
-    for tag in sorted({require_tag(t) for t in tags or ()}):
+    wanted = sorted({require_tag(t) for t in tags or ()})
+    if len(wanted) > TAGS_MAX:  # no run can match, and each tag is a clause the database must nest
+        raise InvalidInput(f"filter by at most {TAGS_MAX} tags (a run has at most {TAGS_MAX}), got {len(wanted)}")
+    for tag in wanted:
         q = q.where(Run.id.in_(select(RunTag.run_id).where(RunTag.tag == tag)))
     return q
 
