@@ -143,6 +143,18 @@ def test_a_finished_run_is_deleted_with_its_laps_samples_and_tags(client):
     assert r.status_code == 404 and str(rid) in _one_line(r)
 
 
+def test_a_run_stopped_before_it_drove_has_no_report_in_any_format_and_says_why(client):
+    store = _store(client)
+    rid = make_run(store, store.get_track_by_name("L-track")["id"])["id"]
+    store.set_run_status(rid, "stopped", error="stopped while queued")
+    try:
+        for fmt in ("pdf", "html", "csv", "parquet", "rrd"):  # each was a 500 ("no 'samples' columns")
+            r = client.get(f"/api/runs/{rid}/report.{fmt}")
+            assert r.status_code == 409 and f"run {rid} has no samples (stopped" in _one_line(r), (fmt, r.text)
+    finally:
+        assert client.delete(f"/api/runs/{rid}", headers=AUTH).status_code == 200
+
+
 def test_a_run_left_queued_or_running_is_not_deleted(client):
     # A run the database has as queued or running (another server's, say): 409, kept.
     store = _store(client)

@@ -52,7 +52,12 @@ def run_report(run_id: int, fmt: str, st: AppState = Depends(state)) -> Response
 
     if fmt not in REPORT_FORMATS:
         raise HTTPException(404, f"unknown report format '{fmt}' (available: {', '.join(sorted(REPORT_FORMATS))})")
-    data, media_type, filename = build_run_report(_doc(st, run_id), fmt)
+    doc = _doc(st, run_id)
+    if not doc["samples"]:
+        why = doc["meta"]["status"] + (f": {doc['summary'].get('error')}" if doc["summary"].get("error") else "")
+        raise HTTPException(409, f"run {run_id} has no samples ({why}): it ended before it drove, so there is no "
+                                 f"report of it; its parameters and status are at GET /api/runs/{run_id}")
+    data, media_type, filename = build_run_report(doc, fmt)
     return Response(data, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
 
 
