@@ -230,6 +230,12 @@ def slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower()[:80] or "study"
 
 
+def parquet_name(prep: Prepared) -> str:
+    """The study's Parquet file name: its id first, so two names with one slug (`..` and a
+    name in another script both give "study") never share a file."""
+    return f"study-{prep.study['id']}-{slug(prep.spec.name)}.parquet"
+
+
 def write_parquet(prep: Prepared, path: str | Path) -> tuple[Path, int]:
     """The study's runs (all sessions) as one Parquet file, one row per run; (path, rows)."""
     import pyarrow as pa
@@ -258,7 +264,7 @@ def finish(prep: Prepared, out: Outcome, parquet: str | Path | None, wall_s: flo
         stored = len(studies.done_points(prep.study["id"]))
         complete = stored >= len(prep.points)
         studies.set_status(prep.study["id"], "completed" if complete else "incomplete")
-    path, n_rows = write_parquet(prep, parquet or Path("data/studies") / f"{slug(prep.spec.name)}.parquet")
+    path, n_rows = write_parquet(prep, parquet or Path("data/studies") / parquet_name(prep))
     statuses = dict(Counter(r["status"] for r in out.done))
     return {"study_id": prep.study["id"], "name": prep.spec.name, "points": len(prep.points),
             "skipped": prep.skipped, "submitted": len(prep.tasks),

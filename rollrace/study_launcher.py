@@ -78,7 +78,7 @@ class StudyLauncher:
 
     def launch(self, spec_path: Path) -> dict[str, Any]:
         from controller.study import StudyError
-        from rollrace.study import prepare, slug
+        from rollrace.study import parquet_name, prepare
 
         with self._lock:  # one check-and-start at a time: a study never gets two drivers here
             try:
@@ -89,7 +89,7 @@ class StudyLauncher:
             sid = prep.study["id"]
             if self._drivers.get(sid, {}).get("alive"):
                 raise Conflict(f"study {sid} ('{prep.spec.name}') is already running on this server")
-            parquet = self.dir / "studies" / f"{slug(prep.spec.name)}.parquet"
+            parquet = self.dir / "studies" / parquet_name(prep)
             d = {"mode": "thread" if self.in_process else "process", "executor": self.executor, "alive": True,
                  "exit_code": None, "error": None, "summary": None, "parquet": str(parquet), "log": None}
             self._drivers[sid] = d

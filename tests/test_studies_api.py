@@ -8,6 +8,7 @@ study's real code (prepare, run_study, every point driven and stored) without Ra
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
@@ -107,6 +108,10 @@ def test_the_same_spec_as_toml_resumes_and_redoes_nothing(client, small_study):
     ([1, 2], "json", "must be a JSON object"),
     ("{not json", "json", "not valid JSON"),
     ('name = "x"\ntrack = ', "toml", "not valid TOML"),
+    # each was a 500 (MemoryError listing 10**18 seeds; RecursionError in the parsers)
+    ({**SPEC, "seeds": {"count": 10**18}}, "json", "seeds.count 1000000000000000000 makes more than"),
+    ('{"a":' * 100_000 + "1" + "}" * 100_000, "json", "nested too deep"),
+    ("a = " + "[" * 10_000 + "]" * 10_000, "toml", "nested too deep"),
 ])
 def test_bad_specs_are_a_422_with_one_line(client, body, ctype, needle):
     import json
@@ -117,6 +122,26 @@ def test_bad_specs_are_a_422_with_one_line(client, body, ctype, needle):
     assert r.status_code == 422, r.text
     detail = r.json()["detail"]
     assert needle in detail and "\n" not in detail, detail
+
+
+def test_a_refused_spec_writes_no_file(client):
+    specs = client.app.state.rollrace.studies.dir / "specs"
+    before = set(specs.glob("*")) if specs.exists() else set()
+    r = client.post("/api/studies", json={**SPEC, "name": "a\x00b"}, headers=AUTH)  # refused by the launch
+    assert r.status_code == 422 and "NUL" in r.json()["detail"], r.text
+    assert (set(specs.glob("*")) if specs.exists() else set()) == before
+
+
+def test_names_with_one_slug_get_a_parquet_file_each(client):
+    paths = {}
+    for name in ("..", "\u00e9\u540d\u524d"):  # both slug to "study": they shared study.parquet
+        r = client.post("/api/studies", json={**SPEC, "name": name, "roll": ["on"]}, headers=AUTH)
+        assert r.status_code == 202, r.text
+        done = _finished(client, r.json()["id"])
+        assert done["status"] == "completed", done
+        paths[done["id"]] = Path(done["driver"]["summary"]["parquet"])
+    assert [p.name for p in paths.values()] == [f"study-{sid}-study.parquet" for sid in paths]
+    assert all(p.is_file() for p in paths.values())
 
 
 def test_the_readme_spec_with_its_relative_track_path_is_accepted_as_a_file_under_tracks(client):

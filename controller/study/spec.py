@@ -141,6 +141,8 @@ def _seeds(raw: Any) -> tuple[int, ...]:
         n = raw["count"]
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise StudyError(f"seeds.count must be a positive integer, got {n!r}")
+        if n > MAX_POINTS:  # refused before the seeds are listed (10**18 of them fill no memory)
+            raise StudyError(f"seeds.count {n} makes more than {MAX_POINTS} runs")
         return tuple(range(n))
     seeds = _list(raw, "seeds")
     try:

@@ -53,7 +53,7 @@ def study_cmd(
                                                                             "else sqlite:///data/rollrace.db); "
                                                                             "workers write to it."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Parquet file (default "
-                                                                         "data/studies/<name>.parquet)."),
+                                                                         "data/studies/study-<id>-<name>.parquet)."),
     executor: str = typer.Option("ray", "--executor", help="ray (default), pool (a local process pool) or "
                                                            "sequential: the same tasks without Ray."),
     num_cpus: Optional[int] = typer.Option(None, "--num-cpus", min=1, help="CPUs of a local Ray (default: all)."),

@@ -49,6 +49,9 @@ class StudyLauncher(Protocol):
         """Interrupt the drivers still running (their studies stay resumable)."""
 
 
+TOO_DEEP = "the study spec is nested too deep (a spec is a table of lists and tables a few levels deep)"
+
+
 def spec_table(body: bytes, content_type: str) -> dict[str, Any]:
     """The posted spec as a table: a JSON object (application/json), else TOML text."""
     if "json" in content_type.lower():
@@ -56,6 +59,8 @@ def spec_table(body: bytes, content_type: str) -> dict[str, Any]:
             data = json.loads(body or b"null")
         except (ValueError, UnicodeDecodeError) as exc:
             raise InvalidInput(f"the study spec is not valid JSON: {exc}") from None
+        except RecursionError:
+            raise InvalidInput(TOO_DEEP) from None
         if not isinstance(data, dict):
             raise InvalidInput("the study spec must be a JSON object (the TOML spec's table)")
         return data
@@ -65,6 +70,8 @@ def spec_table(body: bytes, content_type: str) -> dict[str, Any]:
         raise InvalidInput("the study spec is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise InvalidInput(f"the study spec is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise InvalidInput(TOO_DEEP) from None
 
 
 def slug(name: str) -> str:
@@ -119,11 +126,19 @@ class StudyService:
             raise InvalidInput(str(exc)) from None
         except (TypeError, ValueError) as exc:  # a JSON null or a mixed-type array: not TOML
             raise InvalidInput(f"the study spec has a value TOML cannot hold: {exc}") from None
+        except RecursionError:
+            raise InvalidInput(TOO_DEEP) from None
         digest = hashlib.sha1(text.encode()).hexdigest()[:12]
         path = self.dir / "specs" / f"{slug(spec.name)}-{digest}.toml"
         path.parent.mkdir(parents=True, exist_ok=True)
+        existed = path.exists()  # the same spec posted before: a resume, its file stays
         path.write_text(text)
-        study = self.launcher.launch(path)
+        try:
+            study = self.launcher.launch(path)
+        except BaseException:  # refused (a NUL in the name, a name taken...): nothing left behind
+            if not existed:
+                path.unlink(missing_ok=True)
+            raise
         out = self.detail(study["id"], rows=False)
         out["points"] = n
         return out
