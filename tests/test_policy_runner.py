@@ -260,6 +260,17 @@ def test_bad_policy_files_are_refused_with_one_line(tmp_path):
     garbage_pt.write_bytes(b"not a zip archive")
     dump_spec(spec, garbage_pt.with_suffix(".toml"))
     _one_line_error(garbage_pt, "not a loadable TorchScript model")
+    # 2 GB (sparse) networks and specs are refused by their size, before anything reads them
+    huge = tmp_path / "huge.onnx"
+    with open(huge, "wb") as f:
+        f.truncate(2 * 2**30)
+    dump_spec(spec, huge.with_suffix(".toml"))
+    assert "huge.onnx: 2048 MiB is too large" in _one_line_error(huge, "too large for a policy network")
+    big_spec = tmp_path / "bigspec.onnx"
+    big_spec.write_bytes(good.read_bytes())
+    with open(big_spec.with_suffix(".toml"), "wb") as f:
+        f.truncate(2 * 2**30)
+    assert "bigspec.toml: 2048 MiB" in _one_line_error(big_spec, "too large for a TOML policy spec")
 
 
 def test_resolve_policy_by_name_path_or_refusal(tmp_path):

@@ -11,6 +11,9 @@ class ParamsError(ValueError):
     """A parameter file or override that cannot be applied."""
 
 
+TOML_MAX_BYTES = 2**20  # our TOML files (parameters, specs, configs) are a few kB
+
+
 def read_toml(path, what: str) -> dict[str, Any]:
     """A TOML file's table; a missing, unreadable or invalid file is one ParamsError line naming
     it ("{what} not found: ..." or "...: not a readable TOML {what} (...)")."""
@@ -20,10 +23,16 @@ def read_toml(path, what: str) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise ParamsError(f"{what} not found: {p}")
+    size = p.stat().st_size
+    if size > TOML_MAX_BYTES:  # checked before reading: a 2 GB file is refused at once
+        raise ParamsError(f"{p}: {size / 2**20:.0f} MiB is too large for a TOML {what} (at most "
+                          f"{TOML_MAX_BYTES // 2**20} MiB)")
     try:
         return tomllib.loads(p.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:
         raise ParamsError(f"{p}: not a readable TOML {what} ({str(exc).splitlines()[0]})") from None
+    except RecursionError:
+        raise ParamsError(f"{p}: not a readable TOML {what} (nested too deep)") from None
 
 
 class _RuleError(ParamsError):
