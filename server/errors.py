@@ -47,3 +47,42 @@ class TooBusy(ServiceError):
     """The server has as much queued work as it takes (429): try again later."""
 
     status_code = 429
+
+
+class FailureLog:
+    """A loop's repeating failure logged once per change of state, not once per turn: the
+    first failure of a kind as one line (with its traceback only when it is not a
+    ServiceError, i.e. a bug rather than a database away), then nothing while the same one
+    repeats; when another comes, or the loop recovers, one line with the count. A PostgreSQL
+    outage wrote the live scene's traceback 20 times a second (8 MB in 45 s) before this."""
+
+    def __init__(self, log, what: str):
+        self.log, self.what = log, what
+        self.current: str | None = None  # "Type: first line" of the failure going on, or None
+        self.count = 0  # how many times in a row
+
+    @staticmethod
+    def _key(exc: BaseException) -> str:
+        text = str(exc).strip()
+        return f"{type(exc).__name__}: {text.splitlines()[0] if text else ''}".rstrip(": ")
+
+    def failed(self, exc: BaseException) -> None:
+        key = self._key(exc)
+        if key == self.current:
+            self.count += 1
+            return
+        self._close("then failed otherwise")
+        self.current, self.count = key, 1
+        if isinstance(exc, ServiceError):
+            self.log.warning("%s failed: %s", self.what, key)
+        else:
+            self.log.error("%s failed: %s", self.what, key, exc_info=exc)
+
+    def ok(self) -> None:
+        self._close("recovered")
+
+    def _close(self, how: str) -> None:
+        if self.current is not None:
+            self.log.warning("%s %s after %d failure%s in a row (%s)", self.what, how, self.count,
+                             "" if self.count == 1 else "s", self.current)
+        self.current, self.count = None, 0

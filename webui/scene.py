@@ -40,6 +40,7 @@ import numpy as np
 
 from controller.params import Params, VehicleParams
 from controller.track.geometry import TrackError, track_from_dict
+from server.errors import FailureLog
 from server.services.racelines import stored_raceline_fits
 from server.reports.draw import (
     CENTER_RGB,
@@ -645,6 +646,7 @@ class LiveScene:
         now = time.monotonic()
         next_render, next_plot, next_refresh = now, now, now + refresh_dt
         sub = self._sub
+        failures = FailureLog(log, "live scene update")
         while not self._stop.is_set():
             try:
                 wait = max(0.0, min(next_render, next_plot) - time.monotonic())
@@ -680,7 +682,8 @@ class LiveScene:
                         for replay in replays:
                             replay.refresh_runs(rows)
                     next_refresh = now + refresh_dt
-            except Exception:  # noqa: BLE001 - the view must outlive any one bad message
+                failures.ok()
+            except Exception as exc:  # noqa: BLE001 - the view must outlive any one bad message
                 self.stats["errors"] += 1
-                log.exception("live scene update failed")
+                failures.failed(exc)
                 time.sleep(0.05)

@@ -56,7 +56,7 @@ from controller.runfile import code_version
 from controller.service import RunSpec
 
 from server.db.models import ACTIVE_STATUSES, RUN_STATUSES, TERMINAL_STATUSES  # noqa: F401 - the lifecycle, for webui
-from server.errors import InvalidInput, NotFound, ServiceError, TooBusy, Unavailable
+from server.errors import FailureLog, InvalidInput, NotFound, ServiceError, TooBusy, Unavailable
 from server.services.executor import Executor, RunHandle, exit_reason, make_executor
 from server.services.run_end import RESULT_STATUS, run_error
 from server.services.live import LiveHub
@@ -371,6 +371,7 @@ class RunManager:
 
     def _housekeeping(self) -> None:
         next_beat = time.monotonic() + self.heartbeat_s
+        failures = FailureLog(log, "run manager housekeeping")
         while not self._hk_stop.wait(min(HEALTH_EVERY_S, self.heartbeat_s)):
             try:
                 self._probe = (time.monotonic(), self._probe_store())
@@ -379,10 +380,9 @@ class RunManager:
                     ids = self.active_ids()
                     if ids:
                         self.store.heartbeat(ids)
-            except ServiceError as exc:
-                log.debug("heartbeat not written: %s", exc)
-            except Exception:  # noqa: BLE001 - the housekeeper never dies
-                log.exception("run manager housekeeping failed")
+                failures.ok()
+            except Exception as exc:  # noqa: BLE001 - the housekeeper never dies
+                failures.failed(exc)
 
     # --- the worker ---------------------------------------------------------------------------
 
