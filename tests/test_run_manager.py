@@ -453,6 +453,33 @@ def test_the_queue_is_bounded(store, track, tmp_path):
     assert m.processes() == {}
 
 
+def test_thirty_concurrent_starts_fill_the_queue_exactly(store, track, tmp_path):
+    """A run was neither reserved nor queued between its insert and its place in the queue: 30
+    concurrent starts against a limit of 8 once accepted 14."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from server.errors import TooBusy
+
+    m = RunManager(store, SimpleNamespace(max_concurrent_runs=1, max_queued_runs=8, data_dir=tmp_path))
+    try:
+        first = m.start(track, "bicycle", True, 5, realtime=True)["id"]  # holds the only worker
+        wait_until(lambda: phase(m, first) in ("preparing", "driving"), 30, "the first run to start")
+
+        def start(_):
+            try:
+                return m.start(track, "bicycle", True, 1)["id"]
+            except TooBusy:
+                return None
+
+        with ThreadPoolExecutor(30) as pool:
+            got = list(pool.map(start, range(30)))
+        accepted = [r for r in got if r is not None]
+        assert len(accepted) == 8 and got.count(None) == 22, got
+        assert len(store.list_runs()) == 9  # the refused ones are not recorded
+    finally:
+        m.shutdown()
+
+
 def test_a_second_manager_on_the_same_database_spares_the_live_runs_of_the_first(store, track, tmp_path):
     from server.db.store import Store
 

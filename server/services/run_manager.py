@@ -203,15 +203,17 @@ class RunManager:
             run = self.store.create_run(req.track_id, req.plant, req.roll, req.laps, req.params.mpc.bounds.v_max,
                                         req.seed, to_dict(req.params), self.code_version, realtime=req.realtime,
                                         notes=notes)
-        finally:
+        except BaseException:
             with self._lock:
                 self._reserved -= 1
+            raise
         try:
             self.store.heartbeat([run["id"]])  # owned and alive from the start
         except ServiceError:
             pass  # the housekeeper's next beat
         a = _Active(run["id"], req)
-        with self._lock:
+        with self._lock:  # reserved until it counts as queued: no moment when it is neither
+            self._reserved -= 1
             closed = self._closed
             self._active[a.run_id] = a
             if not closed:
