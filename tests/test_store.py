@@ -118,12 +118,51 @@ def parse_ts(value: str) -> datetime:
 
 
 # ---------------------------------------------------------------- migrations
+def test_a_deleted_runs_or_tracks_id_is_never_given_again(store):
+    track = store.create_track("ids", L_TRACK)["id"]
+    a = make_run(store, track)["id"]
+    store.set_run_status(a, "completed")
+    assert store.delete_run(a)
+    b = make_run(store, track)["id"]
+    assert b > a  # SQLite without AUTOINCREMENT gave the deleted newest run's id again
+    other = store.create_track("ids-2", L_TRACK)["id"]
+    assert store.delete_track(other)
+    assert store.create_track("ids-3", L_TRACK)["id"] > other
+
+
+def test_upgrading_a_sqlite_database_with_laps_keeps_them(tmp_path):
+    """Migrations copy tables on SQLite (copy, drop, rename): with foreign keys on, the drop's
+    implicit DELETE cascaded, and upgrading a 0003 database lost every lap and sample."""
+    import sqlite3
+
+    url = f"sqlite:///{tmp_path / 'old.db'}"
+    upgrade(url, "0003")
+    con = sqlite3.connect(tmp_path / "old.db")
+    con.execute("INSERT INTO tracks (id, name, data, created_at, updated_at, version) "
+                "VALUES (1, 't', '{}', '2026-01-01', '2026-01-01', 1)")
+    con.execute("INSERT INTO runs (id, track_id, plant, roll, laps_requested, seed, params, code_version, realtime, "
+                "status, notes, created_at) VALUES (4, 1, 'bicycle', 1, 1, 0, '{}', 'x', 0, 'completed', '', '2026-01-01')")
+    con.execute("INSERT INTO laps (run_id, lap, time_s, created_at) VALUES (4, 1, 9.5, '2026-01-01')")
+    con.commit()
+    con.close()
+    upgrade(url)
+    store = Store(url, migrate=False)
+    try:
+        assert current(store.engine) == head()
+        assert [lp["time_s"] for lp in store.get_laps(4)] == [9.5]
+        with store.engine.connect() as conn:
+            assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1  # back on after the upgrade
+        assert make_run(store, 1)["id"] == 5  # the sequence starts past the copied ids
+    finally:
+        store.close()
+
+
 def test_migrations_create_every_table_and_rerun_is_a_noop(db_url):
     store = Store(db_url)
     try:
         names = set(inspect(store.engine).get_table_names())
         assert TABLES <= names, names
-        assert current(store.engine) == head() == "0005"
+        assert current(store.engine) == head() == "0006"
         upgrade(db_url)  # again: nothing to do, nothing breaks
         upgrade(store.engine)
         assert current(db_url) == head()

@@ -12,13 +12,14 @@ A new migration after a model change (then review the file it writes):
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import Engine
+from sqlalchemy import Connection, Engine
 from sqlalchemy.engine import URL
 
 from server.db.engine import make_engine, normalize_url
@@ -48,12 +49,42 @@ def upgrade(target: str | URL | Engine, revision: str = "head") -> None:
     engine = target if isinstance(target, Engine) else make_engine(target)
     try:
         cfg = alembic_config()
-        with engine.begin() as connection:
-            cfg.attributes["connection"] = connection  # env.py runs on this connection
-            command.upgrade(cfg, revision)
+        with engine.connect() as connection, foreign_keys_off(connection):
+            with connection.begin():
+                cfg.attributes["connection"] = connection  # env.py runs on this connection
+                command.upgrade(cfg, revision)
+                check_foreign_keys(connection)
     finally:
         if engine is not target:
             engine.dispose()
+
+
+@contextmanager
+def foreign_keys_off(connection: Connection):
+    """SQLite's foreign keys off while migrations copy tables (and back on after). A batch
+    migration rebuilds a table as copy, drop, rename; with foreign keys on, the drop is an
+    implicit DELETE whose ON DELETE CASCADE empties the tables that point at it: upgrading a
+    database at 0003 to 0004 lost every lap and sample. The pragma only changes outside a
+    transaction. Other databases: nothing to do."""
+    sqlite = connection.dialect.name == "sqlite"
+    if sqlite:
+        connection.exec_driver_sql("PRAGMA foreign_keys=OFF")
+        connection.commit()
+    try:
+        yield connection
+    finally:
+        if sqlite:
+            connection.rollback()  # nothing left open: the pragma applies
+            connection.exec_driver_sql("PRAGMA foreign_keys=ON")
+            connection.commit()
+
+
+def check_foreign_keys(connection: Connection) -> None:
+    """Inside the migration's transaction: a row that points at nothing fails it (rolled back)."""
+    if connection.dialect.name == "sqlite":
+        bad = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+        if bad:
+            raise RuntimeError(f"a migration left {len(bad)} rows pointing at nothing (first: {tuple(bad[0])})")
 
 
 def current(target: str | URL | Engine) -> str | None:

@@ -129,6 +129,7 @@ class Track(Base):
     """A closed track: the track JSON as in tracks/ (`segments` or `points`, `width_m`, ...)."""
 
     __tablename__ = "tracks"
+    __table_args__ = {"sqlite_autoincrement": True}  # a deleted track's id is never given again (0006)
 
     id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
@@ -181,6 +182,7 @@ class Run(Base):
         Index("ix_runs_status", "status"),
         # At most one run per study point: a retried or resumed study never stores a point twice.
         UniqueConstraint("study_id", "study_point"),
+        {"sqlite_autoincrement": True},  # a deleted run's id is never given again (migration 0006)
     )
 
     id: Mapped[int] = mapped_column(CheckedInteger, primary_key=True)

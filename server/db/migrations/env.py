@@ -34,12 +34,16 @@ def run_online() -> None:
         with context.begin_transaction():
             context.run_migrations()
         return
+    from server.db.migrate import check_foreign_keys, foreign_keys_off
+
     engine = make_engine(config.get_main_option("sqlalchemy.url"))
     try:
-        with engine.begin() as connection:
-            _configure(connection)
-            with context.begin_transaction():
-                context.run_migrations()
+        with engine.connect() as connection, foreign_keys_off(connection):
+            with connection.begin():
+                _configure(connection)
+                with context.begin_transaction():
+                    context.run_migrations()
+                check_foreign_keys(connection)
     finally:
         engine.dispose()
 
