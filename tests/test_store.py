@@ -27,6 +27,7 @@ from sqlalchemy.engine import make_url
 from server.db import (
     LAP_METRICS,
     SAMPLE_COLUMNS,
+    STALE_QUEUED_ERROR,
     STALE_RUN_ERROR,
     WHEEL_COLUMNS,
     NotFound,
@@ -581,7 +582,8 @@ def test_abort_stale_runs_keeps_completed_laps(store):
     assert after["started_at"] == store.get_run(running["id"])["started_at"]
     assert [lap["lap"] for lap in store.get_laps(running["id"])] == [1, 2]
     assert len(store.get_samples(running["id"], columns=["t"])["t"]) == 2 * SAMPLES_PER_LAP
-    assert store.get_run(queued["id"])["status"] == "aborted"
+    q = store.get_run(queued["id"])  # never drove: it says so, and why it is not queued again
+    assert q["status"] == "aborted" and q["error"] == STALE_QUEUED_ERROR and "start it again" in q["error"]
     assert store.get_run(done["id"]) == done
     assert store.abort_stale_runs() == 0
 

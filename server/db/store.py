@@ -41,7 +41,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from sqlalchemy import delete, event, insert, select, text, update
+from sqlalchemy import case, delete, event, insert, select, text, update
 from sqlalchemy.engine import URL
 from sqlalchemy.exc import DBAPIError, IntegrityError, InterfaceError, OperationalError, StatementError
 from sqlalchemy.orm import Session, sessionmaker
@@ -69,6 +69,10 @@ from server.db.rows import (
 )
 
 STALE_RUN_ERROR = "server stopped during the run"
+# Not queued again at the next start, on purpose: a run that starts by itself after a restart
+# could set a real robot moving with nobody watching. Its parameters are stored; start it again.
+STALE_QUEUED_ERROR = ("server stopped while the run was queued: it never drove, and it is not started again by "
+                      "itself after a restart (a robot must not start unattended); start it again")
 HEARTBEAT_TIMEOUT_S = 30.0  # an owner's heartbeat older than this: the owner is gone
 # What get_samples returns by default, in this order.
 SAMPLE_OUTPUT_COLUMNS: tuple[str, ...] = ("lap", *SAMPLE_COLUMNS, *WHEEL_COLUMNS)
@@ -402,7 +406,8 @@ class Store(TrackStore):
             result = s.execute(
                 update(Run)
                 .where(Run.id.in_(stale), Run.status.in_(ACTIVE_STATUSES))
-                .values(status="aborted", error=STALE_RUN_ERROR, finished_at=utcnow())
+                .values(status="aborted", finished_at=utcnow(),
+                        error=case((Run.status == "queued", STALE_QUEUED_ERROR), else_=STALE_RUN_ERROR))
             )
             return result.rowcount
 
