@@ -69,6 +69,27 @@ def test_a_library_that_will_not_load_is_rebuilt(tmp_path, monkeypatch):
     assert so.read_bytes() != junk and codegen._intact(so)
 
 
+def test_a_truncated_library_with_a_matching_checksum_is_rebuilt_not_a_sigbus(tmp_path):
+    """Truncated and its checksum written over too: dlopen mapped past the end of the file and the
+    run died of SIGBUS. The ELF check refuses it first (in a child process: a SIGBUS here would
+    take pytest with it)."""
+    build_elsewhere(tmp_path)
+    (so,) = libs(tmp_path)
+    good = so.read_bytes()
+    assert codegen.elf_problem(so) is None
+    for cut in (len(good) // 3, 2 * len(good) // 3, len(good) - 1):
+        so.write_bytes(good[:cut])
+        assert codegen.elf_problem(so), cut  # every cut shows
+    so.write_bytes(good[: 2 * len(good) // 3])
+    (so.parent / (so.name + ".sha256")).write_text(hashlib.sha256(so.read_bytes()).hexdigest())
+    code = ("import tests.test_codegen_cache as t, controller.mpc.codegen as c\n"
+            "f = c.compiled(t.fun()); t.check(f); print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "ROLLRACE_CACHE": str(tmp_path)}, cwd=str(Path(__file__).resolve().parents[1]))
+    assert out.returncode == 0 and out.stdout.strip() == "ok", (out.returncode, out.stderr[-500:])
+    assert so.stat().st_size == len(good) and codegen._intact(so)  # built again
+
+
 def test_a_library_without_checksum_is_rebuilt(tmp_path, monkeypatch):
     build_elsewhere(tmp_path)
     (so,) = libs(tmp_path)

@@ -5,7 +5,8 @@ runs it several times slower than compiled C. The library is cached under
 $ROLLRACE_CACHE (default ~/.cache/rollrace/codegen) by a hash of the function itself, so
 any change of parameters or model yields a new build and a stale one is never loaded. Each
 library has a sidecar `<name>.so.sha256` written after a successful build; a library whose
-checksum does not match (truncated, altered, from an older version without one) is rebuilt.
+checksum does not match (truncated, altered, from an older version without one), or that is
+not a whole ELF file (a truncated one whose checksum was written over too), is rebuilt.
 Without a C compiler the interpreted function is used (slower, same results).
 """
 
@@ -51,11 +52,40 @@ def _sidecar(so: Path) -> Path:
 def _intact(so: Path) -> bool:
     """Whether the cached library is the one that was built: its SHA-256 is the one its
     sidecar recorded right after the build (a truncated or altered file, or one without a
-    sidecar, is not loaded)."""
+    sidecar, is not loaded), and it is whole as an ELF file (`elf_problem`)."""
     try:
-        return so.is_file() and _sidecar(so).read_text().strip() == _sha256(so)
+        return so.is_file() and _sidecar(so).read_text().strip() == _sha256(so) and elf_problem(so) is None
     except OSError:
         return False
+
+
+def elf_problem(path: Path) -> str | None:
+    """Why a shared library is not a whole ELF file (None: it is, or it is not ELF at all).
+
+    A truncated library whose checksum was written over too passes the hash; dlopen then maps
+    segments past the end of the file and the first touch is SIGBUS, which no `except` catches.
+    Every loadable segment and the section table must lie inside the file."""
+    import struct
+
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(64)
+        if head[:4] != b"\x7fELF":
+            return None  # not ELF (another platform's format): the loader's own checks apply
+        if len(head) < 64 or head[4] != 2:
+            return "not a 64-bit ELF file"
+        end = "<" if head[5] == 1 else ">"
+        phoff, shoff = struct.unpack_from(end + "QQ", head, 32)
+        phentsize, phnum, shentsize, shnum = struct.unpack_from(end + "HHHH", head, 54)
+        if phoff + phnum * phentsize > size or shoff + shnum * shentsize > size:
+            return f"its headers reach past its {size} bytes"
+        f.seek(phoff)
+        table = f.read(phnum * phentsize)
+    for k in range(phnum):
+        p_type, _, p_offset, _, _, p_filesz = struct.unpack_from(end + "IIQQQQ", table, k * phentsize)
+        if p_type == 1 and p_offset + p_filesz > size:  # PT_LOAD
+            return f"a loadable segment ends at byte {p_offset + p_filesz}, past its {size} bytes"
+    return None
 
 
 def _discard(so: Path) -> None:
