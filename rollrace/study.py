@@ -26,6 +26,7 @@ import hashlib
 import json
 import os
 import re
+import threading
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -135,6 +136,19 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {lines[-1].strip() if lines else ''}"[:300]
 
 
+class StopFlag(threading.Event):
+    """A study's stop (its driver's signal): set, no point starts and the one driving ends at
+    its next tick. With a `reason` (an e-stop) the study is marked stopped with it; without
+    (Ctrl-C, the server stopping) it is incomplete: resumable either way."""
+
+    reason: str | None = None
+
+    def stop(self, reason: str | None = None) -> None:
+        if reason and self.reason is None:
+            self.reason = reason
+        self.set()
+
+
 def _check_stop(stop) -> None:
     """KeyboardInterrupt once `stop` (anything with is_set(), or None) is set: the study ends
     between points as on Ctrl-C, its stored runs kept. A SIGINT that lands inside a CasADi solve
@@ -147,7 +161,7 @@ def run_sequential(tasks: list[PointTask], on: Progress, stop=None) -> Outcome:
     out = Outcome()
     for t in tasks:
         _check_stop(stop)
-        out.settle(t, lambda: execute_point(t), on)
+        out.settle(t, lambda: execute_point(t, stop=stop), on)
     return out
 
 
@@ -164,6 +178,9 @@ def run_pool(tasks: list[PointTask], on: Progress, workers: int = 2, stop=None) 
                 _check_stop(stop)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)  # the points not started never start
+            if stop is not None and stop.is_set():  # and the ones driving end now, stored or not at all
+                for child in multiprocessing.active_children():
+                    child.terminate()
             raise
     return out
 
@@ -295,18 +312,19 @@ def run_study(prep: Prepared, executor: str = "ray", on: Progress | None = None,
         elif prep.tasks:
             out = run_sequential(prep.tasks, on, stop=stop)
     except BaseException:  # interrupted, or no cluster: what is stored stays, the study is resumable
-        _mark_incomplete(prep)
+        _mark_ended(prep, getattr(stop, "reason", None))
         raise
     return finish(prep, out, parquet, time.perf_counter() - t0)
 
 
-def _mark_incomplete(prep: Prepared) -> None:
+def _mark_ended(prep: Prepared, reason: str | None = None) -> None:
+    """Incomplete, or stopped with the reason (an e-stop)."""
     from server.db.store import Store
     from server.db.studies import StudyStore
     from server.errors import ServiceError
 
     try:
         with Store(prep.database_url, migrate=False) as store:
-            StudyStore(store).set_status(prep.study["id"], "incomplete")
+            StudyStore(store).set_status(prep.study["id"], "stopped" if reason else "incomplete", reason=reason)
     except ServiceError:
         pass  # the database is away too; the next run marks it

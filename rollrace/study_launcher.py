@@ -78,7 +78,7 @@ class StudyLauncher:
 
     def launch(self, spec_path: Path) -> dict[str, Any]:
         from controller.study import StudyError
-        from rollrace.study import parquet_name, prepare
+        from rollrace.study import StopFlag, parquet_name, prepare
 
         with self._lock:  # one check-and-start at a time: a study never gets two drivers here
             try:
@@ -91,7 +91,8 @@ class StudyLauncher:
                 raise Conflict(f"study {sid} ('{prep.spec.name}') is already running on this server")
             parquet = self.dir / "studies" / parquet_name(prep)
             d = {"mode": "thread" if self.in_process else "process", "executor": self.executor, "alive": True,
-                 "exit_code": None, "error": None, "summary": None, "parquet": str(parquet), "log": None}
+                 "exit_code": None, "error": None, "summary": None, "parquet": str(parquet), "log": None,
+                 "_stop": StopFlag()}
             self._drivers[sid] = d
             try:
                 if self.in_process:
@@ -110,7 +111,7 @@ class StudyLauncher:
         from rollrace.study import run_study
 
         try:
-            summary = run_study(prep, self.executor, parquet=parquet, **self.options)
+            summary = run_study(prep, self.executor, parquet=parquet, stop=d["_stop"], **self.options)
             with self._lock:
                 d.update(alive=False, exit_code=0, summary=summary)
         except BaseException as exc:  # noqa: BLE001 - reported on GET, never raised in a thread
@@ -158,6 +159,23 @@ class StudyLauncher:
         except ServiceError:
             pass  # the database is away: the next launch of the study sets its status anyway
 
+    def estop(self, reason: str = "e-stop") -> list[int]:
+        """Stop every study driving now: no point starts, the points driving end at their next
+        tick (not stored), the study is marked stopped with `reason`. Signals only (a thread's
+        flag, a driver process's SIGUSR1): returns at once with the studies signalled."""
+        # No lock: a launch holds it while its prepare waits on the database; a copy of the
+        # dict is one atomic step.
+        alive = [(sid, d) for sid, d in list(self._drivers.items()) if d.get("alive")]
+        for _, d in alive:
+            if "_proc" in d:
+                try:
+                    d["_proc"].send_signal(signal.SIGUSR1)
+                except OSError:  # it ended meanwhile
+                    pass
+            else:
+                d["_stop"].stop(reason)
+        return [sid for sid, _ in alive]
+
     def close(self, timeout_s: float = 15.0) -> None:
         with self._lock:
             procs = [(sid, d["_proc"]) for sid, d in self._drivers.items() if d.get("alive") and "_proc" in d]
@@ -182,17 +200,17 @@ def main(argv: list[str]) -> int:
     """The driver process: prepare (the study exists; this resumes it) and run; the summary as
     the last line of output (the launcher reads it)."""
     from controller.study import StudyError
-    from rollrace.study import prepare, run_study
+    from rollrace.study import StopFlag, prepare, run_study
 
     job = json.loads(argv[0])
-    stop = threading.Event()
+    stop = StopFlag()
 
-    def interrupt(signum, frame):  # the launcher's SIGINT: at once where Python runs, else between points
-        stop.set()
+    def interrupt(signum, frame):  # the launcher's signal: at once where Python runs, else at the next tick
+        stop.stop("e-stop" if signum == signal.SIGUSR1 else None)  # SIGUSR1: the server's e-stop
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGINT, interrupt)
-    signal.signal(signal.SIGTERM, interrupt)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+        signal.signal(sig, interrupt)
     try:
         prep = prepare(job["spec"], job["database_url"], job["raceline_dir"])
         summary = run_study(prep, job["executor"], address=job.get("address"), num_cpus=job.get("num_cpus"),

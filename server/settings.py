@@ -11,6 +11,7 @@
     ROLLRACE_EXECUTOR=local          (local: a process per run; thread: on a thread of the server)
                                      (ray: an actor per run; ROLLRACE_RAY_ADDRESS, else RAY_ADDRESS, else local)
     ROLLRACE_STUDY_EXECUTOR=ray      (POST /api/studies: ray, pool, sequential, or off)
+    ROLLRACE_ESTOP_REQUIRES_TOKEN=0  (1: POST /api/estop needs the operator token; see docs/safety.md)
 
 Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
 e.g. in tests) or build `Settings(...)` directly and inject it.
@@ -75,6 +76,9 @@ class Settings(BaseSettings):
     # in a driver process of its own): "ray" (RAY_ADDRESS names a cluster, else a local Ray),
     # "pool" or "sequential" without Ray; "off": the server starts no studies (503).
     study_executor: Literal["ray", "pool", "sequential", "off"] = "ray"
+    # The e-stop is open by default: stopping is always safe, and whoever sees the robot must be
+    # able to stop it from a fresh browser. True: it needs the operator token like every write.
+    estop_requires_token: bool = False
 
     @field_validator("executor", "study_executor", mode="before")
     @classmethod

@@ -176,7 +176,6 @@ def test_compare_and_every_report_format(client, two_runs):
     ("post", "/api/runs", {"json": {"track_id": 1, "laps": "many"}, "headers": AUTH}, 422, "laps"),
     ("post", "/api/runs", {"json": {"track_id": 1, "laps": 1}}, 401, "token"),
     ("post", "/api/runs", {"json": {"track_id": 1, "laps": 1}, "headers": {"Authorization": "Bearer wrong"}}, 401, "token"),
-    ("post", "/api/estop", {}, 401, "token"),
     ("post", "/api/runs/1/stop", {"headers": {"Authorization": "Basic abc"}}, 401, "token"),
     ("get", "/api/runs/99999", {}, 404, "99999"),
     ("get", "/api/runs/abc", {}, 422, "run_id"),
@@ -213,10 +212,10 @@ def test_stop_and_estop(client, two_runs):
     ids = [client.post("/api/runs", json={"track_id": tid, "laps": 50, "realtime": True}, headers=AUTH).json()["id"]
            for _ in range(3)]  # two run, the third waits (max_concurrent_runs = 2)
     assert client.get(f"/api/runs/{ids[2]}").json()["status"] == "queued"
-    stopped = client.post("/api/estop", headers=AUTH).json()["stopped"]
+    stopped = client.post("/api/estop").json()["stopped"]  # no token: stopping is always allowed
     assert set(ids) <= set(stopped)
-    for rid in ids:
-        assert client.get(f"/api/runs/{rid}").json()["status"] == "stopped"
+    for rid in ids:  # the answer waits for nothing: the records follow
+        _wait(client, f"/api/runs/{rid}", lambda r: r["status"] == "stopped", timeout=30.0)
 
 
 def test_sigkill_during_a_run_keeps_its_completed_laps(tmp_path):
@@ -337,7 +336,6 @@ def test_track_writes_need_the_operator_token(client, headers):
         client.put(f"/api/tracks/{tid}", json=dict(SQUARE, name="L-track"), headers=headers),
         client.delete(f"/api/tracks/{tid}", headers=headers),
         client.post(f"/api/tracks/{tid}/raceline", headers=headers),
-        client.post("/api/estop", headers=headers),
     ]
     for r in attempts:
         assert r.status_code == 401, (r.request.method, r.request.url, r.text)

@@ -266,9 +266,17 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     page.wait_for_function("(n) => document.querySelectorAll('#runs-body tr').length === n", arg=4)
     estop_id = max(r["id"] for r in api.get("/api/runs").json())
     page.wait_for_selector(f"#runs-body tr[data-run-id='{estop_id}'][data-status=running]", timeout=30_000)
-    page.click("#estop-btn")
-    page.wait_for_function("(id) => document.querySelector('#control-msg.warn')?.textContent.includes(`stopped run(s) ${id}`)",
-                           arg=estop_id)
+    # The e-stop from a fresh browser that never saw the token: stopping is always allowed.
+    fresh_context = browser.new_context(viewport={"width": 1360, "height": 900})
+    fresh = fresh_context.new_page()
+    fresh_console = Console(fresh)
+    fresh.goto(base_url + "/")
+    assert fresh.evaluate("localStorage.length") == 0
+    fresh.click("#estop-btn")
+    fresh.wait_for_function("(id) => document.querySelector('#control-msg.warn')?.textContent.includes(`stopped run(s) ${id}`)",
+                            arg=estop_id)
     page.wait_for_selector(f"#runs-body tr[data-run-id='{estop_id}'][data-status=stopped]", timeout=15_000)
+    fresh_console.check("dashboard in a fresh browser, e-stop")
+    fresh_context.close()
     console.check("dashboard, e-stop")
     context.close()

@@ -165,8 +165,7 @@ def test_control_needs_the_token_and_a_live_run_is_followed(env):
     n_runs = len(store.list_runs())
     with pytest.raises(ControlError):
         sc.start_run("wrong", "bicycle", True, 1)
-    with pytest.raises(ControlError):
-        sc.estop("")
+    assert sc.estop("") == []  # open without a token (nothing live to stop); start and stop are not
     assert len(store.list_runs()) == n_runs  # nothing started
     assert not sc.check_token(None) and sc.check_token(TOKEN)
 
@@ -458,7 +457,7 @@ def test_browser_renders_the_relayed_live_view(env, http):
         # this browser's run control: locked until the operator token is typed
         cid = next(c for c in sc.server.get_clients() if c in sc.control.controls)
         controls = sc.control.controls[cid]
-        assert controls["start"].disabled and controls["estop"].disabled
+        assert controls["start"].disabled and not controls["estop"].disabled  # the e-stop needs no token
         token_box = page.get_by_role("textbox").first
         token_box.fill("not-the-token")
         token_box.press("Enter")

@@ -163,7 +163,7 @@ def test_migrations_create_every_table_and_rerun_is_a_noop(db_url):
     try:
         names = set(inspect(store.engine).get_table_names())
         assert TABLES <= names, names
-        assert current(store.engine) == head() == "0006"
+        assert current(store.engine) == head() == "0007"
         upgrade(db_url)  # again: nothing to do, nothing breaks
         upgrade(store.engine)
         assert current(db_url) == head()
@@ -669,24 +669,26 @@ def test_bench_ingest_runs_and_cleans_up(db_url):
 def test_settings_defaults_and_environment(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)  # no stray .env
     for var in ("DATABASE_URL", "ROLLRACE_DATABASE_URL", "ROLLRACE_CORS_ORIGINS", "ROLLRACE_OPERATOR_TOKEN",
-                "ROLLRACE_PORT", "ROLLRACE_MAX_CONCURRENT_RUNS"):
+                "ROLLRACE_PORT", "ROLLRACE_MAX_CONCURRENT_RUNS", "ROLLRACE_ESTOP_REQUIRES_TOKEN"):
         monkeypatch.delenv(var, raising=False)
     s = Settings()
     assert s.database_url == "sqlite:///data/rollrace.db"
     assert (s.host, s.port, s.viser_port, s.max_concurrent_runs) == ("127.0.0.1", 8000, 8081, 2)
     assert s.operator_token is None and s.cors_origins == [] and s.data_dir == "data"
+    assert s.estop_requires_token is False  # stopping is open unless a site asks otherwise
 
     db = tmp_path / "env" / "rr.db"
     monkeypatch.setenv("DATABASE_URL", f"sqlite:///{db}")
     monkeypatch.setenv("ROLLRACE_CORS_ORIGINS", "http://a:1, http://b:2")
-    monkeypatch.setenv("ROLLRACE_OPERATOR_TOKEN", "tok")
+    monkeypatch.setenv("ROLLRACE_OPERATOR_TOKEN", "xq-secret-7")
+    monkeypatch.setenv("ROLLRACE_ESTOP_REQUIRES_TOKEN", "1")
     monkeypatch.setenv("ROLLRACE_PORT", "9001")
     get_settings.cache_clear()
     try:
         s = get_settings()
-        assert s.database_url == f"sqlite:///{db}" and s.port == 9001 and s.operator_token == "tok"
-        assert s.cors_origins == ["http://a:1", "http://b:2"]
-        assert "tok" not in repr(s)
+        assert s.database_url == f"sqlite:///{db}" and s.port == 9001 and s.operator_token == "xq-secret-7"
+        assert s.cors_origins == ["http://a:1", "http://b:2"] and s.estop_requires_token is True
+        assert "xq-secret-7" not in repr(s)
         with Store() as store:  # DATABASE_URL picks the database
             assert store.dialect == "sqlite" and db.exists()
         monkeypatch.setenv("ROLLRACE_CORS_ORIGINS", '["http://c"]')

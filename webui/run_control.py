@@ -30,9 +30,11 @@ class ControlError(Exception):
 class RunControl:
     def __init__(self, manager, operator_token: str | None, default_v_max: float, *,
                  shown_track: Callable[[], int | None], followed_run: Callable[[], int | None],
-                 on_started: Callable[[dict], None], token_source: str = "printed on the server's console at start-up"):
+                 on_started: Callable[[dict], None], token_source: str = "printed on the server's console at start-up",
+                 estop_requires_token: bool = False):
         self.manager = manager
         self.operator_token = operator_token
+        self.estop_requires_token = estop_requires_token  # else E-stop works in a fresh browser
         self.token_source = token_source
         self.default_v_max = default_v_max
         self._shown_track, self._followed_run, self._on_started = shown_track, followed_run, on_started
@@ -82,8 +84,11 @@ class RunControl:
         return self.manager.stop(rid)
 
     def estop(self, token: str | None) -> list[int]:
-        self._require(token)
-        return self.manager.estop()
+        """Every run stopped (the manager signals first, waits for nothing); no token needed
+        unless the server was started with ROLLRACE_ESTOP_REQUIRES_TOKEN=1."""
+        if self.estop_requires_token:
+            self._require(token)
+        return self.manager.estop(wait_s=0.0)
 
     # --- the panel ------------------------------------------------------------------------------
 
@@ -93,7 +98,8 @@ class RunControl:
         with folder:
             g = client.gui
             # masked: the browser holds dots, the token stays here (webui.secret_field)
-            token = SecretField(g, "Operator token", "unlocks Start, Stop and E-stop in this browser")
+            token = SecretField(g, "Operator token", "unlocks Start and Stop in this browser (E-stop needs none "
+                                                     "unless the server says so)")
             c = {
                 "token": token,
                 "plant": g.add_dropdown("Plant", list(PLANTS), initial_value="bicycle"),
@@ -111,14 +117,14 @@ class RunControl:
                                          hint=f"default: {choices['lowlevel']['default_policy'] or 'none shipped'}"),
                 "start": g.add_button("Start", disabled=True, color="green", icon=None),
                 "stop": g.add_button("Stop", disabled=True),
-                "estop": g.add_button("E-stop", disabled=True, color="red"),
+                "estop": g.add_button("E-stop", disabled=self.estop_requires_token, color="red"),
                 "msg": g.add_markdown("_locked: type the operator token_"),
             }
         self.controls[client.client_id] = c
 
         def on_token(value: str) -> None:
             ok = self.check_token(value)
-            for k in ("start", "stop", "estop"):
+            for k in ("start", "stop", "estop") if self.estop_requires_token else ("start", "stop"):
                 c[k].disabled = not ok
             c["msg"].content = ("unlocked" if ok else "_locked: type the operator token_" if not value
                                 else f"**wrong token** (it is {esc(self.token_source)})")

@@ -146,7 +146,8 @@ class LiveScene:
         self._horizon_dirty = False
         self.control = RunControl(manager, self.operator_token, self.default_v_max,
                                   shown_track=lambda: self.track_id, followed_run=lambda: self.run_id,
-                                  on_started=self._follow_started, token_source=token_source(settings))
+                                  on_started=self._follow_started, token_source=token_source(settings),
+                                  estop_requires_token=getattr(settings, "estop_requires_token", False))
         self.replays: dict[int, ReplayPanel] = {}  # client id -> that browser's replay
 
     # --- lifecycle ----------------------------------------------------------------------------

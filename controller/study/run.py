@@ -51,8 +51,9 @@ class _Keep:
 
 
 def drive_point(track_data: dict, track_name: str, plant: str, roll: bool, laps: int, seed: int,
-                params: dict[str, Any], raceline_dir: str | Path = "data/racelines") -> PointRun:
-    """Drive one point (lockstep); a run that fails is a PointRun with an "error" result."""
+                params: dict[str, Any], raceline_dir: str | Path = "data/racelines", stop=None) -> PointRun:
+    """Drive one point (lockstep); a run that fails is a PointRun with an "error" result. `stop`
+    (a threading.Event): once set, the run ends at its next tick (its result says stopped)."""
     t0 = time.perf_counter()
     out = PointRun()
     try:
@@ -65,7 +66,7 @@ def drive_point(track_data: dict, track_name: str, plant: str, roll: bool, laps:
                        sample_every=1_000_000, priority="normal")  # no live view: no samples messages
         outbox = Outbox(_Keep(out), max_live=1).start()
         try:
-            msg = drive(spec, outbox, threading.Event())
+            msg = drive(spec, outbox, stop if stop is not None else threading.Event())
         finally:
             outbox.close()
         out.result = msg

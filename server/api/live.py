@@ -24,9 +24,13 @@ async def live(websocket: WebSocket, run_id: int) -> None:
         await websocket.send_json({"type": "error", "detail": f"run {run_id} not found"})
         await websocket.close(code=4404)
         return
-    if run_id not in st.manager.active_ids() and run["status"] not in TERMINAL_STATUSES:
+    def elsewhere() -> bool:  # live in another process (ours ended here: its final is remembered)
+        return (run_id not in st.manager.active_ids() and run["status"] not in TERMINAL_STATUSES
+                and st.manager.live.final_of(run_id) is None)
+
+    if elsewhere():
         run = st.store.get_run(run_id) or run  # read again: a run of ours may have ended just now
-    if run_id not in st.manager.active_ids() and run["status"] not in TERMINAL_STATUSES:
+    if elsewhere():
         await websocket.send_json({
             "type": "error", "live": False, "run_id": run_id, "status": run["status"], "owner": run.get("owner"),
             "detail": f"run {run_id} is {run['status']} in another process ({run.get('owner') or 'unknown'}): "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any, Literal
 from urllib.parse import urlencode
 
@@ -16,6 +17,7 @@ from server.db.models import ACTIVE_STATUSES, RUN_STATUSES
 from server.errors import Conflict
 
 router = APIRouter(prefix="/api", tags=["runs"])
+log = logging.getLogger("rollrace.estop")
 Status = Literal[RUN_STATUSES]  # a tuple subscript is the same as listing them
 
 
@@ -82,9 +84,20 @@ def stop_run(run_id: int, st: AppState = Depends(state)) -> dict:
     return st.manager.stop(run_id)
 
 
-@router.post("/estop", dependencies=[Depends(require_operator)])
-def estop(st: AppState = Depends(state)) -> dict:
-    return {"stopped": st.manager.estop()}
+@router.post("/estop")
+async def estop(request: Request, st: AppState = Depends(state)) -> dict:
+    """Emergency stop: every run (and every study's driver) is signalled at once, on the event
+    loop, before anything else: no thread pool to queue behind, no database, no wait. The
+    records are written afterwards by the run manager's writer. No token unless the server was
+    started with ROLLRACE_ESTOP_REQUIRES_TOKEN=1 (docs/safety.md)."""
+    if st.settings.estop_requires_token:
+        require_operator(request)
+    stopped = st.manager.estop(wait_s=0.0)
+    studies = st.studies.estop() if st.studies is not None else []
+    client = request.client
+    log.warning("E-STOP from %s (%s): runs %s, studies %s", f"{client.host}:{client.port}" if client else "?",
+                request.headers.get("user-agent", "no user agent")[:120], stopped or "none", studies or "none")
+    return {"stopped": stopped, "studies": studies}
 
 
 @router.get("/runs", response_model=list[dict])

@@ -164,7 +164,8 @@ class Study(Base):
     name: Mapped[str] = mapped_column(String(200), unique=True)  # the same name resumes the study
     spec: Mapped[dict[str, Any]] = mapped_column(JSONType)  # controller.study.StudySpec.as_dict
     n_points: Mapped[int] = mapped_column(CheckedInteger)
-    status: Mapped[str] = mapped_column(String(16), default="running")  # running | completed | incomplete
+    status: Mapped[str] = mapped_column(String(16), default="running")  # running | completed | incomplete | stopped
+    reason: Mapped[str | None] = mapped_column(Text)  # why it ended when it did not complete (migration 0007)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
 

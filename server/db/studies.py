@@ -23,12 +23,12 @@ from server.db.run_reads import run_dicts, run_query
 from server.db.store import Store, _insert_samples, _owner
 from server.errors import Conflict, InvalidInput, NotFound, ServiceError
 
-STUDY_STATUSES = ("running", "completed", "incomplete")
+STUDY_STATUSES = ("running", "completed", "incomplete", "stopped")  # stopped: by an e-stop (see reason)
 
 
 def study_dict(st: Study, runs: int = 0) -> dict[str, Any]:
     return {"id": st.id, "name": st.name, "spec": st.spec, "n_points": st.n_points, "status": st.status,
-            "runs": int(runs), "created_at": iso(st.created_at), "updated_at": iso(st.updated_at)}
+            "reason": st.reason, "runs": int(runs), "created_at": iso(st.created_at), "updated_at": iso(st.updated_at)}
 
 
 class StudyStore:
@@ -67,7 +67,7 @@ class StudyStore:
                         raise Conflict(f"a study named '{name}' exists with another spec (study {st.id}); "
                                        f"give this one another name")
                     else:
-                        st.status = "running"
+                        st.status, st.reason = "running", None
                     s.flush()
                     return study_dict(st, self._count(s, st.id))
             except InvalidInput as exc:  # the unique name, taken by a concurrent driver: read it
@@ -79,12 +79,12 @@ class StudyStore:
     def _count(s, study_id: int) -> int:
         return s.scalar(select(func.count(Run.id)).where(Run.study_id == study_id)) or 0
 
-    def set_status(self, study_id: int, status: str) -> None:
+    def set_status(self, study_id: int, status: str, reason: str | None = None) -> None:
         if status not in STUDY_STATUSES:
             raise InvalidInput(f"unknown study status '{status}' (one of {', '.join(STUDY_STATUSES)})")
         with self.store._tx() as s:
-            if s.execute(update(Study).where(Study.id == study_id).values(status=status, updated_at=utcnow())
-                         ).rowcount == 0:
+            if s.execute(update(Study).where(Study.id == study_id).values(status=status, reason=reason,
+                                                                          updated_at=utcnow())).rowcount == 0:
                 raise NotFound(f"no study {study_id}")
 
     def get_study(self, study_id: int) -> dict[str, Any] | None:

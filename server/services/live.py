@@ -157,6 +157,11 @@ class LiveHub:
             sub._push(final, last=True)
         return sub
 
+    def final_of(self, run_id: int) -> Message | None:
+        """The run's final, while it is remembered (it goes out before the database has it)."""
+        with self._lock:
+            return self._finals.get(run_id)
+
     def has_subscribers(self, run_id: int) -> bool:
         with self._lock:
             return bool(self._subs.get(run_id)) or bool(self._subs.get(None))

@@ -391,13 +391,16 @@ class RunManager:
     def _finish(self, a: _Active, status: str, error: str | None = None, summary: dict | None = None) -> bool:
         """Record the terminal status once (whoever comes first: the supervisor or a stop).
 
-        The writer stores it after the run's laps; then the final goes out live and `done` is set."""
+        The final goes out live at once, from memory (a database that is locked or down never
+        holds up what the live view says); the writer stores it after the run's laps, then
+        `done` is set."""
         with self._lock:
             if a.final:
                 return False
             a.final = True
             self._active.pop(a.run_id, None)
         summary = clean(summary) if summary else None
+        self.live.publish_final(a.run_id, status, error)
 
         def write():
             return self.store.set_run_status(a.run_id, status, error=error, summary=summary)
@@ -405,7 +408,6 @@ class RunManager:
         def recorded(_result, exc):
             if exc is not None:
                 log.error("run %s: terminal status %s not stored: %s", a.run_id, status, exc)
-            self.live.publish_final(a.run_id, status, error)
             a.done.set()
 
         self.writer.submit(f"run {a.run_id} -> {status}", write, recorded)

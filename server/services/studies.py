@@ -59,9 +59,11 @@ class PointTask:
     code_version: str
 
 
-def execute_point(task: PointTask, where: dict[str, Any] | None = None) -> dict[str, Any]:
+def execute_point(task: PointTask, where: dict[str, Any] | None = None, stop=None) -> dict[str, Any]:
     """Drive the point and store its run, unless its run is already stored (a retry after the
-    write landed, or a point a previous session finished): then nothing is driven again."""
+    write landed, or a point a previous session finished): then nothing is driven again.
+    `stop` (a threading.Event) set while it drives: the run ends at its next tick and nothing is
+    stored (KeyboardInterrupt): the point is run again in full when the study resumes."""
     from server.db.store import Store
 
     store = Store(task.database_url, migrate=False)
@@ -73,7 +75,9 @@ def execute_point(task: PointTask, where: dict[str, Any] | None = None) -> dict[
                     "drove": False, "wall_s": 0.0}
         p = task.point
         run = drive_point(task.track_data, task.track_name, p.plant, p.roll, task.laps, p.seed, p.params,
-                          task.raceline_dir)
+                          task.raceline_dir, stop=stop)
+        if stop is not None and stop.is_set():
+            raise KeyboardInterrupt("the study was asked to stop")
         stored, inserted = record_point(studies, task.study_id, task.track_id, p, task.laps, run, task.code_version,
                                         where)
         return {"point": p.key, "run_id": stored["id"], "status": stored["status"], "inserted": inserted,

@@ -45,6 +45,10 @@ class StudyLauncher(Protocol):
     def driver(self, study_id: int) -> dict[str, Any] | None:
         """What the launcher knows of the study's driver (alive, exit code, error), or None."""
 
+    def estop(self, reason: str = "e-stop") -> list[int]:
+        """Stop every study driving now, its study marked stopped with `reason`; signals only,
+        returns at once with the ids of the studies signalled."""
+
     def close(self) -> None:
         """Interrupt the drivers still running (their studies stay resumable)."""
 
@@ -177,6 +181,10 @@ class StudyService:
         if rows:
             out["rows"] = result_rows(runs, out["axes"])
         return out
+
+    def estop(self, reason: str = "e-stop") -> list[int]:
+        """The e-stop's part: every study driving now is stopped (see StudyLauncher.estop)."""
+        return self.launcher.estop(reason) if self.launcher is not None else []
 
     def close(self) -> None:
         if self.launcher is not None:

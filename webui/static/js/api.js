@@ -55,14 +55,17 @@ export async function checkToken(token) {
 
 // fetch() as JSON; any failure becomes an ApiError with a message a person can read.
 // `body` goes as JSON; `raw` (a string) as it is, with `contentType` (a TOML study spec).
+// `auth`: true sends the operator token (none typed: refused here), "optional" sends it if typed.
 export async function api(path, { method = "GET", body, raw, contentType = "text/plain", auth = false } = {}) {
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   else if (raw !== undefined) headers["Content-Type"] = contentType;
   if (auth) {
+    // "optional": the token goes along when there is one (the e-stop needs none unless the
+    // server asks for it, and then its 401 says so).
     const token = getToken();
-    if (!token) throw new ApiError(401, `Enter the operator token first: ${await tokenHint()}.`);
-    headers.Authorization = `Bearer ${token}`;
+    if (!token && auth !== "optional") throw new ApiError(401, `Enter the operator token first: ${await tokenHint()}.`);
+    if (token) headers.Authorization = `Bearer ${token}`;
   }
   let resp;
   try {

@@ -348,8 +348,9 @@ async function startRun(e) {
 
 async function estop() {
   try {
-    const r = await api("/api/estop", { method: "POST", auth: true });
-    showMsg($("control-msg"), r.stopped.length ? `E-stop: stopped run(s) ${r.stopped.join(", ")}.` : "E-stop: no run was live.", "warn");
+    const r = await api("/api/estop", { method: "POST", auth: "optional" });
+    const studies = (r.studies || []).length ? ` and study(ies) ${r.studies.join(", ")}` : "";
+    showMsg($("control-msg"), r.stopped.length || studies ? `E-stop: stopped run(s) ${r.stopped.join(", ") || "none"}${studies}.` : "E-stop: no run was live.", "warn");
   } catch (err) {
     showMsg($("control-msg"), `E-stop failed: ${errorText(err)}`);
   }

@@ -16,6 +16,7 @@ let live = null;
 let reloadTimer = null;
 let cursor = null; // the linked cursor, map markers and readout (run_cursor.js)
 let replay = null; // the finished run's replay (replay.js)
+let knownFinal = null; // the live socket's final message, once it came
 
 function renderHead() {
   $("run-title").textContent = `Run ${run.id}: ${rollText(run.roll)}, ${run.plant}`;
@@ -162,6 +163,7 @@ async function loadAll() {
     $("downloads").hidden = true;
     return;
   }
+  if (knownFinal && LIVE.includes(run.status)) { run.status = knownFinal.status; run.error = knownFinal.error; }
   renderHead();
   renderSummary();
   try {
@@ -203,6 +205,7 @@ function connect() {
       if (run) { run.status = msg.status; renderHead(); }
     } else if (msg.type === "final") {
       finished = true;
+      knownFinal = msg; // the live final comes from memory, maybe before the database has it
       socket.close();
     } else if (msg.type === "error") {
       showMsg($("run-msg"), msg.detail || "live telemetry error");
