@@ -12,6 +12,7 @@
                                      (ray: an actor per run; ROLLRACE_RAY_ADDRESS, else RAY_ADDRESS, else local)
     ROLLRACE_STUDY_EXECUTOR=ray      (POST /api/studies: ray, pool, sequential, or off)
     ROLLRACE_ESTOP_REQUIRES_TOKEN=0  (1: POST /api/estop needs the operator token; see docs/safety.md)
+    ROLLRACE_DEADMAN_S=5             (a wall-clock run whose supervisor is silent this long stops itself; 0: off)
 
 Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
 e.g. in tests) or build `Settings(...)` directly and inject it.
@@ -79,6 +80,9 @@ class Settings(BaseSettings):
     # The e-stop is open by default: stopping is always safe, and whoever sees the robot must be
     # able to stop it from a fresh browser. True: it needs the operator token like every write.
     estop_requires_token: bool = False
+    # The dead-man of each wall-clock run [s]: a run whose supervisor has not read from it for
+    # this long brings the robot to the soft stop by itself (docs/safety.md). 0: off.
+    deadman_s: float = Field(default=5.0, ge=0)
 
     @field_validator("executor", "study_executor", mode="before")
     @classmethod

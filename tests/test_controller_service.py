@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import re
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support import wait_until
 
 from controller.loop import RunLoop, run_laps
 from controller.params import Params, to_dict
@@ -95,6 +97,32 @@ def test_stop_and_estop_end_the_process_at_once_with_the_run_stopped(l_raceline)
             h.close()
         assert msgs[-1]["type"] == "result" and msgs[-1]["status"] == "stopped", how
         assert not h.is_alive()
+
+
+def test_a_realtime_run_whose_supervisor_stops_reading_stops_itself(l_raceline):
+    """The dead-man: the supervisor's reads are its heartbeat; silent past deadman_s, the run
+    brings the robot to the soft stop by itself and says why."""
+    h = LocalProcessExecutor().start(spec_for(l_raceline, laps=50, clock="realtime", deadman_s=0.5))
+    try:
+        deadline = time.monotonic() + 60
+        while (msg := h.recv(0.1)) is None or msg["type"] != "samples":  # reading: alive
+            assert time.monotonic() < deadline, "no samples from the run process"
+        wait_until(lambda: not h.is_alive(), 30, "the run to stop itself")  # not reading now
+        msgs = collect(h, 30)
+    finally:
+        h.close()
+    assert msgs[-1]["type"] == "result" and msgs[-1]["status"] == "stopped", msgs[-1]
+    assert re.fullmatch(r"the supervisor was silent for [\d.]+ s \(dead-man, 0.5 s\)", msgs[-1]["stopped_by"])
+
+
+def test_a_lockstep_run_has_no_dead_man(l_raceline):
+    h = LocalProcessExecutor().start(spec_for(l_raceline, laps=1, deadman_s=0.2))
+    try:
+        time.sleep(1.0)  # five dead-man periods unread while it drives (then read, or its pipe stays full)
+        msgs = collect(h, 120)
+    finally:
+        h.close()
+    assert msgs[-1]["type"] == "result" and msgs[-1]["status"] == "completed" and "stopped_by" not in msgs[-1], msgs[-1]
 
 
 def test_sigkill_is_seen_as_the_end_of_the_pipe_with_the_signal_as_reason(l_raceline):

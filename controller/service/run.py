@@ -80,6 +80,11 @@ class RunSpec:
     # loop, not the other way round; "normal": the default time sharing. Lockstep runs always
     # share: they compute as fast as they can and would starve the machine at FIFO priority.
     priority: str = "realtime"
+    # The dead-man of a wall-clock run: a supervisor that has not read from the run for this
+    # long [s] is gone or hung, and the run brings the robot to the soft stop by itself (the
+    # supervisor's reads are its heartbeat, `beat` of run_process). 0: off. Lockstep runs
+    # drive no robot and have none.
+    deadman_s: float = 5.0
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -241,8 +246,10 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
             "live_dropped": outbox.dropped}
 
 
-def run_process(spec: RunSpec, conn, stop_event, estop_event=None) -> None:
-    """The run process's entry (multiprocessing target): drive the run, send the messages."""
+def run_process(spec: RunSpec, conn, stop_event, estop_event=None, beat=None) -> None:
+    """The run process's entry (multiprocessing target): drive the run, send the messages.
+    `beat` (a shared double, time.monotonic() of the supervisor's last read) arms the dead-man
+    of a wall-clock run (RunSpec.deadman_s)."""
     stop = threading.Event()
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C in a terminal: the supervisor decides
@@ -252,6 +259,8 @@ def run_process(spec: RunSpec, conn, stop_event, estop_event=None) -> None:
     outbox = Outbox(conn, spec.max_live_pending, on_broken=stop.set).start()
     parent = os.getppid()
     finished = threading.Event()
+    deadman = beat is not None and spec.deadman_s > 0 and spec.clock == "realtime"
+    stopped_by: list[str] = []
 
     def watch() -> None:
         while not finished.is_set():
@@ -259,6 +268,12 @@ def run_process(spec: RunSpec, conn, stop_event, estop_event=None) -> None:
                 stop.set()
                 return
             if os.getppid() != parent:  # the supervisor died: stop (the robot gets damping)
+                stopped_by.append("the supervisor died (dead-man)")
+                stop.set()
+                return
+            silent = time.monotonic() - beat.value if deadman else 0.0
+            if silent > spec.deadman_s:  # alive but not reading: hung, or starved
+                stopped_by.append(f"the supervisor was silent for {silent:.1f} s (dead-man, {spec.deadman_s:g} s)")
                 stop.set()
                 return
 
@@ -269,6 +284,8 @@ def run_process(spec: RunSpec, conn, stop_event, estop_event=None) -> None:
         msg = {"type": "error", "error": _one_line(exc), "traceback": traceback.format_exc()}
     finally:
         finished.set()
+    if stopped_by and msg.get("type") == "result":
+        msg["stopped_by"] = stopped_by[0]
     outbox.put(msg)
     outbox.close()
     try:
@@ -298,13 +315,13 @@ def raise_priority(spec: RunSpec) -> str:
         return "normal (no privilege for more)"
 
 
-def process_main(spec: RunSpec, conn, stop_event, estop_event=None) -> None:
+def process_main(spec: RunSpec, conn, stop_event, estop_event=None, beat=None) -> None:
     """`run_process` as a process's whole life: once everything is sent, exit at once (no
     interpreter teardown of numpy, CasADi, MuJoCo: the supervisor sees the end sooner)."""
     code = 0
     spec.extra["scheduling"] = raise_priority(spec)
     try:
-        run_process(spec, conn, stop_event, estop_event)
+        run_process(spec, conn, stop_event, estop_event, beat)
     except BaseException:  # noqa: BLE001
         traceback.print_exc()
         code = 1

@@ -20,6 +20,7 @@ import multiprocessing as mp
 import os
 import signal
 import threading
+import time
 import traceback
 from collections import deque
 from typing import Any, Protocol
@@ -78,9 +79,10 @@ class _Signals:
 
 
 class LocalRunHandle(_Signals):
-    def __init__(self, run_id: int, proc, conn, stop_event, estop_event):
+    def __init__(self, run_id: int, proc, conn, stop_event, estop_event, beat=None):
         self.run_id, self.proc, self.conn = run_id, proc, conn
         self._stop, self._estop = stop_event, estop_event
+        self._beat = beat  # the dead-man's heartbeat: each read stamps it (RunSpec.deadman_s)
         self.pid = proc.pid
         self._exitcode: int | None = None
         self._closed = False
@@ -105,6 +107,8 @@ class LocalRunHandle(_Signals):
         return not self.is_alive()
 
     def recv(self, timeout: float) -> dict[str, Any] | None:
+        if self._beat is not None:
+            self._beat.value = time.monotonic()  # reading: the supervisor is there
         if self.conn.poll(timeout):
             return self.conn.recv()  # EOFError once the process has ended and all is read
         return None
@@ -137,13 +141,14 @@ class LocalProcessExecutor:
     def start(self, spec: RunSpec) -> LocalRunHandle:
         reader, writer = self.ctx.Pipe(duplex=False)
         stop, estop = self.ctx.Event(), self.ctx.Event()
-        proc = self.ctx.Process(target=process_main, args=(spec, writer, stop, estop),
+        beat = self.ctx.Value("d", time.monotonic(), lock=False)  # CLOCK_MONOTONIC: one clock for both
+        proc = self.ctx.Process(target=process_main, args=(spec, writer, stop, estop, beat),
                                 name=f"rollrace-run-{spec.run_id}", daemon=True)
         try:
             proc.start()
         finally:
             writer.close()  # only the child holds the write end: its end is our EOF
-        return LocalRunHandle(spec.run_id, proc, reader, stop, estop)
+        return LocalRunHandle(spec.run_id, proc, reader, stop, estop, beat)
 
 
 # --------------------------------------------------------------------------- in-process (thread)

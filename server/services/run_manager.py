@@ -128,6 +128,7 @@ class RunManager:
         self.sample_every = max(1, int(sample_every))
         self.mpc_factory = mpc_factory
         self.run_priority = str(getattr(settings, "run_priority", "realtime"))
+        self.deadman_s = float(getattr(settings, "deadman_s", 5.0))
         self.executor = executor or make_executor(getattr(settings, "executor", "local"), settings)
         self.code_version = code_version()
         self._lock = threading.RLock()
@@ -471,7 +472,7 @@ class RunManager:
                        params=to_dict(req.params), plant=req.plant, roll=req.roll, laps=req.laps,
                        clock="realtime" if req.realtime else "lockstep", seed=req.seed,
                        robot_model=req.robot_model, roll_model=req.roll_model, sample_every=self.sample_every,
-                       mpc_factory=self.mpc_factory, priority=self.run_priority)
+                       mpc_factory=self.mpc_factory, priority=self.run_priority, deadman_s=self.deadman_s)
         if a.stop.is_set() or a.final:
             return None
         return spec, trk, rl
@@ -519,7 +520,7 @@ class RunManager:
             result = SimpleNamespace(status=outcome["status"], events=outcome.get("events", []),
                                      laps=[None] * int(outcome.get("n_laps", 0)), summary=outcome.get("summary", {}))
             status = RESULT_STATUS.get(result.status, "failed")
-            error = run_error(result, a.req.laps, "e-stop" if a.estop else a.reason)
+            error = run_error(result, a.req.laps, "e-stop" if a.estop else outcome.get("stopped_by") or a.reason)
             summary = dict(result.summary)
             summary.update(raceline_lap_time_s=rl.lap_time_s, track_length_m=trk.length_m, events=result.events,
                            n_events=outcome.get("n_events", len(result.events)),
