@@ -100,13 +100,20 @@ def test_two_lap_run_completes_with_laps_and_samples_in_the_store(store, track, 
     samples = [msg for msg in msgs if msg["type"] == "sample"]
     assert all(msg["run_id"] == run["id"] for msg in samples)
     n_stored = len(store.get_samples(run["id"], columns=["t"])["t"])
-    assert len(samples) >= n_stored  # every sample, 50 Hz of simulated time
-    assert np.allclose(np.diff([msg["sample"]["t"] for msg in samples]), DT_SAMPLE)
+    t_live = np.array([msg["sample"]["t"] for msg in samples])
+    plans = [msg for msg in msgs if msg["type"] == "plan"]
+    # The live view is lossy by design: a supervisor that lags (a busy machine) makes the run's
+    # outbox drop live messages, never laps; it counts them. Judge the live stream by that count.
+    dropped = summary["live_dropped"]
+    if dropped == 0:
+        assert len(samples) >= n_stored  # every sample, 50 Hz of simulated time
+        assert np.allclose(np.diff(t_live), DT_SAMPLE)
+        # The MPC's predicted path goes out live at 10 Hz for the 3D view (N + 1 points).
+        assert len(plans) == pytest.approx(summary["sim_time_s"] * 10, abs=3)
+    else:
+        assert np.all(np.diff(t_live) > 0) and 0 < len(plans) <= summary["sim_time_s"] * 10 + 3
     assert set(SAMPLE_COLUMNS) <= set(samples[0]["sample"])
     assert [msg["lap"]["lap"] for msg in msgs if msg["type"] == "lap"] == [1, 2]
-    # The MPC's predicted path goes out live at 10 Hz for the 3D view (N + 1 points).
-    plans = [msg for msg in msgs if msg["type"] == "plan"]
-    assert len(plans) == pytest.approx(summary["sim_time_s"] * 10, abs=3)
     assert len(plans[0]["x"]) == len(plans[0]["y"]) == Params().mpc.n + 1
     # Stopping a run that has ended changes nothing.
     assert m.stop(run["id"])["status"] == "completed"
