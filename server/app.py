@@ -54,6 +54,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
     async def lifespan(app: FastAPI):
         from server.db.store import Store
         from server.services.jobs import JobManager
+        from server.services.heavy import HeavyWork
         from server.services.run_manager import RunManager
         from server.services.study_jobs import StudyService
 
@@ -67,9 +68,11 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             print(f"rollrace: operator token for this server (set ROLLRACE_OPERATOR_TOKEN to choose one): {token}",
                   file=sys.stderr, flush=True)
         studies_svc = StudyService(store, settings.data_dir, study_launcher)
+        heavy = HeavyWork(settings.database_url, settings.heavy_workers, settings.heavy_queue)
         app.state.rollrace = AppState(settings, store, manager, jobs, token, studies_svc,
                                       read_cache=ReadCache(max_age_s=settings.read_cache_max_age_s),
-                                      token_source="environment" if settings.operator_token else "printed")
+                                      token_source="environment" if settings.operator_token else "printed",
+                                      heavy=heavy)
         stops = [ext(app, app.state.rollrace) for ext in extensions]
         # Everything loaded so far (NumPy, CasADi, SQLAlchemy, the app) lives as long as the
         # server: out of the collector's sight, a full collection no longer walks it (a pause
@@ -81,6 +84,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             for stop in reversed(stops):
                 if stop is not None:
                     stop()
+            heavy.close()
             studies_svc.close()
             jobs.shutdown(wait=False)
             manager.shutdown()
@@ -108,7 +112,9 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError):
         # Store and service errors are one hierarchy; each class carries its HTTP status.
-        return JSONResponse({"detail": str(exc)}, status_code=exc.status_code)
+        retry = getattr(exc, "retry_after", None)  # TooBusy's
+        return JSONResponse({"detail": str(exc)}, status_code=exc.status_code,
+                            headers={"Retry-After": str(retry)} if retry else None)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError):
@@ -120,7 +126,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
         return JSONResponse({"detail": "; ".join(problems) or "invalid request"}, status_code=422)
 
     @app.get("/api/health", tags=["health"])
-    def health(request: Request) -> dict:
+    async def health(request: Request) -> dict:  # async: no thread pool to queue behind (it reads memory only)
         # {"status": "ok" | "degraded", "reason", "db", "runs"}: the run manager's last
         # background probe of the store (<= 1 s old), its writer's backlog, its threads.
         return request.app.state.rollrace.manager.health()

@@ -44,9 +44,14 @@ class Unavailable(ServiceError):
 
 
 class TooBusy(ServiceError):
-    """The server has as much queued work as it takes (429): try again later."""
+    """The server has as much queued work as it takes (429): try again later (`retry_after`
+    seconds: the Retry-After header)."""
 
     status_code = 429
+
+    def __init__(self, message: str, retry_after: int | None = None):
+        super().__init__(message)
+        self.retry_after = retry_after
 
 
 class FailureLog:

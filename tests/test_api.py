@@ -458,7 +458,7 @@ def test_a_live_socket_for_a_run_this_process_does_not_drive_closes_at_once(clie
 
 def test_a_track_with_runs_is_immutable_an_edit_is_a_new_version(client, two_runs):
     """Last in this file: it adds 'L-track (v2)' (the others look the L-track up by name)."""
-    from server.api.documents import run_document
+    from server.services.documents import run_document
 
     st = client.app.state.rollrace
     tid, runs = two_runs

@@ -12,7 +12,7 @@ from support import api_client, finished_runs
 
 from controller.jsonsafe import clean
 from controller.ltr_kinds import two_ltrs
-from server.api.documents import run_document
+from server.services.documents import run_document
 
 TOKEN = "ltr-kinds-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -241,7 +241,7 @@ def test_ltr_headline_leaves_out_low_baseline_and_thin_bins():
 
 
 def test_compare_html_marks_unstable_bins_and_says_what_the_headline_is(client, runs):
-    from server.api.documents import run_document
+    from server.services.documents import run_document
     from server.reports.ltr_kinds import with_ltr_kinds
 
     a, b = runs

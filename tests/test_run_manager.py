@@ -120,7 +120,7 @@ def test_two_lap_run_completes_with_laps_and_samples_in_the_store(store, track, 
 
 
 def test_an_out_lap_is_stored_as_lap_0_and_counts_as_no_lap(store, track, make_manager):
-    from server.api.documents import run_document
+    from server.services.documents import run_document
 
     m = make_manager()
     sub = m.live.subscribe(None, maxlen=100_000)

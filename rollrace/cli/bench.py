@@ -188,6 +188,21 @@ def bench_estop_locked_cmd(
     print_json(r) if as_json else _print_latency("estop_locked", r)
 
 
+@bench_app.command("estop-load")
+def bench_estop_load_cmd(
+    rounds: int = typer.Option(20, "--rounds", min=1, help="E-stops per scenario (each ends two fresh live runs)."),
+    baseline: Optional[str] = typer.Option(None, "--baseline", help="A git revision of the old design, measured "
+                                           "the same way in the same run (a temporary worktree)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """E-stop of 2 live real-time runs with no load, 40 heavy reads, and those with the SQLite lock held."""
+    from rollrace.bench.estop_load import bench_estop_load, format_estop_load
+
+    _starting(as_json, f"estop-load: {rounds} e-stops per scenario" + (f", and the baseline {baseline}" if baseline else ""))
+    r = bench_estop_load(rounds=rounds, baseline=baseline)
+    print_json(r) if as_json else typer.echo(format_estop_load(r))
+
+
 @bench_app.command("scene")
 def bench_scene_cmd(
     seconds: float = typer.Option(5.0, "--seconds", min=1.0, help="Measuring window of the real-time run."),

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Query, Request, Response
 
 from server.api.deps import AppState, state
-from server.api.documents import run_document
+from server.services.documents import run_document
 from server.api.read_cache import cache_key
 from server.errors import InvalidInput, NotFound
 from server.services.lap_compare import MAX_RUNS, checked_expression, compare_laps, parse_picks, parse_runs, track_outline

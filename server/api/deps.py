@@ -25,6 +25,7 @@ class AppState:
     # Where an operator finds the token: "environment" (ROLLRACE_OPERATOR_TOKEN, the settings) or
     # "printed" (made at start-up and printed to the server's stderr).
     token_source: str = "environment"
+    heavy: object = None  # server.services.heavy.HeavyWork (reports, comparisons, deliveries)
 
     def __post_init__(self) -> None:
         if self.read_cache is None:

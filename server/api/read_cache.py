@@ -24,7 +24,7 @@ import threading
 import time
 from collections import OrderedDict
 from contextvars import ContextVar
-from typing import Any, Callable
+from typing import Any, Awaitable, Callable
 
 from fastapi import Response
 from starlette.concurrency import run_in_threadpool
@@ -89,12 +89,17 @@ class ReadCache:
             if e is not None and e[0] == generation:
                 e[4] = list(headers)
 
-    async def respond(self, key: str, generation_of: Callable[[], int], fetch: Callable[[], Any]) -> Response:
-        """The JSON of fetch() (run on the thread pool on a miss), from the cache while
-        generation_of() (the store's write generation of what fetch reads) has not moved."""
+    async def respond(self, key: str, generation_of: Callable[[], int], fetch: Callable[[], Any] | None = None,
+                      afetch: Callable[[], Awaitable[Any]] | None = None) -> Response:
+        """The JSON of fetch() (run on the thread pool on a miss), or of `await afetch()` (work
+        that runs elsewhere: a worker process), from the cache while generation_of() (the
+        store's write generation of what it reads) has not moved."""
+        async def compute() -> bytes:
+            return _encode(await afetch()) if afetch is not None else await run_in_threadpool(lambda: _encode(fetch()))
+
         if not self.max_age_s > 0:  # off: every request its own query, as without a cache
             self.misses += 1
-            return Response(content=await run_in_threadpool(lambda: _encode(fetch())), media_type="application/json")
+            return Response(content=await compute(), media_type="application/json")
         generation = generation_of()  # read before the query: a write during it makes this entry old
         served = _served.get()
         if served is not None:
@@ -114,7 +119,7 @@ class ReadCache:
         flight = asyncio.get_running_loop().create_future()
         self._inflight[(key, generation)] = flight
         try:
-            body = await run_in_threadpool(lambda: _encode(fetch()))
+            body = await compute()
         except BaseException as exc:
             flight.set_exception(exc)
             flight.exception()  # retrieved: no "never retrieved" warning when nobody else waited

@@ -15,6 +15,7 @@ from server.api.deps import OFFSET_MAX, AppState, require_operator, state
 from server.api.read_cache import cache_key
 from server.db.models import ACTIVE_STATUSES, RUN_STATUSES
 from server.errors import Conflict
+from server.services import heavy
 
 router = APIRouter(prefix="/api", tags=["runs"])
 log = logging.getLogger("rollrace.estop")
@@ -180,29 +181,8 @@ async def get_samples(request: Request, run_id: int, lap: int | None = Query(Non
 async def get_delivery(request: Request, run_id: int, st: AppState = Depends(state)) -> Response:
     """The run's delivered command identified from its own telemetry (rollrace identify): per
     input gain, delay and their 95 % bootstrap intervals; the paper's gains beside them. The
-    bootstrap takes ~0.3 s for a 10-lap run: kept until the run's samples change."""
+    bootstrap takes ~0.3 s for a 10-lap run, in a worker process (server.services.heavy): kept
+    until the run's samples change; 429 when the workers are busy."""
     store = st.store
     return await st.read_cache.respond(cache_key(request), lambda: store.run_generation(run_id),
-                                       lambda: _delivery(store, run_id))
-
-
-def _delivery(store, run_id: int) -> dict:
-    from controller.jsonsafe import clean
-    from controller.params import Params, ParamsError, with_overrides
-    from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
-
-    run = store.get_run(run_id)
-    if run is None:
-        raise HTTPException(404, f"no run {run_id}")
-    samples = store.get_samples(run_id, columns=["t", *STATE_COLUMNS, *COMMAND_COLUMNS])
-    try:
-        params = with_overrides(Params(), run.get("params") or {})
-    except ParamsError:
-        params = Params()  # a run stored by an older version: the MPC model's defaults
-    d = params.delivery
-    paper = {"a_x": d.a_x, "m_psi": d.m_psi, "m_theta": d.m_theta}
-    if len(samples.get("t") or []) < 50:
-        return {"run_id": run_id, "inputs": None, "paper": paper, "note": "too few samples to identify anything"}
-    got = delivery_of_samples({k: [float("nan") if x is None else x for x in v] for k, v in samples.items()},
-                              params, resamples=100)
-    return clean({"run_id": run_id, "inputs": got, "paper": paper, "note": None})
+                                       afetch=lambda: st.heavy.run(heavy.delivery, run_id))

@@ -1,6 +1,6 @@
 """Compare any number of laps of any runs against one reference lap, at equal distance.
 
-Pure functions over run documents (server.api.documents.run_document: meta, samples, track):
+Pure functions over run documents (server.services.documents.run_document: meta, samples, track):
 laps are re-segmented from the samples as controller.laps.compare does, so lap numbers and
 times are the A/B comparison's. Every lap is sampled on one grid of the fraction of the lap
 u in [0, 1]; at u the reference has driven u L_ref, lap i u L_i. On one track that is equal

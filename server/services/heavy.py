@@ -1,0 +1,166 @@
+"""Heavy requests off the server's threads: run reports (every format), comparisons and their
+reports, and delivery identifications run in a bounded pool of worker processes.
+
+Rendering a PDF or identifying a delivery is CPU-bound Python: on the server's threads it holds
+the GIL, and 40 of them at once starved everything else in the process (the event loop that
+answers the e-stop and /api/health took seconds to get a turn). In worker processes the server
+keeps its GIL; each worker opens its own Store on the server's database URL.
+
+Admission: at most `workers + queue` heavy requests are in progress or waiting; past that a
+request is refused at once with TooBusy (429, `Retry-After`), never queued without bound.
+`close()` terminates the workers whatever they are doing (the server stops within seconds).
+A database in memory (`sqlite://`) is not shared with other processes: its jobs run on a
+thread of the server instead.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing as mp
+import threading
+from typing import Any, Callable
+
+from server.errors import Conflict, InvalidInput, NotFound, TooBusy
+
+RETRY_AFTER_S = 2
+_STORES: dict[str, Any] = {}  # a worker process's own Store per database URL
+
+
+def _call(database_url: str, job: Callable, args: tuple) -> Any:
+    """In a worker: the job on this process's Store of the database."""
+    from server.db.store import Store
+
+    store = _STORES.get(database_url)
+    if store is None:
+        store = _STORES[database_url] = Store(database_url, migrate=False)
+    return job(store, *args)
+
+
+class HeavyWork:
+    def __init__(self, database_url: str, workers: int = 2, queue: int = 6):
+        from sqlalchemy.engine import make_url
+
+        from server.db.engine import is_sqlite_memory, normalize_url
+
+        self.database_url = database_url
+        self.workers, self.capacity = max(1, workers), max(1, workers) + max(0, queue)
+        self.in_process = is_sqlite_memory(make_url(normalize_url(database_url)))
+        self._slots = threading.BoundedSemaphore(self.capacity)
+        self._pool = None
+        self._lock = threading.Lock()
+        self.refused = 0
+
+    def _workers(self):
+        with self._lock:  # started on the first heavy request: a server that renders none pays nothing
+            if self._pool is None:
+                self._pool = mp.get_context("spawn").Pool(self.workers)
+            return self._pool
+
+    async def run(self, job: Callable, *args) -> Any:
+        """`job(store, *args)` in a worker process (a module-level function: it is pickled)."""
+        if not self._slots.acquire(blocking=False):
+            self.refused += 1
+            raise TooBusy(f"{self.capacity} heavy requests (reports, comparisons, deliveries) are already in "
+                          f"progress or waiting: try again in a few seconds", retry_after=RETRY_AFTER_S)
+        try:
+            if self.in_process:
+                from starlette.concurrency import run_in_threadpool
+
+                return await run_in_threadpool(_call, self.database_url, job, args)
+            loop = asyncio.get_running_loop()
+            done = loop.create_future()
+
+            def settle(fn, value):
+                loop.call_soon_threadsafe(lambda: done.done() or fn(value))
+
+            self._workers().apply_async(_call, (self.database_url, job, args),
+                                        callback=lambda v: settle(done.set_result, v),
+                                        error_callback=lambda e: settle(done.set_exception, e))
+            return await done
+        finally:
+            self._slots.release()
+
+    def close(self) -> None:
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.terminate()  # SIGTERM to each worker now, whatever it renders
+            pool.join()
+
+
+# --------------------------------------------------------------------------- the jobs (in a worker)
+
+def _document(store, run_id: int) -> dict:
+    from server.services.documents import run_document
+
+    run = store.get_run(run_id)
+    if run is None:
+        raise NotFound(f"run {run_id} not found")
+    return run_document(store, run)
+
+
+def run_report(store, run_id: int, fmt: str) -> tuple[bytes, str, str]:
+    from server.reports import build_run_report
+
+    doc = _document(store, run_id)
+    if not doc["samples"]:
+        why = doc["meta"]["status"] + (f": {doc['summary'].get('error')}" if doc["summary"].get("error") else "")
+        raise Conflict(f"run {run_id} has no samples ({why}): it ended before it drove, so there is no "
+                       f"report of it; its parameters and status are at GET /api/runs/{run_id}")
+    return build_run_report(doc, fmt)
+
+
+def _compared(store, a: int, b: int) -> tuple[dict, dict, dict]:
+    from controller.laps import LapsError, compare
+    from controller.params import ParamsError
+    from server.reports.ltr_kinds import with_ltr_kinds
+
+    da, db = _document(store, a), _document(store, b)
+    try:
+        return da, db, with_ltr_kinds(da, db, compare(da, db))
+    except (LapsError, ParamsError) as exc:
+        raise InvalidInput(f"cannot compare runs {a} and {b}: {exc}") from None
+
+
+def comparison(store, a: int, b: int) -> dict:
+    from server.services.compare_view import compare_view
+
+    da, db, cmp = _compared(store, a, b)
+    return cmp | compare_view(da, db, cmp)
+
+
+def comparison_report(store, a: int, b: int, fmt: str) -> tuple[bytes, str, str]:
+    from server.reports import build_compare_report
+
+    da, db, cmp = _compared(store, a, b)
+    return build_compare_report(da, db, cmp, fmt)
+
+
+def delivery(store, run_id: int) -> dict:
+    """The run's delivered command identified from its telemetry (see GET .../delivery)."""
+    from controller.jsonsafe import clean
+    from controller.params import Params, ParamsError, with_overrides
+    from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+
+    run = store.get_run(run_id)
+    if run is None:
+        raise NotFound(f"no run {run_id}")
+    samples = store.get_samples(run_id, columns=["t", *STATE_COLUMNS, *COMMAND_COLUMNS])
+    try:
+        params = with_overrides(Params(), run.get("params") or {})
+    except ParamsError:
+        params = Params()  # a run stored by an older version: the MPC model's defaults
+    d = params.delivery
+    paper = {"a_x": d.a_x, "m_psi": d.m_psi, "m_theta": d.m_theta}
+    if len(samples.get("t") or []) < 50:
+        return {"run_id": run_id, "inputs": None, "paper": paper, "note": "too few samples to identify anything"}
+    got = delivery_of_samples({k: [float("nan") if x is None else x for x in v] for k, v in samples.items()},
+                              params, resamples=100)
+    return clean({"run_id": run_id, "inputs": got, "paper": paper, "note": None})
+
+
+def worker_pid(store) -> int:
+    """Where a job runs (tests, and a look at a live server's pool)."""
+    import os
+
+    return os.getpid()
