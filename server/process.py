@@ -24,13 +24,17 @@ def free_port() -> int:
 
 
 def start_server(db_url: str, port: int, token: str, timeout_s: float = 60.0,
-                 env: dict[str, str] | None = None) -> subprocess.Popen:
+                 env: dict[str, str] | None = None, root: Path | None = None) -> subprocess.Popen:
     """Start the server in its own process group and wait until /api/health answers.
 
-    env: more environment for the server (e.g. ROLLRACE_EXECUTOR), on top of this process's."""
-    exe = Path(sys.executable).with_name("rollrace")
+    env: more environment for the server (e.g. ROLLRACE_EXECUTOR), on top of this process's.
+    root: another checkout's code instead of this one's (a benchmark's baseline), on PYTHONPATH."""
     env = dict(os.environ, **(env or {}), DATABASE_URL=db_url, ROLLRACE_OPERATOR_TOKEN=token)
-    proc = subprocess.Popen([str(exe), "serve", "--port", str(port)], cwd=ROOT, env=env,
+    if root is None:
+        cmd, cwd = [str(Path(sys.executable).with_name("rollrace"))], ROOT
+    else:
+        cmd, cwd, env["PYTHONPATH"] = [sys.executable, "-m", "rollrace"], root, str(root)
+    proc = subprocess.Popen([*cmd, "serve", "--port", str(port)], cwd=cwd, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout_s:

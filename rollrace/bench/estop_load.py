@@ -18,7 +18,6 @@ for everything else that uses it (`tests/test_db_outage.py` stops it inside a te
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import statistics
 import subprocess
@@ -31,7 +30,7 @@ from pathlib import Path
 import httpx
 
 from rollrace.bench.server_load import wrk
-from server.process import free_port, kill
+from server.process import free_port, kill, start_server
 
 TOKEN = "bench-estop-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -40,21 +39,6 @@ SCENARIOS = ("none", "heavy", "heavy+locked")
 LOCKER = ("import sqlite3, sys, time\nc = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
           "c.execute('BEGIN IMMEDIATE'); c.execute('UPDATE tracks SET name = name')\n"
           "print('locked', flush=True); time.sleep(float(sys.argv[2])); c.execute('ROLLBACK')\n")
-
-
-def _serve(root: Path, db: Path, port: int) -> subprocess.Popen:
-    env = dict(os.environ, DATABASE_URL=f"sqlite:///{db}", ROLLRACE_OPERATOR_TOKEN=TOKEN, PYTHONPATH=str(root),
-               ROLLRACE_DATA_DIR=str(db.parent))
-    proc = subprocess.Popen([sys.executable, "-m", "rollrace", "serve", "--port", str(port)], cwd=root, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    for _ in range(300):
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=1).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    kill(proc)
-    raise RuntimeError(f"the server in {root} did not answer")
 
 
 def _wait(base: str, rid: int, done, timeout: float = 120.0) -> dict:
@@ -132,7 +116,7 @@ def _design(root: Path, tmp: Path, rounds: int) -> dict:
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     db = tmp / f"estop-{port}.db"
-    proc = _serve(root, db, port)
+    proc = start_server(f"sqlite:///{db}", port, TOKEN, env={"ROLLRACE_DATA_DIR": str(db.parent)}, root=root)
     try:
         tid = httpx.get(f"{base}/api/tracks").json()[0]["id"]
         pair = [httpx.post(f"{base}/api/runs", json={"track_id": tid, "laps": 2, "roll": roll}, headers=AUTH,
