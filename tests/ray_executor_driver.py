@@ -262,6 +262,9 @@ def through_server(work: Path) -> dict:
         stopped_ids = c.post("/api/estop", headers=auth).json()["stopped"]
         out["estop_response_ms"] = 1e3 * (time.monotonic() - t0)
         out["estop_stopped"] = stopped_ids
+        deadline = time.monotonic() + 30  # the answer waits for nothing: the record follows
+        while c.get(f"/api/runs/{rt}").json()["status"] == "running" and time.monotonic() < deadline:
+            time.sleep(0.05)
         out["estop_run"] = {k: c.get(f"/api/runs/{rt}").json().get(k) for k in ("id", "status", "error")}
         out["health"] = c.get("/api/health").json()
     finally:
