@@ -22,6 +22,7 @@ from fastapi.responses import JSONResponse
 
 from server.api import compare, live, operator, runs, studies, tracks
 from server.api.deps import AppState
+from server.api.heavy_gate import HeavyGate
 from server.api.read_cache import FastReads, ReadCache
 from server.errors import ServiceError
 from server.settings import Settings, get_settings
@@ -95,8 +96,10 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
     app = FastAPI(title="rollrace mission control", version="0.1.0", lifespan=lifespan,
                   description="Tracks, racelines, roll ON/OFF runs, live telemetry and lap reports.",
                   telemetry={"tracing": False, "metrics": False, "logs": False})
-    # Innermost of ours (inside CORS, which adds its headers per request): cached reads answered
-    # before routing.
+    # Innermost: heavy requests refused before routing while every worker place is taken (after
+    # the read cache had its chance at them).
+    app.add_middleware(HeavyGate)
+    # Inside CORS, which adds its headers per request: cached reads answered before routing.
     app.add_middleware(FastReads)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],

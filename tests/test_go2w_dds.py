@@ -214,6 +214,7 @@ def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline, lowlevel):
     # The robot runs on its own wall clock in another process: on a loaded machine it falls behind
     # (the controller is not to blame). Judge the drive against the robot seconds it had.
     kept = kept_up_or_skip(plant.kept_up())
+    print(f"closed loop over DDS ({lowlevel}): the simulated robot kept {kept:.0%} of the wall clock")
     assert res.status == "timeout" and res.summary["rollovers"] == 0, why
     assert s["progress_m"][-1] > 2.5 * kept, why  # ~4 m in 4 s of the robot's time from a standing start
     assert np.max(np.abs(s["cte"])) < 0.5, why

@@ -12,6 +12,7 @@ from support import finished_runs
 
 from server.app import create_api
 from server.services import heavy
+from server.errors import TooBusy
 from server.services.heavy import HeavyWork
 from server.settings import Settings
 
@@ -36,6 +37,8 @@ def test_jobs_run_in_worker_processes_and_close_terminates_them(tmp_path):
         pids = {asyncio.run(work.run(heavy.worker_pid)) for _ in range(6)}
         assert os.getpid() not in pids and 1 <= len(pids) <= 2
         assert all(_alive(p) for p in pids)
+        assert all(os.getpriority(os.PRIO_PROCESS, p) == os.getpriority(os.PRIO_PROCESS, 0) + heavy.WORKER_NICE
+                   for p in pids)  # below the server on the CPU
     finally:
         work.close()
     assert not any(_alive(p) for p in pids)  # terminated, whatever they were doing
@@ -61,8 +64,11 @@ def test_a_full_pool_answers_429_with_retry_after_and_then_serves(client):
     a, b = runs[("bicycle", True)], runs[("bicycle", False)]
     work = client.app.state.rollrace.heavy
     assert work.capacity == 2
-    for _ in range(work.capacity):  # every slot taken, as by two renders in progress
-        work._slots.acquire()
+    for _ in range(work.capacity):  # every place taken, as by two renders in progress
+        assert work.admit()
+    assert not work.admit() and work.full()
+    with pytest.raises(TooBusy):  # what gets past the gate is refused by the pool itself
+        asyncio.run(work.run(heavy.worker_pid))
     try:
         for url in (f"/api/runs/{a}/report.pdf", f"/api/compare?a={a}&b={b}", f"/api/compare/report.html?a={a}&b={b}",
                     f"/api/runs/{a}/delivery"):
@@ -71,7 +77,7 @@ def test_a_full_pool_answers_429_with_retry_after_and_then_serves(client):
             assert "try again" in r.json()["detail"]
     finally:
         for _ in range(work.capacity):
-            work._slots.release()
+            work.release()
     r = client.get(f"/api/runs/{a}/report.pdf")
     assert r.status_code == 200 and r.content[:4] == b"%PDF"
     assert "nothing_to_compare" in client.get(f"/api/compare?a={a}&b={b}").json()

@@ -246,6 +246,9 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
             "live_dropped": outbox.dropped}
 
 
+WATCH_S = 0.005  # how often a run process looks at its stop events and its supervisor
+
+
 def run_process(spec: RunSpec, conn, stop_event, estop_event=None, beat=None) -> None:
     """The run process's entry (multiprocessing target): drive the run, send the messages.
     `beat` (a shared double, time.monotonic() of the supervisor's last read) arms the dead-man
@@ -263,8 +266,11 @@ def run_process(spec: RunSpec, conn, stop_event, estop_event=None, beat=None) ->
     stopped_by: list[str] = []
 
     def watch() -> None:
-        while not finished.is_set():
-            if stop_event.wait(0.05) or (estop_event is not None and estop_event.is_set()):
+        # Polled, never waited on: a process waiting on a multiprocessing Event makes the
+        # setter's set() block until this thread has woken (its Condition waits for the
+        # sleeper's acknowledgement), and the setter is the server's e-stop on its event loop.
+        while not finished.wait(WATCH_S):
+            if stop_event.is_set() or (estop_event is not None and estop_event.is_set()):
                 stop.set()
                 return
             if os.getppid() != parent:  # the supervisor died: stop (the robot gets damping)

@@ -18,6 +18,7 @@ for everything else that uses it (`tests/test_db_outage.py` stops it inside a te
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import statistics
 import subprocess
@@ -92,10 +93,12 @@ def _round(base: str, port: int, db: Path, tid: int, load: list[str], locked: bo
               if locked else None)
     if locker is not None:
         locker.stdout.readline()
-    sent = time.time()
-    t0 = time.perf_counter()
-    answer = httpx.post(f"{base}/api/estop", headers=AUTH, timeout=60)
-    answer_ms = (time.perf_counter() - t0) * 1e3
+    with httpx.Client(timeout=60) as client:  # made before: building one (its TLS context) costs ~15 ms
+        client.get(f"{base}/api/health")  # and connected
+        sent = time.time()
+        t0 = time.perf_counter()
+        answer = client.post(f"{base}/api/estop", headers=AUTH)
+        answer_ms = (time.perf_counter() - t0) * 1e3
     for p in loaders:
         p.wait(30)
     if load:
@@ -106,10 +109,12 @@ def _round(base: str, port: int, db: Path, tid: int, load: list[str], locked: bo
     last_ms, misses = [], 0
     for r, s, run in zip(runs, streams, ends):
         t_last = httpx.get(f"{base}/api/runs/{r}/samples", timeout=60).json()["t"][-1]
-        last_ms.append((s.offset + t_last - sent) * 1e3)
+        last_ms.append((s.offset + t_last - sent) * 1e3 if math.isfinite(s.offset) else None)
         misses += int((run.get("summary") or {}).get("deadline_misses", 0))
-    return {"answer_ms": answer_ms, "status": answer.status_code, "last_sample_ms": max(last_ms),
-            "deadline_misses": misses, "health_p99_ms": health.get("p99_ms"), "stopped": [e["status"] for e in ends]}
+    return {"answer_ms": answer_ms, "status": answer.status_code, "last_sample_ms": _max(last_ms),
+            "deadline_misses": misses, "stopped": [e["status"] for e in ends],
+            # wrk prints a zero latency when no request came back at all: that is no answer, not 0 ms
+            "health_p99_ms": health.get("p99_ms") if health.get("rps", 0.0) > 0 else None}
 
 
 def _design(root: Path, tmp: Path, rounds: int) -> dict:
@@ -136,15 +141,20 @@ def _design(root: Path, tmp: Path, rounds: int) -> dict:
         kill(proc)
 
 
-def _p99(xs: list[float]) -> float:
-    xs = sorted(x for x in xs if x is not None)
-    return xs[min(len(xs) - 1, int(round(0.99 * (len(xs) - 1))))] if xs else float("nan")
+def _p99(xs: list[float | None]) -> float | None:
+    xs = sorted(x for x in xs if x is not None and math.isfinite(x))
+    return xs[min(len(xs) - 1, int(round(0.99 * (len(xs) - 1))))] if xs else None
+
+
+def _max(xs: list[float | None]) -> float | None:
+    """The largest; None when one is unknown (a live stream that saw no sample)."""
+    return None if any(x is None for x in xs) or not xs else max(xs)
 
 
 def _summary(rounds: list[dict]) -> dict:
     ans = [r["answer_ms"] for r in rounds]
     return {"estops": len(rounds), "answer_p50_ms": statistics.median(ans), "answer_p99_ms": _p99(ans),
-            "last_sample_max_ms": max(r["last_sample_ms"] for r in rounds),
+            "last_sample_max_ms": _max([r["last_sample_ms"] for r in rounds]),
             "deadline_misses": sum(r["deadline_misses"] for r in rounds),
             "health_p99_ms": _p99([r["health_p99_ms"] for r in rounds]),
             "statuses": sorted({s for r in rounds for s in r["stopped"]}), "http": sorted({r["status"] for r in rounds})}
@@ -169,6 +179,10 @@ def bench_estop_load(rounds: int = 20, baseline: str | None = None) -> dict:
     return out
 
 
+def _cell(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
+
+
 def format_estop_load(r: dict) -> str:
     if "error" in r:
         return f"estop-load: not measured ({r['error']})"
@@ -183,11 +197,13 @@ def format_estop_load(r: dict) -> str:
             continue
         for name in SCENARIOS:
             s = r[design][name]
-            ok = (s["answer_p99_ms"] <= g["answer_p99_ms"] and s["last_sample_max_ms"] <= g["last_sample_ms"]
-                  and s["deadline_misses"] == 0 and (name == "none" or s["health_p99_ms"] <= g["health_p99_ms"]))
+            last, health = s["last_sample_max_ms"], s["health_p99_ms"]
+            ok = (s["answer_p99_ms"] <= g["answer_p99_ms"] and last is not None and last <= g["last_sample_ms"]
+                  and s["deadline_misses"] == 0
+                  and (name == "none" or (health is not None and health <= g["health_p99_ms"])))
             lines.append(f"{design:<9} {name:<13} {s['answer_p50_ms']:>10.1f} {s['answer_p99_ms']:>9.1f} "
-                         f"{s['last_sample_max_ms']:>12.1f} {s['health_p99_ms']:>11.1f} {s['deadline_misses']:>7}  "
-                         f"{'PASS' if ok else 'MISS'}")
+                         f"{_cell(last):>12} {_cell(health):>11} {s['deadline_misses']:>7}  {'PASS' if ok else 'MISS'}"
+                         + ("" if s["http"] == [200] else f"  (HTTP {s['http']})"))
     if "baseline" in r:
         for name in SCENARIOS:
             a, b = r["this"][name]["answer_p99_ms"], r["baseline"][name]["answer_p99_ms"]

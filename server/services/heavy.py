@@ -9,6 +9,8 @@ keeps its GIL; each worker opens its own Store on the server's database URL.
 Admission: at most `workers + queue` heavy requests are in progress or waiting; past that a
 request is refused at once with TooBusy (429, `Retry-After`), never queued without bound.
 `close()` terminates the workers whatever they are doing (the server stops within seconds).
+The workers run at nice +10: on a small machine the CPU goes to the server's event loop (the
+e-stop, health, reads) and the run processes first.
 A database in memory (`sqlite://`) is not shared with other processes: its jobs run on a
 thread of the server instead.
 """
@@ -23,7 +25,19 @@ from typing import Any, Callable
 from server.errors import Conflict, InvalidInput, NotFound, TooBusy
 
 RETRY_AFTER_S = 2
+WORKER_NICE = 10  # background work: every interactive thing of the server goes first
 _STORES: dict[str, Any] = {}  # a worker process's own Store per database URL
+
+
+def _background() -> None:
+    """A worker's start: below the server on the CPU (nice +10), so a render never delays the
+    event loop that answers the e-stop and /api/health, nor the run processes."""
+    import os
+
+    try:
+        os.nice(WORKER_NICE)
+    except OSError:
+        pass
 
 
 def _call(database_url: str, job: Callable, args: tuple) -> Any:
@@ -45,7 +59,7 @@ class HeavyWork:
         self.database_url = database_url
         self.workers, self.capacity = max(1, workers), max(1, workers) + max(0, queue)
         self.in_process = is_sqlite_memory(make_url(normalize_url(database_url)))
-        self._slots = threading.BoundedSemaphore(self.capacity)
+        self.in_flight = 0  # heavy requests in progress or waiting for a worker
         self._pool = None
         self._lock = threading.Lock()
         self.refused = 0
@@ -53,15 +67,33 @@ class HeavyWork:
     def _workers(self):
         with self._lock:  # started on the first heavy request: a server that renders none pays nothing
             if self._pool is None:
-                self._pool = mp.get_context("spawn").Pool(self.workers)
+                self._pool = mp.get_context("spawn").Pool(self.workers, initializer=_background)
             return self._pool
+
+    def full(self) -> bool:
+        return self.in_flight >= self.capacity
+
+    def admit(self) -> bool:
+        """Take a place (False: none left); `release()` gives it back."""
+        with self._lock:
+            if self.in_flight >= self.capacity:
+                self.refused += 1
+                return False
+            self.in_flight += 1
+            return True
+
+    def release(self) -> None:
+        with self._lock:
+            self.in_flight = max(0, self.in_flight - 1)
+
+    def busy(self) -> TooBusy:
+        return TooBusy(f"{self.capacity} heavy requests (reports, comparisons, deliveries) are already in "
+                       f"progress or waiting: try again in a few seconds", retry_after=RETRY_AFTER_S)
 
     async def run(self, job: Callable, *args) -> Any:
         """`job(store, *args)` in a worker process (a module-level function: it is pickled)."""
-        if not self._slots.acquire(blocking=False):
-            self.refused += 1
-            raise TooBusy(f"{self.capacity} heavy requests (reports, comparisons, deliveries) are already in "
-                          f"progress or waiting: try again in a few seconds", retry_after=RETRY_AFTER_S)
+        if not self.admit():
+            raise self.busy()
         try:
             if self.in_process:
                 from starlette.concurrency import run_in_threadpool
@@ -78,7 +110,7 @@ class HeavyWork:
                                         error_callback=lambda e: settle(done.set_exception, e))
             return await done
         finally:
-            self._slots.release()
+            self.release()
 
     def close(self) -> None:
         with self._lock:
