@@ -18,7 +18,8 @@ def _live_scene(app: FastAPI, state: AppState):
     """The Viser live view and track editor, started with the services and stopped before them."""
     from webui.scene import LiveScene
 
-    scene = LiveScene(state.store, state.manager, state.jobs, state.settings, operator_token=state.operator_token).start()
+    scene = LiveScene(state.store, state.manager, state.jobs, state.settings, operator_token=state.operator_token,
+                      studies=state.studies).start()
     app.state.viser = scene
     return scene.stop
 

@@ -123,3 +123,19 @@ def test_the_estop_stops_a_running_study_and_marks_it_stopped(tmp_path, in_proce
         again = c.post("/api/studies", json=STUDY, headers=AUTH).json()
         assert again["id"] == sid and again["status"] == "running" and again["reason"] is None
         c.post("/api/estop")
+
+
+def test_the_live_views_estop_stops_studies_too(tmp_path):
+    from webui.run_control import RunControl
+
+    launcher = lambda s: StudyLauncher(s.database_url, s.data_dir, "sequential", in_process=True)  # noqa: E731
+    with _client(tmp_path, launcher) as c:
+        st = c.app.state.rollrace
+        control = RunControl(st.manager, TOKEN, 3.0, shown_track=lambda: None, followed_run=lambda: None,
+                             on_started=lambda run: None, studies=st.studies)
+        sid = c.post("/api/studies", json={**STUDY, "name": "live-view-estop"}, headers=AUTH).json()["id"]
+        wait_until(lambda: c.get(f"/api/studies/{sid}?rows=false").json()["progress"]["done"] >= 1, 300,
+                   "the study's first run", step=0.05)
+        assert control.estop(None) == [] and control.stopped_studies == [sid]  # no token, no live run
+        wait_until(lambda: c.get(f"/api/studies/{sid}?rows=false").json()["status"] == "stopped", 60,
+                   "the study stopped by the live view's e-stop", step=0.05)

@@ -31,14 +31,16 @@ class RunControl:
     def __init__(self, manager, operator_token: str | None, default_v_max: float, *,
                  shown_track: Callable[[], int | None], followed_run: Callable[[], int | None],
                  on_started: Callable[[dict], None], token_source: str = "printed on the server's console at start-up",
-                 estop_requires_token: bool = False):
+                 estop_requires_token: bool = False, studies=None):
         self.manager = manager
         self.operator_token = operator_token
         self.estop_requires_token = estop_requires_token  # else E-stop works in a fresh browser
+        self.studies = studies  # its estop() stops the studies driving (as POST /api/estop does)
         self.token_source = token_source
         self.default_v_max = default_v_max
         self._shown_track, self._followed_run, self._on_started = shown_track, followed_run, on_started
         self.controls: dict[int, dict] = {}  # client id -> that browser's panel handles
+        self.stopped_studies: list[int] = []  # the last e-stop's
 
     # --- actions ------------------------------------------------------------------------------
 
@@ -88,7 +90,9 @@ class RunControl:
         unless the server was started with ROLLRACE_ESTOP_REQUIRES_TOKEN=1."""
         if self.estop_requires_token:
             self._require(token)
-        return self.manager.estop(wait_s=0.0)
+        stopped = self.manager.estop(wait_s=0.0)
+        self.stopped_studies = self.studies.estop() if self.studies is not None else []
+        return stopped
 
     # --- the panel ------------------------------------------------------------------------------
 
@@ -159,7 +163,8 @@ class RunControl:
 
         def do_estop() -> str:
             ids = self.estop(c["token"].value)
-            return f"e-stop: stopped {', '.join('#' + str(i) for i in ids) or 'nothing (no live run)'}"
+            studies = f"; studies {', '.join('#' + str(i) for i in self.stopped_studies)}" if self.stopped_studies else ""
+            return f"e-stop: stopped {', '.join('#' + str(i) for i in ids) or 'nothing (no live run)'}{studies}"
 
         c["start"].on_click(guarded(do_start))
         c["stop"].on_click(guarded(do_stop))

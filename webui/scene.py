@@ -96,8 +96,9 @@ class LiveScene:
     def __init__(self, store, manager, jobs=None, settings=None, *, operator_token: str | None = None,
                  host: str = "127.0.0.1", port: int | None = None, editor: bool = True,
                  render_hz: float = 30.0, plot_hz: float = 10.0, plot_window_s: float = 10.0,
-                 render_unwatched: bool = False):
+                 render_unwatched: bool = False, studies=None):
         self.store, self.manager, self.jobs, self.settings = store, manager, jobs, settings
+        self.studies = studies  # server.services.study_jobs.StudyService: the E-stop stops studies too
         self.operator_token = operator_token if operator_token is not None else getattr(settings, "operator_token", None)
         self.host = host
         self.requested_port = int(port if port is not None else getattr(settings, "viser_port", 8081))
@@ -147,7 +148,8 @@ class LiveScene:
         self.control = RunControl(manager, self.operator_token, self.default_v_max,
                                   shown_track=lambda: self.track_id, followed_run=lambda: self.run_id,
                                   on_started=self._follow_started, token_source=token_source(settings),
-                                  estop_requires_token=getattr(settings, "estop_requires_token", False))
+                                  estop_requires_token=getattr(settings, "estop_requires_token", False),
+                                  studies=studies)
         self.replays: dict[int, ReplayPanel] = {}  # client id -> that browser's replay
 
     # --- lifecycle ----------------------------------------------------------------------------
