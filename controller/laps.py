@@ -205,6 +205,14 @@ def _masked(samples: Mapping[str, Any], laps: Sequence[Lap] | None) -> tuple[np.
     return a_y[mask], ltr[mask]
 
 
+def _occupied(ay: np.ndarray, ltr: np.ndarray, bin_width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(bin index, samples, sum of |LTR|) of each bin of width `bin_width` that holds a sample,
+    ascending; indices past 2^62 (|a_y| beyond any physics) share the last one."""
+    k = np.floor(np.minimum(ay / bin_width, 2.0 ** 62)).astype(np.int64)  # finite: _columns checked
+    keys, inverse, counts = np.unique(k, return_inverse=True, return_counts=True)
+    return keys, counts, np.bincount(inverse, weights=ltr, minlength=len(keys))
+
+
 def ltr_bins(
     samples_a: Mapping[str, Any],
     samples_b: Mapping[str, Any],
@@ -226,26 +234,24 @@ def ltr_bins(
         raise LapsError(f"LTR bin minimum sample count must be a positive integer, got {min_samples!r}")
     ay_a, ltr_a = _masked(samples_a, laps_a)
     ay_b, ltr_b = _masked(samples_b, laps_b)
-    bin_a = np.floor(ay_a / bin_width).astype(int)
-    bin_b = np.floor(ay_b / bin_width).astype(int)
-    n_bins = int(max(bin_a.max(initial=-1), bin_b.max(initial=-1))) + 1
-    count_a = np.bincount(bin_a, minlength=n_bins)
-    count_b = np.bincount(bin_b, minlength=n_bins)
-    sum_a = np.bincount(bin_a, weights=ltr_a, minlength=n_bins)
-    sum_b = np.bincount(bin_b, weights=ltr_b, minlength=n_bins)
+    # Only the bins that hold samples are made: a run whose |a_y| reached 2.4e8 once asked for
+    # 1.2e9 empty bins (minutes of CPU, 147 GB of address space); now the work is bounded by the
+    # sample count whatever the values.
+    keys_a, count_a, sum_a = _occupied(ay_a, ltr_a, bin_width)
+    keys_b, count_b, sum_b = _occupied(ay_b, ltr_b, bin_width)
+    common = np.intersect1d(keys_a[count_a >= min_samples], keys_b[count_b >= min_samples])
+    ia, ib = np.searchsorted(keys_a, common), np.searchsorted(keys_b, common)
 
     bins = []
-    for k in range(n_bins):
-        if count_a[k] < min_samples or count_b[k] < min_samples:
-            continue
-        mean_a = float(sum_a[k] / count_a[k])
-        mean_b = float(sum_b[k] / count_b[k])
+    for k, i, j in zip(common.tolist(), ia.tolist(), ib.tolist()):
+        mean_a = float(sum_a[i] / count_a[i])
+        mean_b = float(sum_b[j] / count_b[j])
         bins.append(
             {
                 "ay_lo": k * bin_width,
                 "ay_hi": (k + 1) * bin_width,
-                "n_a": int(count_a[k]),
-                "n_b": int(count_b[k]),
+                "n_a": int(count_a[i]),
+                "n_b": int(count_b[j]),
                 "ltr_a": mean_a,
                 "ltr_b": mean_b,
                 "reduction_pct": 100.0 * (mean_b - mean_a) / mean_b if mean_b > 0 else None,

@@ -294,6 +294,21 @@ def test_ltr_bins_uses_lap_samples_only() -> None:
     assert len(bins) == 1 and bins[0]["n_a"] == 40 and n == 80
 
 
+def test_ltr_bins_of_extreme_values_are_bounded_by_the_samples() -> None:
+    """A run with plant.dt = 10 reached |a_y| 2.4e8: its bins were counted up to 1.2e9 (minutes of
+    CPU and 147 GB of address space for one report). Only bins holding samples are made now."""
+    w = 0.2
+    run = binned_run([40, 40], 0.2, w)
+    wild = {k: np.concatenate([v, v[:40] * 0 + x]) for k, v in run.items()
+            for x in [{"a_y": 2.4e8, "ltr": 0.9}[k]]}  # 40 samples far out, in one bin
+    bins = ltr_bins(wild, wild, w, 20)
+    assert [b["n_a"] for b in bins] == [40, 40, 40]  # the two bins near 0 and the far one
+    assert bins[-1]["ay_lo"] == pytest.approx(2.4e8, rel=1e-9) and bins[-1]["ltr_a"] == pytest.approx(0.9)
+    assert bins[:2] == ltr_bins(run, run, w, 20)  # the ordinary bins as before
+    huge = {"a_y": np.array([1e308] * 30), "ltr": np.full(30, 0.5)}  # past 2^62 bins: the last one
+    assert [b["n_a"] for b in ltr_bins(huge, huge, w, 20)] == [30]
+
+
 def test_ltr_bins_rejects_bad_settings() -> None:
     run = binned_run([40], 0.2, 0.2)
     with pytest.raises(LapsError):
