@@ -208,7 +208,8 @@ def _masked(samples: Mapping[str, Any], laps: Sequence[Lap] | None) -> tuple[np.
 def _occupied(ay: np.ndarray, ltr: np.ndarray, bin_width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(bin index, samples, sum of |LTR|) of each bin of width `bin_width` that holds a sample,
     ascending; indices past 2^62 (|a_y| beyond any physics) share the last one."""
-    k = np.floor(np.minimum(ay / bin_width, 2.0 ** 62)).astype(np.int64)  # finite: _columns checked
+    with np.errstate(over="ignore"):  # 1e308 / 0.2 is inf, then the last index: as meant
+        k = np.floor(np.minimum(ay / bin_width, 2.0 ** 62)).astype(np.int64)  # finite: _columns checked
     keys, inverse, counts = np.unique(k, return_inverse=True, return_counts=True)
     return keys, counts, np.bincount(inverse, weights=ltr, minlength=len(keys))
 
