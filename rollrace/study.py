@@ -36,7 +36,7 @@ from typing import Any, Callable
 
 from controller.study import Point, StudyError, StudySpec, expand, load_spec, result_rows
 from server.db.engine import normalize_url
-from server.services.studies import PointTask, execute_point
+from server.services.studies import PointTask, check_stop, execute_point
 
 EXECUTORS = ("ray", "pool", "sequential")
 DEFAULT_MAX_RETRIES = 3  # a point whose worker (or node) died is run again at most this often
@@ -149,18 +149,10 @@ class StopFlag(threading.Event):
         self.set()
 
 
-def _check_stop(stop) -> None:
-    """KeyboardInterrupt once `stop` (anything with is_set(), or None) is set: the study ends
-    between points as on Ctrl-C, its stored runs kept. A SIGINT that lands inside a CasADi solve
-    comes back as that solve's error and the run goes on; the flag it set ends the study here."""
-    if stop is not None and stop.is_set():
-        raise KeyboardInterrupt("the study was asked to stop")
-
-
 def run_sequential(tasks: list[PointTask], on: Progress, stop=None) -> Outcome:
     out = Outcome()
     for t in tasks:
-        _check_stop(stop)
+        check_stop(stop)
         out.settle(t, lambda: execute_point(t, stop=stop), on)
     return out
 
@@ -175,7 +167,7 @@ def run_pool(tasks: list[PointTask], on: Progress, workers: int = 2, stop=None) 
         try:
             for fut in as_completed(futures):
                 out.settle(futures[fut], fut.result, on)
-                _check_stop(stop)
+                check_stop(stop)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)  # the points not started never start
             if stop is not None and stop.is_set():  # and the ones driving end now, stored or not at all
@@ -232,7 +224,7 @@ def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX
     pending = list(refs)
     try:
         while pending:
-            _check_stop(stop)
+            check_stop(stop)
             ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
             for ref in ready:
                 out.settle(refs[ref], lambda: ray.get(ref), on)

@@ -21,7 +21,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 
 from server.api import compare, live, operator, runs, studies, tracks
-from server.api.deps import AppState
+from server.api.deps import AppState, error_response
 from server.api.heavy_gate import HeavyGate
 from server.api.read_cache import FastReads, ReadCache
 from server.errors import ServiceError
@@ -115,9 +115,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError):
         # Store and service errors are one hierarchy; each class carries its HTTP status.
-        retry = getattr(exc, "retry_after", None)  # TooBusy's
-        return JSONResponse({"detail": str(exc)}, status_code=exc.status_code,
-                            headers={"Retry-After": str(retry)} if retry else None)
+        return error_response(exc)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError):

@@ -14,6 +14,7 @@ from controller.params import ParamsError, Params, with_overrides
 from controller.registry import PLANTS, check_lowlevel, lowlevel_choices
 from controller.run_inputs import RUN_LIMITS, ui_v_max_range, with_lowlevel
 from server.reports.draw import esc
+from server.services.estop import estop_everything
 from webui.secret_field import SecretField, token_matches
 
 # The panel's fields: the run-input limits every entry checks (controller.run_inputs), with the
@@ -90,9 +91,9 @@ class RunControl:
         unless the server was started with ROLLRACE_ESTOP_REQUIRES_TOKEN=1."""
         if self.estop_requires_token:
             self._require(token)
-        stopped = self.manager.estop(wait_s=0.0)
-        self.stopped_studies = self.studies.estop() if self.studies is not None else []
-        return stopped
+        out = estop_everything(self.manager, self.studies, "the live view")
+        self.stopped_studies = out["studies"]
+        return out["stopped"]
 
     # --- the panel ------------------------------------------------------------------------------
 

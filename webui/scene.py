@@ -98,7 +98,6 @@ class LiveScene:
                  render_hz: float = 30.0, plot_hz: float = 10.0, plot_window_s: float = 10.0,
                  render_unwatched: bool = False, studies=None):
         self.store, self.manager, self.jobs, self.settings = store, manager, jobs, settings
-        self.studies = studies  # server.services.study_jobs.StudyService: the E-stop stops studies too
         self.operator_token = operator_token if operator_token is not None else getattr(settings, "operator_token", None)
         self.host = host
         self.requested_port = int(port if port is not None else getattr(settings, "viser_port", 8081))
@@ -149,7 +148,7 @@ class LiveScene:
                                   shown_track=lambda: self.track_id, followed_run=lambda: self.run_id,
                                   on_started=self._follow_started, token_source=token_source(settings),
                                   estop_requires_token=getattr(settings, "estop_requires_token", False),
-                                  studies=studies)
+                                  studies=studies)  # the E-stop stops studies too
         self.replays: dict[int, ReplayPanel] = {}  # client id -> that browser's replay
 
     # --- lifecycle ----------------------------------------------------------------------------

@@ -14,6 +14,17 @@ class ParamsError(ValueError):
 TOML_MAX_BYTES = 2**20  # our TOML files (parameters, specs, configs) are a few kB
 
 
+def check_size(path, max_bytes: int, what: str, hint: str = "") -> None:
+    """ParamsError when the file is larger than `max_bytes`, checked before anything reads it
+    (a 2 GB file is refused at once, not after reading it whole)."""
+    from pathlib import Path
+
+    size = Path(path).stat().st_size
+    if size > max_bytes:
+        raise ParamsError(f"{path}: {size / 2**20:.0f} MiB is too large for {what} (at most "
+                          f"{max_bytes // 2**20} MiB{hint})")
+
+
 def read_toml(path, what: str) -> dict[str, Any]:
     """A TOML file's table; a missing, unreadable or invalid file is one ParamsError line naming
     it ("{what} not found: ..." or "...: not a readable TOML {what} (...)")."""
@@ -23,10 +34,7 @@ def read_toml(path, what: str) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise ParamsError(f"{what} not found: {p}")
-    size = p.stat().st_size
-    if size > TOML_MAX_BYTES:  # checked before reading: a 2 GB file is refused at once
-        raise ParamsError(f"{p}: {size / 2**20:.0f} MiB is too large for a TOML {what} (at most "
-                          f"{TOML_MAX_BYTES // 2**20} MiB)")
+    check_size(p, TOML_MAX_BYTES, f"a TOML {what}")
     try:
         return tomllib.loads(p.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError, OSError) as exc:

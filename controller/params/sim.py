@@ -42,14 +42,14 @@ class PlantParams:
     rollover_s: float = 0.2  # |LTR| >= 1 held this long tips the robot over
     # What the legs lean to with roll ON: "theta_star" = the LTR-zero angle -atan(v psi_dot / g)
     # of the MPC's predicted state; "predicted" = the MPC's predicted roll theta_{k+1|k}
-    # (DESIGN.md). The predicted roll starts from the measured one, so legs that track it partly
+    # (docs/physics.md). The predicted roll starts from the measured one, so legs that track it partly
     # track themselves and an over-lean outlives the corner: on the four-wheel plant it gave
     # roll ON a higher mean |LTR| than roll OFF (0.338 vs 0.201; theta*: 0.055), on MuJoCo a
     # lean of -0.39 rad at a corner exit where theta* was -0.08.
     lean_source: str = "theta_star"
     # How a plan becomes the low level's targets (v, psi_dot, theta): "interpolated" = the plan's
     # predicted state target_lead_s ahead of now, linear between its 0.1 s nodes; "step" =
-    # z_{k+j+1|k} held over each MPC step (DESIGN.md). Step targets jump at every node and
+    # z_{k+j+1|k} held over each MPC step (docs/physics.md). Step targets jump at every node and
     # replan (10 Hz): on the MuJoCo robot each jump of the lean target is a jump of leg length
     # that jolts the wheel loads at 10 and 20 Hz (lift-offs at the corners' exits).
     targets: str = "interpolated"

@@ -3,7 +3,7 @@
 Delivery: the low level's command is scaled by the identified delivery gains
 (a_x 0.95, M_psi 0.76, M_theta 1.05) and optionally perturbed by seeded noise.
 
-Roll comes in two forms (DESIGN.md, physics notes):
+Roll comes in two forms (docs/physics.md):
   * "paper": the paper's roll equation (eq. roll) with the delivered M_theta, to check the
     MPC against its own model. It is an undamped pendulum around theta*.
   * "suspension" (default): the legs track the low level's lean target as a damped

@@ -1,7 +1,7 @@
 """Four-wheel plant: per-wheel normal loads, combined-slip tires, velocity-controlled skid steer.
 
 The bicycle plant cannot show what roll control buys, because nothing in it depends on load
-transfer. Here the wheels' friction limits do (DESIGN.md, physics notes).
+transfer. Here the wheels' friction limits do (docs/physics.md).
 
 Planar rigid body, four wheels at the Go2-W's geometry from `params.vehicle` (track w,
 wheelbase L = L_f + L_r, CG height h, m, I_z), body frame x forward, y left, r = psi_dot:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.params import ParamsError
+from controller.params.rules import check_size
 from controller.policy.spec import PolicySpec, load_spec, spec_for_policy
 
 POLICY_DIR = Path(__file__).resolve().parent / "shipped"  # shipped/<name>/policy.onnx + policy.toml
@@ -144,10 +145,7 @@ def load_policy(path) -> Policy:
     loader = _LOADERS.get(path.suffix.lower())
     if loader is None:
         raise ParamsError(f"{path}: unknown policy file type {path.suffix!r} (use {' or '.join(EXTENSIONS)})")
-    size = path.stat().st_size
-    if size > POLICY_MAX_BYTES:  # checked before anything reads it
-        raise ParamsError(f"{path}: {size / 2**20:.0f} MiB is too large for a policy network (at most "
-                          f"{POLICY_MAX_BYTES // 2**20} MiB; the shipped ones are under 1 MiB)")
+    check_size(path, POLICY_MAX_BYTES, "a policy network", "; the shipped ones are under 1 MiB")
     spec_path = spec_for_policy(path)
     if not spec_path.is_file():
         raise ParamsError(f"{path}: no spec beside it (expected {spec_path.name})")

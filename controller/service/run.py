@@ -313,7 +313,11 @@ def raise_priority(spec: RunSpec) -> str:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
         return f"SCHED_FIFO {RT_PRIORITY}"
     except (AttributeError, PermissionError, OSError):
-        pass
+        return raise_nice()
+
+
+def raise_nice() -> str:
+    """A higher nice level (RT_NICE) for this process, best effort: what it got, in words."""
     try:
         os.setpriority(os.PRIO_PROCESS, 0, RT_NICE)
         return f"nice {RT_NICE}"

@@ -43,6 +43,9 @@ def robot_sim(
     if priority not in ("realtime", "normal"):
         fail(f"unknown --priority {priority!r} (use realtime or normal)")
     from controller.link.sim import Go2WSimServer
+    # A nice level, not SCHED_FIFO: a simulator that falls behind steps flat out to catch up,
+    # and at FIFO it would starve the controller it serves on a small machine.
+    from controller.service.run import raise_nice
 
     try:
         sim = Go2WSimServer(params, model_path=str(robot_model) if robot_model else None, domain=domain,
@@ -53,25 +56,11 @@ def robot_sim(
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     typer.echo(f"robot-sim: Go2-W at the start of {trk.name} on DDS domain {domain}, interface {interface}, "
-               f"{_raise_share() if priority == 'realtime' else 'normal'} scheduling; Ctrl-C stops", err=True)
+               f"{raise_nice() if priority == 'realtime' else 'normal'} scheduling; Ctrl-C stops", err=True)
     stats = sim.run(duration_s=duration, stop=stop)
     typer.echo(f"robot-sim: {stats['steps']} steps, {stats['commands']} commands taken, "
                f"{stats['rejected']} rejected (CRC/head), {stats['late_steps']} late steps, "
                f"kept {stats['kept_up']:.0%} of the wall clock", err=True)
-
-
-def _raise_share() -> str:
-    """A nice level, not SCHED_FIFO: a simulator that falls behind steps flat out to catch up,
-    and at FIFO it would starve the controller it serves on a small machine."""
-    import os
-
-    from controller.service.run import RT_NICE
-
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, RT_NICE)
-        return f"nice {RT_NICE}"
-    except (AttributeError, PermissionError, OSError):
-        return "normal (no privilege for more)"
 
 
 def register(app: typer.Typer) -> None:

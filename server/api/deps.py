@@ -6,6 +6,9 @@ import secrets
 from dataclasses import dataclass
 
 from fastapi import HTTPException, Request
+from fastapi.responses import JSONResponse
+
+from server.errors import ServiceError
 
 
 # A page's offset at most: past it a list is empty anyway, and beyond 2^63 SQLite's driver
@@ -32,6 +35,14 @@ class AppState:
             from server.api.read_cache import ReadCache
 
             self.read_cache = ReadCache()
+
+
+def error_response(exc: ServiceError) -> JSONResponse:
+    """A ServiceError as the API answers it: {"detail"} with the class's status, and TooBusy's
+    Retry-After."""
+    retry = getattr(exc, "retry_after", None)
+    return JSONResponse({"detail": str(exc)}, status_code=exc.status_code,
+                        headers={"Retry-After": str(retry)} if retry else None)
 
 
 def app_state(request: Request) -> AppState:

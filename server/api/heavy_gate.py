@@ -3,13 +3,14 @@ cache) that finds every worker place taken is answered 429 here, before routing.
 
 Under a storm of heavy requests most are refused; refusing each through the router cost ~1-2 ms
 of the event loop, and 40 clients retrying at once kept the loop busy enough to delay
-/api/health and the e-stop by a hundred milliseconds. Here a refusal costs a regex and two
-sends. The route refuses too (server.services.heavy.HeavyWork.run), for what gets past."""
+/api/health and the e-stop by a hundred milliseconds. Here a refusal costs a regex and one
+response. The route refuses too (server.services.heavy.HeavyWork.run), for what gets past."""
 
 from __future__ import annotations
 
-import json
 import re
+
+from server.api.deps import error_response
 
 HEAVY_PATHS = re.compile(r"/api/(runs/\d+/(report\.\w+|delivery)|compare(/report\.\w+)?)")
 
@@ -23,13 +24,6 @@ class HeavyGate:
             state = getattr(getattr(scope.get("app"), "state", None), "rollrace", None)
             heavy = getattr(state, "heavy", None)
             if heavy is not None and heavy.full():
-                heavy.refused += 1
-                exc = heavy.busy()
-                body = json.dumps({"detail": str(exc)}).encode()
-                await send({"type": "http.response.start", "status": exc.status_code,
-                            "headers": [(b"content-type", b"application/json"),
-                                        (b"content-length", str(len(body)).encode()),
-                                        (b"retry-after", str(exc.retry_after).encode())]})
-                await send({"type": "http.response.body", "body": body})
+                await error_response(heavy.busy())(scope, receive, send)
                 return
         await self.app(scope, receive, send)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from typing import Any, Literal
 from urllib.parse import urlencode
 
@@ -16,9 +15,9 @@ from server.api.read_cache import cache_key
 from server.db.models import ACTIVE_STATUSES, RUN_STATUSES
 from server.errors import Conflict
 from server.services import heavy
+from server.services.estop import estop_everything
 
 router = APIRouter(prefix="/api", tags=["runs"])
-log = logging.getLogger("rollrace.estop")
 Status = Literal[RUN_STATUSES]  # a tuple subscript is the same as listing them
 
 
@@ -93,12 +92,10 @@ async def estop(request: Request, st: AppState = Depends(state)) -> dict:
     started with ROLLRACE_ESTOP_REQUIRES_TOKEN=1 (docs/safety.md)."""
     if st.settings.estop_requires_token:
         require_operator(request)
-    stopped = st.manager.estop(wait_s=0.0)
-    studies = st.studies.estop() if st.studies is not None else []
     client = request.client
-    log.warning("E-STOP from %s (%s): runs %s, studies %s", f"{client.host}:{client.port}" if client else "?",
-                request.headers.get("user-agent", "no user agent")[:120], stopped or "none", studies or "none")
-    return {"stopped": stopped, "studies": studies}
+    origin = (f"{client.host}:{client.port}" if client else "?") + \
+        f" ({request.headers.get('user-agent', 'no user agent')[:120]})"
+    return estop_everything(st.manager, st.studies, origin)
 
 
 @router.get("/runs", response_model=list[dict])

@@ -49,18 +49,26 @@ def upgrade(target: str | URL | Engine, revision: str = "head") -> None:
     engine = target if isinstance(target, Engine) else make_engine(target)
     try:
         cfg = alembic_config()
-        with engine.connect() as connection, foreign_keys_off(connection):
-            with connection.begin():
-                cfg.attributes["connection"] = connection  # env.py runs on this connection
-                command.upgrade(cfg, revision)
-                check_foreign_keys(connection)
+        with migrating(engine) as connection:
+            cfg.attributes["connection"] = connection  # env.py runs on this connection
+            command.upgrade(cfg, revision)
     finally:
         if engine is not target:
             engine.dispose()
 
 
 @contextmanager
-def foreign_keys_off(connection: Connection):
+def migrating(engine: Engine):
+    """A connection for migrations, in one transaction: SQLite's foreign keys off meanwhile, and
+    checked at the end (a row that points at nothing fails the whole upgrade)."""
+    with engine.connect() as connection, _foreign_keys_off(connection):
+        with connection.begin():
+            yield connection
+            _check_foreign_keys(connection)
+
+
+@contextmanager
+def _foreign_keys_off(connection: Connection):
     """SQLite's foreign keys off while migrations copy tables (and back on after). A batch
     migration rebuilds a table as copy, drop, rename; with foreign keys on, the drop is an
     implicit DELETE whose ON DELETE CASCADE empties the tables that point at it: upgrading a
@@ -79,7 +87,7 @@ def foreign_keys_off(connection: Connection):
             connection.commit()
 
 
-def check_foreign_keys(connection: Connection) -> None:
+def _check_foreign_keys(connection: Connection) -> None:
     """Inside the migration's transaction: a row that points at nothing fails it (rolled back)."""
     if connection.dialect.name == "sqlite":
         bad = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()

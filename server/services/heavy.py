@@ -52,17 +52,14 @@ def _call(database_url: str, job: Callable, args: tuple) -> Any:
 
 class HeavyWork:
     def __init__(self, database_url: str, workers: int = 2, queue: int = 6):
-        from sqlalchemy.engine import make_url
-
         from server.db.engine import is_sqlite_memory, normalize_url
 
         self.database_url = database_url
         self.workers, self.capacity = max(1, workers), max(1, workers) + max(0, queue)
-        self.in_process = is_sqlite_memory(make_url(normalize_url(database_url)))
+        self.in_process = is_sqlite_memory(normalize_url(database_url))
         self.in_flight = 0  # heavy requests in progress or waiting for a worker
         self._pool = None
         self._lock = threading.Lock()
-        self.refused = 0
 
     def _workers(self):
         with self._lock:  # started on the first heavy request: a server that renders none pays nothing
@@ -77,7 +74,6 @@ class HeavyWork:
         """Take a place (False: none left); `release()` gives it back."""
         with self._lock:
             if self.in_flight >= self.capacity:
-                self.refused += 1
                 return False
             self.in_flight += 1
             return True

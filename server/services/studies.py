@@ -59,6 +59,14 @@ class PointTask:
     code_version: str
 
 
+def check_stop(stop) -> None:
+    """KeyboardInterrupt once `stop` (anything with is_set(), or None) is set: the study ends
+    as on Ctrl-C, its stored runs kept. A SIGINT that lands inside a CasADi solve comes back as
+    that solve's error and the run goes on; the flag it set ends the study here."""
+    if stop is not None and stop.is_set():
+        raise KeyboardInterrupt("the study was asked to stop")
+
+
 def execute_point(task: PointTask, where: dict[str, Any] | None = None, stop=None) -> dict[str, Any]:
     """Drive the point and store its run, unless its run is already stored (a retry after the
     write landed, or a point a previous session finished): then nothing is driven again.
@@ -76,8 +84,7 @@ def execute_point(task: PointTask, where: dict[str, Any] | None = None, stop=Non
         p = task.point
         run = drive_point(task.track_data, task.track_name, p.plant, p.roll, task.laps, p.seed, p.params,
                           task.raceline_dir, stop=stop)
-        if stop is not None and stop.is_set():
-            raise KeyboardInterrupt("the study was asked to stop")
+        check_stop(stop)
         stored, inserted = record_point(studies, task.study_id, task.track_id, p, task.laps, run, task.code_version,
                                         where)
         return {"point": p.key, "run_id": stored["id"], "status": stored["status"], "inserted": inserted,

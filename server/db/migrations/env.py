@@ -34,16 +34,14 @@ def run_online() -> None:
         with context.begin_transaction():
             context.run_migrations()
         return
-    from server.db.migrate import check_foreign_keys, foreign_keys_off
+    from server.db.migrate import migrating
 
     engine = make_engine(config.get_main_option("sqlalchemy.url"))
     try:
-        with engine.connect() as connection, foreign_keys_off(connection):
-            with connection.begin():
-                _configure(connection)
-                with context.begin_transaction():
-                    context.run_migrations()
-                check_foreign_keys(connection)
+        with migrating(engine) as connection:
+            _configure(connection)
+            with context.begin_transaction():
+                context.run_migrations()
     finally:
         engine.dispose()
 
