@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from controller.study import Point, StudyError, StudySpec, expand, load_spec, result_rows
+from controller.study import Point, StudyError, StudySpec, expand, load_spec, results
 from server.db.engine import normalize_url
 from server.services.studies import PointTask, check_stop, execute_point
 
@@ -235,33 +235,22 @@ def run_ray(tasks: list[PointTask], on: Progress, max_retries: int = DEFAULT_MAX
     return out
 
 
-def slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower()[:80] or "study"
-
-
 def parquet_name(prep: Prepared) -> str:
-    """The study's Parquet file name: its id first, so two names with one slug (`..` and a
-    name in another script both give "study") never share a file."""
-    return f"study-{prep.study['id']}-{slug(prep.spec.name)}.parquet"
+    return results.parquet_name(prep.study["id"], prep.spec.name)
 
 
 def write_parquet(prep: Prepared, path: str | Path) -> tuple[Path, int]:
     """The study's runs (all sessions) as one Parquet file, one row per run; (path, rows)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     from server.db.store import Store
     from server.db.studies import StudyStore
 
     with Store(prep.database_url, migrate=False) as store:
         runs = StudyStore(store).study_runs(prep.study["id"])
-    rows = result_rows(runs, [a.path for a in prep.spec.axes])
+    data, n_rows = results.results_parquet(runs, [a.path for a in prep.spec.axes], prep.study["id"], prep.spec.name)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    table = pa.Table.from_pylist(rows) if rows else pa.table({"run_id": pa.array([], pa.int64())})
-    meta = {b"rollrace.study": json.dumps({"id": prep.study["id"], "name": prep.spec.name}).encode()}
-    pq.write_table(table.replace_schema_metadata(meta), path)
-    return path, len(rows)
+    path.write_bytes(data)
+    return path, n_rows
 
 
 def finish(prep: Prepared, out: Outcome, parquet: str | Path | None, wall_s: float) -> dict[str, Any]:

@@ -13,7 +13,7 @@
     ROLLRACE_STUDY_EXECUTOR=ray      (POST /api/studies: ray, pool, sequential, or off)
     ROLLRACE_ESTOP_REQUIRES_TOKEN=0  (1: POST /api/estop needs the operator token; see docs/safety.md)
     ROLLRACE_DEADMAN_S=5             (a wall-clock run whose supervisor is silent this long stops itself; 0: off)
-    ROLLRACE_HEAVY_WORKERS=2         ROLLRACE_HEAVY_QUEUE=6  (reports, comparisons, deliveries: worker processes)
+    ROLLRACE_HEAVY_WORKERS=2         ROLLRACE_HEAVY_QUEUE=6  (reports, comparisons, deliveries, Parquet: worker processes)
 
 Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
 e.g. in tests) or build `Settings(...)` directly and inject it.
@@ -84,7 +84,8 @@ class Settings(BaseSettings):
     # The dead-man of each wall-clock run [s]: a run whose supervisor has not read from it for
     # this long brings the robot to the soft stop by itself (docs/safety.md). 0: off.
     deadman_s: float = Field(default=5.0, ge=0)
-    # Reports, comparisons and deliveries run in this many worker processes (server.services.heavy);
+    # Reports, comparisons, deliveries, lap comparisons and study Parquet files run in this many
+    # worker processes (server.services.heavy);
     # past `heavy_queue` more waiting, such a request answers 429 with Retry-After.
     heavy_workers: int = Field(default=2, ge=1, le=64)
     heavy_queue: int = Field(default=6, ge=0, le=1000)

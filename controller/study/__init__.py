@@ -6,9 +6,9 @@ makes the result table's rows. The Ray driver is `rollrace.study`; the tables, `
 """
 
 from controller.study.points import Point, axis_value, expand
-from controller.study.results import METRICS, result_row, result_rows
+from controller.study.results import METRICS, parquet_name, result_row, result_rows, results_parquet
 from controller.study.run import PointRun, drive_point
 from controller.study.spec import Axis, StudyError, StudySpec, load_spec, parse_spec
 
 __all__ = ["Axis", "METRICS", "Point", "PointRun", "StudyError", "StudySpec", "axis_value", "drive_point", "expand",
-           "load_spec", "parse_spec", "result_row", "result_rows"]
+           "load_spec", "parquet_name", "parse_spec", "result_row", "result_rows", "results_parquet"]

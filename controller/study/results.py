@@ -6,6 +6,8 @@ holds the runs of every session, not only the last one's.
 
 from __future__ import annotations
 
+import json
+import re
 from typing import Any
 
 from controller.study.points import axis_value
@@ -34,3 +36,26 @@ def result_row(run: dict[str, Any], axes: list[str]) -> dict[str, Any]:
 
 def result_rows(runs: list[dict[str, Any]], axes: list[str]) -> list[dict[str, Any]]:
     return [result_row(r, axes) for r in sorted(runs, key=lambda r: r["id"])]
+
+
+def parquet_name(study_id: int, name: str) -> str:
+    """The study's Parquet file name: its id first, so two names with one slug (`..` and a
+    name in another script both give "study") never share a file."""
+    slug = re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower()[:80] or "study"
+    return f"study-{study_id}-{slug}.parquet"
+
+
+def results_parquet(runs: list[dict[str, Any]], axes: list[str], study_id: int, name: str) -> tuple[bytes, int]:
+    """The study's runs as one Parquet file, one row per run: (its bytes, rows). The study's id
+    and name go in the file's metadata (`rollrace.study`)."""
+    import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = result_rows(runs, axes)
+    table = pa.Table.from_pylist(rows) if rows else pa.table({"run_id": pa.array([], pa.int64())})
+    meta = {b"rollrace.study": json.dumps({"id": study_id, "name": name}).encode()}
+    buf = io.BytesIO()
+    pq.write_table(table.replace_schema_metadata(meta), buf)
+    return buf.getvalue(), len(rows)

@@ -5,10 +5,10 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Query, Request, Response
 
 from server.api.deps import AppState, state
-from server.services.documents import run_document
 from server.api.read_cache import cache_key
-from server.errors import InvalidInput, NotFound
-from server.services.lap_compare import MAX_RUNS, checked_expression, compare_laps, parse_picks, parse_runs, track_outline
+from server.errors import InvalidInput
+from server.services import heavy
+from server.services.lap_compare import MAX_RUNS, checked_expression, parse_picks, parse_runs
 
 router = APIRouter(tags=["reports"])  # included by server.api.compare under its /api prefix
 
@@ -30,7 +30,8 @@ async def get_compare_laps(
     distance (normalised to the reference lap's length when track lengths differ), the lap
     table with sector times, the theoretical best lap (of the picks and of each run), the
     histograms of `hist` per run, and each track's edges for the maps. Cached per write
-    generation of the runs it reads."""
+    generation of the runs it reads; computed in a worker process (server.services.heavy: up to
+    20 whole runs' samples re-segmented), 429 with Retry-After when the workers are busy."""
     picks = parse_picks(laps)
     ref_pick = parse_picks(ref, "ref") if ref else []
     if len(ref_pick) > 1:
@@ -43,20 +44,7 @@ async def get_compare_laps(
         raise InvalidInput(f"at most {MAX_RUNS} runs at once, got {len(ids)}")
     channel, hist = checked_expression("channel", channel), checked_expression("hist", hist)
     store = st.store
-
-    def fetch() -> dict:
-        docs, tracks, outlines = {}, {}, {}
-        for rid in ids:
-            run = store.get_run(rid)
-            if run is None:
-                raise NotFound(f"run {rid} not found")
-            docs[rid] = run_document(store, run)
-            track = store.get_track(run["track_id"])
-            tracks[rid] = {"id": track["id"], "version": track.get("version")}
-            if track["id"] not in outlines:
-                outlines[track["id"]] = {"name": track["name"], "version": track.get("version"),
-                                         **track_outline(track["data"])}
-        out = compare_laps(docs, picks, ref_pick[0] if ref_pick else None, channel, hist, sectors, points, bins, tracks)
-        return out | {"tracks": {str(k): v for k, v in outlines.items()}}
-
-    return await st.read_cache.respond(cache_key(request), lambda: sum(store.run_generation(r) for r in ids), fetch)
+    ref_lap = ref_pick[0] if ref_pick else None
+    return await st.read_cache.respond(
+        cache_key(request), lambda: sum(store.run_generation(r) for r in ids),
+        afetch=lambda: st.heavy.run(heavy.laps_comparison, ids, picks, ref_lap, channel, hist, sectors, points, bins))

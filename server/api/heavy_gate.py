@@ -1,5 +1,6 @@
-"""Raw ASGI middleware: a heavy request (a report, a comparison, a delivery not in the read
-cache) that finds every worker place taken is answered 429 here, before routing.
+"""Raw ASGI middleware: a heavy request (a report, a comparison, a delivery or a lap comparison
+not in the read cache, a study's Parquet file) that finds every worker place taken is answered
+429 here, before routing.
 
 Under a storm of heavy requests most are refused; refusing each through the router cost ~1-2 ms
 of the event loop, and 40 clients retrying at once kept the loop busy enough to delay
@@ -12,7 +13,8 @@ import re
 
 from server.api.deps import error_response
 
-HEAVY_PATHS = re.compile(r"/api/(runs/\d+/(report\.\w+|delivery)|compare(/report\.\w+)?)")
+HEAVY_PATHS = re.compile(r"/api/(runs/\d+/(report\.\w+|delivery)|compare(/report\.\w+|/laps)?"
+                         r"|studies/\d+/results\.parquet)")
 
 
 class HeavyGate:

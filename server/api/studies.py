@@ -1,11 +1,13 @@
-"""Studies: start one from a spec (operator token), list them, one study's progress and rows."""
+"""Studies: start one from a spec (operator token), list them, one study's progress and rows, its
+result table as Parquet."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Path, Query, Request
+from fastapi import APIRouter, Depends, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from server.api.deps import OFFSET_MAX, AppState, require_operator, state
+from server.services import heavy
 
 router = APIRouter(prefix="/api", tags=["studies"])
 
@@ -40,3 +42,13 @@ def get_study(study_id: int = Path(..., ge=1, le=2**63 - 1), rows: bool = True, 
     knows it, and one result row per run (axes' values, roll, plant, seed, status, metrics,
     run_id); ?rows=false leaves the rows out (for polling progress)."""
     return st.studies.detail(study_id, rows=rows)
+
+
+@router.get("/studies/{study_id}/results.parquet", response_class=Response,
+            responses={200: {"content": {"application/vnd.apache.parquet": {}}}})
+async def study_parquet(study_id: int = Path(..., ge=1, le=2**63 - 1), st: AppState = Depends(state)) -> Response:
+    """The study's result table, one row per run of every session (the file `rollrace study`
+    writes: axes' values, roll, plant, seed, status, metrics), built in a worker process
+    (server.services.heavy); 404 for an unknown study, 429 with Retry-After when the workers are busy."""
+    data, media_type, filename = await st.heavy.run(heavy.study_parquet, study_id)
+    return Response(data, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'})

@@ -1,5 +1,6 @@
 """Heavy requests off the server's threads: run reports (every format), comparisons and their
-reports, and delivery identifications run in a bounded pool of worker processes.
+reports, delivery identifications, lap comparisons (GET /api/compare/laps) and a study's Parquet
+file run in a bounded pool of worker processes.
 
 Rendering a PDF or identifying a delivery is CPU-bound Python: on the server's threads it holds
 the GIL, and 40 of them at once starved everything else in the process (the event loop that
@@ -83,7 +84,7 @@ class HeavyWork:
             self.in_flight = max(0, self.in_flight - 1)
 
     def busy(self) -> TooBusy:
-        return TooBusy(f"{self.capacity} heavy requests (reports, comparisons, deliveries) are already in "
+        return TooBusy(f"{self.capacity} heavy requests (reports, comparisons, deliveries, Parquet files) are already in "
                        f"progress or waiting: try again in a few seconds", retry_after=RETRY_AFTER_S)
 
     async def run(self, job: Callable, *args) -> Any:
@@ -185,6 +186,41 @@ def delivery(store, run_id: int) -> dict:
     got = delivery_of_samples({k: [float("nan") if x is None else x for x in v] for k, v in samples.items()},
                               params, resamples=100)
     return clean({"run_id": run_id, "inputs": got, "paper": paper, "note": None})
+
+
+def laps_comparison(store, ids: list[int], picks: list, ref, channel: str, hist: str, sectors: int, points: int,
+                    bins: int) -> dict:
+    """GET /api/compare/laps: the picked laps against the reference, with each track's outline."""
+    from server.services.documents import run_document
+    from server.services.lap_compare import compare_laps, track_outline
+
+    docs, tracks, outlines = {}, {}, {}
+    for rid in ids:
+        run = store.get_run(rid)
+        if run is None:
+            raise NotFound(f"run {rid} not found")
+        docs[rid] = run_document(store, run)
+        track = store.get_track(run["track_id"])
+        tracks[rid] = {"id": track["id"], "version": track.get("version")}
+        if track["id"] not in outlines:
+            outlines[track["id"]] = {"name": track["name"], "version": track.get("version"),
+                                     **track_outline(track["data"])}
+    out = compare_laps(docs, picks, ref, channel, hist, sectors, points, bins, tracks)
+    return out | {"tracks": {str(k): v for k, v in outlines.items()}}
+
+
+def study_parquet(store, study_id: int) -> tuple[bytes, str, str]:
+    """The study's result table (every session's runs) as Parquet, as `rollrace study` writes it."""
+    from controller.study import parquet_name, results_parquet
+    from server.db.studies import StudyStore
+
+    studies = StudyStore(store)
+    st = studies.get_study(study_id) if 0 < study_id < 2**63 else None
+    if st is None:
+        raise NotFound(f"no study {study_id}")
+    axes = list((st.get("spec") or {}).get("axes") or {})
+    data, _ = results_parquet(studies.study_runs(study_id), axes, study_id, st["name"])
+    return data, "application/vnd.apache.parquet", parquet_name(study_id, st["name"])
 
 
 def worker_pid(store) -> int:

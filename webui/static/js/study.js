@@ -10,6 +10,7 @@ const TABLE_METRICS = ["mean_lap_time_s", "fastest_lap_s", "peak_lateral_accel_m
   "lift_offs", "rollovers"];
 const MAX_CELLS = 10; // an axis with more distinct values (Monte-Carlo draws) is binned
 const POLL_MS = 2000;
+$("dl-parquet").href = `/api/studies/${studyId}/results.parquet`;
 let study = null;
 let lastSig = "";
 const selected = new Set();
