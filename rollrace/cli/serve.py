@@ -4,6 +4,12 @@ from __future__ import annotations
 
 import typer
 
+# On SIGTERM, requests in flight get this long to finish [s]; then they are cancelled and the
+# services stop (the heavy workers terminated whatever they render, the runs stopped). Without
+# it uvicorn waits for every request: 30 pending PDF renders held the server for a minute, and
+# the bound is 10 s (issue 20; tests/test_shutdown.py).
+SHUTDOWN_GRACE_S = 2
+
 
 def register(app: typer.Typer) -> None:
     @app.command("serve")
@@ -26,4 +32,5 @@ def register(app: typer.Typer) -> None:
 
         typer.echo(f"rollrace: serving on http://{host}:{port} (API docs at /docs), "
                    f"database {mask_url(settings.database_url)}", err=True)
-        uvicorn.run(create_app(settings), host=host, port=port, log_level="info", access_log=access_log)
+        uvicorn.run(create_app(settings), host=host, port=port, log_level="info", access_log=access_log,
+                    timeout_graceful_shutdown=SHUTDOWN_GRACE_S)
