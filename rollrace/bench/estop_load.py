@@ -1,25 +1,33 @@
-"""The e-stop under load, through a real server (`rollrace serve` on SQLite): two live real-time
-runs, then `POST /api/estop`, with
+"""The e-stop under load, through a real server (`rollrace serve`): two live real-time runs, then
+`POST /api/estop`, with
   * no load;
   * "heavy": 40 concurrent anonymous heavy reads (run reports as PDF and HTML, a comparison, a
     delivery identification; four `wrk` processes of 10 connections) for the whole round;
-  * "heavy+locked": the same with another process holding the SQLite write lock.
+  * "heavy+locked": the same with another process holding the SQLite write lock;
+  * "heavy+pg-down": the same on PostgreSQL, stopped (`pg_ctl stop -m immediate`, as a crash)
+    a second before the e-stop and started again after the round. The cluster is the bench's
+    own (rollrace.bench.private_pg: initdb in a temporary directory, a free port; always stopped
+    and removed at the end), never the machine's; without PostgreSQL's binaries the scenario is
+    skipped, saying why.
+The first three run on one server on SQLite, the last on a second server on the private cluster.
 Per e-stop: how long the answer took, how long after it was sent each run's last stored sample
 was (`last_sample_ms`: its sample time mapped to the wall clock by the live stream, whose samples
 arrive no earlier than they were made: the smallest arrival - t is the offset, within a few ms),
 the runs' MPC deadline misses before the stop, and `/api/health` p99 during the load (wrk).
+20 e-stops per scenario by default (`rounds`), each ending two fresh live runs.
 
 `baseline`: a checkout of the old design (the e-stop a sync route on the thread pool, behind the
-token, waiting up to 1 s for the records) is measured the same way in the same run: the ratios
-compare the two. PostgreSQL stopped is not a scenario here: it would stop the machine's server
-for everything else that uses it (`tests/test_db_outage.py` stops it inside a test).
+token, waiting up to 1 s for the records) is measured the same way in the same run (its own
+SQLite file, its own database on the private cluster): the ratios compare the two.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
@@ -30,26 +38,39 @@ from pathlib import Path
 
 import httpx
 
+from rollrace.bench import private_pg
 from rollrace.bench.server_load import wrk
 from server.process import free_port, kill, start_server
 
 TOKEN = "bench-estop-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 GOALS = {"answer_p99_ms": 100.0, "last_sample_ms": 50.0, "health_p99_ms": 100.0, "deadline_misses": 0}
-SCENARIOS = ("none", "heavy", "heavy+locked")
+SCENARIOS = ("none", "heavy", "heavy+locked", "heavy+pg-down")
+PG_SCENARIO = "heavy+pg-down"
 LOCKER = ("import sqlite3, sys, time\nc = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
           "c.execute('BEGIN IMMEDIATE'); c.execute('UPDATE tracks SET name = name')\n"
           "print('locked', flush=True); time.sleep(float(sys.argv[2])); c.execute('ROLLBACK')\n")
 
 
 def _wait(base: str, rid: int, done, timeout: float = 120.0) -> dict:
-    t0 = time.monotonic()
+    t0, run = time.monotonic(), {"status": "no answer"}
     while time.monotonic() - t0 < timeout:
-        run = httpx.get(f"{base}/api/runs/{rid}", timeout=30).json()
-        if done(run):
-            return run
+        r = httpx.get(f"{base}/api/runs/{rid}", timeout=30)
+        if r.status_code == 200:  # a 503 while the database is away: asked again
+            run = r.json()
+            if done(run):
+                return run
         time.sleep(0.1)
     raise RuntimeError(f"run {rid}: {run['status']} after {timeout:.0f} s")
+
+
+def _healthy(base: str, timeout: float = 120.0) -> None:
+    """Until /api/health says ok: a round after an outage starts on a server that is back."""
+    t0 = time.monotonic()
+    while httpx.get(f"{base}/api/health", timeout=30).json().get("status") != "ok":
+        if time.monotonic() - t0 > timeout:
+            raise RuntimeError(f"the server is not healthy {timeout:.0f} s after the round")
+        time.sleep(0.2)
 
 
 class _Stream(threading.Thread):
@@ -74,7 +95,40 @@ class _Stream(threading.Thread):
             return
 
 
-def _round(base: str, port: int, db: Path, tid: int, load: list[str], locked: bool) -> dict:
+class _Locked:
+    """Another process holds the SQLite write lock from `begin()` for 6 s."""
+
+    def __init__(self, db: Path):
+        self.db, self.proc = db, None
+
+    def begin(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", LOCKER, str(self.db), "6"], stdout=subprocess.PIPE,
+                                     text=True)
+        self.proc.stdout.readline()
+
+    def end(self) -> None:
+        if self.proc is not None:
+            self.proc.wait(30)
+
+
+class _PostgresDown:
+    """The private cluster stopped at `begin()`, started again at `end()`."""
+
+    def __init__(self, pg: "private_pg.PrivatePostgres"):
+        self.pg = pg
+
+    def begin(self) -> None:
+        self.pg.stop()
+        # The e-stop meets the outage as it stands (the store's connections broken, the writer
+        # retrying, health degraded), not the moment of the crash.
+        time.sleep(1.0)
+
+    def end(self) -> None:
+        if not self.pg.running:
+            self.pg.start()
+
+
+def _round(base: str, port: int, tid: int, load: list[str], outage=None) -> dict:
     runs = [httpx.post(f"{base}/api/runs", json={"track_id": tid, "laps": 50, "realtime": True}, headers=AUTH,
                        timeout=60).json()["id"] for _ in range(2)]
     streams = [_Stream(port, r) for r in runs]
@@ -89,39 +143,41 @@ def _round(base: str, port: int, db: Path, tid: int, load: list[str], locked: bo
     if load:
         prober.start()
         time.sleep(2.0)
-    locker = (subprocess.Popen([sys.executable, "-c", LOCKER, str(db), "6"], stdout=subprocess.PIPE, text=True)
-              if locked else None)
-    if locker is not None:
-        locker.stdout.readline()
-    with httpx.Client(timeout=60) as client:  # made before: building one (its TLS context) costs ~15 ms
-        client.get(f"{base}/api/health")  # and connected
-        sent = time.time()
-        t0 = time.perf_counter()
-        answer = client.post(f"{base}/api/estop", headers=AUTH)
-        answer_ms = (time.perf_counter() - t0) * 1e3
-    for p in loaders:
-        p.wait(30)
-    if load:
-        prober.join(30)
-    if locker is not None:
-        locker.wait(30)
+    try:
+        if outage is not None:
+            outage.begin()
+        with httpx.Client(timeout=60) as client:  # made before: building one (its TLS context) costs ~15 ms
+            client.get(f"{base}/api/health")  # and connected
+            sent = time.time()
+            t0 = time.perf_counter()
+            answer = client.post(f"{base}/api/estop", headers=AUTH)
+            answer_ms = (time.perf_counter() - t0) * 1e3
+        for p in loaders:
+            p.wait(30)
+        if load:
+            prober.join(30)
+    finally:
+        if outage is not None:
+            outage.end()
     ends = [_wait(base, r, lambda x: x["status"] not in ("queued", "running")) for r in runs]
     last_ms, misses = [], 0
     for r, s, run in zip(runs, streams, ends):
         t_last = httpx.get(f"{base}/api/runs/{r}/samples", timeout=60).json()["t"][-1]
         last_ms.append((s.offset + t_last - sent) * 1e3 if math.isfinite(s.offset) else None)
         misses += int((run.get("summary") or {}).get("deadline_misses", 0))
+    _healthy(base)
     return {"answer_ms": answer_ms, "status": answer.status_code, "last_sample_ms": _max(last_ms),
             "deadline_misses": misses, "stopped": [e["status"] for e in ends],
             # wrk prints a zero latency when no request came back at all: that is no answer, not 0 ms
             "health_p99_ms": health.get("p99_ms") if health.get("rps", 0.0) > 0 else None}
 
 
-def _design(root: Path, tmp: Path, rounds: int) -> dict:
+def _scenarios(root: Path, db_url: str, data_dir: Path, names: list[str], rounds: int, outage_of) -> dict:
+    """One server of the checkout `root` on `db_url`; each scenario of `names` `rounds` times.
+    outage_of(name): what disturbs the database in that scenario's rounds (None: nothing)."""
     port = free_port()
     base = f"http://127.0.0.1:{port}"
-    db = tmp / f"estop-{port}.db"
-    proc = start_server(f"sqlite:///{db}", port, TOKEN, env={"ROLLRACE_DATA_DIR": str(db.parent)}, root=root)
+    proc = start_server(db_url, port, TOKEN, env={"ROLLRACE_DATA_DIR": str(data_dir)}, root=root)
     try:
         tid = httpx.get(f"{base}/api/tracks").json()[0]["id"]
         pair = [httpx.post(f"{base}/api/runs", json={"track_id": tid, "laps": 2, "roll": roll}, headers=AUTH,
@@ -131,14 +187,25 @@ def _design(root: Path, tmp: Path, rounds: int) -> dict:
         a, b = pair
         load = [f"/api/runs/{a}/report.pdf", f"/api/runs/{a}/report.html", f"/api/compare?a={a}&b={b}",
                 f"/api/runs/{a}/delivery"]
-        out = {}
-        for name in SCENARIOS:
-            got = [_round(base, port, db, tid, [] if name == "none" else load, name.endswith("locked"))
-                   for _ in range(rounds)]
-            out[name] = _summary(got)
-        return out
+        return {name: _summary([_round(base, port, tid, [] if name == "none" else load, outage_of(name))
+                                for _ in range(rounds)]) for name in names}
     finally:
         kill(proc)
+
+
+def _design(root: Path, tmp: Path, rounds: int, pg, label: str) -> dict:
+    """Every scenario with the checkout `root`: SQLite ones on a file of `tmp`, the PostgreSQL
+    one on a database of its own on the private cluster `pg` (a str: why there is none)."""
+    db = tmp / f"estop-{label}.db"
+    lite = [n for n in SCENARIOS if n != PG_SCENARIO]
+    out = _scenarios(root, f"sqlite:///{db}", tmp, lite, rounds,
+                     lambda name: _Locked(db) if name == "heavy+locked" else None)
+    if isinstance(pg, str):
+        out[PG_SCENARIO] = {"skipped": pg}
+    else:
+        url = pg.url(pg.create_database(f"estop_{label}"))
+        out.update(_scenarios(root, url, tmp, [PG_SCENARIO], rounds, lambda name: _PostgresDown(pg)))
+    return out
 
 
 def _p99(xs: list[float | None]) -> float | None:
@@ -160,22 +227,40 @@ def _summary(rounds: list[dict]) -> dict:
             "statuses": sorted({s for r in rounds for s in r["stopped"]}), "http": sorted({r["status"] for r in rounds})}
 
 
+def _terminated(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def bench_estop_load(rounds: int = 20, baseline: str | None = None) -> dict:
     """Each scenario `rounds` times with this checkout, and with `baseline` (a git revision of the
-    old design, checked out in a temporary worktree) when given."""
+    old design, checked out in a temporary worktree) when given. The private PostgreSQL cluster
+    lives for the whole bench and is removed on the way out, also on Ctrl-C or SIGTERM."""
     if shutil.which("wrk") is None:
         return {"error": "wrk is not installed (apt-get install wrk)"}
     root = Path(__file__).resolve().parents[2]
-    with tempfile.TemporaryDirectory() as tmp:
-        out = {"rounds": rounds, "goals": GOALS, "this": _design(root, Path(tmp), rounds)}
-        if baseline:
-            old = Path(tmp) / "baseline"
-            subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(old), baseline], check=True,
-                           capture_output=True)
-            try:
-                out["baseline"] = {"rev": baseline, **_design(old, Path(tmp), rounds)}
-            finally:
-                subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(old)], capture_output=True)
+    main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _terminated) if main else None  # a SIGTERM runs the finally
+    try:
+        with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+            pg = private_pg.unavailable()  # a str: why the PostgreSQL scenario is skipped
+            if pg is None:
+                try:
+                    pg = stack.enter_context(private_pg.PrivatePostgres())
+                except RuntimeError as exc:  # initdb or pg_ctl refused: the other scenarios still run
+                    pg = f"the private PostgreSQL cluster did not start: {exc}"
+            out = {"rounds": rounds, "goals": GOALS, "this": _design(root, Path(tmp), rounds, pg, "this")}
+            if baseline:
+                old = Path(tmp) / "baseline"
+                subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(old), baseline],
+                               check=True, capture_output=True)
+                try:
+                    out["baseline"] = {"rev": baseline, **_design(old, Path(tmp), rounds, pg, "baseline")}
+                finally:
+                    subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(old)],
+                                   capture_output=True)
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, old_term)
     return out
 
 
@@ -197,6 +282,9 @@ def format_estop_load(r: dict) -> str:
             continue
         for name in SCENARIOS:
             s = r[design][name]
+            if "skipped" in s:
+                lines.append(f"{design:<9} {name:<13} skipped: {s['skipped']}")
+                continue
             last, health = s["last_sample_max_ms"], s["health_p99_ms"]
             ok = (s["answer_p99_ms"] <= g["answer_p99_ms"] and last is not None and last <= g["last_sample_ms"]
                   and s["deadline_misses"] == 0
@@ -206,6 +294,8 @@ def format_estop_load(r: dict) -> str:
                          + ("" if s["http"] == [200] else f"  (HTTP {s['http']})"))
     if "baseline" in r:
         for name in SCENARIOS:
+            if "skipped" in r["this"][name] or "skipped" in r["baseline"][name]:
+                continue
             a, b = r["this"][name]["answer_p99_ms"], r["baseline"][name]["answer_p99_ms"]
             lines.append(f"answer p99 {name}: this / baseline ({r['baseline']['rev']}) = {a / b:.3f}")
     return "\n".join(lines)

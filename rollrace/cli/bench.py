@@ -195,7 +195,8 @@ def bench_estop_load_cmd(
                                            "the same way in the same run (a temporary worktree)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """E-stop of 2 live real-time runs with no load, 40 heavy reads, and those with the SQLite lock held."""
+    """E-stop of 2 live real-time runs with no load, 40 heavy reads, those with the SQLite lock held, and
+    on a private PostgreSQL cluster stopped mid-round."""
     from rollrace.bench.estop_load import bench_estop_load, format_estop_load
 
     _starting(as_json, f"estop-load: {rounds} e-stops per scenario" + (f", and the baseline {baseline}" if baseline else ""))
