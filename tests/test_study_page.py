@@ -14,6 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
+import pyarrow.parquet as pq
 import pytest
 
 from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, assert_cells_equal, chromium, pixels, serve
@@ -112,6 +113,13 @@ def test_a_finished_studys_page_shows_progress_chart_and_runs(site, browser):
     twin = next(r for r in study["rows"] if not r["roll"] and r["mpc.bounds.v_max"] == on_row["mpc.bounds.v_max"])
     link = page.locator(f"#study-runs tr[data-run-id='{on_row['run_id']}'] a.twin-link")
     assert link.get_attribute("href") == f"/compare?a={on_row['run_id']}&b={twin['run_id']}"
+    # The result table as Parquet (built in the server's heavy-work pool): one row per run.
+    with page.expect_download() as download:
+        page.click("#dl-parquet")
+    assert download.value.suggested_filename == f"study-{sid}-page-study.parquet"
+    table = pq.read_table(download.value.path()).to_pylist()
+    assert sorted(r["run_id"] for r in table) == sorted(by_id)
+    assert all(r["mean_abs_ltr"] == by_id[r["run_id"]]["mean_abs_ltr"] for r in table)
     console.check("study page")
 
     # Any two runs: select them (OFF first), compare; A is the roll ON one.
