@@ -9,9 +9,10 @@ Python, from `RUN_LIMITS`). The parameters' own rules (v_min < v_max, dt > 0, ..
 their dataclasses (controller.params); these are the extra limits of a run request.
 
 Safety ranges (SAFETY_RANGES): the robot link's settings (`dds.*`), the firmware PD gains
-(`model_based.*`) and the wheel speed limit a run may be given, each with its reason. The rule
-is the same for every entry (API, CLI `rollrace run`, jobs): a lab that needs a wider value
-changes the range here, with its reason, not one run's parameters. Tests that build Params
+(`model_based.*`) and the wheel speed limit a run may be given, each with its reason: the run
+ranges of controller.params.limits' table, where every numeric parameter's physical range is.
+The rule is the same for every entry (API, CLI `rollrace run`, jobs): a lab that needs a wider
+value changes the range there, with its reason, not one run's parameters. Tests that build Params
 directly (with_overrides) are not runs and may leave the ranges (a loaded test machine's link
 time-outs). The robot link also clamps every command's gains to these ranges' upper ends
 (controller.link.plant), and the Go2-W model's joint ranges and torque limits may only be
@@ -24,7 +25,8 @@ import math
 from typing import Any
 
 from controller.params import Params, ParamsError
-from controller.params.sim import GO2W_WHEEL_SPEED_MAX_RAD_S, Go2WModelParams
+from controller.params.limits import check_limits, run_ranges, table
+from controller.params.sim import Go2WModelParams
 
 # laps: a run is recorded lap by lap; 100 laps of the L-track is ~15 min simulated, beyond it
 # a request is a typo. v_max: above v_min (the MPC's lower speed bound, checked by
@@ -38,34 +40,9 @@ RUN_LIMITS: dict[str, dict[str, Any]] = {
     "seed": {"min": 0, "max": 2**63 - 1, "step": 1, "default": 0},
 }
 
-_KP_RANGE = (10.0, 200.0, "N m/rad", "below 10 the legs sag under the 19 kg robot; above 200, 0.12 rad of "
-             "error saturates the 23.7 N m hip and thigh motors")
-# dotted parameter -> (lowest, highest, unit, why). Rates: LowState 500 Hz, mocap 100 Hz.
-SAFETY_RANGES: dict[str, tuple[float, float, str, str]] = {
-    "dds.state_timeout_s": (0.05, 1.0, "s", "at least 25 LowState and 5 mocap periods, so one late sample is no loss; "
-                            "at most 1 s: 2.6 m driven blind at the wheels' top speed"),
-    "dds.connect_timeout_s": (0.5, 30.0, "s", "the robot is only waited for (no command moves it); past 30 s a start "
-                              "that never comes looks like a hang"),
-    "dds.stand_s": (0.3, 10.0, "s", "the legs go to the stance in a straight line: 0.3 s keeps a full calf sweep "
-                    "(1.9 rad) under 6.3 rad/s; past 10 s the start looks stuck"),
-    "dds.damping_kd": (0.5, 10.0, "N m s/rad", "below 0.5 the soft stop barely brakes a falling leg; above 10 it "
-                       "locks wheels spinning at 30 rad/s (a skid)"),
-    "dds.damping_s": (0.1, 5.0, "s", "at least 50 damping commands at 500 Hz reach the robot; at most 5 s: a stop "
-                      "or the end of a run waits that long"),
-    "dds.cmd_every": (1, 5, "", "the firmware expects 500 Hz; at every 5th step (100 Hz) a command is still fresher "
-                      "than the mocap state"),
-    "dds.domain": (0, 232, "", "the domain ids of the DDS standard port mapping"),
-    "model_based.kp_hip": _KP_RANGE,
-    "model_based.kp_leg": _KP_RANGE,
-    "model_based.kd_hip": (0.5, 30.0, "N m s/rad", "below 0.5 the trunk's sway rings undamped; above 30 the 500 Hz "
-                           "PD amplifies the measured speed's noise into torque chatter"),
-    "model_based.kd_leg": (0.5, 30.0, "N m s/rad", "below 0.5 the trunk's heave and pitch ring undamped; above 30 "
-                           "the 500 Hz PD amplifies the measured speed's noise into torque chatter"),
-    "model_based.kd_wheel": (0.5, 10.0, "N m s/rad", "the wheels' speed loop is this Kd alone: below 0.5 no traction "
-                             "authority; above 10, 1.5 rad/s of error saturates the 15 N m wheel motor"),
-    "go2w.wheel_speed_max_rad_s": (1.0, GO2W_WHEEL_SPEED_MAX_RAD_S, "rad/s",
-                                   "the wheel motor's limit (Unitree's Go2-W URDF): a run may only lower it"),
-}
+# dotted parameter -> (lowest, highest, unit, why): the run ranges of controller.params.limits'
+# table (one table for every range). Rates: LowState 500 Hz, mocap 100 Hz.
+SAFETY_RANGES: dict[str, tuple[float, float, str, str]] = run_ranges()
 
 # The Go2-W model's facts a run may only narrow: joint ranges (within the robot's) and torque
 # limits (at most the robot's), so the robot link's joint clamps stay inside the real robot's.
@@ -92,6 +69,8 @@ def limits() -> dict[str, Any]:
     # The safety parameters' documented ranges, so a client can show them before it asks.
     out["safety"] = {name: {"min": lo, "max": hi, "unit": unit, "why": why}
                      for name, (lo, hi, unit, why) in SAFETY_RANGES.items()}
+    # Every numeric parameter's unit and physical range, with its source.
+    out["params"] = table()
     return out
 
 
@@ -181,8 +160,8 @@ def check_safety(params: Params) -> Params:
 
 def check_run_params(params: Params) -> Params:
     """`params` if a run may use them: the dataclasses checked their own rules, this the run's
-    (the speed limit and the safety ranges)."""
+    (the speed limit, every number's physical range, the safety ranges)."""
     v_max, top = params.mpc.bounds.v_max, RUN_LIMITS["v_max"]["max"]
     if v_max > top:
         raise ParamsError(f"mpc.bounds.v_max ({v_max!r}) must be at most {top} m/s for a run")
-    return check_safety(params)
+    return check_safety(check_limits(params))

@@ -39,6 +39,7 @@ from controller.params.paper import (  # noqa: F401 - the tables, importable fro
     RLParams,
 )
 from controller.params.rules import CHOICES, ParamsError, _RuleError  # noqa: F401
+from controller.params.limits import check_limits
 from controller.params.sim import (  # noqa: F401
     SuspensionParams,
     PlantParams,
@@ -124,10 +125,11 @@ def _coerce(current: Any, value: Any, name: str) -> Any:
 
 
 def with_overrides(params: Params, overrides: dict[str, Any] | None) -> Params:
-    """A copy of `params` with the nested `overrides` applied (validated)."""
+    """A copy of `params` with the nested `overrides` applied (validated: the dataclasses' rules,
+    then every number's physical range, controller.params.limits)."""
     if not overrides:
         return params
-    return _apply(params, overrides, "")
+    return check_limits(_apply(params, overrides, ""))
 
 
 def read_overrides(path: str | Path) -> dict[str, Any]:
