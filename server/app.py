@@ -11,6 +11,7 @@ import json
 import logging
 import secrets
 import sys
+import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Callable, Sequence
@@ -85,10 +86,14 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             for stop in reversed(stops):
                 if stop is not None:
                     stop()
+            # The stop after SIGTERM has a budget (settings.shutdown_s, with uvicorn's grace before
+            # it): study drivers and run processes still alive at its end are killed, which is
+            # safe, a run is stored whole or not and its robot gets the dead-man's soft stop.
+            deadline = time.monotonic() + settings.shutdown_s
             heavy.close()
-            studies_svc.close()
+            studies_svc.close(timeout_s=settings.shutdown_s / 2)
             jobs.shutdown(wait=False)
-            manager.shutdown()
+            manager.shutdown(timeout=max(1.0, deadline - time.monotonic()))
             store.close()
 
     # FastAPI's native OpenTelemetry: nothing here exports it, and its per-request provider

@@ -89,6 +89,9 @@ class Settings(BaseSettings):
     # past `heavy_queue` more waiting, such a request answers 429 with Retry-After.
     heavy_workers: int = Field(default=2, ge=1, le=64)
     heavy_queue: int = Field(default=6, ge=0, le=1000)
+    # After SIGTERM (and uvicorn's 2 s grace for requests in flight): how long study drivers and
+    # run processes get to end before they are killed [s]. 7: the server is gone within 10 s.
+    shutdown_s: float = Field(default=7.0, gt=0, le=120)
 
     @field_validator("executor", "study_executor", mode="before")
     @classmethod

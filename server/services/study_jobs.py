@@ -49,8 +49,9 @@ class StudyLauncher(Protocol):
         """Stop every study driving now, its study marked stopped with `reason`; signals only,
         returns at once with the ids of the studies signalled."""
 
-    def close(self) -> None:
-        """Interrupt the drivers still running (their studies stay resumable)."""
+    def close(self, timeout_s: float = 15.0) -> None:
+        """Interrupt the drivers still running (their studies stay resumable); a driver still
+        alive after `timeout_s` is killed."""
 
 
 TOO_DEEP = "the study spec is nested too deep (a spec is a table of lists and tables a few levels deep)"
@@ -186,6 +187,6 @@ class StudyService:
         """The e-stop's part: every study driving now is stopped (see StudyLauncher.estop)."""
         return self.launcher.estop(reason) if self.launcher is not None else []
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 15.0) -> None:
         if self.launcher is not None:
-            self.launcher.close()
+            self.launcher.close(timeout_s)
