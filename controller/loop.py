@@ -139,6 +139,8 @@ class RunLoop:
         z0 = _start_state(raceline, roll, params, self.start)
         if stop is not None and hasattr(plant, "bind_stop"):
             plant.bind_stop(stop)  # the robot's connect and stand-up honour a stop too
+        if hasattr(plant, "configure"):  # the on-board robot drives the low level: it needs the switch
+            plant.configure(roll=roll)
         plant.reset(z0)
         if getattr(plant, "standing_start", False):  # a real robot starts where it stands, at rest
             z0 = plant.state.copy()
@@ -169,6 +171,7 @@ class RunLoop:
         if self.realtime:
             self.prime()
         self.wall0 = time.perf_counter()
+        self.epoch0 = time.time()  # the run's t = 0 on the wall clock: the on-board robot's plan times
         self.worker = MPCWorker(self.mpc, self.params.mpc.solver.deadline_s)
         status = None
         try:
@@ -250,6 +253,8 @@ class RunLoop:
             self.seen_seq, self.newest = plan.seq, plan
             if self.on_plan is not None:
                 self.on_plan(plan)
+            if hasattr(self.plant, "send_plan"):  # the on-board robot: the plan goes out now, the
+                self.plant.send_plan(plan, self.epoch0)  # network is the latency
             self.last_solve_ms = plan.solve_ms
             # plan.t is its start state's time: predict_s after the measurement it came from
             asked = plan.t - self.params.mpc.predict_s

@@ -18,9 +18,9 @@ amplifies it below ~3 m/s. `discrete_step` therefore offers
 from __future__ import annotations
 
 import math
+import sys
 from typing import Callable, Sequence
 
-import casadi as ca
 import numpy as np
 
 from controller.params import ModelScheme, VehicleParams
@@ -43,17 +43,51 @@ class _NumpyOps:
         return np.array([np.asarray(i, dtype=float) for i in items], dtype=float)
 
 
+def _casadi():
+    # CasADi only where a symbolic model is built (the MPC): the numeric model runs on the robot's
+    # computer (controller.onboard), which has no CasADi.
+    import casadi
+
+    return casadi
+
+
+def _is_casadi(a) -> bool:
+    ca = sys.modules.get("casadi")  # not imported: nothing can be a CasADi value
+    return ca is not None and isinstance(a, (ca.SX, ca.MX, ca.DM))
+
+
 class _CasadiOps:
-    sin, cos, exp, sqrt, arctan = ca.sin, ca.cos, ca.exp, ca.sqrt, ca.atan
-    fmax = staticmethod(ca.fmax)
+    @staticmethod
+    def sin(a):
+        return _casadi().sin(a)
+
+    @staticmethod
+    def cos(a):
+        return _casadi().cos(a)
+
+    @staticmethod
+    def exp(a):
+        return _casadi().exp(a)
+
+    @staticmethod
+    def sqrt(a):
+        return _casadi().sqrt(a)
+
+    @staticmethod
+    def arctan(a):
+        return _casadi().atan(a)
+
+    @staticmethod
+    def fmax(a, b):
+        return _casadi().fmax(a, b)
 
     @staticmethod
     def if_else(cond, a, b):
-        return ca.if_else(cond, a, b)
+        return _casadi().if_else(cond, a, b)
 
     @staticmethod
     def vec(items):
-        return ca.vertcat(*items)
+        return _casadi().vertcat(*items)
 
 
 class _MathOps:
@@ -72,9 +106,9 @@ def _scalar_ops(*args):
 
 def _ops(*args):
     for a in args:
-        if isinstance(a, (ca.SX, ca.MX, ca.DM)):
+        if _is_casadi(a):
             return _CasadiOps
-        if isinstance(a, (list, tuple)) and any(isinstance(i, (ca.SX, ca.MX, ca.DM)) for i in a):
+        if isinstance(a, (list, tuple)) and any(_is_casadi(i) for i in a):
             return _CasadiOps
     return _NumpyOps
 
@@ -241,7 +275,7 @@ def discrete_step(z, u, p: VehicleParams, dt: float, scheme: ModelScheme = Model
         return z
     if scheme.name == "rk4":
         h = dt / scheme.substeps
-        if not isinstance(z, (ca.SX, ca.MX, ca.DM)):
+        if not _is_casadi(z):
             z = np.asarray(z, dtype=float)
         for _ in range(scheme.substeps):
             z = rk4(lambda zz, uu: f(zz, uu, p), z, u, h)
@@ -249,8 +283,9 @@ def discrete_step(z, u, p: VehicleParams, dt: float, scheme: ModelScheme = Model
     raise ValueError(f"unknown discretization scheme {scheme.name!r} (use 'exp-rk4' or 'rk4')")
 
 
-def casadi_discrete(p: VehicleParams, dt: float, scheme: ModelScheme = ModelScheme()) -> ca.Function:
+def casadi_discrete(p: VehicleParams, dt: float, scheme: ModelScheme = ModelScheme()) -> "casadi.Function":
     """f_d as a CasADi Function (z, u) -> z_next over SX."""
+    ca = _casadi()
     z = ca.SX.sym("z", NX)
     u = ca.SX.sym("u", NU)
     return ca.Function("f_d", [z, u], [discrete_step(z, u, p, dt, scheme)], ["z", "u"], ["z_next"])
@@ -259,6 +294,7 @@ def casadi_discrete(p: VehicleParams, dt: float, scheme: ModelScheme = ModelSche
 def lateral_jacobian(v: float, p: VehicleParams, dt: float, scheme: ModelScheme) -> np.ndarray:
     """d(beta, psi_dot)_{k+1} / d(beta, psi_dot)_k of the one-step map at speed v, a_x = 0."""
     fd = casadi_discrete(p, dt, scheme)
+    ca = _casadi()
     z = ca.SX.sym("z", NX)
     u = ca.SX.sym("u", NU)
     out = fd(z, u)

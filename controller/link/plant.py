@@ -46,7 +46,6 @@ from controller.lowlevel.factory import LowLevel, make_lowlevel
 from controller.robot.legs import N_LEG, N_JOINT, JointTargets, LegGeometry, lean_leg_angles
 from controller.model import ltr
 from controller.params import Params
-from controller.robot import go2w_model as gm
 from controller.plants.base import LiftOffWatch, PlantError, PlantEvent, PlantTelemetry
 from controller.link.dds import Stream, participant
 from controller.link.msgs import (
@@ -86,15 +85,21 @@ class Go2WDDSPlant:
     standing_start = True
 
     def __init__(self, params: Params = Params(), model_path: str | None = None, seed: int = 0,
-                 domain: int | None = None, interface: str | None = None, stop=None):
+                 domain: int | None = None, interface: str | None = None, stop=None,
+                 robot: tuple[LegGeometry, np.ndarray] | None = None):
         self.params = params
         dp = params.dds
         self.domain = dp.domain if domain is None else int(domain)
         self.interface = dp.interface if interface is None else interface
-        model = gm.load_model(model_path, params.go2w)  # the robot's geometry and motor limits
-        self.geometry = LegGeometry.from_model(model, params.go2w.stance)
-        self.tau_max = gm.torque_limits(model)
-        self.mass = gm.total_mass(model)
+        if robot is None:  # the robot's geometry and motor limits, read off its MJCF
+            from controller.robot import go2w_model as gm
+
+            model = gm.load_model(model_path, params.go2w)
+            robot = (LegGeometry.from_model(model, params.go2w.stance), gm.torque_limits(model))
+        # `robot` given: measured elsewhere (the on-board side gets it from the workstation, and
+        # needs no MuJoCo)
+        self.geometry, self.tau_max = robot[0], np.asarray(robot[1], dtype=float)
+        self.mass = self.geometry.mass
         # the clamps of every command (safe_command)
         self.q_lower, self.q_upper = np.asarray(self.geometry.leg_lower), np.asarray(self.geometry.leg_upper)
         self.wheel_speed_max = float(params.go2w.wheel_speed_max_rad_s)

@@ -205,6 +205,9 @@ LIMITS: dict[str, Limit] = {
     "dds.damping_s": _l(0, 60, "s", "[N] 0.2 s", run=(0.1, 5.0), run_why=(
         "at least 50 damping commands at 500 Hz reach the robot; at most 5 s: a stop or the end of a run waits "
         "that long")),
+    "dds.plan_timeout_s": _l(0.01, 60, "s", "[P] the plan comes at 10 Hz", run=(0.15, 1.0), run_why=(
+        "at least 1.5 MPC periods, so one late plan is no loss; at most 1 s: 2.6 m driven on an old plan at the "
+        "wheels' top speed")),
     "dds.foot_force_min_n": _l(0, 200, "N", "[U] 1 N; the robot weighs ~190 N"),
     # raceline and laps
     "raceline.ds": _l(0.01, 2, "m", "[N] 0.1 m; 0.01 m makes 100 nodes per metre of track (the NLP's size)"),

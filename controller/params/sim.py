@@ -271,8 +271,18 @@ class DDSParams:
     damping_kd: float = 2.0  # end of run: every joint damped with this Kd (Kp 0), a soft stop
     damping_s: float = 0.2  # ... sent for this long
     foot_force_min_n: float = 1.0  # foot_force all below this: the robot reports no wheel loads
+    # The paper's split: the low level runs on the robot (`rollrace onboard`), the workstation
+    # sends the MPC's plans (controller/onboard). false: the low level runs here and LowCmd_
+    # goes over the network (a wired set-up).
+    onboard: bool = False
+    # On board: a plan older than this brakes the robot to a stop, then damps it, until a new
+    # run starts (3 MPC periods: two late plans in a row are no loss).
+    plan_timeout_s: float = 0.3
 
     def __post_init__(self) -> None:
+        if not isinstance(self.onboard, bool):
+            raise _RuleError(f"parameter '{{at}}onboard' must be true or false, got {self.onboard!r}")
+        _positive(self, "plan_timeout_s")
         _non_negative(self, "domain", "stand_s", "damping_kd", "damping_s", "foot_force_min_n")
         _at_least_one(self, "cmd_every")
         _positive(self, "connect_timeout_s", "state_timeout_s")

@@ -18,7 +18,7 @@ import tomli_w
 
 from controller.params import ModelBasedParams, Params, ParamsError
 from controller.params.rules import read_toml
-from controller.robot.go2w_model import ACTUATOR_NAMES
+from controller.robot.names import ACTUATOR_NAMES
 from controller.robot.legs import N_JOINT, N_LEG
 
 OBS_DIM = 53  # 3 + 3 + 3 + 12 + 16 + 16

@@ -28,10 +28,7 @@ import numpy as np
 
 from controller.params import Go2WModelParams, ModelBasedParams
 
-LEGS = ("FR", "FL", "RR", "RL")  # Unitree SDK leg order
-LEG_JOINTS = ("hip", "thigh", "calf")
-ACTUATOR_NAMES = tuple(f"{leg}_{j}" for leg in LEGS for j in LEG_JOINTS) + tuple(f"{leg}_wheel" for leg in LEGS)
-JOINT_NAMES = tuple(f"{name}_joint" for name in ACTUATOR_NAMES)
+from controller.robot.names import ACTUATOR_NAMES, JOINT_NAMES, LEG_JOINTS, LEGS  # noqa: F401 - importable here
 TRUNK_BODY = "base_link"
 N_LEG_JOINTS = 12
 

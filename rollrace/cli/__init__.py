@@ -29,7 +29,7 @@ def _main() -> None:
     """rollrace: race a wheeled quadruped with active roll control."""
 
 
-COMMANDS = ("raceline", "track", "run", "compare", "experiment", "model", "robot", "report", "serve", "bench", "demo", "policy", "identify", "calibrate", "study", "params")
+COMMANDS = ("raceline", "track", "run", "compare", "experiment", "model", "robot", "report", "serve", "bench", "demo", "policy", "identify", "calibrate", "study", "params", "onboard")
 
 
 def _register() -> None:

@@ -30,6 +30,9 @@ def register(app: typer.Typer) -> None:
         start: Optional[str] = typer.Option(None, "--start", help=START_HELP),
         out_lap: Optional[bool] = typer.Option(None, "--out-lap/--no-out-lap", help=OUT_LAP_HELP),
         clock: str = typer.Option("lockstep", "--clock", help="lockstep (as fast as possible) or realtime."),
+        onboard: bool = typer.Option(False, "--onboard", help="go2w: the paper's split, the low level on the robot "
+                                     "(`rollrace onboard` there; the shipped policy unless --lowlevel says), plans "
+                                     "sent from here (params dds.onboard)."),
         output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write the full run (samples included) here."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
     ) -> None:
@@ -49,11 +52,19 @@ def register(app: typer.Typer) -> None:
         except ParamsError as exc:
             fail(str(exc))
         laps, seed = run_counts(laps, seed)
+        if onboard and plant != "go2w":
+            fail(f"--onboard drives the real robot's on-board side: use it with --plant go2w, not {plant}")
+        if onboard and lowlevel is None and policy is None:
+            lowlevel = "policy"  # the paper's on-board low level
         if clock not in ("lockstep", "realtime"):
             fail(f"unknown clock '{clock}' (use lockstep or realtime)")
         params, trk, rl = load_inputs(track, params_file, v_max_option(v_max, v_max_old), raceline_file,
                                       quiet=as_json, plant=plant, lowlevel=lowlevel, policy=policy,
                                       start=start, out_lap=out_lap)
+        if onboard:
+            from controller.params import with_overrides
+
+            params = with_overrides(params, {"dds": {"onboard": True}})
         try:
             plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
                                    robot_model=str(robot_model) if robot_model else None)

@@ -1,0 +1,30 @@
+"""`rollrace onboard`: the process on the robot's computer (the paper's split, docs: README "On the robot")."""
+
+from __future__ import annotations
+
+import signal
+from typing import Annotated, Optional
+
+import typer
+
+
+def onboard(
+    domain: Annotated[int, typer.Option("--domain", help="DDS domain of the robot and the workstation (the robot's is 0).")] = 0,
+    interface: Annotated[str, typer.Option("--interface", help="Network interface to bind (\"\": cyclonedds' choice; \"lo\" beside robot-sim).")] = "",
+    runs: Annotated[Optional[int], typer.Option("--runs", help="Exit after this many runs (default: serve until Ctrl-C).")] = None,
+) -> None:
+    """Run the 50 Hz low level on the robot: plans in from the workstation (`rollrace run --plant go2w
+    --onboard`), LowCmd_ out at 500 Hz, with the guards (a late plan brakes, an e-stop damps, and
+    nothing moves again until a new run starts)."""
+    from controller.onboard.runner import Onboard
+
+    ob = Onboard(domain=domain, interface=interface, log=lambda line: typer.echo(line, err=True))
+    signal.signal(signal.SIGINT, lambda *_: ob.stop())
+    signal.signal(signal.SIGTERM, lambda *_: ob.stop())
+    typer.echo(f"onboard: waiting for runs on DDS domain {domain}" + (f", interface {interface}" if interface else "")
+               + "; Ctrl-C stops", err=True)
+    ob.serve(max_runs=runs)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("onboard")(onboard)

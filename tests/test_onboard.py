@@ -1,0 +1,240 @@
+"""The paper's split: the low level on the robot (`rollrace onboard`), plans from the workstation.
+
+Real processes over loopback DDS: `rollrace robot-sim` (MuJoCo behind the robot's interface),
+`rollrace onboard` (the policy at 50 Hz, LowCmd_ at 500 Hz) and the workstation's run; each test
+on a DDS domain of its own (140-149: no other test uses them).
+"""
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.onboard import guard as gd
+from controller.onboard.msgs import OnboardPlan, plan_msg, plan_of
+
+ROOT = Path(__file__).resolve().parents[1]
+EXE = Path(sys.executable).with_name("rollrace")
+_DOMAINS = iter(range(140, 150))
+
+
+# --------------------------------------------------------------------------- the guard, pure
+
+
+def test_the_guard_brakes_a_late_plan_then_latches():
+    g = gd.on_start(7, 0.0)
+    assert gd.on_tick(g, 0.2, None, 0.0, 0.3, 2.0) is g  # no plan yet, inside the timeout: hold
+    assert gd.on_tick(g, 0.31, None, 0.0, 0.3, 2.0).mode == gd.BRAKING  # the first plan never came
+    g = gd.on_tick(g, 1.0, 0.25, 2.0, 0.3, 2.0)
+    assert g.mode == gd.RUNNING
+    g = gd.on_tick(g, 1.1, 0.35, 2.0, 0.3, 2.0)
+    assert (g.mode, g.v0, g.reason) == (gd.BRAKING, 2.0, "plan_timeout")
+    assert gd.brake_speed(g, 1.6, 2.0) == pytest.approx(1.0) and gd.brake_speed(g, 9.0, 2.0) == 0.0
+    assert gd.on_tick(g, 1.5, 0.01, 1.2, 0.3, 2.0).mode == gd.BRAKING  # a plan that comes back: still braking
+    g = gd.on_tick(g, 2.11, 0.01, 0.02, 0.3, 2.0)  # stopped (1 s at 2 m/s^2)
+    assert g.mode == gd.LATCHED
+    assert gd.on_tick(g, 5.0, 0.01, 0.0, 0.3, 2.0) is g and gd.on_control(g, 7, "end", 5.0) is g  # latched stays
+    stuck = gd.GuardState(gd.BRAKING, 7, 0.0, v0=2.0)
+    assert gd.on_tick(stuck, 1.5, None, 1.9, 0.3, 2.0).mode == gd.BRAKING
+    assert gd.on_tick(stuck, 2.21, None, 1.9, 0.3, 2.0).mode == gd.LATCHED  # not slowing down: damped anyway
+
+
+def test_an_estop_latches_at_once_and_an_end_is_for_its_run():
+    g = gd.on_start(3, 0.0)
+    assert gd.on_control(g, 4, "end", 1.0) is g  # another run's end
+    assert gd.on_control(g, 3, "end", 1.0).mode == gd.IDLE
+    assert gd.on_control(g, 99, "estop", 1.0).mode == gd.LATCHED  # any e-stop stops whatever runs
+
+
+def test_a_plan_message_round_trips_and_a_broken_one_is_refused():
+    U, Z = np.arange(35 * 3).reshape(35, 3) * 0.01, np.arange(36 * 8).reshape(36, 8) * 0.01
+    p = plan_of(plan_msg(5, 12, 100.0, 0.1, U, Z))
+    assert isinstance(p, OnboardPlan) and p.seq == 12 and np.array_equal(p.U, U) and np.array_equal(p.Z, Z)
+    u, z = p.command_at(100.25)
+    assert np.array_equal(u, U[2]) and np.array_equal(z, Z[3])
+    assert np.allclose(p.state_at(100.25), 0.5 * (Z[2] + Z[3]))
+    assert np.array_equal(p.command_at(200.0)[0], U[-1])  # held past its end
+    assert plan_of(plan_msg(5, 1, 0.0, 0.1, U, Z[:-1])) is None
+    bad = U.copy()
+    bad[0, 0] = math.nan
+    assert plan_of(plan_msg(5, 1, 0.0, 0.1, bad, Z)) is None
+
+
+# --------------------------------------------------------------------------- a small install
+
+
+def test_the_onboard_side_imports_no_heavy_package(tmp_path):
+    """What the robot's computer imports for a policy run: no MuJoCo, CasADi, torch, server."""
+    from dataclasses import asdict
+
+    from controller.params import Params
+    from controller.robot import go2w_model as gm
+    from controller.robot.legs import LegGeometry
+
+    model = gm.load_model(None, Params().go2w)
+    geometry = LegGeometry.from_model(model, Params().go2w.stance)
+    facts = tmp_path / "robot.json"
+    facts.write_text(json.dumps({"geometry": asdict(geometry), "tau_max": gm.torque_limits(model).tolist()}))
+    code = f"""
+import json, sys
+from controller.onboard.msgs import read_config, run_config
+from controller.onboard.runner import Onboard
+from controller.link.plant import Go2WDDSPlant
+from controller.lowlevel.factory import make_lowlevel
+from controller.params import Params, to_dict, with_overrides
+from controller.robot.legs import LegGeometry
+d = json.load(open({str(facts)!r}))
+g = LegGeometry(**{{k: tuple(v) if isinstance(v, list) else v for k, v in d["geometry"].items()}})
+params, geometry, tau = read_config(run_config(to_dict(with_overrides(Params(), {{"lowlevel": {{"kind": "policy"}}}})), g, d["tau_max"]))
+ll = make_lowlevel(params, geometry, tau)
+heavy = ("torch", "mujoco", "casadi", "fastapi", "sqlalchemy", "ray", "scipy", "matplotlib", "server", "webui", "viser")
+print(json.dumps({{"lowlevel": type(ll).__name__, "pulled": [m for m in heavy if m in sys.modules],
+                  "onnxruntime": "onnxruntime" in sys.modules}}))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got == {"lowlevel": "PolicyLowLevel", "pulled": [], "onnxruntime": True}
+
+
+# --------------------------------------------------------------------------- the chain
+
+
+class _Watch(threading.Thread):
+    """The test's own DDS reader of the robot's pose, the plans and the guard events (arrival times)."""
+
+    def __init__(self, domain: int):
+        super().__init__(daemon=True)
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        from controller.link.dds import Stream, participant
+        from controller.link.msgs import MOCAP_TOPIC, MocapState_
+        from controller.onboard.msgs import GUARD_TOPIC, PLAN_TOPIC, RELIABLE_QOS, Guard_, Plan_
+
+        dp = participant(domain, "lo")
+        self.mocap = Stream(dp, MOCAP_TOPIC, MocapState_, write=False)
+        self.plans = Stream(dp, PLAN_TOPIC, Plan_, write=False)
+        self.guards = DataReader(dp, Topic(dp, GUARD_TOPIC, Guard_), qos=RELIABLE_QOS)
+        self.speed: list[tuple[float, float, float]] = []  # (time, speed, max |roll|, |pitch|)
+        self.plan_at: list[float] = []
+        self.events: list[tuple[float, str, str]] = []
+        self.halt = False
+
+    def run(self):
+        from controller.plants.pose import quat_to_euler
+
+        while not self.halt:
+            now = time.monotonic()
+            m = self.mocap.newest()
+            if m is not None:
+                roll, pitch, _ = quat_to_euler(m.quaternion)
+                self.speed.append((now, math.hypot(m.velocity[0], m.velocity[1]), max(abs(roll), abs(pitch))))
+            if self.plans.newest() is not None:
+                self.plan_at.append(now)
+            for g in self.guards.take(N=16):
+                if hasattr(g, "kind"):
+                    self.events.append((now, g.kind, g.detail))
+            time.sleep(0.001)
+
+    def first(self, kind):
+        return next((e for e in self.events if e[1] == kind), None)
+
+
+def _params_file(tmp_path, domain, **dds):
+    f = tmp_path / "dds.toml"
+    body = "".join(f"{k} = {v}\n" for k, v in dds.items())
+    f.write_text(f'[dds]\ndomain = {domain}\ninterface = "lo"\nstate_timeout_s = 1.0\nconnect_timeout_s = 20.0\n{body}')
+    return f
+
+
+@pytest.fixture
+def robot(tmp_path):
+    """robot-sim and `rollrace onboard` on a fresh domain; their logs on teardown."""
+    domain = next(_DOMAINS)
+    procs = {}
+    logs = {name: tmp_path / f"{name}.log" for name in ("sim", "onboard")}
+    procs["sim"] = subprocess.Popen([str(EXE), "robot-sim", "--domain", str(domain), "--interface", "lo",
+                                     "--duration", "200"], stdout=logs["sim"].open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
+    procs["onboard"] = subprocess.Popen([str(EXE), "onboard", "--domain", str(domain), "--interface", "lo", "--runs", "1"],
+                                        stdout=logs["onboard"].open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
+    watch = _Watch(domain)
+    watch.start()
+    yield domain, procs, logs, watch
+    watch.halt = True
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs.values():
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def _workstation(tmp_path, domain, laps, **dds):
+    out = tmp_path / "run.json"
+    args = [str(EXE), "run", "--plant", "go2w", "--clock", "realtime", "--onboard", "--laps", str(laps),
+            "--params", str(_params_file(tmp_path, domain, **dds)), "-o", str(out), "--json"]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT), out
+
+
+def test_the_chain_drives_a_lap_with_the_policy_on_board(robot, tmp_path):
+    domain, procs, logs, watch = robot
+    ws, out = _workstation(tmp_path, domain, laps=1, plan_timeout_s=1.0)  # a loaded test machine's plans
+    stdout, stderr = ws.communicate(timeout=240)
+    procs["onboard"].wait(30)
+    log = logs["onboard"].read_text()
+    assert ws.returncode == 0, stderr + log
+    doc = json.loads(out.read_text())
+    assert doc["meta"]["params"]["dds"]["onboard"] is True and doc["meta"]["params"]["lowlevel"]["kind"] == "policy"
+    assert doc["summary"]["completed_laps"] == 1 and doc["summary"]["rollovers"] == 0
+    kinds = [k for _, k, _ in watch.events]
+    assert kinds == ["ready", "ended"], watch.events
+    ended = json.loads(watch.first("ended")[2])
+    assert ended["end"] == "ended" and ended["plans"] > 50 and ended["refused_plans"] == 0
+    print(f"on board: lap {doc['laps'][0]['time_s']:.2f} s, plans {ended['plans']}, age at the robot "
+          f"{ended['plan_age_ms']}, gap {ended['plan_gap_ms']}")
+
+
+def test_a_silent_workstation_is_braked_on_board_and_nothing_moves_when_it_returns(robot, tmp_path):
+    domain, procs, logs, watch = robot
+    timeout_s = 0.5
+    ws, out = _workstation(tmp_path, domain, laps=3, plan_timeout_s=timeout_s)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120 and not (watch.first("ready") and len(watch.plan_at) > 30):
+        time.sleep(0.05)
+    assert watch.first("ready") and len(watch.plan_at) > 30, logs["onboard"].read_text()
+    time.sleep(1.0)  # driving
+    ws.send_signal(signal.SIGSTOP)  # the workstation freezes: no plan, no e-stop, nothing
+    stopped_at = time.monotonic()
+    try:
+        while time.monotonic() - stopped_at < 10 and not watch.first("stopped"):
+            time.sleep(0.02)
+        last_plan = max(t for t in watch.plan_at if t <= stopped_at + 0.05)
+        brake = watch.first("plan_timeout")
+        assert brake is not None and watch.first("stopped") is not None, watch.events
+        v_then = max(v for t, v, _ in watch.speed if t <= stopped_at)
+        reaction = brake[0] - last_plan
+        assert reaction <= timeout_s + 0.2, f"the guard braked {reaction:.3f} s after the last plan"
+        time.sleep(1.0)
+    finally:
+        ws.send_signal(signal.SIGCONT)
+    back = time.monotonic()
+    stdout, stderr = ws.communicate(timeout=60)
+    time.sleep(1.0)
+    after = [v for t, v, _ in watch.speed if t >= back]
+    assert after and max(after) < 0.15, f"the robot moved after the link came back: {max(after):.2f} m/s"
+    assert max(r for _, _, r in watch.speed) < 1.0  # never rolled over
+    assert ws.returncode == 1
+    doc = json.loads(out.read_text())
+    assert doc["summary"]["status"] == "link_lost" and any("plan_timeout" in e["detail"] for e in doc["events"])
+    print(f"guard: braked {reaction * 1e3:.0f} ms after the last plan (timeout {timeout_s} s), from "
+          f"{v_then:.2f} m/s; stopped after {watch.first('stopped')[0] - brake[0]:.2f} s")
