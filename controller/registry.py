@@ -99,7 +99,7 @@ def make_plant(name: str, params: Params, seed: int = 0, roll_model: str | None 
 
         return MujocoGo2WPlant(params, model_path=robot_model, seed=seed)
     if name == "go2w" and params.dds.onboard:  # the paper's split: the low level on the robot
-        from controller.link.onboard_plant import Go2WOnboardPlant
+        from controller.onboard.workstation import Go2WOnboardPlant
 
         return Go2WOnboardPlant(params, model_path=robot_model, seed=seed)
     if name == "go2w":

@@ -24,6 +24,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("lowlevel",),
     ("raceline", "mpc", "plants"),
     ("link",),
+    ("onboard",),
     ("registry", "recording"),
     ("loop", "sysid"),
     ("runfile",),

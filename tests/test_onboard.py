@@ -94,14 +94,34 @@ d = json.load(open({str(facts)!r}))
 g = LegGeometry(**{{k: tuple(v) if isinstance(v, list) else v for k, v in d["geometry"].items()}})
 params, geometry, tau = read_config(run_config(to_dict(with_overrides(Params(), {{"lowlevel": {{"kind": "policy"}}}})), g, d["tau_max"]))
 ll = make_lowlevel(params, geometry, tau)
+import rollrace.cli  # the command line the robot starts it with
+from rollrace.cli import onboard
+import importlib.metadata as md
 heavy = ("torch", "mujoco", "casadi", "fastapi", "sqlalchemy", "ray", "scipy", "matplotlib", "server", "webui", "viser")
+tops = {{m.split(".")[0] for m in sys.modules}} - set(sys.stdlib_module_names) - {{"controller", "rollrace", "__main__"}}
+dists = sorted({{d.lower().replace("_", "-") for t in tops for d in md.packages_distributions().get(t, [t])}})
 print(json.dumps({{"lowlevel": type(ll).__name__, "pulled": [m for m in heavy if m in sys.modules],
-                  "onnxruntime": "onnxruntime" in sys.modules}}))
+                  "onnxruntime": "onnxruntime" in sys.modules, "dists": dists}}))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert got == {"lowlevel": "PolicyLowLevel", "pulled": [], "onnxruntime": True}
+    assert {k: got[k] for k in ("lowlevel", "pulled", "onnxruntime")} == {
+        "lowlevel": "PolicyLowLevel", "pulled": [], "onnxruntime": True}
+    # every distribution it imported is in requirements-onboard.txt, or one of theirs
+    import importlib.metadata as md
+    import re
+
+    listed = [re.split(r"[<>=\[ ]", ln.strip())[0].lower() for ln in (ROOT / "requirements-onboard.txt").read_text().splitlines()
+              if ln.strip() and not ln.startswith("#")]
+    allowed = set(listed) | {"setuptools"}  # setuptools: the editable install's import finder
+    for name in listed:
+        for req in md.requires(name) or []:
+            if "extra ==" not in req:
+                allowed.add(re.split(r"[<>=!~\[ ;(]", req)[0].lower().replace("_", "-"))
+    assert {"numpy", "cyclonedds", "onnxruntime"} <= set(got["dists"])
+    extra = [d for d in got["dists"] if d not in allowed and "editable" not in d]
+    assert extra == [], f"the on-board side imports {extra}, which requirements-onboard.txt does not bring"
 
 
 # --------------------------------------------------------------------------- the chain

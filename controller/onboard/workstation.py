@@ -119,11 +119,13 @@ class Go2WOnboardPlant(Go2WDDSPlant):
             self.stats["damping"] += 1
         self._t += dt
         self._poll()
-        self._check_link()
+        # the robot's words first: after a freeze here the streams look silent too, but what
+        # happened is what the robot's guard did
         for g in self._guards():
             if g.kind in STOPS and not self.stop_requested():
                 self._events.append(PlantEvent(self._t, "guard", f"{g.kind}: {g.detail}"))
                 raise PlantError(f"the robot's guard stopped it: {g.kind}: {g.detail}")
+        self._check_link()
         self._check_events()
 
     def end_run(self) -> None:
