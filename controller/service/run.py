@@ -85,6 +85,9 @@ class RunSpec:
     # supervisor's reads are its heartbeat, `beat` of run_process). 0: off. Lockstep runs
     # drive no robot and have none.
     deadman_s: float = 5.0
+    # Publish the run on ROS 2 beside it (controller.link.ros2_bridge): on ROS_DOMAIN_ID, on
+    # the robot link's interface (params.dds.interface); its counts go in the summary ("ros2").
+    ros2: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -222,6 +225,9 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
     def on_plan(plan) -> None:
         outbox.put({"type": "plan", "t": plan.t, "x": clean(plan.Z[:, 0]), "y": clean(plan.Z[:, 1])}, live=True)
 
+    bridge = _ros2_bridge(spec, params)
+    if bridge is not None:  # after the live view's callbacks: its writes never wait on DDS anyway
+        on_sample, on_plan = _both(on_sample, bridge.on_sample), _both(on_plan, bridge.on_plan)
     outbox.put({"type": "driving"})
     # The protected region starts before connecting and standing up (RunLoop.__init__ resets
     # the plant): whatever fails there, the plant gets end_run (RunLoop.run has it from then on).
@@ -232,18 +238,42 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
     except BaseException as exc:
         if not own_reset_damping:
             _end_run(plant)
+        if bridge is not None:
+            bridge.close()
         if stop.is_set() and isinstance(exc, Exception):  # cut short by the stop: a stopped run
             return _stopped_early(outbox, f"stopped while connecting or standing up: {_one_line(exc)}")
         raise
-    result = loop.run()
+    try:
+        result = loop.run()
+    finally:  # the plant has had end_run: what is still queued for ROS 2 may go out now
+        ros2 = bridge.close() if bridge is not None else None
     flush()
     tail = buf.take_remaining()
     if tail:
         outbox.put({"type": "tail", "lap": buf.current_lap, "samples": tail})
     summary = {**result.summary, "scheduling": spec.extra.get("scheduling", "normal")}
+    if ros2 is not None:
+        summary["ros2"] = ros2
     return {"type": "result", "status": result.status, "summary": clean(summary),
             "events": clean(result.events[:200]), "n_events": len(result.events), "n_laps": len(result.laps),
             "live_dropped": outbox.dropped}
+
+
+def _both(first, then):
+    def call(arg) -> None:
+        first(arg)
+        then(arg)
+
+    return call
+
+
+def _ros2_bridge(spec: RunSpec, params: Params):
+    """The run's ROS 2 publisher, or None when the spec does not ask for one (no DDS loaded)."""
+    if not spec.ros2:
+        return None
+    from controller.link.ros2_bridge import Ros2Bridge
+
+    return Ros2Bridge(params.mpc.dt, interface=params.dds.interface)
 
 
 WATCH_S = 0.005  # how often a run process looks at its stop events and its supervisor

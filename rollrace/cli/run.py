@@ -30,6 +30,7 @@ def register(app: typer.Typer) -> None:
         start: Optional[str] = typer.Option(None, "--start", help=START_HELP),
         out_lap: Optional[bool] = typer.Option(None, "--out-lap/--no-out-lap", help=OUT_LAP_HELP),
         clock: str = typer.Option("lockstep", "--clock", help="lockstep (as fast as possible) or realtime."),
+        ros2: Optional[bool] = typer.Option(None, "--ros2/--no-ros2", help=ROS2_HELP),
         onboard: bool = typer.Option(False, "--onboard", help="go2w: the paper's split, the low level on the robot "
                                      "(`rollrace onboard` there; the shipped policy unless --lowlevel says), plans "
                                      "sent from here (params dds.onboard)."),
@@ -70,10 +71,16 @@ def register(app: typer.Typer) -> None:
                                    robot_model=str(robot_model) if robot_model else None)
         except ValueError as exc:
             fail(str(exc))
+        bridge = _ros2_bridge(ros2, plant, params)
         try:
-            result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json)
+            result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json,
+                            bridge=bridge)
         except (PlantError, ValueError) as exc:  # a robot that does not answer, a clock it cannot run on
             fail(str(exc))
+        finally:
+            ros2_stats = bridge.close() if bridge is not None else None
+        if ros2_stats is not None:
+            result.summary["ros2"] = ros2_stats
         doc = run_document(result, track=trk, raceline=rl, plant=plant, roll=roll_on, seed=seed, params=params,
                            clock=clock, roll_model=getattr(plant_obj, "roll_model", None))
         if output is not None:
@@ -91,11 +98,30 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(1)
 
 
-def _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet: bool):
+ROS2_HELP = ("Publish the run on ROS 2 (/rollrace/odom, /plan, /ltr, /command) on ROS_DOMAIN_ID; "
+             "default: on for the go2w plant, off for the simulators.")
+
+
+def _ros2_bridge(flag: Optional[bool], plant: str, params):
+    """The run's ROS 2 publisher when --ros2 (or the plant's default) asks for one, else None."""
+    from controller.link.ros2_topics import ros2_on
+
+    if not ros2_on(flag, plant):
+        return None
+    from controller.link.ros2_bridge import Ros2Bridge
+
+    try:
+        return Ros2Bridge(params.mpc.dt, interface=params.dds.interface)
+    except ValueError as exc:  # ROS_DOMAIN_ID that is no domain id
+        fail(str(exc))
+
+
+def _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet: bool, bridge=None):
     """The run with its laps shown on stderr as they complete (a bar in a terminal, else a line
-    per lap, with the ETA); nothing under --json."""
+    per lap, with the ETA); nothing under --json. With a bridge, the run goes out on ROS 2 too."""
     from rollrace.cli.progress import Progress
 
     with Progress("run", laps, "laps", quiet=quiet) as progress:
         return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed,
-                        on_lap=progress.on_lap(f"roll {'ON' if roll_on else 'OFF'}", laps))
+                        on_lap=progress.on_lap(f"roll {'ON' if roll_on else 'OFF'}", laps),
+                        on_sample=bridge.on_sample if bridge else None, on_plan=bridge.on_plan if bridge else None)
