@@ -40,6 +40,8 @@ class RunIn(BaseModel):
     lowlevel: str | None = None
     policy: str | None = None
     realtime: bool = False
+    # Publish the run on ROS 2 (ROS_DOMAIN_ID of the server); None: the plant's default, on for go2w.
+    ros2: bool | None = None
     notes: str = Field("", max_length=2000)
 
 
@@ -68,7 +70,7 @@ def start_run(body: RunIn, st: AppState = Depends(state)) -> dict:
     # The low level rides in the params (params.lowlevel); the manager checks it with the rest.
     params = with_lowlevel(body.params, body.lowlevel, body.policy)
     return st.manager.start(body.track_id, body.plant, body.roll, body.laps, v_max=body.v_max, seed=body.seed,
-                            params=params, realtime=body.realtime, notes=body.notes)
+                            params=params, realtime=body.realtime, notes=body.notes, ros2=body.ros2)
 
 
 @router.get("/limits")

@@ -48,6 +48,7 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 from controller.jsonsafe import clean
+from controller.link.ros2_topics import ros2_on
 from controller.params import Params, ParamsError, to_dict, with_overrides, with_v_max
 from controller.raceline.files import raceline_to_dict
 from controller.registry import REALTIME_ONLY, check_lowlevel, check_plant_options
@@ -85,6 +86,7 @@ class RunRequest:
     realtime: bool
     robot_model: str | None
     roll_model: str | None
+    ros2: bool = False  # published on ROS 2 beside it (controller.link.ros2_bridge)
 
 
 @dataclass
@@ -155,8 +157,9 @@ class RunManager:
     # --- requests -----------------------------------------------------------------------------
 
     def validate(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
-                 robot_model=None, roll_model=None) -> RunRequest:
+                 robot_model=None, roll_model=None, ros2=None) -> RunRequest:
         """A RunRequest, or ServiceError: NotFound (404) for the track, InvalidInput (422) else.
+        ros2: None for the plant's default (on for go2w), as `rollrace run --ros2/--no-ros2`.
 
         Every rule is controller's (run_inputs, params, registry): the CLI says the same words."""
         if isinstance(track_id, bool) or not isinstance(track_id, int):
@@ -167,6 +170,7 @@ class RunManager:
             check_plant_options(plant, roll_model, robot_model)
             roll = parse_on_off(roll, "roll")
             realtime = parse_on_off(realtime, "realtime")
+            ros2 = ros2_on(None if ros2 is None else parse_on_off(ros2, "ros2"), plant)
             if plant in REALTIME_ONLY and not realtime:
                 raise ParamsError(f"the {plant} plant is the robot itself: it runs on the wall clock (realtime: true)")
             laps = check_int(laps, "laps")
@@ -182,14 +186,15 @@ class RunManager:
             raise InvalidInput(str(exc)) from None
         self.racelines.track(track_id, p)  # InvalidInput if the stored track cannot be raced
         return RunRequest(track_id, plant, roll, laps, seed, p, realtime,
-                          str(robot_model) if robot_model is not None else None, roll_model)
+                          str(robot_model) if robot_model is not None else None, roll_model, ros2=ros2)
 
     def start(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
-              robot_model=None, roll_model=None, notes: str = "") -> dict:
+              robot_model=None, roll_model=None, notes: str = "", ros2=None) -> dict:
         """Validate, record the run (status queued, the exact parameters) and queue it.
 
         TooBusy (429) when max_queued_runs runs are already waiting for a worker."""
-        req = self.validate(track_id, plant, roll, laps, v_max, seed, params, realtime, robot_model, roll_model)
+        req = self.validate(track_id, plant, roll, laps, v_max, seed, params, realtime, robot_model, roll_model,
+                            ros2=ros2)
         with self._lock:
             if self._closed:
                 raise ServiceError("the run manager is shut down", 503)
@@ -472,7 +477,8 @@ class RunManager:
                        params=to_dict(req.params), plant=req.plant, roll=req.roll, laps=req.laps,
                        clock="realtime" if req.realtime else "lockstep", seed=req.seed,
                        robot_model=req.robot_model, roll_model=req.roll_model, sample_every=self.sample_every,
-                       mpc_factory=self.mpc_factory, priority=self.run_priority, deadman_s=self.deadman_s)
+                       mpc_factory=self.mpc_factory, priority=self.run_priority, deadman_s=self.deadman_s,
+                       ros2=req.ros2)
         if a.stop.is_set() or a.final:
             return None
         return spec, trk, rl
