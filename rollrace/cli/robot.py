@@ -25,9 +25,9 @@ def robot_sim(
                                        "as OptiTrack Motive streams it (NatNet 4.1, rigid body go2w, id 1).")] = "dds",
     mocap_rate_hz: Annotated[float, typer.Option("--mocap-rate-hz", help="NatNet frames per second of simulated "
                                                  "time (the paper's OptiTrack: 100).")] = 100.0,
-    mocap_noise_m: Annotated[float, typer.Option("--mocap-noise-m", help="NatNet position noise, 1 sigma per axis [m].")] = 0.001,
+    mocap_noise_m: Annotated[float, typer.Option("--mocap-noise-m", help="NatNet position noise, 1 sigma per axis, in metres.")] = 0.001,
     mocap_noise_rad: Annotated[float, typer.Option("--mocap-noise-rad", help="NatNet orientation noise, 1 sigma per "
-                                                   "axis [rad].")] = 0.001,
+                                                   "axis, in radians.")] = 0.001,
     natnet_address: Annotated[str, typer.Option("--natnet-address", help="Interface address the NatNet server binds "
                                                 "and multicasts from.")] = "127.0.0.1",
     natnet_command_port: Annotated[int, typer.Option("--natnet-command-port")] = 1510,
