@@ -233,7 +233,7 @@ def test_a_silent_workstation_is_braked_on_board_and_nothing_moves_when_it_retur
         time.sleep(0.05)
     assert watch.first("ready") and len(watch.plan_at) > 30, logs["onboard"].read_text()
     time.sleep(1.0)  # driving
-    ws.send_signal(signal.SIGSTOP)  # the workstation freezes: no plan, no e-stop, nothing
+    ws.send_signal(signal.SIGSTOP)  # the workstation freezes for 2 s: no plan, no e-stop, nothing
     stopped_at = time.monotonic()
     try:
         while time.monotonic() - stopped_at < 10 and not watch.first("stopped"):
@@ -244,7 +244,7 @@ def test_a_silent_workstation_is_braked_on_board_and_nothing_moves_when_it_retur
         v_then = max(v for t, v, _ in watch.speed if t <= stopped_at)
         reaction = brake[0] - last_plan
         assert reaction <= timeout_s + 0.2, f"the guard braked {reaction:.3f} s after the last plan"
-        time.sleep(1.0)
+        time.sleep(max(0.0, stopped_at + 2.0 - time.monotonic()))  # frozen for 2 s in all
     finally:
         ws.send_signal(signal.SIGCONT)
     back = time.monotonic()
@@ -258,3 +258,131 @@ def test_a_silent_workstation_is_braked_on_board_and_nothing_moves_when_it_retur
     assert doc["summary"]["status"] == "link_lost" and any("plan_timeout" in e["detail"] for e in doc["events"])
     print(f"guard: braked {reaction * 1e3:.0f} ms after the last plan (timeout {timeout_s} s), from "
           f"{v_then:.2f} m/s; stopped after {watch.first('stopped')[0] - brake[0]:.2f} s")
+
+
+# --------------------------------------------------------------------------- faults on a split network
+
+
+def _can_split_network() -> str | None:
+    import shutil
+    import os
+
+    if os.geteuid() != 0 or not all(shutil.which(c) for c in ("unshare", "nsenter", "ip")):
+        return "needs root with unshare, nsenter and ip (network namespaces)"
+    return None
+
+
+@pytest.fixture
+def split_network():
+    """Two network namespaces joined by a veth pair, as the robot and the workstation are by its
+    WiFi: (robot pid, workstation pid, run-in-namespace helper). The robot's own bus is its
+    namespace's loopback, which a link fault does not touch."""
+    why = _can_split_network()
+    if why:
+        pytest.skip(why)
+    holders = [subprocess.Popen(["unshare", "-n", "sleep", "600"]) for _ in range(2)]
+    time.sleep(0.3)
+    robot, ws = (str(h.pid) for h in holders)
+
+    def ns(pid, *args):
+        return ["nsenter", "-t", pid, "-n", *args]
+
+    try:
+        subprocess.run(["ip", "link", "add", "va", "netns", robot, "type", "veth", "peer", "name", "vb", "netns", ws],
+                       check=True, capture_output=True)
+        for pid, dev, addr in ((robot, "va", "10.77.0.1/24"), (ws, "vb", "10.77.0.2/24")):
+            for cmd in (["ip", "link", "set", "lo", "up"], ["ip", "addr", "add", addr, "dev", dev],
+                        ["ip", "link", "set", dev, "up"]):
+                subprocess.run(ns(pid, *cmd), check=True, capture_output=True)
+    except subprocess.CalledProcessError as exc:
+        for h in holders:
+            h.kill()
+        pytest.skip(f"cannot build the split network here: {exc.stderr.decode().strip()}")
+    yield robot, ws, ns
+    for h in holders:
+        h.kill()
+        h.wait()
+
+
+def _events(path):
+    out = []
+    for line in Path(path).read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            pass  # the last line, mid-write
+    return out
+
+
+@pytest.mark.parametrize("fault", ["blackout", "sigkill"])
+def test_a_link_fault_is_braked_on_board(split_network, tmp_path, fault):
+    """A 2 s blackout of the robot's link (its interface down, then up), or the workstation
+    killed: the robot brakes within its plan timeout + 0.2 s, never tips, and does not move when
+    the link is back; the workstation's run ends link_lost with its file written (blackout)."""
+    robot, ws, ns = split_network
+    link, bus, timeout_s = 150, 151, 0.5
+    watch_file = tmp_path / "watch.jsonl"
+    procs = [subprocess.Popen(ns(robot, str(EXE), "robot-sim", "--domain", str(bus), "--interface", "lo",
+                                 "--duration", "200"), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT),
+             # serving on after the run, as on the robot: its guard words reach the link when it is back
+             subprocess.Popen(ns(robot, str(EXE), "onboard", "--domain", str(link), "--interface", "va",
+                                 "--robot-domain", str(bus), "--robot-interface", "lo"),
+                              stdout=(tmp_path / "onboard.log").open("w"), stderr=subprocess.STDOUT, cwd=ROOT),
+             subprocess.Popen(ns(robot, sys.executable, "tests/onboard_watch.py", str(bus), str(link), "va",
+                                 str(watch_file), "150"), cwd=ROOT)]
+    f = tmp_path / "dds.toml"
+    f.write_text(f'[dds]\ndomain = {link}\ninterface = "vb"\nstate_timeout_s = 1.0\nconnect_timeout_s = 25.0\n'
+                 f"plan_timeout_s = {timeout_s}\n")
+    out = tmp_path / "run.json"
+    wsp = subprocess.Popen(ns(ws, str(EXE), "run", "--plant", "go2w", "--clock", "realtime", "--onboard", "--laps", "3",
+                              "--params", str(f), "-o", str(out), "--json"),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 150:
+            ev = _events(watch_file) if watch_file.exists() else []
+            if any(e.get("guard") == "ready" for e in ev) and sum(e["kind"] == "plan" for e in ev) > 30:
+                break
+            if wsp.poll() is not None:
+                pytest.fail(f"the workstation ended early: {wsp.stderr.read()[-2000:]}")
+            time.sleep(0.1)
+        else:
+            pytest.fail("the run never got going: " + (tmp_path / "onboard.log").read_text()[-2000:])
+        time.sleep(1.0)  # driving
+        at = time.monotonic()
+        if fault == "blackout":
+            subprocess.run(ns(robot, "ip", "link", "set", "va", "down"), check=True)
+            time.sleep(2.0)
+            subprocess.run(ns(robot, "ip", "link", "set", "va", "up"), check=True)
+        else:
+            wsp.kill()
+            time.sleep(2.0)
+        back = time.monotonic()
+        if fault == "blackout":
+            wsp.communicate(timeout=60)
+        time.sleep(2.0)
+        ev = _events(watch_file)
+    finally:
+        for p in procs + [wsp]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs + [wsp]:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    last_plan = max(e["wall"] for e in ev if e["kind"] == "plan" and e["t"] <= at + 0.02)
+    guards = {e["guard"]: e for e in reversed(ev) if e["kind"] == "guard"}
+    assert "plan_timeout" in guards and "stopped" in guards, (fault, guards.keys())
+    reaction = guards["plan_timeout"]["stamp"] - last_plan  # the robot's word, stamped as it said it
+    assert reaction <= timeout_s + 0.2, f"{fault}: the guard braked {reaction:.3f} s after the last plan"
+    poses = [e for e in ev if e["kind"] == "pose"]
+    assert max(e["tilt"] for e in poses) < 1.0  # never tipped
+    after = [e["v"] for e in poses if e["t"] >= back + 0.5]
+    assert after and max(after) < 0.15, f"{fault}: the robot moved after the link came back ({max(after):.2f} m/s)"
+    if fault == "blackout":
+        doc = json.loads(out.read_text())
+        assert doc["summary"]["status"] == "link_lost"
+    print(f"{fault}: braked {reaction * 1e3:.0f} ms after the last plan (timeout {timeout_s} s), "
+          f"stopped {guards['stopped']['stamp'] - guards['plan_timeout']['stamp']:.2f} s later; "
+          f"max speed after the fault {max(after):.3f} m/s")

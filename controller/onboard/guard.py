@@ -4,7 +4,8 @@
                      |   \\--estop--> latched (damping at once)
                      \\--end--> idle (the soft stop)
 Braking: the speed target falls at the MPC's braking bound (|a_x_min|) from the speed when the
-plan was lost, no yaw, no lean; once it reaches zero (or twice the time that takes, if the robot
+plan was lost, no yaw, no lean, through the model-based low level's wheel-speed loop (the
+runner's choice: a policy tracks accelerations, it is no brake); once it reaches zero (or twice the time that takes, if the robot
 does not slow down) the robot is damped. Latched: damping only, whatever arrives (a plan when
 the link comes back included), until a new run starts: no surprise motion.
 """

@@ -22,6 +22,9 @@ import numpy as np
 
 from controller.link.dds import Stream, participant
 from controller.lowlevel.command import LowLevelCommand, body_command
+from controller.lowlevel.factory import make_lowlevel
+from controller.model import V
+from controller.params import with_overrides
 from controller.onboard import guard as gd
 from controller.onboard.msgs import (
     CONTROL_TOPIC,
@@ -67,13 +70,27 @@ class RunReport:
 class Onboard:
     """The robot side. `serve()` runs runs one after another until `stop()`."""
 
-    def __init__(self, domain: int = 0, interface: str = "", log: Callable[[str], None] = print):
+    def __init__(self, domain: int = 0, interface: str = "", log: Callable[[str], None] = print,
+                 robot_domain: int | None = None, robot_interface: str | None = None):
+        """`domain`/`interface`: the link to the workstation (plans, controls, guard events);
+        `robot_domain`/`robot_interface`: the robot's own bus (LowState_, LowCmd_, the pose), by
+        default the same. When they differ the robot's state and pose are relayed to the link
+        (LowState_ at 50 Hz, the pose as it comes), so the workstation sees the robot through
+        this process only, as over the robot's WiFi."""
         from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 
         self.domain, self.interface, self.log = domain, interface, log
+        self.robot_domain = domain if robot_domain is None else int(robot_domain)
+        self.robot_interface = interface if robot_interface is None else robot_interface
         self.dp = participant(domain, interface)
+        self._relay = None
+        if (self.robot_domain, self.robot_interface) != (domain, interface):
+            from controller.link.msgs import LOWSTATE_TOPIC, MOCAP_TOPIC, LowState_, MocapState_
+
+            self._relay = (Stream(self.dp, LOWSTATE_TOPIC, LowState_, write=True),
+                           Stream(self.dp, MOCAP_TOPIC, MocapState_, write=True))
         self._plans = Stream(self.dp, PLAN_TOPIC, Plan_, write=False)
         self._starts = DataReader(self.dp, Topic(self.dp, RUN_TOPIC, RunStart_), qos=LATCHED_QOS)
         self._controls = DataReader(self.dp, Topic(self.dp, CONTROL_TOPIC, Control_), qos=RELIABLE_QOS)
@@ -121,7 +138,7 @@ class Onboard:
             report.end = "refused"
             self._say(start.run_id, "refused", str(exc), report)
             return report
-        plant = Go2WDDSPlant(params, domain=self.domain, interface=self.interface, robot=(geometry, tau_max))
+        plant = Go2WDDSPlant(params, domain=self.robot_domain, interface=self.robot_interface, robot=(geometry, tau_max))
         try:
             lowlevel = plant.make_lowlevel(params)
             plant.reset()
@@ -137,6 +154,18 @@ class Onboard:
         self._say(start.run_id, "ended", json.dumps(report.summary()), report)
         return report
 
+    def _relay_out(self, plant, k: int, period: int, stamp):
+        """The robot's newest pose (when it is new) and, at the low level's rate, its LowState_ to
+        the link; the pose stamp relayed last."""
+        low_out, mocap_out = self._relay
+        m = plant._mocap
+        if m is not None and m.stamp != stamp:
+            mocap_out.write(m)
+            stamp = m.stamp
+        if k % period == 0 and plant._low is not None:
+            low_out.write(plant._low)
+        return stamp
+
     def _follow(self, plant, lowlevel, params, roll: bool, run_id: int, report: RunReport) -> str:
         p, dp = params.plant, params.dds
         decel = abs(params.mpc.bounds.a_x_min)
@@ -146,6 +175,8 @@ class Onboard:
         target = lowlevel.update(HOLD, plant)
         t0 = time.perf_counter()
         k = 0
+        stamp = None
+        brake = None  # the braking low level, made when a plan is late
         while True:
             now_m, now_w = time.monotonic(), time.time()
             msg = self._plans.newest()
@@ -172,7 +203,7 @@ class Onboard:
                 g = gd.GuardState(gd.LATCHED, run_id, now_m, reason="onboard stopped")
                 plant.request_stop()
                 self._say(run_id, "estop", "the on-board process was stopped: damping", report)
-            v = float(plant.state[3]) if plant._mocap is not None else 0.0
+            v = float(plant.state[V]) if plant._mocap is not None else 0.0
             age = None if got_at is None else now_m - got_at
             g2 = gd.on_tick(g, now_m, age, v, dp.plan_timeout_s, decel)
             if g2 is not g:
@@ -187,7 +218,14 @@ class Onboard:
                 return g.reason or "latched"
             if k % period == 0 and g.mode in (gd.RUNNING, gd.BRAKING):
                 if g.mode == gd.BRAKING:
+                    # The brake is the model-based low level's wheel-speed loop on a ramp to zero,
+                    # whatever low level drove: a policy trained to track accelerations is no
+                    # brake (at a_x = -2 m/s^2 the shipped one sped up from 1.7 to 2.4 m/s).
+                    if brake is None:
+                        brake = make_lowlevel(with_overrides(params, {"lowlevel": {"kind": "model", "policy": ""}}),
+                                              plant.geometry, plant.tau_max)
                     cmd = LowLevelCommand(a_x=-decel, v_target=gd.brake_speed(g, now_m, decel))
+                    target = brake.update(cmd, plant)
                 elif plan is None:
                     cmd = HOLD
                 else:
@@ -195,12 +233,15 @@ class Onboard:
                     if p.targets == "interpolated":
                         z_next = plan.state_at(now_w + p.target_lead_s)
                     cmd = body_command(u, z_next, roll, p.lean_source, params.vehicle.g)
-                target = lowlevel.update(cmd, plant)
+                if g.mode == gd.RUNNING:
+                    target = lowlevel.update(cmd, plant)
             try:
                 plant.step(target, p.dt)
             except PlantError as exc:
                 self._say(run_id, "link_lost", str(exc), report)
                 return "link_lost"
+            if self._relay is not None:
+                stamp = self._relay_out(plant, k, period, stamp)
             k += 1
             report.ticks = k
             wait = t0 + k * p.dt - time.perf_counter()

@@ -11,6 +11,8 @@ import typer
 def onboard(
     domain: Annotated[int, typer.Option("--domain", help="DDS domain of the robot and the workstation (the robot's is 0).")] = 0,
     interface: Annotated[str, typer.Option("--interface", help="Network interface to bind (\"\": cyclonedds' choice; \"lo\" beside robot-sim).")] = "",
+    robot_domain: Annotated[Optional[int], typer.Option("--robot-domain", help="DDS domain of the robot's own bus (LowState_, LowCmd_); default: --domain. When it differs the robot's state is relayed to the link.")] = None,
+    robot_interface: Annotated[Optional[str], typer.Option("--robot-interface", help="Interface of the robot's own bus (default: --interface).")] = None,
     runs: Annotated[Optional[int], typer.Option("--runs", help="Exit after this many runs (default: serve until Ctrl-C).")] = None,
 ) -> None:
     """Run the 50 Hz low level on the robot: plans in from the workstation (`rollrace run --plant go2w
@@ -18,7 +20,8 @@ def onboard(
     nothing moves again until a new run starts)."""
     from controller.onboard.runner import Onboard
 
-    ob = Onboard(domain=domain, interface=interface, log=lambda line: typer.echo(line, err=True))
+    ob = Onboard(domain=domain, interface=interface, log=lambda line: typer.echo(line, err=True),
+                 robot_domain=robot_domain, robot_interface=robot_interface)
     signal.signal(signal.SIGINT, lambda *_: ob.stop())
     signal.signal(signal.SIGTERM, lambda *_: ob.stop())
     typer.echo(f"onboard: waiting for runs on DDS domain {domain}" + (f", interface {interface}" if interface else "")
