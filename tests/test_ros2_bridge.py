@@ -212,7 +212,7 @@ def test_a_lockstep_bicycle_run_publishes_the_four_topics_at_their_rates(l_racel
     rates = {name: rate_hz([m.time_s(x.header.stamp) for x in msgs]) for name, msgs in
              ((ODOM, odom), (COMMAND, cmd), (PLAN, plans))}
     rates[LTR] = len(ltr) / (len(odom) / rates[ODOM])  # Float64 has no stamp: one per odometry sample
-    print("simulated-time rates [Hz]:", {k: round(float(v), 3) for k, v in rates.items()})
+    print("simulated-time rates [Hz]:", {k: round(float(v), 3) for k, v in rates.items()}, "messages:", stats["published"])
     assert rates[ODOM] == pytest.approx(50.0, rel=1e-3) and rates[LTR] == pytest.approx(50.0, rel=1e-3)
     assert rates[COMMAND] == pytest.approx(10.0, rel=1e-3)
     assert 9.0 <= rates[PLAN] <= 10.0 + 1e-6  # a failed solve gives no plan
