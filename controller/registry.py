@@ -36,6 +36,31 @@ def check_plant_options(name: str, roll_model: str | None = None, robot_model: s
             raise ParamsError(f"unknown roll model {roll_model!r} (use one of {', '.join(allowed)})")
 
 
+def check_plant_params(name: str, params: Params) -> str | None:
+    """The parameters that must fit the plant, checked before a run starts: the low level
+    (check_lowlevel: the policy file it drives with, returned), the motion-capture source
+    (check_mocap) and the on-board split (go2w only). ParamsError, one line."""
+    if params.dds.onboard and name != "go2w":
+        raise ParamsError(f"dds.onboard (the low level on the robot) applies to the go2w plant, not to {name!r}")
+    check_mocap(name, params)
+    return check_lowlevel(name, params)
+
+
+def check_mocap(name: str, params: Params) -> None:
+    """dds.mocap: a source the go2w plant can open (controller.link.mocap_spec's words); the
+    simulated plants measure their own pose, so anything but the default there is refused."""
+    if params.dds.mocap == "dds":
+        return
+    if name != "go2w":
+        raise ParamsError(f"dds.mocap ({params.dds.mocap!r}) applies to the go2w plant (the robot), not to {name!r}")
+    from controller.link.mocap_spec import MocapSpecError, parse_mocap
+
+    try:
+        parse_mocap(params.dds.mocap)
+    except MocapSpecError as exc:
+        raise ParamsError(f"dds.mocap: {exc}") from None
+
+
 def check_lowlevel(name: str, params: Params) -> str | None:
     """The policy file a run on plant `name` drives with (None: the model-based low level).
 
@@ -85,7 +110,7 @@ def make_plant(name: str, params: Params, seed: int = 0, roll_model: str | None 
 
     Raises ParamsError (a ValueError) for a plant, option or low level that does not fit."""
     check_plant_options(name, roll_model, robot_model)
-    check_lowlevel(name, params)
+    check_plant_params(name, params)
     if name == "bicycle":
         from controller.plants.bicycle import BicyclePlant
 

@@ -130,6 +130,22 @@ def with_lowlevel(overrides: dict[str, Any] | None, lowlevel: str | None,
     return out
 
 
+def with_link(overrides: dict[str, Any] | None, onboard: bool | None, mocap: str | None,
+              lowlevel_chosen: bool) -> dict[str, Any] | None:
+    """A run request's overrides with the robot link's choices merged in (`dds.onboard`,
+    `dds.mocap`): on board, the low level is the paper's policy unless the request chose one.
+    Anything but a table is left for with_overrides to refuse."""
+    dds = {k: v for k, v in (("onboard", onboard), ("mocap", mocap)) if v is not None}
+    if not dds or not (overrides is None or isinstance(overrides, dict)):
+        return overrides
+    out = dict(overrides or {})
+    table = out.get("dds")
+    out["dds"] = {**table, **dds} if isinstance(table, dict) else dds
+    if onboard and not lowlevel_chosen and "lowlevel" not in out:
+        out["lowlevel"] = {"kind": "policy"}
+    return out
+
+
 def _value(params: Params, dotted: str) -> Any:
     obj = params
     for part in dotted.split("."):

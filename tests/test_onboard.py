@@ -386,3 +386,93 @@ def test_a_link_fault_is_braked_on_board(split_network, tmp_path, fault):
     print(f"{fault}: braked {reaction * 1e3:.0f} ms after the last plan (timeout {timeout_s} s), "
           f"stopped {guards['stopped']['stamp'] - guards['plan_timeout']['stamp']:.2f} s later; "
           f"max speed after the fault {max(after):.3f} m/s")
+
+
+# --------------------------------------------------------------------------- the whole chain, through the API
+
+
+def test_the_whole_chain_through_the_api(tmp_path):
+    """robot-sim streaming NatNet + `rollrace onboard` reading it + a run started through the
+    server's API (go2w, on board, the pose from NatNet): 2 laps of the L-track from a standing start."""
+    import re
+
+    import httpx
+
+    from server.process import free_port, kill, start_server
+    from support import kept_up_or_skip
+
+    domain = next(_DOMAINS)
+    cmd_port, data_port = free_port(), free_port()
+    mocap = f"natnet:127.0.0.1,mode=unicast,command_port={cmd_port},data_port={data_port}"
+    sim = subprocess.Popen([str(EXE), "robot-sim", "--domain", str(domain), "--interface", "lo", "--duration", "300",
+                            "--mocap", "natnet", "--natnet-group", "unicast", "--natnet-command-port", str(cmd_port),
+                            "--natnet-data-port", str(data_port)],
+                           stdout=(tmp_path / "sim.log").open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
+    onboard = subprocess.Popen([str(EXE), "onboard", "--domain", str(domain), "--interface", "lo", "--runs", "1",
+                                "--mocap", mocap], stdout=(tmp_path / "onboard.log").open("w"),
+                               stderr=subprocess.STDOUT, cwd=ROOT)
+    port, token = free_port(), "chain-token"
+    server = start_server(f"sqlite:///{tmp_path / 'chain.db'}", port, token)
+    base, auth = f"http://127.0.0.1:{port}", {"Authorization": f"Bearer {token}"}
+    try:
+        tid = next(t["id"] for t in httpx.get(f"{base}/api/tracks").json() if t["name"] == "L-track")
+        body = {"track_id": tid, "plant": "go2w", "realtime": True, "laps": 2, "onboard": True, "mocap": mocap,
+                "params": {"dds": {"domain": domain, "interface": "lo",
+                                   "connect_timeout_s": 25.0, "state_timeout_s": 1.0, "plan_timeout_s": 1.0}}}
+        r = httpx.post(f"{base}/api/runs", json=body, headers=auth, timeout=30)
+        assert r.status_code == 202, r.text
+        rid = r.json()["id"]
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 240:
+            run = httpx.get(f"{base}/api/runs/{rid}", timeout=30).json()
+            if run["status"] not in ("queued", "running"):
+                break
+            time.sleep(0.5)
+        laps = httpx.get(f"{base}/api/runs/{rid}/laps", timeout=30).json()
+        onboard.wait(30)
+    finally:
+        kill(server)
+        for p in (onboard, sim):
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    log = (tmp_path / "onboard.log").read_text()
+    kept = re.search(r"kept (\d+)% of the wall clock", (tmp_path / "sim.log").read_text())
+    kept_up_or_skip(int(kept.group(1)) / 100 if kept else None)  # judge the controller only if the robot kept up
+    assert run["status"] == "completed", (run.get("reason"), log[-3000:])
+    assert run["params"]["dds"]["onboard"] is True and run["params"]["lowlevel"]["kind"] == "policy"  # the paper's
+    assert len(laps) == 2 and all(lap["time_s"] > 0 for lap in laps)
+    assert "ready" in log and '"end": "ended"' in log
+    ended = json.loads(next(ln for ln in log.splitlines() if ": ended (" in ln).split(": ended (", 1)[1][:-1])
+    assert ended["plans"] > 100 and ended["refused_plans"] == 0
+    print(f"chain: laps {[round(lap['time_s'], 2) for lap in laps]} s, plans {ended['plans']}, age at the robot "
+          f"{ended['plan_age_ms']} ms, gap {ended['plan_gap_ms']} ms; robot-sim kept {kept.group(1)}%")
+
+
+def test_the_api_takes_onboard_and_mocap_for_the_robot_only(tmp_path_factory):
+    from support import api_client
+
+    gen = api_client(tmp_path_factory, "ob-token", max_concurrent_runs=1)
+    client = next(gen)
+    auth = {"Authorization": "Bearer ob-token"}
+    try:
+        tid = next(t["id"] for t in client.get("/api/tracks").json() if t["name"] == "L-track")
+        r = client.post("/api/runs", json={"track_id": tid, "plant": "bicycle", "laps": 1, "onboard": True}, headers=auth)
+        assert r.status_code == 422 and "dds.onboard" in r.json()["detail"] and "go2w" in r.json()["detail"]
+        r = client.post("/api/runs", json={"track_id": tid, "plant": "go2w", "realtime": True, "laps": 1,
+                                           "mocap": "natnet:"}, headers=auth)
+        assert r.status_code == 422 and r.json()["detail"].startswith("dds.mocap:"), r.text
+        r = client.post("/api/runs", json={"track_id": tid, "plant": "go2w", "realtime": True, "laps": 1, "onboard": True,
+                                           "mocap": "natnet:10.0.0.5:go2w",
+                                           "params": {"dds": {"domain": next(_DOMAINS), "interface": "lo",
+                                                              "connect_timeout_s": 0.5}}}, headers=auth)
+        assert r.status_code == 202, r.text
+        run = client.get(f"/api/runs/{r.json()['id']}").json()
+        assert run["params"]["dds"]["onboard"] is True and run["params"]["dds"]["mocap"] == "natnet:10.0.0.5:go2w"
+        assert run["params"]["lowlevel"]["kind"] == "policy"
+        client.post("/api/estop")
+    finally:
+        gen.close()

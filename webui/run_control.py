@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Callable
 
 from controller.params import ParamsError, Params, with_overrides
-from controller.registry import PLANTS, check_lowlevel, lowlevel_choices
+from controller.registry import PLANTS, check_plant_params, lowlevel_choices
 from controller.run_inputs import RUN_LIMITS, ui_v_max_range, with_lowlevel
 from server.reports.draw import esc
 from server.services.estop import estop_everything
@@ -60,7 +60,7 @@ class RunControl:
         """Start a run on the shown track (RunManager.start); the owner follows it.
 
         lowlevel, policy: as the API's (controller.run_inputs.with_lowlevel), checked against
-        the plant (controller.registry.check_lowlevel) before the run is queued."""
+        the plant (controller.registry.check_plant_params) before the run is queued."""
         self._require(token)
         tid = track_id if track_id is not None else self._shown_track()
         if tid is None:
@@ -68,7 +68,7 @@ class RunControl:
         params = with_lowlevel(None, lowlevel, policy)
         if params is not None:
             try:
-                check_lowlevel(plant, with_overrides(Params(), params))
+                check_plant_params(plant, with_overrides(Params(), params))
             except ParamsError as exc:
                 raise ControlError(str(exc)) from None
         run = self.manager.start(tid, plant, bool(roll), int(laps), v_max=v_max, realtime=bool(realtime),

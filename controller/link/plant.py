@@ -86,7 +86,7 @@ class Go2WDDSPlant:
 
     def __init__(self, params: Params = Params(), model_path: str | None = None, seed: int = 0,
                  domain: int | None = None, interface: str | None = None, stop=None,
-                 robot: tuple[LegGeometry, np.ndarray] | None = None):
+                 robot: tuple[LegGeometry, np.ndarray] | None = None, mocap=None):
         self.params = params
         dp = params.dds
         self.domain = dp.domain if domain is None else int(domain)
@@ -109,7 +109,15 @@ class Go2WDDSPlant:
         self._dp = participant(self.domain, self.interface)
         self._cmd = Stream(self._dp, LOWCMD_TOPIC, LowCmd_, write=True)
         self._low_in = Stream(self._dp, LOWSTATE_TOPIC, LowState_, write=False)
-        self._mocap_in = Stream(self._dp, MOCAP_TOPIC, MocapState_, write=False)
+        # the pose: our MocapState_ topic, or a feed (controller.link.mocap_feed: NatNet or a ROS 2
+        # pose through the estimator) that gives the same samples; opened from dds.mocap if not given
+        if mocap is None and dp.mocap != "dds":
+            from controller.link.mocap_feed import MocapFeed
+
+            mocap = MocapFeed.open(dp.mocap, timeout_s=dp.connect_timeout_s, domain=self.domain,
+                                   interface=self.interface)
+        self._mocap_in = mocap if mocap is not None else Stream(self._dp, MOCAP_TOPIC, MocapState_, write=False)
+        self._mocap_what = "mocap on " + (MOCAP_TOPIC if mocap is None else mocap.where())
         self._low: LowState_ | None = None
         self._mocap: MocapState_ | None = None
         self._low_at = self._mocap_at = -math.inf  # monotonic time each stream last spoke
@@ -161,6 +169,8 @@ class Go2WDDSPlant:
             self.stats["states"] += 1
             if low.tick != self._tick:
                 self._tick, self._tick_at = low.tick, now
+            if hasattr(self._mocap_in, "imu"):  # the estimator fuses the IMU's rates
+                self._mocap_in.imu(low.imu_state.gyroscope, now)
             # the lateral acceleration, low-passed once per IMU sample (the robot streams at 500 Hz)
             a_lat = heading_lateral_accel(low.imu_state.quaternion, low.imu_state.accelerometer)
             self._a_lat += self._a_alpha * (a_lat - self._a_lat)
@@ -181,7 +191,7 @@ class Go2WDDSPlant:
         """PlantError if a stream has been silent, or its content frozen, for dds.state_timeout_s."""
         limit = self.params.dds.state_timeout_s
         now = time.monotonic()
-        for what, at in (("LowState on " + LOWSTATE_TOPIC, self._low_at), ("mocap on " + MOCAP_TOPIC, self._mocap_at)):
+        for what, at in (("LowState on " + LOWSTATE_TOPIC, self._low_at), (self._mocap_what, self._mocap_at)):
             if now - at > limit:
                 raise PlantError(f"robot link lost: no {what} for {now - at:.2f} s ({self._where()})")
         # Samples still arrive but say nothing new: a firmware or bridge repeating its last state.
@@ -269,7 +279,7 @@ class Go2WDDSPlant:
             self._poll()
             time.sleep(0.002)
         self._raise_if_stopped("connect (waiting for the robot's streams)", t0)
-        missing = [w for w, v in (("LowState on " + LOWSTATE_TOPIC, self._low), ("mocap on " + MOCAP_TOPIC, self._mocap))
+        missing = [w for w, v in (("LowState on " + LOWSTATE_TOPIC, self._low), (self._mocap_what, self._mocap))
                    if v is None]
         if missing:
             raise PlantError(f"no {' and no '.join(missing)} within {timeout_s:.1f} s ({self._where()}): "
@@ -309,6 +319,12 @@ class Go2WDDSPlant:
         self._poll()
         self._check_link()
         self._check_events()
+
+    def close(self) -> None:
+        """Close a motion-capture feed this plant opened (the DDS streams go with the process)."""
+        close = getattr(self._mocap_in, "close", None)
+        if close is not None:
+            close()
 
     def end_run(self) -> None:
         """Soft stop: damping only, for damping_s (whatever ended the run, a stop included)."""

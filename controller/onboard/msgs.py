@@ -1,15 +1,15 @@
 """The workstation <-> robot messages of the on-board split (cyclonedds IDL types, our own).
 
-  * `Plan_` on `rt/rollrace/plan` (workstation -> robot, 10 Hz, newest only): the MPC's inputs
+  * `Plan_` on `rt/rollrace/onboard/plan` (workstation -> robot, 10 Hz, newest only): the MPC's inputs
     U (N x 3) and predicted states Z ((N + 1) x 8), stamped with the wall-clock time (epoch
     seconds) of the state it starts from; the robot applies the input for "now" as the loop
     does (clocks synchronised, e.g. chrony, as the paper's OptiTrack set-up needs anyway);
-  * `RunStart_` on `rt/rollrace/run` (reliable, the newest kept for a late reader): a run's id,
+  * `RunStart_` on `rt/rollrace/onboard/run` (reliable, the newest kept for a late reader): a run's id,
     roll flag and what the robot needs for it (parameters, the robot's leg geometry and motor
     limits as the workstation measured them off the MJCF: the robot needs no MuJoCo);
-  * `Control_` on `rt/rollrace/control` (reliable): "end" (the soft stop) or "estop" (damping
+  * `Control_` on `rt/rollrace/onboard/control` (reliable): "end" (the soft stop) or "estop" (damping
     at once) for a run;
-  * `Guard_` on `rt/rollrace/guard` (robot -> workstation, reliable): "ready" (stood up, waiting
+  * `Guard_` on `rt/rollrace/onboard/guard` (robot -> workstation, reliable): "ready" (stood up, waiting
     for plans), "plan_timeout", "estop", "ended", "refused" with a detail.
 """
 
@@ -22,10 +22,10 @@ from cyclonedds.qos import Policy, Qos
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.types import float64, int32, sequence, uint8, uint32
 
-PLAN_TOPIC = "rt/rollrace/plan"
-RUN_TOPIC = "rt/rollrace/run"
-CONTROL_TOPIC = "rt/rollrace/control"
-GUARD_TOPIC = "rt/rollrace/guard"
+PLAN_TOPIC = "rt/rollrace/onboard/plan"  # not rt/rollrace/plan: that is ROS 2's /rollrace/plan (a Path)
+RUN_TOPIC = "rt/rollrace/onboard/run"
+CONTROL_TOPIC = "rt/rollrace/onboard/control"
+GUARD_TOPIC = "rt/rollrace/onboard/guard"
 
 # Control and guard messages must arrive (a write blocks at most 0.1 s [ns]); a reader that joins
 # late still gets the run's start.

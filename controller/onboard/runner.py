@@ -6,7 +6,7 @@ through the 50 Hz low level (the run's: the shipped policy or the model-based on
 on the robot's own interface, through the same clamps as the off-board link
 (controller.link.plant.Go2WDDSPlant, which this reuses with the geometry the workstation sent).
 The guard (controller.onboard.guard) decides when the robot may move; every guard event is
-published on `rt/rollrace/guard` and logged. The plan's age is judged on its arrival here (a
+published on `rt/rollrace/onboard/guard` and logged. The plan's age is judged on its arrival here (a
 clock offset between the two computers cannot trip it); which input is "now" uses the plan's
 stamp (the clocks must be synchronised, as for the mocap stamps).
 """
@@ -71,17 +71,18 @@ class Onboard:
     """The robot side. `serve()` runs runs one after another until `stop()`."""
 
     def __init__(self, domain: int = 0, interface: str = "", log: Callable[[str], None] = print,
-                 robot_domain: int | None = None, robot_interface: str | None = None):
+                 robot_domain: int | None = None, robot_interface: str | None = None, mocap: str = "dds"):
         """`domain`/`interface`: the link to the workstation (plans, controls, guard events);
         `robot_domain`/`robot_interface`: the robot's own bus (LowState_, LowCmd_, the pose), by
         default the same. When they differ the robot's state and pose are relayed to the link
         (LowState_ at 50 Hz, the pose as it comes), so the workstation sees the robot through
-        this process only, as over the robot's WiFi."""
+        this process only, as over the robot's WiFi. `mocap`: where the robot reads its pose
+        (a --mocap source as seen from the robot; the run's own dds.mocap is the workstation's)."""
         from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 
-        self.domain, self.interface, self.log = domain, interface, log
+        self.domain, self.interface, self.log, self.mocap = domain, interface, log, mocap
         self.robot_domain = domain if robot_domain is None else int(robot_domain)
         self.robot_interface = interface if robot_interface is None else robot_interface
         self.dp = participant(domain, interface)
@@ -138,11 +139,19 @@ class Onboard:
             report.end = "refused"
             self._say(start.run_id, "refused", str(exc), report)
             return report
-        plant = Go2WDDSPlant(params, domain=self.robot_domain, interface=self.robot_interface, robot=(geometry, tau_max))
+        try:
+            params = with_overrides(params, {"dds": {"mocap": self.mocap}})
+            plant = Go2WDDSPlant(params, domain=self.robot_domain, interface=self.robot_interface,
+                                 robot=(geometry, tau_max))
+        except Exception as exc:  # noqa: BLE001 - a pose source that does not answer, told
+            report.end = "refused"
+            self._say(start.run_id, "refused", f"{type(exc).__name__}: {exc}", report)
+            return report
         try:
             lowlevel = plant.make_lowlevel(params)
             plant.reset()
         except Exception as exc:  # noqa: BLE001 - any failure to start is told, with its words
+            plant.close()
             report.end = "refused"
             self._say(start.run_id, "refused", f"{type(exc).__name__}: {exc}", report)
             return report
@@ -151,6 +160,7 @@ class Onboard:
             report.end = self._follow(plant, lowlevel, params, bool(start.roll), start.run_id, report)
         finally:
             plant.end_run()  # damping for dds.damping_s, whatever ended the run
+            plant.close()
         self._say(start.run_id, "ended", json.dumps(report.summary()), report)
         return report
 

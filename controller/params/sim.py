@@ -275,6 +275,10 @@ class DDSParams:
     # sends the MPC's plans (controller/onboard). false: the low level runs here and LowCmd_
     # goes over the network (a wired set-up).
     onboard: bool = False
+    # Where the trunk's pose comes from (controller.link.mocap_spec): "dds" (our MocapState_ topic:
+    # robot-sim, a lab bridge), "natnet:SERVER[:RIGID_BODY]" (OptiTrack Motive), "ros2:TOPIC"
+    # (a geometry_msgs/PoseStamped topic); all but "dds" through the state estimator.
+    mocap: str = "dds"
     # On board: a plan older than this brakes the robot to a stop, then damps it, until a new
     # run starts (3 MPC periods: two late plans in a row are no loss).
     plan_timeout_s: float = 0.3

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from controller.params import ParamsError, to_dict
-from controller.registry import check_lowlevel
+from controller.registry import check_plant_params
 from controller.study.spec import StudyError, StudySpec, point_params
 
 
@@ -72,7 +72,7 @@ def expand(spec: StudySpec) -> list[Point]:
         values = {**{a.path: v for a, v in zip(grids, grid)}, **draw}
         p = point_params(spec, values)
         try:
-            check_lowlevel(plant, p)
+            check_plant_params(plant, p)
         except ParamsError as exc:
             raise StudyError(f"plant {plant}: {exc}") from None
         points.append(Point(len(points), plant, roll, seed, tuple((k, values[k]) for k in order), to_dict(p)))

@@ -13,15 +13,23 @@ def onboard(
     interface: Annotated[str, typer.Option("--interface", help="Network interface to bind (\"\": cyclonedds' choice; \"lo\" beside robot-sim).")] = "",
     robot_domain: Annotated[Optional[int], typer.Option("--robot-domain", help="DDS domain of the robot's own bus (LowState_, LowCmd_); default: --domain. When it differs the robot's state is relayed to the link.")] = None,
     robot_interface: Annotated[Optional[str], typer.Option("--robot-interface", help="Interface of the robot's own bus (default: --interface).")] = None,
+    mocap: Annotated[str, typer.Option("--mocap", help="Where the robot reads its pose: dds (robot-sim's topic, a lab bridge), natnet:SERVER[:RIGID_BODY] or ros2:TOPIC.")] = "dds",
     runs: Annotated[Optional[int], typer.Option("--runs", help="Exit after this many runs (default: serve until Ctrl-C).")] = None,
 ) -> None:
     """Run the 50 Hz low level on the robot: plans in from the workstation (`rollrace run --plant go2w
     --onboard`), LowCmd_ out at 500 Hz, with the guards (a late plan brakes, an e-stop damps, and
     nothing moves again until a new run starts)."""
+    from controller.link.mocap_spec import MocapSpecError, parse_mocap
     from controller.onboard.runner import Onboard
+    from rollrace.cli.common import fail
+
+    try:
+        parse_mocap(mocap)
+    except MocapSpecError as exc:
+        fail(f"--mocap: {exc}")
 
     ob = Onboard(domain=domain, interface=interface, log=lambda line: typer.echo(line, err=True),
-                 robot_domain=robot_domain, robot_interface=robot_interface)
+                 robot_domain=robot_domain, robot_interface=robot_interface, mocap=mocap)
     signal.signal(signal.SIGINT, lambda *_: ob.stop())
     signal.signal(signal.SIGTERM, lambda *_: ob.stop())
     typer.echo(f"onboard: waiting for runs on DDS domain {domain}" + (f", interface {interface}" if interface else "")

@@ -31,6 +31,9 @@ def register(app: typer.Typer) -> None:
         out_lap: Optional[bool] = typer.Option(None, "--out-lap/--no-out-lap", help=OUT_LAP_HELP),
         clock: str = typer.Option("lockstep", "--clock", help="lockstep (as fast as possible) or realtime."),
         ros2: Optional[bool] = typer.Option(None, "--ros2/--no-ros2", help=ROS2_HELP),
+        mocap: Optional[str] = typer.Option(None, "--mocap", help="go2w: where the trunk's pose comes from: dds (our topic, "
+                                            "the default), natnet:SERVER[:RIGID_BODY] (OptiTrack) or ros2:TOPIC "
+                                            "(PoseStamped); params dds.mocap."),
         onboard: bool = typer.Option(False, "--onboard", help="go2w: the paper's split, the low level on the robot "
                                      "(`rollrace onboard` there; the shipped policy unless --lowlevel says), plans "
                                      "sent from here (params dds.onboard)."),
@@ -62,10 +65,16 @@ def register(app: typer.Typer) -> None:
         params, trk, rl = load_inputs(track, params_file, v_max_option(v_max, v_max_old), raceline_file,
                                       quiet=as_json, plant=plant, lowlevel=lowlevel, policy=policy,
                                       start=start, out_lap=out_lap)
-        if onboard:
+        dds = {k: v for k, v in (("onboard", True if onboard else None), ("mocap", mocap)) if v is not None}
+        if dds:
             from controller.params import with_overrides
+            from controller.registry import check_mocap
 
-            params = with_overrides(params, {"dds": {"onboard": True}})
+            try:
+                params = with_overrides(params, {"dds": dds})
+                check_mocap(plant, params)
+            except ParamsError as exc:
+                fail(str(exc))
         try:
             plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
                                    robot_model=str(robot_model) if robot_model else None)

@@ -42,7 +42,7 @@ def load_params_checked(params_file: Optional[Path], v_max: Optional[float], pla
     rules and messages as the API's. With `plant`: the low level checked against it (and its
     policy file loaded)."""
     from controller.params import ParamsError, load_params, with_overrides, with_v_max
-    from controller.registry import check_lowlevel
+    from controller.registry import check_plant_params
     from controller.run_inputs import check_run_params, lowlevel_override
 
     try:
@@ -57,7 +57,7 @@ def load_params_checked(params_file: Optional[Path], v_max: Optional[float], pla
             params = with_overrides(params, {"laps": laps})
         params = check_run_params(params)
         if plant is not None:
-            check_lowlevel(plant, params)
+            check_plant_params(plant, params)
         return params
     except ParamsError as exc:
         fail(str(exc))

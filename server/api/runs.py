@@ -9,7 +9,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 from controller.registry import lowlevel_choices
-from controller.run_inputs import RUN_LIMITS, limits, with_lowlevel
+from controller.run_inputs import RUN_LIMITS, limits, with_link, with_lowlevel
 from server.api.deps import OFFSET_MAX, AppState, require_operator, state
 from server.api.read_cache import cache_key
 from server.db.models import ACTIVE_STATUSES, RUN_STATUSES
@@ -42,6 +42,10 @@ class RunIn(BaseModel):
     realtime: bool = False
     # Publish the run on ROS 2 (ROS_DOMAIN_ID of the server); None: the plant's default, on for go2w.
     ros2: bool | None = None
+    # go2w: the low level on the robot (`rollrace onboard`; params dds.onboard, the policy unless
+    # lowlevel says), and where the pose comes from (params dds.mocap: dds, natnet:..., ros2:...).
+    onboard: bool | None = None
+    mocap: str | None = Field(None, max_length=300)
     notes: str = Field("", max_length=2000)
 
 
@@ -69,6 +73,7 @@ def _run(st: AppState, run_id: int) -> dict:
 def start_run(body: RunIn, st: AppState = Depends(state)) -> dict:
     # The low level rides in the params (params.lowlevel); the manager checks it with the rest.
     params = with_lowlevel(body.params, body.lowlevel, body.policy)
+    params = with_link(params, body.onboard, body.mocap, body.lowlevel is not None or body.policy is not None)
     return st.manager.start(body.track_id, body.plant, body.roll, body.laps, v_max=body.v_max, seed=body.seed,
                             params=params, realtime=body.realtime, notes=body.notes, ros2=body.ros2)
 

@@ -51,7 +51,7 @@ from controller.jsonsafe import clean
 from controller.link.ros2_topics import ros2_on
 from controller.params import Params, ParamsError, to_dict, with_overrides, with_v_max
 from controller.raceline.files import raceline_to_dict
-from controller.registry import REALTIME_ONLY, check_lowlevel, check_plant_options
+from controller.registry import REALTIME_ONLY, check_plant_params, check_plant_options
 from controller.run_inputs import check_int, check_run_params, parse_on_off
 from controller.runfile import code_version
 from controller.service import RunSpec
@@ -181,7 +181,7 @@ class RunManager:
             if v_max is not None:
                 p = with_v_max(p, v_max)
             check_run_params(p)
-            check_lowlevel(plant, p)  # the low level against the plant, its policy loaded
+            check_plant_params(plant, p)  # the low level against the plant, its policy loaded
         except ParamsError as exc:
             raise InvalidInput(str(exc)) from None
         self.racelines.track(track_id, p)  # InvalidInput if the stored track cannot be raced

@@ -327,6 +327,7 @@ async function startRun(e) {
     seed: Number(f.seed.value || 0),
     realtime: f.realtime.checked,
   };
+  if (f.plant.value === "go2w" && f.onboard.checked) body.onboard = true;
   if (f.v_max.value !== "") body.v_max = Number(f.v_max.value);
   // The model-based low level is the server's default; a policy is sent only with its kind.
   if (f.lowlevel.value !== "model") body.lowlevel = f.lowlevel.value;
@@ -376,9 +377,10 @@ async function loadLimits() {
   }
 }
 
-// The policy select applies to the policy low level only.
+// The policy select applies to the policy low level only; "on board" to the robot (go2w) only.
 function lowlevelState() {
   $("f-policy").disabled = $("f-lowlevel").value !== "policy";
+  $("f-onboard").disabled = $("f-plant").value !== "go2w";
 }
 
 function init() {
@@ -404,6 +406,7 @@ function init() {
   $("token-clear").addEventListener("click", () => { setToken(""); tokenState(); showMsg($("control-msg"), "Operator token forgotten.", "info"); });
   $("start-form").addEventListener("submit", startRun);
   $("f-lowlevel").addEventListener("change", lowlevelState);
+  $("f-plant").addEventListener("change", lowlevelState);
   $("estop-btn").addEventListener("click", estop);
   $("filters").addEventListener("change", (e) => {
     if (e.target.id === "flt-tag") return; // a typed tag counts on Enter
