@@ -168,6 +168,16 @@ class _Watch(threading.Thread):
         return next((e for e in self.events if e[1] == kind), None)
 
 
+def _wait_for_the_robot(watch, timeout_s: float = 60.0) -> None:
+    """Until robot-sim streams (its NatNet server starts with it): a loaded machine takes seconds
+    to load MuJoCo, and a workstation started before would find no NatNet server."""
+    t0 = time.monotonic()
+    while not watch.speed and time.monotonic() - t0 < timeout_s:
+        time.sleep(0.05)
+    assert watch.speed, f"robot-sim did not stream within {timeout_s:.0f} s"
+    time.sleep(0.5)
+
+
 def _params_file(tmp_path, domain, **dds):
     f = tmp_path / "dds.toml"
     body = "".join(f"{k} = {v}\n" for k, v in dds.items())
@@ -210,14 +220,17 @@ def test_the_chain_drives_a_lap_with_the_policy_on_board(robot, tmp_path):
     domain, procs, logs, watch = robot
     ws, out = _workstation(tmp_path, domain, laps=1, plan_timeout_s=1.0)  # a loaded test machine's plans
     stdout, stderr = ws.communicate(timeout=240)
-    procs["onboard"].wait(30)
+    assert ws.returncode == 0, stderr[-3000:] + logs["onboard"].read_text()[-2000:]
+    try:
+        procs["onboard"].wait(30)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the on-board process did not end its run: " + logs["onboard"].read_text()[-2000:])
     log = logs["onboard"].read_text()
-    assert ws.returncode == 0, stderr + log
     doc = json.loads(out.read_text())
     assert doc["meta"]["params"]["dds"]["onboard"] is True and doc["meta"]["params"]["lowlevel"]["kind"] == "policy"
     assert doc["summary"]["completed_laps"] == 1 and doc["summary"]["rollovers"] == 0
     kinds = [k for _, k, _ in watch.events]
-    assert kinds == ["ready", "ended"], watch.events
+    assert kinds == ["ready", "end", "ended"], watch.events
     ended = json.loads(watch.first("ended")[2])
     assert ended["end"] == "ended" and ended["plans"] > 50 and ended["refused_plans"] == 0
     print(f"on board: lap {doc['laps'][0]['time_s']:.2f} s, plans {ended['plans']}, age at the robot "
@@ -249,9 +262,12 @@ def test_a_silent_workstation_is_braked_on_board_and_nothing_moves_when_it_retur
         ws.send_signal(signal.SIGCONT)
     back = time.monotonic()
     stdout, stderr = ws.communicate(timeout=60)
-    time.sleep(1.0)
-    after = [v for t, v, _ in watch.speed if t >= back]
-    assert after and max(after) < 0.15, f"the robot moved after the link came back: {max(after):.2f} m/s"
+    time.sleep(max(0.0, back + 2.5 - time.monotonic()))
+    # from 1 s after the link is back: damped legs (Kp 0) let the trunk settle onto them for about
+    # half a second after the stop, a sag, not a drive; a robot that drove again would by then
+    after = [v for t, v, _ in watch.speed if t >= back + 1.0]
+    profile = [(round(t - stopped_at, 2), round(v, 2)) for t, v, _ in watch.speed[::25] if t >= stopped_at - 1]
+    assert after and max(after) < 0.15, f"the robot moved after the link came back: {max(after):.2f} m/s: {profile}"
     assert max(r for _, _, r in watch.speed) < 1.0  # never rolled over
     assert ws.returncode == 1
     doc = json.loads(out.read_text())
@@ -378,7 +394,7 @@ def test_a_link_fault_is_braked_on_board(split_network, tmp_path, fault):
     assert reaction <= timeout_s + 0.2, f"{fault}: the guard braked {reaction:.3f} s after the last plan"
     poses = [e for e in ev if e["kind"] == "pose"]
     assert max(e["tilt"] for e in poses) < 1.0  # never tipped
-    after = [e["v"] for e in poses if e["t"] >= back + 0.5]
+    after = [e["v"] for e in poses if e["t"] >= back + 1.0]  # past the damped legs' settling
     assert after and max(after) < 0.15, f"{fault}: the robot moved after the link came back ({max(after):.2f} m/s)"
     if fault == "blackout":
         doc = json.loads(out.read_text())
@@ -412,6 +428,10 @@ def test_the_whole_chain_through_the_api(tmp_path):
                                 "--mocap", mocap], stdout=(tmp_path / "onboard.log").open("w"),
                                stderr=subprocess.STDOUT, cwd=ROOT)
     port, token = free_port(), "chain-token"
+    watch = _Watch(domain)
+    watch.start()
+    _wait_for_the_robot(watch)
+    watch.halt = True
     server = start_server(f"sqlite:///{tmp_path / 'chain.db'}", port, token)
     base, auth = f"http://127.0.0.1:{port}", {"Authorization": f"Bearer {token}"}
     try:
@@ -476,3 +496,75 @@ def test_the_api_takes_onboard_and_mocap_for_the_robot_only(tmp_path_factory):
         client.post("/api/estop")
     finally:
         gen.close()
+
+
+@pytest.mark.parametrize("fault", ["freeze", "silence"])
+def test_a_natnet_stream_that_freezes_or_stops_stops_the_robot(tmp_path, fault):
+    """Motive hangs (its last frame repeated) or goes silent while both sides read it: the robot
+    stops within the pose timeout (dds.state_timeout_s) + 0.2 s, never tips, does not move again;
+    the workstation's run ends link_lost with its file written."""
+    import re
+
+    from server.process import free_port
+
+    domain = next(_DOMAINS)
+    cmd_port, data_port = free_port(), free_port()
+    mocap = f"natnet:127.0.0.1,mode=unicast,command_port={cmd_port},data_port={data_port}"
+    state_timeout = 0.5
+    sim = subprocess.Popen([str(EXE), "robot-sim", "--domain", str(domain), "--interface", "lo", "--duration", "200",
+                            "--mocap", "natnet", "--natnet-group", "unicast", "--natnet-command-port", str(cmd_port),
+                            "--natnet-data-port", str(data_port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                           cwd=ROOT)
+    onboard = subprocess.Popen([str(EXE), "onboard", "--domain", str(domain), "--interface", "lo", "--mocap", mocap],
+                               stdout=(tmp_path / "onboard.log").open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
+    watch = _Watch(domain)
+    watch.start()
+    ws, out = None, tmp_path / "run.json"
+    try:
+        _wait_for_the_robot(watch)
+        f = _params_file(tmp_path, domain, plan_timeout_s=1.0)
+        f.write_text(f.read_text().replace("state_timeout_s = 1.0", f"state_timeout_s = {state_timeout}"))
+        ws = subprocess.Popen([str(EXE), "run", "--plant", "go2w", "--clock", "realtime", "--onboard", "--mocap", mocap,
+                               "--laps", "3", "--params", str(f), "-o", str(out), "--json"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 120 and not (watch.first("ready") and len(watch.plan_at) > 30):
+            time.sleep(0.05)
+        if not watch.first("ready"):
+            ws.kill()
+            pytest.fail("no run: " + ws.communicate()[1][-2000:] + (tmp_path / "onboard.log").read_text()[-1000:])
+        time.sleep(1.0)
+        sim.send_signal(signal.SIGUSR1 if fault == "freeze" else signal.SIGUSR2)
+        at = time.time()
+        t_fault = time.monotonic()
+        ws.communicate(timeout=60)
+        while time.monotonic() - t_fault < 10 and not watch.first("link_lost"):
+            time.sleep(0.02)
+        time.sleep(2.0)
+    finally:
+        watch.halt = True
+        for p in (ws, onboard, sim):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in (ws, onboard, sim):
+            if p is not None:
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    # Whichever side noticed first stops the robot: the robot's own pose check (link_lost, damping),
+    # or the workstation's, which ends the run ("end": the robot's soft stop begins).
+    lost = next((e for e in watch.events if e[1] in ("link_lost", "end")), None)
+    assert lost is not None, watch.events
+    if lost[1] == "link_lost":
+        assert re.search("mocap|NatNet|natnet", lost[2]), lost
+    # the robot's word carries no stamp in the watch: its arrival, on loopback, is when it was said
+    reaction = lost[0] - t_fault
+    assert reaction <= state_timeout + 0.2, f"{fault}: the robot noticed {reaction:.3f} s after the stream {fault}"
+    assert max(r for _, _, r in watch.speed) < 1.0
+    after = [v for t, v, _ in watch.speed if t >= t_fault + state_timeout + 1.5]
+    assert after and max(after) < 0.15, f"{fault}: still moving at {max(after):.2f} m/s"
+    doc = json.loads(out.read_text())
+    assert doc["summary"]["status"] == "link_lost"
+    print(f"natnet {fault}: the robot stopped following {reaction * 1e3:.0f} ms after the stream {fault} "
+          f"(timeout {state_timeout} s); its words: {lost[2][:90]}")

@@ -10,7 +10,8 @@
   * `Control_` on `rt/rollrace/onboard/control` (reliable): "end" (the soft stop) or "estop" (damping
     at once) for a run;
   * `Guard_` on `rt/rollrace/onboard/guard` (robot -> workstation, reliable): "ready" (stood up, waiting
-    for plans), "plan_timeout", "estop", "ended", "refused" with a detail.
+    for plans), "plan_timeout", "stopped" (braked, now damped), "estop", "end" (the soft stop
+    begins), "link_lost" (the robot's own streams), "ended" (with the run's figures), "refused".
 """
 
 # no `from __future__ import annotations`: cyclonedds reads the field types at run time
@@ -62,7 +63,7 @@ class Control_(IdlStruct, typename="rollrace.msg.dds_.Control_"):
 @dataclass
 class Guard_(IdlStruct, typename="rollrace.msg.dds_.Guard_"):
     run_id: int32 = 0
-    kind: str = ""  # "ready" | "plan_timeout" | "estop" | "ended" | "refused"
+    kind: str = ""  # see the module's docstring
     stamp: float64 = 0.0
     detail: str = ""
 

@@ -208,6 +208,7 @@ class Onboard:
                             plant.request_stop()  # damping from this tick on
                             self._say(run_id, "estop", "e-stop from the workstation: damping", report)
                         else:
+                            self._say(run_id, "end", "the workstation ended the run: the soft stop", report)
                             return "ended"
             if self._stopping and g.mode != gd.LATCHED:
                 g = gd.GuardState(gd.LATCHED, run_id, now_m, reason="onboard stopped")

@@ -78,7 +78,7 @@ def register(app: typer.Typer) -> None:
         try:
             plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
                                    robot_model=str(robot_model) if robot_model else None)
-        except ValueError as exc:
+        except (ValueError, PlantError) as exc:  # PlantError: a pose source that does not answer
             fail(str(exc))
         bridge = _ros2_bridge(ros2, plant, params)
         try:
