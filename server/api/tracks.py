@@ -12,73 +12,61 @@ from typing import Any
 from fastapi import APIRouter, Body, Depends, HTTPException
 
 from server.api.deps import AppState, require_operator, state
-from server.services.racelines import checked_track
+from server.services.tracks import TrackService
 
 router = APIRouter(prefix="/api", tags=["tracks"])
 
 
-def _validated(body: Any) -> tuple[str, dict]:
-    """(name, track data) of a request body, or 422 with the track validator's message."""
+def tracks_of(st: AppState) -> TrackService:
+    return TrackService(st.store)
+
+
+def _split(body: Any) -> tuple[Any, dict]:
+    """(name, track data) of a request body, or 422."""
     if not isinstance(body, dict):
         raise HTTPException(422, "track: the body must be a JSON object")
     data = dict(body)
     name = data.pop("name", None)
-    if not isinstance(name, str) or not name.strip():
-        raise HTTPException(422, "track: 'name' must be a non-empty string")
     data.pop("id", None)
-    checked_track(data, name.strip())
-    return name.strip(), data
-
-
-def _get(st: AppState, track_id: int) -> dict:
-    track = st.store.get_track(track_id)
-    if track is None:
-        raise HTTPException(404, f"track {track_id} not found")
-    return track
+    return name, data
 
 
 @router.post("/tracks", status_code=201, dependencies=[Depends(require_operator)])
 def create_track(body: Any = Body(...), st: AppState = Depends(state)) -> dict:
-    name, data = _validated(body)
-    return st.store.create_track(name, data)
+    return tracks_of(st).create(*_split(body))
 
 
 @router.get("/tracks")
 def list_tracks(st: AppState = Depends(state)) -> list[dict]:
-    return st.store.list_tracks()
+    return tracks_of(st).list()
 
 
 @router.get("/tracks/{track_id}")
 def get_track(track_id: int, st: AppState = Depends(state)) -> dict:
-    return _get(st, track_id)
+    return tracks_of(st).get(track_id)
 
 
 @router.put("/tracks/{track_id}", dependencies=[Depends(require_operator)])
 def update_track(track_id: int, body: Any = Body(...), st: AppState = Depends(state)) -> dict:
-    _get(st, track_id)
-    name, data = _validated(body)
-    out = st.store.update_track(track_id, name, data)
-    if out is None:
-        raise HTTPException(404, f"track {track_id} not found")
-    # A track with runs is not changed: its edit is a new track (the store's rule).
-    return {**out, "new_version": out["id"] != track_id}
+    tracks = tracks_of(st)
+    tracks.get(track_id)  # 404 before the body's 422
+    return tracks.update(track_id, *_split(body))
 
 
 @router.delete("/tracks/{track_id}", status_code=204, dependencies=[Depends(require_operator)])
 def delete_track(track_id: int, st: AppState = Depends(state)) -> None:
-    _get(st, track_id)
-    st.store.delete_track(track_id)
+    tracks_of(st).delete(track_id)
 
 
 @router.post("/tracks/{track_id}/raceline", status_code=202, dependencies=[Depends(require_operator)])
 def compute_raceline(track_id: int, st: AppState = Depends(state)) -> dict:
-    _get(st, track_id)
+    tracks_of(st).get(track_id)
     return {"job_id": st.jobs.submit_raceline(track_id)}
 
 
 @router.get("/tracks/{track_id}/raceline")
 def get_raceline(track_id: int, st: AppState = Depends(state)) -> dict:
-    _get(st, track_id)
+    tracks_of(st).get(track_id)
     return st.jobs.racelines.served(track_id)["data"]  # 404 without one, 409 if it does not fit the track
 
 
