@@ -11,6 +11,7 @@ import pytest
 
 from controller.params import Go2WModelParams, load_params
 from controller.robot import go2w_model as g
+from controller.robot import mjcf, stance
 
 ROOT = Path(__file__).resolve().parents[1]
 UNITREE = ROOT.parent / "shared" / "models" / "unitree_go2w" / "scene_flat.xml"
@@ -92,7 +93,7 @@ def test_stance_keyframe(ours):
     qpos = ours.key_qpos[key]
     qadr = g.joint_qpos_ids(ours)
     assert np.allclose(qpos[qadr[:12]], np.tile([0.0, 0.67, -1.3], 4))
-    assert qpos[2] == pytest.approx(g.stance_base_height(), abs=1e-9)
+    assert qpos[2] == pytest.approx(mjcf.stance_base_height(), abs=1e-9)
     # at the keyframe the tires' bottoms are on the floor (z = 0) to within a millimeter
     d = mujoco.MjData(ours)
     mujoco.mj_resetDataKeyframe(ours, d, key)
@@ -102,10 +103,10 @@ def test_stance_keyframe(ours):
 
 
 def test_holds_the_stance_upright_on_four_wheels_for_2s(ours):
-    d = g.settle_stance(ours, seconds=2.0)
-    roll, pitch = g.trunk_roll_pitch(ours, d)
+    d = stance.settle_stance(ours, seconds=2.0)
+    roll, pitch = stance.trunk_roll_pitch(ours, d)
     assert abs(roll) < 0.1 and abs(pitch) < 0.1
-    assert 0.35 < g.base_height(ours, d) < 0.47
+    assert 0.35 < stance.base_height(ours, d) < 0.47
     fn = g.wheel_normal_forces(ours, d)
     assert np.all(fn > 0), fn
     touching = [any(int(c.geom1) in gs or int(c.geom2) in gs for c in d.contact[:d.ncon]) for gs in g.wheel_geom_ids(ours)]
@@ -119,8 +120,8 @@ def test_holds_the_stance_upright_on_four_wheels_for_2s(ours):
 
 
 def test_tires_transmit_drive_and_lateral_forces(ours):
-    d = g.settle_stance(ours, seconds=0.5)
-    hold = g.StanceHold(ours, kp=150.0, kd=3.0)
+    d = stance.settle_stance(ours, seconds=0.5)
+    hold = stance.StanceHold(ours, kp=150.0, kd=3.0)
     act, vadr = g.actuator_ids(ours), g.joint_dof_ids(ours)
     x0 = d.qpos[0]
     for _ in range(int(1.5 / ours.opt.timestep)):  # wheel speed PD toward 0.5 m/s
@@ -129,8 +130,8 @@ def test_tires_transmit_drive_and_lateral_forces(ours):
         mujoco.mj_step(ours, d)
     assert d.qvel[0] == pytest.approx(0.5, abs=0.1) and d.qpos[0] - x0 > 0.4
     # wheels locked, a 40 N side push on the trunk (under mu m g): friction holds it in place
-    d = g.settle_stance(ours, seconds=0.5)
-    hold = g.StanceHold(ours)
+    d = stance.settle_stance(ours, seconds=0.5)
+    hold = stance.StanceHold(ours)
     hold.lock_wheels_here(d)
     trunk = mujoco.mj_name2id(ours, mujoco.mjtObj.mjOBJ_BODY, g.TRUNK_BODY)
     y0 = d.qpos[1]
@@ -146,7 +147,7 @@ def test_params_change_the_model():
     m = g.load_model(None, p)
     assert m.geom_size[g.wheel_geom_ids(m)[0][0], 0] == pytest.approx(0.1)
     assert m.actuator_ctrlrange[g.actuator_ids(m)[2]].tolist() == [-30.0, 30.0]
-    assert g.stance_base_height(p) == pytest.approx(g.stance_base_height() + 0.014)
+    assert mjcf.stance_base_height(p) == pytest.approx(mjcf.stance_base_height() + 0.014)
     # params files reach the model through the [go2w] table
     assert load_params(overrides={"go2w": {"wheel_radius_m": 0.09}}).go2w.wheel_radius_m == 0.09
 
@@ -225,14 +226,14 @@ def test_name_helpers_agree_on_both_models(ours, unitree):
 
 @needs_unitree
 def test_standing_height_matches_unitree_within_3cm(ours, unitree):
-    d_ours, d_unitree = g.settle_stance(ours, seconds=1.0), g.settle_stance(unitree, seconds=1.0)
-    h_ours, h_unitree = g.base_height(ours, d_ours), g.base_height(unitree, d_unitree)
+    d_ours, d_unitree = stance.settle_stance(ours, seconds=1.0), stance.settle_stance(unitree, seconds=1.0)
+    h_ours, h_unitree = stance.base_height(ours, d_ours), stance.base_height(unitree, d_unitree)
     assert 0.38 < h_unitree < 0.45  # the reference stands where its README says
     assert h_ours == pytest.approx(h_unitree, abs=0.03)
     # Unitree's wheel geoms (found from its body tree) carry its weight too
     fn = g.wheel_normal_forces(unitree, d_unitree)
     assert np.all(fn > 0) and fn.sum() == pytest.approx(g.total_mass(unitree) * 9.81, rel=0.02)
-    assert g.standing_height(ours) == pytest.approx(h_ours, abs=1e-9)
+    assert stance.standing_height(ours) == pytest.approx(h_ours, abs=1e-9)
 
 
 # --------------------------------------------------------------------------- CLI

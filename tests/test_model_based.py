@@ -24,6 +24,7 @@ from controller.robot.legs import (
 from controller.model import PSI_DOT, THETA, V
 from controller.params import Params, with_overrides
 from controller.robot import go2w_model as gm
+from controller.robot import mjcf
 from controller.lowlevel.command import LowLevelCommand
 
 P = Params()
@@ -92,7 +93,7 @@ def test_geometry_read_off_our_model(geom):
     assert np.allclose(np.sign(geom.wheel_y), np.where(LEFT, 1, -1))
     assert geom.wheel_sign == (1.0, 1.0, 1.0, 1.0)  # + joint speed rolls forward on ours
     x0, h0 = geom.stance_axle
-    assert abs(x0) < 0.01 and h0 == pytest.approx(gm.stance_base_height(p) - p.wheel_radius_m, abs=1e-6)
+    assert abs(x0) < 0.01 and h0 == pytest.approx(mjcf.stance_base_height(p) - p.wheel_radius_m, abs=1e-6)
 
 
 def test_leg_ik_inverts_leg_fk(geom):

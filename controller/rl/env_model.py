@@ -82,8 +82,7 @@ def build_robot_model(params: Params, config: EnvConfig) -> RobotModel:
     for t in list(spec.textures):
         spec.delete(t)
     m0 = spec.compile()
-    wheel_bodies = [int(m0.jnt_bodyid[j]) for j in gm._ids(m0, mujoco.mjtObj.mjOBJ_JOINT,
-                                                            tuple(f"{leg}_wheel_joint" for leg in gm.LEGS), "joint")]
+    wheel_bodies = [int(m0.jnt_bodyid[j]) for j in gm.wheel_joint_ids(m0)]
     free = np.flatnonzero(m0.jnt_type == mujoco.mjtJoint.mjJNT_FREE)
     if len(free) != 1:
         raise gm.ModelError(f"expected one free joint (the trunk), found {len(free)}")

@@ -103,10 +103,11 @@ class LegGeometry:
         import mujoco
 
         from controller.robot import go2w_model as gm
+        from controller.robot.stance import reset_to_stance
 
         stance = tuple(stance) if stance is not None else tuple(Params().go2w.stance)
         data = mujoco.MjData(model)
-        gm.reset_to_stance(model, data, stance, clearance_m=0.0)
+        reset_to_stance(model, data, stance, clearance_m=0.0)
         names = gm.JOINT_NAMES
         jid = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names])
         anchor = data.xanchor[jid]  # world positions of the 16 joints

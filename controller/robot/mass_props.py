@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller.robot import go2w_model as gm
+from controller.robot.stance import reset_to_stance
 
 
 def model_prior(values: dict[str, float]) -> dict[str, float]:
@@ -30,7 +31,7 @@ def vehicle_of_model(model, stance=None) -> dict[str, float]:
     stance = tuple(stance) if stance is not None else tuple(Params().go2w.stance)
     geom = LegGeometry.from_model(model, stance)
     data = mujoco.MjData(model)
-    gm.reset_to_stance(model, data, stance, clearance_m=0.0)
+    reset_to_stance(model, data, stance, clearance_m=0.0)
     bodies = np.arange(1, model.nbody)  # 0 is the world
     mass = model.body_mass[bodies]
     com = data.xipos[bodies]

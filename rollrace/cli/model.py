@@ -44,6 +44,7 @@ def info(path: Annotated[Optional[Path], typer.Argument(
          params_file: ParamsOpt = None, json: JsonOpt = False) -> None:
     """Mass, the 16 SDK actuators with their torque limits, and the standing height at the stance."""
     from controller.robot import go2w_model as g
+    from controller.robot.stance import standing_height
 
     p = _go2w_params(params_file)
     try:
@@ -54,7 +55,7 @@ def info(path: Annotated[Optional[Path], typer.Argument(
         g.wheel_geom_ids(model)
     except g.ModelError as exc:
         fail(str(exc))
-    height = g.standing_height(model, stance=p.stance)
+    height = standing_height(model, stance=p.stance)
     doc = {
         "model": str(path) if path is not None else "rollrace Go2-W (generated)",
         "mass_kg": g.total_mass(model),
