@@ -210,6 +210,8 @@ def test_a_point_run_is_stored_once_on_both_databases(db_url):
         assert (wrote_raced, raced["id"]) == (False, run["id"])  # the unique key caught it
         assert len(studies.study_runs(study["id"])) == 1 and studies.done_points(study["id"]) == {"p"}
         assert studies.open_study("db", {"x": 1}, 2)["runs"] == 1  # reopened: the same study
+        assert studies.delete_study(study["id"]) and not studies.delete_study(study["id"])
+        assert studies.get_study(study["id"]) is None and store.get_run(run["id"]) is None
 
 
 # ------------------------------------------------------------------ a real Ray cluster on loopback

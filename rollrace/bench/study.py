@@ -165,13 +165,7 @@ def bench_study_ingest(work: Path, pg_url: str | None, n: int = 20) -> dict:
                                       status=status, error=error, summary=summary, lap_rows=run.laps, tail=run.tail)
             dt = time.perf_counter() - t0
             out[name] = {"runs_per_s": n / dt, "samples_per_s": n * samples / dt}
-            with store._tx() as s:  # leave the database as it was
-                from sqlalchemy import delete
-
-                from server.db.models import Run, Study
-
-                s.execute(delete(Run).where(Run.study_id == study["id"]))
-                s.execute(delete(Study).where(Study.id == study["id"]))
+            studies.delete_study(study["id"])  # leave the database as it was
         finally:
             store.close()
     return out

@@ -14,13 +14,15 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from sqlalchemy import func, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 
 from server.db.models import TERMINAL_STATUSES, Lap, Run, Study, Track, utcnow
 from server.db.rows import finite, iso, lap_values, require_dict, sample_columns
 from server.db.run_reads import run_dicts, run_query
-from server.db.store import Store, _insert_samples, _owner
+from server.db.run_store import process_owner
+from server.db.sample_store import insert_samples
+from server.db.store import Store
 from server.errors import Conflict, InvalidInput, NotFound, ServiceError
 
 STUDY_STATUSES = ("running", "completed", "incomplete", "stopped")  # stopped: by an e-stop (see reason)
@@ -56,7 +58,7 @@ class StudyStore:
         spec = require_dict(spec, "study spec")
         for attempt in (1, 2):
             try:
-                with self.store._tx() as s:
+                with self.store.transaction() as s:
                     st = s.scalar(select(Study).where(Study.name == name).with_for_update())
                     if st is None:
                         now = utcnow()
@@ -82,27 +84,33 @@ class StudyStore:
     def set_status(self, study_id: int, status: str, reason: str | None = None) -> None:
         if status not in STUDY_STATUSES:
             raise InvalidInput(f"unknown study status '{status}' (one of {', '.join(STUDY_STATUSES)})")
-        with self.store._tx() as s:
+        with self.store.transaction() as s:
             if s.execute(update(Study).where(Study.id == study_id).values(status=status, reason=reason,
                                                                           updated_at=utcnow())).rowcount == 0:
                 raise NotFound(f"no study {study_id}")
 
+    def delete_study(self, study_id: int) -> bool:
+        """Delete a study with its runs (their laps and samples with them); False when absent."""
+        with self.store.transaction() as s:
+            s.execute(delete(Run).where(Run.study_id == study_id))
+            return s.execute(delete(Study).where(Study.id == study_id)).rowcount > 0
+
     def get_study(self, study_id: int) -> dict[str, Any] | None:
-        with self.store._tx() as s:
+        with self.store.transaction() as s:
             st = s.get(Study, study_id)
             return None if st is None else study_dict(st, self._count(s, study_id))
 
     def done_points(self, study_id: int) -> set[str]:
         """The keys of the points that have their run."""
-        with self.store._tx() as s:
+        with self.store.transaction() as s:
             return set(s.scalars(select(Run.study_point).where(Run.study_id == study_id)))
 
     def study_runs(self, study_id: int) -> list[dict[str, Any]]:
-        with self.store._tx() as s:
+        with self.store.transaction() as s:
             return run_dicts(s, s.execute(run_query().where(Run.study_id == study_id).order_by(Run.id)).all())
 
     def run_of_point(self, study_id: int, point: str) -> dict[str, Any] | None:
-        with self.store._tx() as s:
+        with self.store.transaction() as s:
             rows = s.execute(run_query().where(Run.study_id == study_id, Run.study_point == point)).all()
             return run_dicts(s, rows)[0] if rows else None
 
@@ -125,7 +133,7 @@ class StudyStore:
         if existing is not None:
             return existing, False
         try:
-            with self.store._tx() as s:
+            with self.store.transaction() as s:
                 if s.get(Study, study_id) is None:
                     raise NotFound(f"no study {study_id}")
                 if s.get(Track, track_id) is None:
@@ -134,16 +142,16 @@ class StudyStore:
                 run = Run(track_id=track_id, plant=plant, roll=bool(roll), laps_requested=int(laps),
                           v_max=finite(v_max, "v_max", optional=True), seed=seed, params=params,
                           code_version=str(code_version), realtime=False, status=status, error=error, notes="",
-                          owner=_owner(), created_at=now, started_at=now, finished_at=now, summary=summary,
+                          owner=process_owner(), created_at=now, started_at=now, finished_at=now, summary=summary,
                           study_id=study_id, study_point=point)
                 s.add(run)
                 s.flush()  # the unique (study_id, study_point) fires here when the point raced in
                 for values, cols, n in laps_in:
                     s.add(Lap(run_id=run.id, **values))
                     s.flush()
-                    _insert_samples(s, run.id, values["lap"], cols, n)
+                    insert_samples(s, run.id, values["lap"], cols, n)
                 if tail_in is not None:
-                    _insert_samples(s, run.id, tail_in[0], tail_in[1], tail_in[2])
+                    insert_samples(s, run.id, tail_in[0], tail_in[1], tail_in[2])
                 run_id = run.id
         except ServiceError as exc:
             if isinstance(exc.__cause__, IntegrityError):

@@ -37,7 +37,7 @@ def _one(s, st: Study | None) -> dict[str, Any] | None:
 
 def page_studies(store: Store, limit: int, offset: int) -> tuple[list[dict[str, Any]], int]:
     """(studies newest first, from `offset`, at most `limit`; how many studies there are)."""
-    with store._tx() as s:
+    with store.transaction() as s:
         total = s.scalar(select(func.count(Study.id))) or 0
         rows = list(s.scalars(select(Study).order_by(Study.id.desc()).limit(limit).offset(offset)))
         counts = _counts(s, [st.id for st in rows])
@@ -46,10 +46,10 @@ def page_studies(store: Store, limit: int, offset: int) -> tuple[list[dict[str, 
 
 def get_study_counts(store: Store, study_id: int) -> dict[str, Any] | None:
     """The study with its runs counted by status (no runs read); None when there is none."""
-    with store._tx() as s:
+    with store.transaction() as s:
         return _one(s, s.get(Study, study_id))
 
 
 def study_by_name(store: Store, name: str) -> dict[str, Any] | None:
-    with store._tx() as s:
+    with store.transaction() as s:
         return _one(s, s.scalar(select(Study).where(Study.name == name)))

@@ -16,12 +16,11 @@ from sqlalchemy.orm import Session
 
 from server.db.models import Raceline, Run, Track, utcnow
 from server.db.rows import finite, raceline_dict, require_dict, require_name, track_dict
+from server.db.unit_of_work import StoreBase
 from server.errors import Conflict, NotFound, ServiceError
 
 
-class TrackStore:
-    """Needs the Store's `_tx()` (one session, one transaction)."""
-
+class TrackStore(StoreBase):
     # ------------------------------------------------------------------ tracks
     def create_track(self, name: str, data: Mapping[str, Any]) -> dict[str, Any]:
         name, data = require_name(name), require_dict(data, "track data")
@@ -39,7 +38,7 @@ class TrackStore:
         """A transaction that writes a track name: a concurrent writer's duplicate (the unique
         index firing at commit) reads as the same conflict as the one checked up front."""
         try:
-            with self._tx() as s:
+            with self.transaction() as s:
                 yield s
         except ServiceError as exc:
             if isinstance(exc.__cause__, IntegrityError):
@@ -47,16 +46,16 @@ class TrackStore:
             raise
 
     def list_tracks(self) -> list[dict[str, Any]]:
-        with self._tx() as s:
+        with self.transaction() as s:
             return [track_dict(t) for t in s.scalars(select(Track).order_by(Track.name, Track.id))]
 
     def get_track(self, track_id: int) -> dict[str, Any] | None:
-        with self._tx() as s:
+        with self.transaction() as s:
             track = s.get(Track, track_id)
             return None if track is None else track_dict(track)
 
     def get_track_by_name(self, name: str) -> dict[str, Any] | None:
-        with self._tx() as s:
+        with self.transaction() as s:
             track = s.scalar(select(Track).where(Track.name == name.strip()))
             return None if track is None else track_dict(track)
 
@@ -108,7 +107,7 @@ class TrackStore:
         """Delete a track and its raceline; False when absent; Conflict when it has runs."""
         conflict = Conflict(f"track {track_id} has runs; delete them first")
         try:
-            with self._tx() as s:
+            with self.transaction() as s:
                 n_runs = s.scalar(select(func.count(Run.id)).where(Run.track_id == track_id))
                 if n_runs:
                     raise Conflict(f"track {track_id} has {n_runs} run(s); delete them first")
@@ -125,7 +124,7 @@ class TrackStore:
         lap_time = finite(lap_time_s, "lap_time_s", optional=True)
         for attempt in (1, 2):  # a concurrent save of the same track can win the unique key once
             try:
-                with self._tx() as s:
+                with self.transaction() as s:
                     if s.get(Track, track_id) is None:
                         raise NotFound(f"no track {track_id}")
                     s.execute(delete(Raceline).where(Raceline.track_id == track_id))
@@ -139,6 +138,6 @@ class TrackStore:
         raise AssertionError("unreachable")
 
     def get_raceline(self, track_id: int) -> dict[str, Any] | None:
-        with self._tx() as s:
+        with self.transaction() as s:
             raceline = s.scalar(select(Raceline).where(Raceline.track_id == track_id))
             return None if raceline is None else raceline_dict(raceline)
