@@ -29,7 +29,8 @@ import threading
 
 from controller.params import VehicleParams
 from webui.editor_session import EditorError, EditSession
-from webui.secret_field import token_matches, token_source
+from server.services.operator_token import token_matches
+from webui.secret_field import token_source
 
 log = logging.getLogger("rollrace.webui")
 
@@ -103,7 +104,7 @@ class TrackEditor:
     # --- what the sessions share --------------------------------------------------------------
 
     def check_token(self, given: str | None) -> bool:
-        return token_matches(self.operator_token, given)
+        return token_matches(given, token=self.operator_token)
 
     def require_token(self, given: str | None, what: str) -> None:
         if not self.operator_token:

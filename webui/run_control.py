@@ -15,7 +15,8 @@ from controller.registry import PLANTS, check_plant_params, lowlevel_choices
 from controller.run_inputs import RUN_LIMITS, ui_v_max_range, with_lowlevel
 from server.reports.draw import esc
 from server.services.estop import estop_everything
-from webui.secret_field import SecretField, token_matches
+from server.services.operator_token import token_matches
+from webui.secret_field import SecretField
 
 # The panel's fields: the run-input limits every entry checks (controller.run_inputs), with the
 # first v_max step above v_min (v_min itself is refused), and a short default run.
@@ -46,7 +47,7 @@ class RunControl:
     # --- actions ------------------------------------------------------------------------------
 
     def check_token(self, given: str | None) -> bool:
-        return token_matches(self.operator_token, given)
+        return token_matches(given, token=self.operator_token)
 
     def _require(self, token: str | None) -> None:
         if not self.operator_token:

@@ -8,7 +8,6 @@ read as "the dots it kept + what was typed" and the field is set back to dots.
 
 from __future__ import annotations
 
-import secrets
 import threading
 from typing import Callable
 
@@ -22,12 +21,6 @@ def token_source(settings) -> str:
     if getattr(settings, "operator_token", None):
         return f"set by the {TOKEN_ENV} environment variable"
     return "printed on the server's console at start-up"
-
-
-def token_matches(expected: str | None, given: str | None) -> bool:
-    if not expected or not given:
-        return False
-    return secrets.compare_digest(str(given).strip().encode(), expected.encode())
 
 
 def unmask(held: str, shown: str) -> str:

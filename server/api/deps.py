@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import secrets
 from dataclasses import dataclass
 
 from fastapi import HTTPException, Request
 from fastapi.responses import JSONResponse
 
 from server.errors import ServiceError
+from server.services.operator_token import token_matches
 
 
 # A page's offset at most: past it a list is empty anyway, and beyond 2^63 SQLite's driver
@@ -53,18 +53,6 @@ async def state(request: Request) -> AppState:
     """The routes' dependency. Async on purpose: FastAPI runs a plain-def dependency on its thread
     pool, a thread hop on every request, even for an async route."""
     return app_state(request)
-
-
-def token_matches(given: str | None, token: str | None) -> bool:
-    """Whether `given` is the operator token; compared as bytes, so any header (non-ASCII
-    included: Starlette decodes headers as Latin-1) is a plain mismatch, never an error."""
-    if not token or not given:
-        return False
-    try:
-        given_bytes = given.strip().encode("latin-1")
-    except UnicodeEncodeError:  # not from a header: compare its UTF-8
-        given_bytes = given.strip().encode("utf-8")
-    return secrets.compare_digest(given_bytes, token.encode("utf-8"))
 
 
 TOKEN_HINTS = {
