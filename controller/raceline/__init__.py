@@ -1,1 +1,2 @@
-"""The offline minimum-lap-time raceline: the solver, its files and its cache."""
+"""The offline minimum-lap-time raceline: the solver (solve), its initial guess (warm_start), the
+result (line), its files and its cache."""

@@ -11,14 +11,15 @@ import numpy as np
 
 import controller.model
 from controller.params import Params
-from controller.raceline import solve
+from controller.raceline import solve, warm_start
 from controller.raceline.files import FORMAT, VERSION, load_raceline_json, save_raceline_json
 
 
 def _solver_code_hash() -> str:
-    """Hash of the optimizer's and the model's source: editing either invalidates the cache."""
+    """Hash of the optimizer's, its initial guess's and the model's source: editing any invalidates
+    the cache."""
     h = hashlib.sha256()
-    for mod in (solve, controller.model):
+    for mod in (solve, warm_start, controller.model):
         h.update(Path(mod.__file__).read_bytes())
     return h.hexdigest()[:16]
 

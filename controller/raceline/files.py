@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.raceline import solve as solver
+from controller.raceline.line import Raceline, RacelineError
 
 FORMAT = "rollrace-raceline"
 VERSION = 1
@@ -49,7 +49,7 @@ def _number(data: dict, key: str, where: str) -> float:
 
 
 def _error(message: str):
-    return solver.RacelineError(message)
+    return RacelineError(message)
 
 
 def _array(value: Any) -> np.ndarray | None:
@@ -64,7 +64,6 @@ def _array(value: Any) -> np.ndarray | None:
 
 def raceline_from_dict(data: Any, where: str = "raceline"):
     """A validated `Raceline` from a JSON-like dict; RacelineError names the first problem."""
-    rlmod = solver
     if not isinstance(data, dict):
         raise _error(f"{where}: expected a JSON object, got {type(data).__name__}")
     missing = [k for k in REQUIRED_KEYS if k not in data]
@@ -109,8 +108,8 @@ def raceline_from_dict(data: Any, where: str = "raceline"):
     status = data.get("status", "unknown")
     solve = data.get("solve_time_s", 0.0)
     iters = data.get("iterations", 0)
-    return rlmod.Raceline(
-        **{k: arrays[k] for k in rlmod.Raceline.ARRAYS}, length_m=length, lap_time_s=lap,
+    return Raceline(
+        **{k: arrays[k] for k in Raceline.ARRAYS}, length_m=length, lap_time_s=lap,
         track=data["track"], params=data["params"],
         solve_time_s=float(solve) if isinstance(solve, (int, float)) else 0.0,
         status=str(status), iterations=int(iters) if isinstance(iters, int) else 0, extra=extra,

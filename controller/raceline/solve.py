@@ -20,27 +20,24 @@ inputs constant per interval. The (beta, psi_dot) pair is stiff (eigenvalues ~ -
 step. Trapezoidal and Hermite-Simpson are A-stable but not L-stable: their amplification tends
 to -1, a nearly free zig-zag mode the optimizer could exploit. Radau IIA is L-stable, of order 2d-1.
 
-Warm start (`warm_guess`): a minimum-curvature path (box-constrained QP over n), a periodic
-forward-backward speed profile under v_max, a_x and v |kappa| <= psi_dot_max, and beta, psi_dot,
-M_psi from steady cornering. Measured on the L-track (`controller.bench_raceline`): it takes 2 ms
-and saves IPOPT only 2 of ~28 iterations over a naive centerline guess, because this NLP is
-benign; ~70% of the ~0.4 s is CasADi building the derivatives, ~25% the IPOPT iterations.
+Warm start: `controller.raceline.warm_start`; the result: `controller.raceline.line.Raceline`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
-from scipy import sparse
 
-from controller.model import lateral_coeffs, lateral_rates
-from controller.symbolic import BUILD_LOCK
+from controller.model import lateral_rates
 from controller.params import Params, to_dict
+from controller.raceline.line import Raceline, RacelineError
+from controller.raceline.warm_start import naive_guess, warm_guess
+from controller.symbolic import BUILD_LOCK
 
 # Collocation points per interval. On the L-track at ds = 0.1 m, d = 2 (order 3) gave 7.576 s in
 # 0.4 s and d = 3 gave 7.601 s in 0.7 s; both tend to 7.55 s as ds -> 0 (inputs are constant per
@@ -48,146 +45,11 @@ from controller.params import Params, to_dict
 RADAU_DEGREE = 2
 M_PSI_SCALE = 100.0  # [N m]; the NLP works with M_psi / M_PSI_SCALE (steady cornering needs ~50-150)
 XI_MAX = 1.2  # [rad] |heading error| bound keeping cos(xi + beta) > 0 (dt/ds finite)
-WARM_SPEED_MARGIN = 0.97  # the warm-start speed profile uses this share of psi_dot_max
 IPOPT_OPTIONS: dict[str, Any] = {"ipopt.mu_init": 1e-3}
 NQ, NU_RL = 5, 2
 N_, XI, V_, BETA_, PSI_DOT_ = range(NQ)
 
 Progress = Callable[[float, str], None]
-
-
-class RacelineError(RuntimeError):
-    """A raceline that cannot be computed (solver failure) or loaded (bad file)."""
-
-
-@dataclass(frozen=True, eq=False)  # eq=False: arrays have no truth value
-class Raceline:
-    """Arrays vs the raceline's own arc length s (from 0, endpoint excluded: periodic)."""
-
-    s: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    psi: np.ndarray  # robot yaw (the paper's psi^d), unwrapped; the path tangent is psi + beta
-    v: np.ndarray
-    kappa: np.ndarray  # curvature of the raceline path, (psi_dot + beta_dot) / v = a_y / v^2
-    t: np.ndarray  # cumulative time from 0
-    n: np.ndarray  # lateral offset from the centerline (left positive)
-    a_x: np.ndarray  # input over [s_k, s_k+1)
-    beta: np.ndarray
-    psi_dot: np.ndarray
-    length_m: float
-    lap_time_s: float
-    track: str
-    params: dict
-    solve_time_s: float = 0.0
-    status: str = "Solve_Succeeded"
-    iterations: int = 0
-    extra: dict = field(default_factory=dict)  # more arrays of the same length (m_psi, s_center)
-
-    ARRAYS = ("s", "x", "y", "psi", "v", "kappa", "t", "n", "a_x", "beta", "psi_dot")
-
-    @property
-    def chi(self) -> np.ndarray:
-        """Heading of the path tangent (course angle), psi + beta."""
-        return self.psi + self.beta
-
-    @property
-    def turn(self) -> float:
-        """Heading gained per lap (2 pi per net left turn)."""
-        return 2.0 * math.pi * round((self.psi[-1] - self.psi[0]) / (2.0 * math.pi))
-
-    def interp(self, s) -> dict[str, np.ndarray]:
-        """All arrays (and chi) at arc length(s) s, periodic; psi and t continue across laps."""
-        s = np.asarray(s, dtype=float)
-        laps = np.floor(s / self.length_m)
-        sm = s - laps * self.length_m
-        s_ext = np.append(self.s, self.length_m)
-        out: dict[str, np.ndarray] = {"s": s}
-        for name in self.ARRAYS[1:] + tuple(self.extra):
-            a = getattr(self, name) if name in self.ARRAYS else np.asarray(self.extra[name])
-            end = {"psi": a[0] + self.turn, "t": self.lap_time_s}.get(name, a[0])
-            out[name] = np.interp(sm, s_ext, np.append(a, end))
-        out["psi"] = out["psi"] + laps * self.turn
-        out["t"] = out["t"] + laps * self.lap_time_s
-        out["chi"] = out["psi"] + out["beta"]
-        return out
-
-
-# --- warm start: pure NumPy functions, one job each ------------------------------------------
-
-
-def min_curvature_offsets(x, y, psi, n_lo, n_hi) -> np.ndarray:
-    """Offsets n (left positive) of the closed path P = C + n N(psi) with the least squared
-    second difference (a curvature proxy), n_lo <= n <= n_hi: a small box-constrained QP."""
-    m = len(x)
-    d2 = sparse.diags([np.ones(m - 1), -2.0 * np.ones(m), np.ones(m - 1)], [-1, 0, 1], format="lil")
-    d2[0, m - 1] = d2[m - 1, 0] = 1.0
-    d2 = d2.tocsr()
-    a = sparse.vstack([d2 @ sparse.diags(-np.sin(psi)), d2 @ sparse.diags(np.cos(psi))]).tocsr()
-    b = -np.concatenate([d2 @ x, d2 @ y])
-    hess = (a.T @ a).tocsc()
-    hess.sort_indices()  # CasADi wants compressed columns with sorted rows
-    h = ca.DM(ca.Sparsity(m, m, hess.indptr.tolist(), hess.indices.tolist()), hess.data)
-    qp = ca.conic("min_curvature", "qrqp", {"h": h.sparsity()},
-                  {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False})
-    sol = qp(h=h, g=-(a.T @ b), lbx=n_lo, ubx=n_hi)
-    return np.clip(np.asarray(sol["x"]).ravel(), n_lo, n_hi)
-
-
-def path_geometry(px, py, psi_ref):
-    """(tangent heading near psi_ref, curvature, chord length to the next point) of a closed polyline."""
-    seg = np.hypot(np.roll(px, -1) - px, np.roll(py, -1) - py)
-    cx, cy = np.roll(px, -1) - np.roll(px, 1), np.roll(py, -1) - np.roll(py, 1)
-    chi = psi_ref + np.angle(np.exp(1j * (np.arctan2(cy, cx) - psi_ref)))
-    dchi = np.angle(np.exp(1j * (np.roll(chi, -1) - np.roll(chi, 1))))
-    return chi, dchi / (seg + np.roll(seg, 1)), seg
-
-
-def speed_profile(v_limit, seg, a_max, a_min) -> np.ndarray:
-    """Periodic forward-backward profile: v <= v_limit, v dv/ds within [a_min, a_max] (a_min < 0)."""
-    m = len(v_limit)
-    k0 = int(np.argmin(v_limit))  # start where the limit binds: the wrap-around then settles
-    v, sg = np.roll(np.asarray(v_limit, float), -k0), np.roll(seg, -k0)
-    for _ in range(2):
-        for k in range(m):
-            v[(k + 1) % m] = min(v[(k + 1) % m], math.sqrt(v[k] ** 2 + 2.0 * a_max * sg[k]))
-        for k in range(m, 0, -1):
-            v[k - 1] = min(v[k - 1], math.sqrt(v[k % m] ** 2 - 2.0 * a_min * sg[k - 1]))
-    return np.roll(v, k0)
-
-
-def steady_lateral(v, psi_dot, vp):
-    """(beta, M_psi) of steady cornering: beta_dot = 0 and psi_ddot = 0 in eqs. (beta), (psi)."""
-    a11, a12, a21, a22 = lateral_coeffs(v, vp)
-    beta = -a12 / a11 * psi_dot
-    return beta, -vp.i_z * (a21 * beta + a22 * psi_dot)
-
-
-def warm_guess(xc, yc, psic, n_lo, n_hi, params: Params):
-    """Node states (NQ, N) and inputs (2, N): min-curvature path, speed profile, steady state."""
-    vp, b, soft = params.vehicle, params.mpc.bounds, params.mpc.soft
-    margin = np.minimum(0.02, 0.25 * (n_hi - n_lo))
-    n = min_curvature_offsets(xc, yc, psic, n_lo + margin, n_hi - margin)
-    chi, kappa, seg = path_geometry(xc - n * np.sin(psic), yc + n * np.cos(psic), psic)
-    with np.errstate(divide="ignore"):
-        v_limit = np.minimum(b.v_max, WARM_SPEED_MARGIN * soft.psi_dot_max / np.abs(kappa))
-    v = speed_profile(np.maximum(v_limit, b.v_min), seg, b.a_x_max, b.a_x_min)
-    a_x = np.clip((np.roll(v, -1) ** 2 - v**2) / (2.0 * seg), b.a_x_min, b.a_x_max)
-    psi_dot = np.clip(v * kappa, -soft.psi_dot_max, soft.psi_dot_max)
-    beta, m_psi = steady_lateral(v, psi_dot, vp)
-    beta = np.clip(beta, -soft.beta_max, soft.beta_max)
-    return np.vstack([n, chi - beta - psic, v, beta, psi_dot]), np.vstack([a_x, m_psi / M_PSI_SCALE])
-
-
-def naive_guess(xc, yc, psic, n_lo, n_hi, params: Params):
-    """Centerline at 1 m/s, no slip, no yaw rate: the baseline the warm start is measured against."""
-    b = params.mpc.bounds
-    z = np.zeros(len(xc))
-    v = np.full(len(xc), min(max(1.0, b.v_min), b.v_max))
-    return np.vstack([np.clip(z, n_lo, n_hi), z, v, z, z]), np.vstack([z, z])
-
-
-# --- the NLP ---------------------------------------------------------------------------------
 
 
 def _radau():
@@ -285,7 +147,7 @@ def relevant_params(params: Params) -> dict:
 
 
 @dataclass(frozen=True)
-class _Grid:
+class Grid:
     """The track sampled for the NLP: N intervals of h, Radau points s_k + tau_j h."""
 
     n_int: int
@@ -297,7 +159,8 @@ class _Grid:
     center: tuple  # (x, y, psi) of the centerline at the nodes
 
 
-def _grid(track, params: Params) -> _Grid:
+def nlp_grid(track, params: Params) -> Grid:
+    """The track sampled at the NLP's intervals and Radau points, with the bounds on n there."""
     d, length = RADAU_DEGREE, float(track.length_m)
     n_int = max(8, int(round(length / params.raceline.ds)))
     h = length / n_int
@@ -312,10 +175,10 @@ def _grid(track, params: Params) -> _Grid:
     if np.any(n_hi <= n_lo):
         raise RacelineError(f"track {track.name!r} is narrower than the robot ({params.vehicle.robot_width_m} m)")
     center = tuple(np.asarray(a, dtype=float) for a in track.interp(s_nodes)[:3])
-    return _Grid(n_int, h, s_nodes, kappa, n_lo, n_hi, center)
+    return Grid(n_int, h, s_nodes, kappa, n_lo, n_hi, center)
 
 
-def _solver(grid: _Grid, params: Params, callback) -> tuple[Any, ca.Function]:
+def _solver(grid: Grid, params: Params, callback) -> tuple[Any, ca.Function]:
     """(IPOPT solver over w = [vec(Q), vec(U)], the per-interval function)."""
     d, n_int = RADAU_DEGREE, grid.n_int
     interval = _interval_function(grid.h, params)
@@ -330,17 +193,18 @@ def _solver(grid: _Grid, params: Params, callback) -> tuple[Any, ca.Function]:
     return ca.nlpsol("raceline", "ipopt", nlp, opts), interval
 
 
-def _initial_point(guess: str, grid: _Grid, params: Params) -> np.ndarray:
+def _initial_point(guess: str, grid: Grid, params: Params) -> np.ndarray:
     d = RADAU_DEGREE
     make = warm_guess if guess == "warm" else naive_guess
     q0, u0 = make(*grid.center, grid.n_lo[::d], grid.n_hi[::d], params)
+    u0[1] = u0[1] / M_PSI_SCALE  # the NLP's scaled M_psi
     q_next = np.roll(q0, -1, axis=1)  # interior points: linear between the nodes
     q = np.stack([q0 + tj * (q_next - q0) for tj in _radau()[0][:d]], axis=2).reshape(NQ, -1)
     q[N_] = np.clip(q[N_], grid.n_lo, grid.n_hi)
     return np.concatenate([q.ravel("F"), u0.ravel("F")])
 
 
-def _variable_bounds(grid: _Grid, params: Params):
+def _variable_bounds(grid: Grid, params: Params):
     b, soft, cols = params.mpc.bounds, params.mpc.soft, grid.n_int * RADAU_DEGREE
     lo = np.array([0.0, -XI_MAX, b.v_min, -soft.beta_max, -soft.psi_dot_max])
     hi = np.array([0.0, XI_MAX, b.v_max, soft.beta_max, soft.psi_dot_max])
@@ -370,7 +234,7 @@ def _optimize(track, params: Params, progress: Progress | None, initial_guess: s
     report = progress or (lambda fraction, message: None)
     t_start = time.perf_counter()
     d, vp = RADAU_DEGREE, params.vehicle
-    grid = _grid(track, params)
+    grid = nlp_grid(track, params)
     n_int, nq = grid.n_int, NQ * d * grid.n_int
     report(0.0, "building the NLP")
     callback = _IterationCallback(nq + NU_RL * n_int, nq, lambda it, f: report(

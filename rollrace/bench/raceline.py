@@ -26,7 +26,8 @@ def _resolve(track_path: str) -> Path:
 
 
 def bench_raceline(track_path: str = "tracks/l_track.json", runs: int = 3, params: Params = Params()) -> dict:
-    from controller.raceline.solve import RADAU_DEGREE, _grid, optimize_raceline, warm_guess
+    from controller.raceline.solve import RADAU_DEGREE, nlp_grid, optimize_raceline
+    from controller.raceline.warm_start import warm_guess
     from controller.track.geometry import load_track
 
     track = load_track(_resolve(track_path))
@@ -43,7 +44,7 @@ def bench_raceline(track_path: str = "tracks/l_track.json", runs: int = 3, param
                 lap_naive = rl.lap_time_s
 
     # The warm-start stage alone, on the nodes the NLP uses.
-    grid, d = _grid(track, params), RADAU_DEGREE
+    grid, d = nlp_grid(track, params), RADAU_DEGREE
     stage = []
     for _ in range(5):
         t0 = time.perf_counter()
