@@ -1,7 +1,7 @@
 """The parameters as frozen, typed objects: the one source of truth.
 
-The paper's tables are in `paper`, the plants' and the robot's settings in `sim`, the rules in
-`rules`; this module composes them into `Params` and applies overrides.
+The paper's tables are in `paper`, the plants' and the robot's settings in `sim`, the low
+level's in `lowlevel`, the raceline's and the laps' in `race`, the rules in `rules`; this module composes them into `Params` and applies overrides.
 
 Every number of the paper's appendix tables lives in `paper` exactly once. A run may override any
 field from a TOML or JSON file (nested tables named like the dataclass fields); unknown keys
@@ -38,7 +38,7 @@ from controller.params.paper import (  # noqa: F401 - the tables, importable fro
     Randomization,
     RLParams,
 )
-from controller.params.rules import CHOICES, ParamsError, _RuleError  # noqa: F401
+from controller.params.rules import CHOICES, ParamsError, RuleError  # noqa: F401
 from controller.params.limits import check_limits
 from controller.params.sim import (  # noqa: F401
     SuspensionParams,
@@ -47,11 +47,9 @@ from controller.params.sim import (  # noqa: F401
     Go2WModelParams,
     MujocoParams,
     DDSParams,
-    ModelBasedParams,
-    LowLevelParams,
-    RacelineParams,
-    LapParams,
 )
+from controller.params.lowlevel import LowLevelParams, ModelBasedParams  # noqa: F401
+from controller.params.race import LapParams, RacelineParams  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -94,7 +92,7 @@ def _apply(obj: Any, overrides: dict[str, Any], where: str) -> Any:
             changes[key] = _coerce(current, value, name)
     try:
         return replace(obj, **changes)
-    except _RuleError as exc:
+    except RuleError as exc:
         raise ParamsError(exc.template.replace("{at}", where)) from None
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from controller.params.rules import _RuleError, _positive, _non_negative, _at_least_one, _choice, _numbers
+from controller.params.rules import RuleError, positive, non_negative, at_least_one, choice, numeric_fields
 
 
 @dataclass(frozen=True)
@@ -32,11 +32,11 @@ class VehicleParams:
     v_guard: float = 0.1
 
     def __post_init__(self) -> None:
-        _positive(self, "m", "h", "w", "l_f", "l_r", "i_x", "i_z", "c_af", "c_ar", "g", "robot_width_m", "v_guard")
+        positive(self, "m", "h", "w", "l_f", "l_r", "i_x", "i_z", "c_af", "c_ar", "g", "robot_width_m", "v_guard")
         # "Positive" lets a 1e-9 kg vehicle through, whose accelerations overflow the integrator:
         # a floor well below any wheeled robot this tool races (the Go2-W: 19 kg) refuses it.
         if self.m < 0.1 or min(self.i_x, self.i_z) < 1e-4:
-            raise _RuleError(f"{{at}}m ({self.m!r} kg) must be at least 0.1 kg and {{at}}i_x, {{at}}i_z "
+            raise RuleError(f"{{at}}m ({self.m!r} kg) must be at least 0.1 kg and {{at}}i_x, {{at}}i_z "
                              f"({self.i_x!r}, {self.i_z!r}) at least 1e-4 kg m^2")
 
 
@@ -51,13 +51,13 @@ class Bounds:
     m_theta_max: float = 15.0
 
     def __post_init__(self) -> None:
-        _positive(self, "v_min")
+        positive(self, "v_min")
         if not self.v_max > self.v_min:
-            raise _RuleError(f"{{at}}v_max ({self.v_max!r}) must exceed {{at}}v_min ({self.v_min!r})")
+            raise RuleError(f"{{at}}v_max ({self.v_max!r}) must exceed {{at}}v_min ({self.v_min!r})")
         if not self.a_x_min < 0 < self.a_x_max:
-            raise _RuleError(f"{{at}}a_x_min ({self.a_x_min!r}) must be negative and {{at}}a_x_max "
+            raise RuleError(f"{{at}}a_x_min ({self.a_x_min!r}) must be negative and {{at}}a_x_max "
                              f"({self.a_x_max!r}) positive: the robot must be able to brake and to accelerate")
-        _non_negative(self, "m_theta_max")
+        non_negative(self, "m_theta_max")
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ class SoftThresholds:
     theta_max: float = 0.50
 
     def __post_init__(self) -> None:
-        _positive(self, "beta_max", "psi_dot_max", "theta_max")
+        positive(self, "beta_max", "psi_dot_max", "theta_max")
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class LTRBound:
     weight: float = 5000.0  # as the theta bound's
 
     def __post_init__(self) -> None:
-        _non_negative(self, "ltr_max", "weight")
+        non_negative(self, "ltr_max", "weight")
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,7 @@ class StageWeights:
     theta: float = 5000.0
 
     def __post_init__(self) -> None:
-        _non_negative(self, *_numbers(self))
+        non_negative(self, *numeric_fields(self))
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,7 @@ class InputWeights:
     m_theta: float = 0.001
 
     def __post_init__(self) -> None:
-        _non_negative(self, *_numbers(self))
+        non_negative(self, *numeric_fields(self))
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,7 @@ class RateWeights:
     m_theta: float = 1.0
 
     def __post_init__(self) -> None:
-        _non_negative(self, *_numbers(self))
+        non_negative(self, *numeric_fields(self))
 
 
 @dataclass(frozen=True)
@@ -138,8 +138,8 @@ class ModelScheme:
     substeps: int = 1
 
     def __post_init__(self) -> None:
-        _choice(self, "mpc.scheme", "name")
-        _at_least_one(self, "substeps")
+        choice(self, "mpc.scheme", "name")
+        at_least_one(self, "substeps")
 
 
 @dataclass(frozen=True)
@@ -157,9 +157,9 @@ class SolverParams:
     ipopt_max_iter: int = 200
 
     def __post_init__(self) -> None:
-        _at_least_one(self, "sqp_iters", "ipopt_max_iter")
-        _choice(self, "mpc.solver", "hpipm_mode")
-        _positive(self, "deadline_s")
+        at_least_one(self, "sqp_iters", "ipopt_max_iter")
+        choice(self, "mpc.solver", "hpipm_mode")
+        positive(self, "deadline_s")
 
 
 @dataclass(frozen=True)
@@ -186,9 +186,9 @@ class MPCParams:
     predict_s: float = 0.0
 
     def __post_init__(self) -> None:
-        _at_least_one(self, "n")
-        _positive(self, "dt")
-        _non_negative(self, "predict_s")
+        at_least_one(self, "n")
+        positive(self, "dt")
+        non_negative(self, "predict_s")
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,7 @@ class Rates:
     # The firmware PD rate (500 Hz) is the plant's step: plant.dt.
 
     def __post_init__(self) -> None:
-        _positive(self, *_numbers(self))
+        positive(self, *numeric_fields(self))
 
 
 @dataclass(frozen=True)
@@ -213,7 +213,7 @@ class DeliveryGains:
     m_theta: float = 1.05
 
     def __post_init__(self) -> None:
-        _positive(self, *_numbers(self))
+        positive(self, *numeric_fields(self))
 
 
 
@@ -268,7 +268,7 @@ class Randomization:
         for f in fields(self):
             lo, hi = getattr(self, f.name)
             if not lo <= hi:
-                raise _RuleError(f"{{at}}{f.name} ({lo!r}, {hi!r}) must be a range: low <= high")
+                raise RuleError(f"{{at}}{f.name} ({lo!r}, {hi!r}) must be a range: low <= high")
 
 
 @dataclass(frozen=True)

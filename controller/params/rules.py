@@ -43,7 +43,7 @@ def read_toml(path, what: str) -> dict[str, Any]:
         raise ParamsError(f"{p}: not a readable TOML {what} (nested too deep)") from None
 
 
-class _RuleError(ParamsError):
+class RuleError(ParamsError):
     """A dataclass's own rule broken; `template` has "{at}" where the dotted prefix goes.
 
     A dataclass does not know where it sits in Params (mpc.bounds, plant.suspension), so it
@@ -69,35 +69,36 @@ CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
-def _positive(obj: Any, *names: str) -> None:
+def positive(obj: Any, *names: str) -> None:
     for n in names:
         v = getattr(obj, n)
         if not v > 0:  # NaN fails too
-            raise _RuleError(f"{{at}}{n} ({v!r}) must be positive")
+            raise RuleError(f"{{at}}{n} ({v!r}) must be positive")
 
 
-def _non_negative(obj: Any, *names: str) -> None:
+def non_negative(obj: Any, *names: str) -> None:
     for n in names:
         v = getattr(obj, n)
         if not v >= 0:
-            raise _RuleError(f"{{at}}{n} ({v!r}) must be zero or positive")
+            raise RuleError(f"{{at}}{n} ({v!r}) must be zero or positive")
 
 
-def _at_least_one(obj: Any, *names: str) -> None:
+def at_least_one(obj: Any, *names: str) -> None:
     for n in names:
         v = getattr(obj, n)
         if not v >= 1:
-            raise _RuleError(f"{{at}}{n} ({v!r}) must be at least 1")
+            raise RuleError(f"{{at}}{n} ({v!r}) must be at least 1")
 
 
-def _choice(obj: Any, section: str, name: str) -> None:
+def choice(obj: Any, section: str, name: str) -> None:
     allowed = CHOICES[f"{section}.{name}"]
     v = getattr(obj, name)
     if v not in allowed:
-        raise _RuleError(f"parameter '{{at}}{name}' must be one of {', '.join(allowed)}, got {v!r}")
+        raise RuleError(f"parameter '{{at}}{name}' must be one of {', '.join(allowed)}, got {v!r}")
 
 
-def _numbers(obj: Any) -> tuple[str, ...]:
+def numeric_fields(obj: Any) -> tuple[str, ...]:
+    """The names of a dataclass's float and int fields."""
     return tuple(f.name for f in fields(obj) if f.type in ("float", "int"))
 
 

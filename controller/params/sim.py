@@ -1,12 +1,12 @@
-"""What the paper does not give and our plants, robot model and low level need: plant settings,
-the four-wheel, MuJoCo and DDS plants, our Go2-W model's facts, the model-based low level, which
-low level a run uses, the raceline and lap metrics."""
+"""What the paper does not give and our plants and robot model need: plant settings, the
+four-wheel, MuJoCo and DDS plants, our Go2-W model's facts. The low level's settings are in
+`lowlevel`, the raceline's and the laps' in `race`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from controller.params.rules import _RuleError, _positive, _non_negative, _at_least_one, _choice, _numbers
+from controller.params.rules import RuleError, positive, non_negative, at_least_one, choice, numeric_fields
 
 # The Go2-W's wheel joint speed limit [rad/s], the one number behind go2w.wheel_speed_max_rad_s
 # (the robot link clamps every wheel speed target to it) and fourwheel.wheel_speed_max (the
@@ -26,8 +26,8 @@ class SuspensionParams:
     zeta: float = 0.8
 
     def __post_init__(self) -> None:
-        _positive(self, "wn")
-        _non_negative(self, "zeta")
+        positive(self, "wn")
+        non_negative(self, "zeta")
 
 
 @dataclass(frozen=True)
@@ -67,14 +67,14 @@ class PlantParams:
     suspension: SuspensionParams = field(default_factory=SuspensionParams)
 
     def __post_init__(self) -> None:
-        _positive(self, "dt")
-        _non_negative(self, "latency_s", "noise_std", "mocap_noise_std", "rollover_s", "target_lead_s",
+        positive(self, "dt")
+        non_negative(self, "latency_s", "noise_std", "mocap_noise_std", "rollover_s", "target_lead_s",
                       "solve_time_s")
         for name in ("roll_model", "lean_source", "targets", "solve_time_model"):
-            _choice(self, "plant", name)
+            choice(self, "plant", name)
         if self.solve_time_s > 0 and self.solve_time_model != "fixed":
             # a solve time no model reads would be silently ignored
-            raise _RuleError(f"{{at}}solve_time_s ({self.solve_time_s!r}) applies to solve_time_model 'fixed', "
+            raise RuleError(f"{{at}}solve_time_s ({self.solve_time_s!r}) applies to solve_time_model 'fixed', "
                              f"not {self.solve_time_model!r}")
 
 
@@ -123,8 +123,8 @@ class FourWheelParams:
     wheel_speed_max: float = GO2W_WHEEL_SPEED_MAX_RAD_S
 
     def __post_init__(self) -> None:
-        _positive(self, "mu", "roll_wn", "skid_factor", "wheel_speed_max")
-        _non_negative(self, "load_sensitivity", "roll_zeta", "lean_max", "yaw_kp", "speed_kp")
+        positive(self, "mu", "roll_wn", "skid_factor", "wheel_speed_max")
+        non_negative(self, "load_sensitivity", "roll_zeta", "lean_max", "yaw_kp", "speed_kp")
 
 
 @dataclass(frozen=True)
@@ -204,7 +204,7 @@ class Go2WModelParams:
     stance: tuple[float, float, float] = (0.0, 0.67, -1.3)  # hip, thigh, calf [rad]
 
     def __post_init__(self) -> None:
-        _positive(self, *(n for n in _numbers(self) if n.endswith(("_m", "_kg", "_nm", "_rad_s"))))
+        positive(self, *(n for n in numeric_fields(self) if n.endswith(("_m", "_kg", "_nm", "_rad_s"))))
 
 
 @dataclass(frozen=True)
@@ -245,12 +245,12 @@ class MujocoParams:
     delivery_gains: bool = False
 
     def __post_init__(self) -> None:
-        _positive(self, "timestep_s", "rollover_angle_rad")
-        _non_negative(self, "wheel_speed_max", "wheel_torque_knee")
+        positive(self, "timestep_s", "rollover_angle_rad")
+        non_negative(self, "wheel_speed_max", "wheel_torque_knee")
         if not isinstance(self.delivery_gains, bool):
-            raise _RuleError(f"parameter '{{at}}delivery_gains' must be true or false, got {self.delivery_gains!r}")
-        _at_least_one(self, "contact_every")
-        _non_negative(self, "impratio", "wheel_friction", "initial_penetration_m", "accel_filter_s", "lift_off_n",
+            raise RuleError(f"parameter '{{at}}delivery_gains' must be true or false, got {self.delivery_gains!r}")
+        at_least_one(self, "contact_every")
+        non_negative(self, "impratio", "wheel_friction", "initial_penetration_m", "accel_filter_s", "lift_off_n",
                       "lift_off_s", "lift_off_min_speed")
 
 
@@ -285,130 +285,8 @@ class DDSParams:
 
     def __post_init__(self) -> None:
         if not isinstance(self.onboard, bool):
-            raise _RuleError(f"parameter '{{at}}onboard' must be true or false, got {self.onboard!r}")
-        _positive(self, "plan_timeout_s")
-        _non_negative(self, "domain", "stand_s", "damping_kd", "damping_s", "foot_force_min_n")
-        _at_least_one(self, "cmd_every")
-        _positive(self, "connect_timeout_s", "state_timeout_s")
-
-
-@dataclass(frozen=True)
-class ModelBasedParams:
-    """Model-based low level (controller/lowlevel/model_based.py): joint targets and PD.
-
-    A run takes the PD gains only inside controller.run_inputs.SAFETY_RANGES; the robot link
-    clamps every command's gains to those ranges' upper ends."""
-
-    # Firmware PD gains (eq. PD), per joint kind.
-    # Damping: the trunk rides on the legs' PD springs. Laterally (hip springs through the ~0.44 m
-    # leg lever, ~775 N/m per leg) Kd 6 left the trunk's sway mode at ~2 Hz with a damping ratio
-    # of ~0.26, and skid-steer scrub kept it ringing (measured LTR swinging +-0.25 at 2-3 Hz);
-    # 15 gives ~0.65. The thigh and calf get 10 for the same reason in heave and pitch.
-    kp_leg: float = 100.0  # thigh and calf [N m/rad]
-    kd_leg: float = 10.0  # [N m s/rad]
-    kp_hip: float = 150.0  # hip abduction: carries the tires' lateral forces [N m/rad]
-    kd_hip: float = 15.0
-    kd_wheel: float = 4.0  # [N m s/rad] wheels are velocity-controlled (Kp = 0)
-    # Traction limit: a tire's longitudinal force F_x = tau_w / r loads the thigh motor through
-    # the leg's lever (axle depth + r), so a wheel torque above tau_thigh_max r / (h + r) asks
-    # for a force the leg cannot hold: the thigh saturates and the leg folds (what rolled the
-    # roll-OFF robot over at v_max 3). Each wheel's PD torque is capped at this share of that
-    # bound, at the leg's measured depth (0: off, the wheel motor's own limit only).
-    traction_share: float = 1.0
-    # Low-pass time constant on the lean, speed and yaw-rate targets [s] (0: off): what is left
-    # of the plan's 10 Hz replan steps (a new plan starts from the measured state) would jolt
-    # the leg lengths and wheel loads. 0.1 s: the theta* lean follows the yaw rate at once, and
-    # at 0.05 s it lifted a wheel 2-3 times per 10 laps at every v_max >= 2.5 m/s; at 0.1 s none
-    # up to 3.5 m/s.
-    target_filter_s: float = 0.1
-    # Skid steer: v_i = v - psi_dot * k_w * y_i, plus PI trims on measured speed and yaw rate.
-    skid_width_factor: float = 2.0  # k_w: effective / kinematic track width
-    v_kp: float = 0.5
-    v_ki: float = 1.0  # [1/s]
-    v_i_max: float = 0.5  # [m/s]
-    yaw_kp: float = 0.5
-    yaw_kp_over: float = 2.5  # P gain while over-rotating (|psi_dot| > |psi_dot_ref|, same sign)
-    yaw_ki: float = 1.0  # [1/s]
-    yaw_i_max: float = 1.5  # [rad/s]
-    wheel_accel_max: float = 3.0  # rate limit on the speed command [m/s^2]
-    grip_accel_max: float = 4.0  # friction circle A: |dv/dt| <= sqrt(A^2 - a_y^2) [m/s^2] (0: off)
-    grip_accel_min: float = 0.5  # ... but never below this [m/s^2]
-    # Lean: legs' IK at the roll command, PI trim on measured roll.
-    roll_kp: float = 0.5
-    roll_ki: float = 2.0  # [1/s]
-    roll_i_max: float = 0.15  # [rad]
-    lean_max: float = 0.45  # [rad] clamp on the roll command
-    knee_margin: float = 0.05  # [rad] kept from the calf joint limits
-    gravity_comp: float = 1.0  # share of m g / 4 per leg precompensated in the targets (0: off)
-    leg_ki: float = 2.0  # integral on the thigh and calf position errors [1/s] (0: off)
-    leg_i_max: float = 0.3  # [rad]
-    # Warp: diagonal leg-depth offset that balances the lightest wheel of each diagonal (loads
-    # estimated from the leg PD torques). 0: off.
-    warp_ki: float = 0.002  # [m / (N s)]
-    warp_max: float = 0.03  # [m]
-
-    def __post_init__(self) -> None:
-        # Every entry is a gain, a limit or a time constant, where 0 means off.
-        _non_negative(self, *_numbers(self))
-
-
-@dataclass(frozen=True)
-class LowLevelParams:
-    """Which 50 Hz low level turns the MPC's u = [a_x, M_psi, M_theta] into joint targets.
-
-    "model": the model-based low level (controller/lowlevel/model_based.py); "policy": the
-    paper's RL low level, a policy network (controller/lowlevel/policy.py). Only the joint-level
-    plants (mujoco, go2w) take a low level; controller.run_inputs refuses "policy" on the others.
-    """
-
-    kind: str = "model"
-    # A shipped policy's name (controller/policy/shipped/<name>/) or a policy file's path; "" with
-    # kind "policy": the default shipped policy. Resolved and checked when a run starts, not
-    # here: a parameter file must load on a machine without the policy's runtime.
-    policy: str = ""
-
-    def __post_init__(self) -> None:
-        _choice(self, "lowlevel", "kind")
-        if self.policy and self.kind != "policy":
-            # a policy the model-based low level never runs would be silently ignored
-            raise _RuleError(f"{{at}}policy ({self.policy!r}) applies to kind 'policy', not {self.kind!r}")
-
-
-@dataclass(frozen=True)
-class RacelineParams:
-    """Offline minimum-time raceline settings (not in the paper)."""
-
-    ds: float = 0.1  # spatial discretization [m]
-    max_iter: int = 500
-    tol: float = 1e-6
-
-    def __post_init__(self) -> None:
-        _positive(self, "ds", "tol")
-        _at_least_one(self, "max_iter")
-
-
-@dataclass(frozen=True)
-class LapParams:
-    """How a run starts, which laps are timed, lap metrics settings."""
-
-    # "flying": on the raceline's first point at its speed, slip and yaw rate (the body as the
-    # low level would hold it); "standing": there at rest and level. A real robot always
-    # starts where it stands (its plant says so, whatever this is).
-    start: str = "flying"
-    # An untimed out-lap before the `laps` timed ones: the paper's metrics are taken over the
-    # timed laps only, so the start transient (a flying start's first 0.1 s, a standing start's
-    # acceleration) never enters a peak or a mean.
-    out_lap: bool = False
-    ltr_bin_width: float = 0.2  # |a_y| bin width [m/s^2]
-    ltr_bin_min_samples: int = 20
-
-    def __post_init__(self) -> None:
-        _choice(self, "laps", "start")
-        if not isinstance(self.out_lap, bool):
-            raise _RuleError(f"parameter '{{at}}out_lap' must be true or false, got {self.out_lap!r}")
-        _positive(self, "ltr_bin_width")
-        _at_least_one(self, "ltr_bin_min_samples")
-
-    @property
-    def out_laps(self) -> int:
-        return int(self.out_lap)
+            raise RuleError(f"parameter '{{at}}onboard' must be true or false, got {self.onboard!r}")
+        positive(self, "plan_timeout_s")
+        non_negative(self, "domain", "stand_s", "damping_kd", "damping_s", "foot_force_min_n")
+        at_least_one(self, "cmd_every")
+        positive(self, "connect_timeout_s", "state_timeout_s")
