@@ -126,8 +126,11 @@ def _print_server(r: dict) -> None:
 
 @bench_app.command("server")
 def bench_server_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
-    """The API under wrk's load while a run is live (read cache on vs off, the goal of 1500 req/s at
-    p99 <= 50 ms), p99 of GET laps under 50 Python clients (vs /api/health), sample ingest per database."""
+    """The API while a run is live: wrk's load, GET laps' p99 and sample ingest per database.
+
+    wrk's load with the read cache on vs off (the goal: 1500 req/s at p99 <= 50
+    ms), the p99 of GET laps under 50 Python clients (vs /api/health), and
+    sample ingest into SQLite and PostgreSQL."""
     _starting(as_json, "server: laps reads and sample ingest while a run is live")
     r = _server()
     print_json(r) if as_json else _print_server(r)
@@ -150,7 +153,7 @@ def bench_live_cmd(
     seconds: float = typer.Option(10.0, "--seconds", min=1.0, help="Measuring window per browser count."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Live view updates per second in 1 and 2 real browsers during a real-time run, vs the server's pose rate."""
+    """Live view updates per second in 1 and 2 real browsers during a real-time run, vs the pose rate."""
     r = _live(seconds)
     print_json(r) if as_json else _print_live(r)
 
@@ -195,8 +198,10 @@ def bench_estop_load_cmd(
                                            "the same way in the same run (a temporary worktree)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """E-stop of 2 live real-time runs with no load, 40 heavy reads, those with the SQLite lock held, and
-    on a private PostgreSQL cluster stopped mid-round."""
+    """E-stop of 2 live real-time runs under load, with the SQLite lock held, and on PostgreSQL.
+
+    The scenarios: no load, 40 heavy reads, those with the SQLite write lock
+    held, and a private PostgreSQL cluster stopped mid-round."""
     from rollrace.bench.estop_load import bench_estop_load, format_estop_load
 
     _starting(as_json, f"estop-load: {rounds} e-stops per scenario" + (f", and the baseline {baseline}" if baseline else ""))
@@ -209,7 +214,7 @@ def bench_scene_cmd(
     seconds: float = typer.Option(5.0, "--seconds", min=1.0, help="Measuring window of the real-time run."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Live scene (server side): sample -> robot pose delay, and pose updates/s (goal 20) vs samples/s received."""
+    """Live scene (server side): sample-to-pose delay, and pose updates/s (goal 20) vs samples/s."""
     r = _latency("scene", seconds=seconds)
     print_json(r) if as_json else _print_latency("scene", r)
 
@@ -226,7 +231,7 @@ def bench_dds_cmd(
 
 @bench_app.command("micro")
 def bench_micro_cmd(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
-    """Per-call costs: four-wheel step vs bicycle step, track check vs build, LiveHub publish with a slow subscriber."""
+    """Per-call costs: four-wheel vs bicycle step, track check vs build, LiveHub publish past a slow reader."""
     r = _latency("micro")
     print_json(r) if as_json else _print_latency("micro", r)
 
@@ -250,7 +255,9 @@ def bench_control_cmd(
                              help="Nice value of wrk and Chromium (they stand for remote clients; 0: as they are)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Real-time MuJoCo run under API load (wrk) and one live-view browser: solve, misses, lateness, API p99; thread vs process executor."""
+    """A real-time MuJoCo run under API load (wrk) and one live-view browser, thread vs process executor.
+
+    Measures the MPC's solve times, deadline misses and lateness, and the API's p99."""
     r = _control(connections, nice)
     print_json(r) if as_json else _print_control(r)
 
@@ -274,7 +281,10 @@ def bench_policy_cmd(
     seconds: float = typer.Option(5.0, "--seconds", min=0.5, help="Measuring window per env variant."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """RL low level: ONNX inference per 50 Hz step vs the model-based update, training env steps/s, shipped training."""
+    """RL low level: ONNX inference per 50 Hz step vs the model-based update, and training speed.
+
+    Training speed: the training env's steps/s, and each shipped policy's training (wall time
+    and env steps, from its meta.json)."""
     r = _policy(calls, num_envs, seconds)
     print_json(r) if as_json else _print_policy(r)
 

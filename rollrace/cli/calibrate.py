@@ -26,10 +26,12 @@ def register(app: typer.Typer) -> None:
         params_on_file: Optional[Path] = typer.Option(None, "--params-on", help="The roll ON run's overrides instead of --params (its own identified MPC model: rollrace identify --model); never fitted on."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress lines."),
     ) -> None:
-        """Fit a small set of plant parameters (controller/calibrate.py states which and why) so
-        the roll OFF run matches the paper's roll OFF row, on roll OFF alone; then drive roll OFF
-        and roll ON with them and report every row against the paper's. Writes the preset
-        (`--params` file), report.md and calibration.json. fourwheel: ~3 s a fit run."""
+        """Fit a simulator's plant parameters to the paper's roll OFF row, then drive roll OFF and ON.
+
+        Which parameters, and why: controller/calibrate.py. The fit drives roll OFF
+        alone; the final roll OFF and roll ON runs use the fitted values, and every
+        row is reported against the paper's. Writes the preset (a --params file),
+        report.md and calibration.json. fourwheel: about 3 s a fit run."""
         from controller.calibrate import CALIBRATED, calibrate, format_report
 
         if target != "paper-off":

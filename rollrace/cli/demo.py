@@ -21,8 +21,9 @@ def register(app: typer.Typer) -> None:
         out_dir: Path = typer.Option(Path("data/runs"), "--out", help="Where the two run files go."),
         as_json: bool = typer.Option(False, "--json", help="Print the comparison as JSON only (no progress)."),
     ) -> None:
-        """Raceline, roll ON and roll OFF runs, and their comparison, in one go. Progress (a line
-        per lap, with the ETA) goes to stderr."""
+        """Raceline, roll ON and roll OFF runs, and their comparison, in one go.
+
+        Progress (a line per lap, with the ETA) goes to stderr."""
         from rollrace.cli.common import fail, print_json
         from rollrace.cli.progress import Progress
         from controller.jsonsafe import clean

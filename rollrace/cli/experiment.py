@@ -41,7 +41,7 @@ def paper_table_cmd(
     laps: int = typer.Option(10, "--laps", "-n", help="Laps per run (1-100)."),
     out: Path = typer.Option(Path("data/experiments/paper-table"), "--output", "-o", help="Output directory."),
     track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track file."),
-    v_max: Optional[float] = typer.Option(None, "--v-max", help="v_max [m/s] (default 3.0, the paper's)."),
+    v_max: Optional[float] = typer.Option(None, "--v-max", help="v_max in m/s (default 3.0, the paper's)."),
     v_max_old: Optional[float] = typer.Option(None, "--vmax", hidden=True),
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
     params_off_file: Optional[Path] = typer.Option(None, "--params-off", help="The roll OFF runs' overrides instead of --params (a model identified on roll OFF maneuvers)."),
@@ -82,9 +82,9 @@ def paper_table_cmd(
 @experiment_app.command("sweep")
 def sweep_cmd(
     plant: str = typer.Option("fourwheel", "--plant", "-p", help="bicycle, fourwheel or mujoco."),
-    vmax_from: float = typer.Option(2.0, "--from", help="First v_max [m/s]."),
-    vmax_to: float = typer.Option(4.0, "--to", help="Last v_max [m/s]."),
-    step: float = typer.Option(0.25, "--step", help="v_max step [m/s]."),
+    vmax_from: float = typer.Option(2.0, "--from", help="First v_max in m/s."),
+    vmax_to: float = typer.Option(4.0, "--to", help="Last v_max in m/s."),
+    step: float = typer.Option(0.25, "--step", help="v_max step in m/s."),
     laps: int = typer.Option(10, "--laps", "-n", help="Laps per run (1-100)."),
     out: Path = typer.Option(Path("data/experiments/sweep"), "--output", "-o", help="Output directory."),
     track: Path = typer.Option(Path("tracks/l_track.json"), "--track", help="Track file."),
@@ -119,9 +119,11 @@ def table_cmd(
     no_paper: bool = typer.Option(False, "--no-paper", help="Leave out the paper's hardware rows."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Several paper-table outputs (plants, MPC models, calibrated presets) in one table beside the
-    paper's hardware row: per output roll OFF (paper baseline, fair baseline where driven) and roll
-    ON, the mean lap, peak a_y over the timed laps, both LTRs (formula, contact) and roll ON's best
+    """Several paper-table outputs in one table beside the paper's hardware row.
+
+    One block per output (plants, MPC models, calibrated presets): roll OFF
+    (paper baseline, fair baseline where driven) and roll ON, the mean lap, peak
+    a_y over the timed laps, both LTRs (formula, contact) and roll ON's best
     matched-a_y cut against each baseline. Recomputed from the run files."""
     from controller.experiment_table import fidelity_table, format_table
     from controller.laps import LapsError

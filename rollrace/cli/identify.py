@@ -37,11 +37,11 @@ def register(app: typer.Typer) -> None:
         runs: Optional[list[Path]] = typer.Argument(None, help="Run files (rollrace run -o, experiment paper-table -o, --maneuver -o)."),
         params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides (the MPC's model; with --model the fit's prior)."),
         resamples: int = typer.Option(200, "--resamples", help="Bootstrap resamples for the intervals (0: none)."),
-        block_s: float = typer.Option(1.0, "--block-s", help="Bootstrap block length [s]."),
+        block_s: float = typer.Option(1.0, "--block-s", help="Bootstrap block length in s."),
         command: str = typer.Option("received", "--command", help="The commanded signal: received (the low level's, after the latency) or issued (the MPC's first input of its newest plan, before the latency)."),
         maneuver: Optional[str] = typer.Option(None, "--maneuver", help="Drive an excitation maneuver instead (steps or chirp) and write its run file."),
         plant: str = typer.Option("mujoco", "--plant", help="--maneuver: the plant (bicycle, fourwheel, mujoco)."),
-        duration_s: float = typer.Option(40.0, "--duration-s", help="--maneuver: its length [s]."),
+        duration_s: float = typer.Option(40.0, "--duration-s", help="--maneuver: its length in s."),
         seed: int = typer.Option(0, "--seed", help="--maneuver: the random steps' seed."),
         roll: bool = typer.Option(True, "--roll/--no-roll", help="--maneuver: roll ON (M_theta excited, the legs lean) or OFF."),
         robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="A Go2-W MJCF (the maneuver's plant, the --model table's MJCF column)."),
@@ -52,25 +52,31 @@ def register(app: typer.Typer) -> None:
         channels: str = typer.Option("psi_dot,theta", "--channels", help="--model: the predicted channels fitted (psi_dot, beta, theta, a_y)."),
         prior_from: str = typer.Option("params", "--prior", help="--model: start from the --params vehicle table (params) or the MJCF's own mass, inertia and geometry (mjcf)."),
         bound_factor: float = typer.Option(10.0, "--bound-factor", help="--model: each parameter stays within this factor of its prior."),
-        horizon_s: float = typer.Option(0.5, "--horizon-s", help="--model: the fit's prediction horizon [s]."),
+        horizon_s: float = typer.Option(0.5, "--horizon-s", help="--model: the fit's prediction horizon in s."),
         skip_s: float = typer.Option(1.0, "--skip-s", help="--model: leave out each run's first seconds (the start)."),
         as_json: bool = typer.Option(False, "--json", help="Print JSON."),
     ) -> None:
-        """Per run and input (a_x, M_psi, M_theta): the delay of delivered vs commanded by
-        cross-correlation and the delivery gain through the origin on the delay-aligned signals
-        (the paper's sec. MPC Gain Tuning), with 95 % moving-block bootstrap intervals. The
-        delivered command is the measured motion through the MPC's own model; the commanded one
-        is the telemetry's, as it reached the low level (so an MPC-to-robot latency before it
-        does not show in the delay), or with --command issued the MPC's first input of its newest
-        plan (run files of this version). Our loop executes each plan at the time it was planned
-        for, so a latency is mostly absorbed by the plan's own forecast, not a pure delay: at
-        0.05 s and 0.1 s of latency the bicycle's issued-command delay is 0.02 s
+        """Delivery identification on run files: each input's delay and gain, with 95 % intervals.
+
+        Per run and input: the delay of delivered vs commanded by cross-correlation
+        and the delivery gain through the origin on the delay-aligned signals (the
+        paper's sec. MPC Gain Tuning), with 95 % moving-block bootstrap intervals.
+        The delivered command is the measured motion through the MPC's own model;
+        the commanded one is the telemetry's, as it reached the low level (so an
+        MPC-to-robot latency before it does not show in the delay), or with
+        --command issued the MPC's first input of its newest plan (run files of this
+        version).
+
+        Our loop executes each plan at the time it was planned for, so a latency is
+        mostly absorbed by the plan's own forecast, not a pure delay: at 0.05 s and
+        0.1 s of latency the bicycle's issued-command delay is 0.02 s
         (docs/identification.md).
 
-        --maneuver steps|chirp drives a plant through an excitation maneuver (yaw-rate and M_theta
-        steps or sweeps at held speeds) and writes its run file. --model fits the MPC's vehicle
-        model to run files (maneuvers or laps) and prints prior, identified and MJCF values with
-        each model's 0.1 s and 1 s prediction errors; -o writes the identified params TOML."""
+        --maneuver steps|chirp drives a plant through an excitation maneuver
+        (yaw-rate and M_theta steps or sweeps at held speeds) and writes its run
+        file. --model fits the MPC's vehicle model to run files (maneuvers or laps)
+        and prints prior, identified and MJCF values with each model's 0.1 s and 1 s
+        prediction errors; -o writes the identified params TOML."""
         from rollrace.cli import identify_model
 
         runs, checks = list(runs or []), list(checks or [])

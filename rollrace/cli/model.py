@@ -10,7 +10,7 @@ import typer
 from rollrace.cli.common import fail, print_json
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Machine-readable output.")]
-ParamsOpt = Annotated[Optional[Path], typer.Option("--params", help="TOML/JSON parameter overrides ([go2w] table).")]
+ParamsOpt = Annotated[Optional[Path], typer.Option("--params", help="TOML/JSON parameter overrides (the go2w table).")]
 
 
 def _go2w_params(params_file: Path | None):

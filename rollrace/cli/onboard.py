@@ -16,9 +16,11 @@ def onboard(
     mocap: Annotated[str, typer.Option("--mocap", help="Where the robot reads its pose: dds (robot-sim's topic, a lab bridge), natnet:SERVER[:RIGID_BODY] or ros2:TOPIC.")] = "dds",
     runs: Annotated[Optional[int], typer.Option("--runs", help="Exit after this many runs (default: serve until Ctrl-C).")] = None,
 ) -> None:
-    """Run the 50 Hz low level on the robot: plans in from the workstation (`rollrace run --plant go2w
-    --onboard`), LowCmd_ out at 500 Hz, with the guards (a late plan brakes, an e-stop damps, and
-    nothing moves again until a new run starts)."""
+    """Run the 50 Hz low level on the robot, on plans from the workstation, behind its guards.
+
+    Plans come in from the workstation (rollrace run --plant go2w --onboard),
+    LowCmd_ goes out at 500 Hz. The guards: a late plan brakes, an e-stop damps,
+    and nothing moves again until a new run starts."""
     from controller.link.mocap_spec import MocapSpecError, parse_mocap
     from controller.onboard.runner import Onboard
     from rollrace.cli.common import fail

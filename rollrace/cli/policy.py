@@ -12,7 +12,7 @@ from controller.jsonsafe import clean
 from rollrace.cli.common import fail, print_json
 
 policy_app = typer.Typer(
-    help="The paper's RL low level: train (behaviour cloning + PPO), export to ONNX, evaluate the delivered command.",
+    help="The paper's RL low level: train (behaviour cloning + PPO), export to ONNX, evaluate it.",
     no_args_is_help=True,
 )
 
@@ -44,8 +44,9 @@ def train_cmd(
 ) -> None:
     """Clone the model-based low level (DAgger), fine-tune with PPO (rsl-rl), export the policy.
 
-    The default config took 10 minutes on 2 (shared) CPU cores; budget 25. rsl-rl's console log goes to OUT/rsl_rl.log, its tensorboard files to OUT/ppo.
-    """
+    The default config took 10 minutes on 2 (shared) CPU cores; budget 25.
+    rsl-rl's console log goes to OUT/rsl_rl.log, its tensorboard files to
+    OUT/ppo."""
     from dataclasses import replace
 
     from controller.params import ParamsError
@@ -81,13 +82,14 @@ def dagger_cmd(
     epochs: int = typer.Option(40, "--epochs", help="Fit epochs per round."),
     robot_model: Optional[Path] = typer.Option(None, "--robot-model", help="Go2-W MJCF (default: ours)."),
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
-    seed: int = typer.Option(0, "--seed"),
+    seed: int = typer.Option(0, "--seed", help="Seed of the runs and the fit."),
 ) -> None:
-    """Closed-loop DAgger on MPC laps (MuJoCo): the policy learns the model-based low level's
-    targets on the states of real laps, roll ON and OFF (controller/rl/loop_dagger.py).
+    """Closed-loop DAgger on MPC laps (MuJoCo): the policy learns the model-based low level.
 
-    About 20 s of driving and up to a minute of fitting per round on 2 CPU cores with the
-    defaults (9 min in all).
+    The policy learns the model-based low level's targets on the states of real
+    laps, roll ON and OFF (controller/rl/loop_dagger.py). About 20 s of driving
+    and up to a minute of fitting per round on 2 CPU cores with the defaults
+    (9 min in all).
     """
     import time
 
@@ -165,8 +167,11 @@ def delivery_cmd(
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides (the model)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
-    """Delivered vs commanded [a_x, M_psi, M_theta] over a run's laps: the paper's identification
-    (sec. MPC Gain Tuning: delay by cross-correlation, gain through the origin), per run."""
+    """Delivered vs commanded a_x, M_psi and M_theta over each run's laps: delay and gain.
+
+    The paper's identification (sec. MPC Gain Tuning): the delay by
+    cross-correlation, the gain through the origin, per run. rollrace identify
+    adds confidence intervals."""
     from controller.rl.evaluate import delivery_of_samples
     from rollrace.cli.identify import run_samples
 
@@ -212,7 +217,7 @@ def eval_cmd(
     lowlevel: str = typer.Option("model", "--lowlevel", help="Baseline beside the policy: model (the model-based "
                                                              "low level) or none."),
     plant: str = typer.Option("mujoco", "--plant", help="Plant of the sweep: mujoco (the joint-level simulator)."),
-    speeds: Optional[str] = typer.Option(None, "--speeds", help="Start speeds [m/s], comma separated (default 0.75,1.5,2.25)."),
+    speeds: Optional[str] = typer.Option(None, "--speeds", help="Start speeds in m/s, comma separated (default 0.75,1.5,2.25)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for eval.md and eval.json."),
     params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of the markdown table."),

@@ -30,18 +30,21 @@ def robot_sim(
                                                    "axis, in radians.")] = 0.001,
     natnet_address: Annotated[str, typer.Option("--natnet-address", help="Interface address the NatNet server binds "
                                                 "and multicasts from.")] = "127.0.0.1",
-    natnet_command_port: Annotated[int, typer.Option("--natnet-command-port")] = 1510,
-    natnet_data_port: Annotated[int, typer.Option("--natnet-data-port")] = 1511,
+    natnet_command_port: Annotated[int, typer.Option("--natnet-command-port", help="NatNet command port (Motive's default).")] = 1510,
+    natnet_data_port: Annotated[int, typer.Option("--natnet-data-port", help="NatNet data port (Motive's default).")] = 1511,
     natnet_group: Annotated[str, typer.Option("--natnet-group", help="Multicast group of the frames; 'unicast': "
                                               "to each connected client instead.")] = "239.255.42.99",
 ) -> None:
     """Serve rt/lowstate and rt/rollrace/mocap from MuJoCo and obey rt/lowcmd, on the wall clock.
 
-    Then drive it from another shell: rollrace run --plant go2w --clock realtime --params F,
-    where F sets dds.domain = 1 and dds.interface = "lo" (TOML table dds). With --mocap natnet
-    the trunk is streamed over NatNet too, for a workstation that reads natnet:127.0.0.1;
-    SIGUSR1 then freezes that stream (the last frame repeated, as a hung Motive) and SIGUSR2
-    silences it, for fault tests (the DDS topics go on).
+    Then drive it from another shell: rollrace run --plant go2w --clock realtime
+    --params F, where F sets dds.domain = 1 and dds.interface = "lo" (TOML table
+    dds).
+
+    With --mocap natnet the trunk is streamed over NatNet too, for a workstation
+    that reads natnet:127.0.0.1; SIGUSR1 then freezes that stream (the last
+    frame repeated, as a hung Motive) and SIGUSR2 silences it, for fault tests
+    (the DDS topics go on).
     """
     from controller.params import ParamsError, load_params
     from controller.robot.go2w_model import ModelError

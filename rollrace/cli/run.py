@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
         roll: str = typer.Option("on", "--roll", help="Active roll control: on or off."),
         laps: int = typer.Option(10, "--laps", "-n", help="Laps to drive (1-100)."),
         seed: int = typer.Option(0, "--seed", help="Seed for plant and sensor noise."),
-        v_max: Optional[float] = typer.Option(None, "--v-max", help="Speed limit v_max [m/s] (default: params, 3.0)."),
+        v_max: Optional[float] = typer.Option(None, "--v-max", help="Speed limit v_max in m/s (default: params, 3.0)."),
         v_max_old: Optional[float] = typer.Option(None, "--vmax", hidden=True),
         params_file: Optional[Path] = typer.Option(None, "--params", help="TOML/JSON parameter overrides."),
         raceline_file: Optional[Path] = typer.Option(None, "--raceline", help="Raceline JSON (default: computed and cached)."),

@@ -64,8 +64,9 @@ def study_cmd(
 ) -> None:
     """Run every point of a study spec (grid x Monte-Carlo draws x seeds x roll x plants) on Ray.
 
-    Resumable: run it again and only the points without a stored run are run. Every run lands in
-    the lap database linked to its study; the result table goes to one Parquet file."""
+    Resumable: run it again and only the points without a stored run are run.
+    Every run lands in the lap database linked to its study; the result table
+    goes to one Parquet file."""
     from controller.study import StudyError, expand, load_spec
 
     if dry_run:

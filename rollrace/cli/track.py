@@ -28,7 +28,7 @@ def _min_radius(kappa: np.ndarray) -> float | None:
 
 
 def validate(track: TrackArg, robot_width_m: Annotated[float | None, typer.Option(
-        "--robot-width", help="Robot width [m]; default from the vehicle parameters.")] = None,
+        "--robot-width", help="Robot width in m; default from the vehicle parameters.")] = None,
         json: JsonOpt = False) -> None:
     """Check that TRACK is closed, does not cross itself and is wide enough for the robot."""
     from controller.track.geometry import TrackError
