@@ -284,3 +284,37 @@ def test_a_vehicle_of_almost_no_mass_or_inertia_is_refused(vehicle):
     # Positive is not enough: a 1e-9 kg robot's accelerations overflow the integrator later.
     with pytest.raises(ParamsError, match=r"vehicle\.m .* at least 0\.1 kg|must be positive"):
         with_overrides(Params(), {"vehicle": vehicle})
+
+
+def test_one_coercer_reads_params_env_and_train_configs_with_the_same_words():
+    from controller.rl.env_config import env_config_from_dict
+    from controller.rl.train_config import train_config_from_dict
+
+    readers = ((lambda v: with_overrides(Params(), {"mpc": {"dt": v}}), "parameter 'mpc.dt'"),
+               (lambda v: env_config_from_dict({"physics_dt": v}), "env config 'env.physics_dt'"),
+               (lambda v: train_config_from_dict({"bc": {"lr": v}}), "train config 'bc.lr'"))
+    for read, entry in readers:
+        for bad, words in (("fast", "must be a number, got 'fast'"), (True, "must be a number, got True"),
+                           (float("nan"), "must be finite, got nan"), ([0.1], "must be a number, got [0.1]")):
+            with pytest.raises(ParamsError, match=re.escape(f"{entry} {words}")):
+                read(bad)
+    assert with_overrides(Params(), {"mpc": {"dt": 1}}).mpc.dt == 1.0  # an int where a float goes
+    assert env_config_from_dict({"physics_dt": 1}).physics_dt == 1.0
+
+
+def test_the_coercer_follows_the_fields_type_not_its_default():
+    from controller.params.coerce import coerce
+
+    assert coerce(tuple[float, float] | None, [1, 2.5], "r") == (1.0, 2.5)  # X | None takes an X
+    assert coerce(tuple[int, ...], [64, 32], "w") == (64, 32)  # any length, not the default's
+    for hint, value, words in ((tuple[float, float], [1.0], "parameter 'r' must be a list of 2 numbers, got [1.0]"),
+                               (tuple[float, float], [1.0, "x"], "parameter 'r[1]' must be a number, got 'x'"),
+                               (tuple[int, ...], [], "parameter 'r' must be a non-empty list, got []"),
+                               (int, 2.5, "parameter 'r' must be an integer, got 2.5"),
+                               (bool, 1, "parameter 'r' must be true or false, got 1"),
+                               (str, 3, "parameter 'r' must be a string, got 3"),
+                               (dict, {}, "parameter 'r' cannot be set")):
+        with pytest.raises(ParamsError, match=re.escape(words)):
+            coerce(hint, value, "r")
+    # The paper's network: its widths may be another count of layers, as the train config's are.
+    assert with_overrides(Params(), {"rl": {"network": {"hidden": [256, 128]}}}).rl.network.hidden == (256, 128)

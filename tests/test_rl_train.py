@@ -45,7 +45,7 @@ def test_default_config_round_trips_and_takes_the_papers_network(tmp_path):
     ({"ppo": {"activation": "elux"}}, "'ppo.activation' 'elux' is not one of"),
     ({"ppo": {"num_steps_per_env": 2.5}}, "'ppo.num_steps_per_env' must be an integer"),
     ({"device": "tpu"}, "'device' must be 'cpu' or 'cuda'"),
-    ({"seed": "one"}, "'seed' must be a finite number"),
+    ({"seed": "one"}, "'seed' must be a number, got 'one'"),
 ])
 def test_config_refuses_bad_keys_and_values_with_one_line(data, words):
     with pytest.raises(ParamsError) as err:

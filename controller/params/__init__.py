@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
@@ -38,6 +37,7 @@ from controller.params.paper import (  # noqa: F401 - the tables, importable fro
     Randomization,
     RLParams,
 )
+from controller.params.coerce import coerce, field_hints
 from controller.params.rules import CHOICES, ParamsError, RuleError  # noqa: F401
 from controller.params.limits import check_limits
 from controller.params.sim import (  # noqa: F401
@@ -89,37 +89,11 @@ def _apply(obj: Any, overrides: dict[str, Any], where: str) -> Any:
         if is_dataclass(current):
             changes[key] = _apply(current, value, name + ".")
         else:
-            changes[key] = _coerce(current, value, name)
+            changes[key] = coerce(field_hints(type(obj))[key], value, name)
     try:
         return replace(obj, **changes)
     except RuleError as exc:
         raise ParamsError(exc.template.replace("{at}", where)) from None
-
-
-def _coerce(current: Any, value: Any, name: str) -> Any:
-    if isinstance(current, bool):
-        if not isinstance(value, bool):
-            raise ParamsError(f"parameter '{name}' must be true or false")
-        return value
-    if isinstance(current, (int, float)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParamsError(f"parameter '{name}' must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ParamsError(f"parameter '{name}' must be finite")
-        if isinstance(current, int) and not isinstance(current, bool):
-            if int(value) != value:
-                raise ParamsError(f"parameter '{name}' must be an integer")
-            return int(value)
-        return float(value)
-    if isinstance(current, str):
-        if not isinstance(value, str):
-            raise ParamsError(f"parameter '{name}' must be a string")
-        return value
-    if isinstance(current, tuple):
-        if not isinstance(value, (list, tuple)) or len(value) != len(current):
-            raise ParamsError(f"parameter '{name}' must be a list of {len(current)} values")
-        return tuple(_coerce(c, v, name) for c, v in zip(current, value))
-    raise ParamsError(f"parameter '{name}' cannot be overridden")
 
 
 def with_overrides(params: Params, overrides: dict[str, Any] | None) -> Params:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from controller.params.rules import RuleError, choice, non_negative, numeric_fields
+from controller.params.rules import RuleError, choice, non_negative, number_field_names
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ class ModelBasedParams:
 
     def __post_init__(self) -> None:
         # Every entry is a gain, a limit or a time constant, where 0 means off.
-        non_negative(self, *numeric_fields(self))
+        non_negative(self, *number_field_names(self))
 
 
 @dataclass(frozen=True)

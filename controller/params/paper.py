@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from controller.params.rules import RuleError, positive, non_negative, at_least_one, choice, numeric_fields
+from controller.params.rules import RuleError, positive, non_negative, at_least_one, choice, number_field_names
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,7 @@ class StageWeights:
     theta: float = 5000.0
 
     def __post_init__(self) -> None:
-        non_negative(self, *numeric_fields(self))
+        non_negative(self, *number_field_names(self))
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,7 @@ class InputWeights:
     m_theta: float = 0.001
 
     def __post_init__(self) -> None:
-        non_negative(self, *numeric_fields(self))
+        non_negative(self, *number_field_names(self))
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,7 @@ class RateWeights:
     m_theta: float = 1.0
 
     def __post_init__(self) -> None:
-        non_negative(self, *numeric_fields(self))
+        non_negative(self, *number_field_names(self))
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,7 @@ class Rates:
     # The firmware PD rate (500 Hz) is the plant's step: plant.dt.
 
     def __post_init__(self) -> None:
-        positive(self, *numeric_fields(self))
+        positive(self, *number_field_names(self))
 
 
 @dataclass(frozen=True)
@@ -213,7 +213,7 @@ class DeliveryGains:
     m_theta: float = 1.05
 
     def __post_init__(self) -> None:
-        positive(self, *numeric_fields(self))
+        positive(self, *number_field_names(self))
 
 
 

@@ -97,7 +97,7 @@ def choice(obj: Any, section: str, name: str) -> None:
         raise RuleError(f"parameter '{{at}}{name}' must be one of {', '.join(allowed)}, got {v!r}")
 
 
-def numeric_fields(obj: Any) -> tuple[str, ...]:
+def number_field_names(obj: Any) -> tuple[str, ...]:
     """The names of a dataclass's float and int fields."""
     return tuple(f.name for f in fields(obj) if f.type in ("float", "int"))
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from controller.params.rules import RuleError, positive, non_negative, at_least_one, choice, numeric_fields
+from controller.params.rules import RuleError, positive, non_negative, at_least_one, choice, number_field_names
 
 # The Go2-W's wheel joint speed limit [rad/s], the one number behind go2w.wheel_speed_max_rad_s
 # (the robot link clamps every wheel speed target to it) and fourwheel.wheel_speed_max (the
@@ -204,7 +204,7 @@ class Go2WModelParams:
     stance: tuple[float, float, float] = (0.0, 0.67, -1.3)  # hip, thigh, calf [rad]
 
     def __post_init__(self) -> None:
-        positive(self, *(n for n in numeric_fields(self) if n.endswith(("_m", "_kg", "_nm", "_rad_s"))))
+        positive(self, *(n for n in number_field_names(self) if n.endswith(("_m", "_kg", "_nm", "_rad_s"))))
 
 
 @dataclass(frozen=True)

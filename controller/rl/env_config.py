@@ -9,14 +9,14 @@ live only in controller/params/paper.py (see `command_ranges`, `speed_range`, `t
 from __future__ import annotations
 
 import math
-import typing
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from controller.params import Params, ParamsError
+from controller.params.coerce import coerce, field_hints
 from controller.params.rules import read_toml
 from controller.policy.spec import M_PSI_SCALE_NM
 
@@ -135,47 +135,18 @@ def tilt_limit(config: EnvConfig, params: Params) -> float:
 # --------------------------------------------------------------------------- TOML
 
 
-def _coerce(hint: Any, value: Any, name: str) -> Any:
-    args = typing.get_args(hint)
-    if type(None) in args:  # X | None: TOML has no null, so a value here is an X
-        hint = next(a for a in args if a is not type(None))
-        args = typing.get_args(hint)
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ParamsError(f"env config '{name}' must be true or false")
-        return value
-    if hint in (int, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ParamsError(f"env config '{name}' must be a finite number, got {value!r}")
-        if hint is int:
-            if int(value) != value:
-                raise ParamsError(f"env config '{name}' must be an integer, got {value!r}")
-            return int(value)
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ParamsError(f"env config '{name}' must be a string, got {value!r}")
-        return value
-    if typing.get_origin(hint) is tuple:
-        if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ParamsError(f"env config '{name}' must be a list of {len(args)} numbers")
-        return tuple(_coerce(a, v, name) for a, v in zip(args, value))
-    raise ParamsError(f"env config '{name}' cannot be set")
-
-
 def env_config_from_dict(data: dict[str, Any] | None, base: EnvConfig = EnvConfig()) -> EnvConfig:
     """`base` with the entries of `data` (a TOML table) applied; unknown keys are an error."""
     if data is None:
         return base
     if not isinstance(data, dict):
         raise ParamsError("env config must be a table")
-    hints = typing.get_type_hints(EnvConfig)
-    known = [f.name for f in fields(EnvConfig)]
+    hints = field_hints(EnvConfig)
     changes = {}
     for key, value in data.items():
         if key not in hints:
-            raise ParamsError(f"unknown env config key 'env.{key}' (known: {', '.join(known)})")
-        changes[key] = _coerce(hints[key], value, f"env.{key}")
+            raise ParamsError(f"unknown env config key 'env.{key}' (known: {', '.join(hints)})")
+        changes[key] = coerce(hints[key], value, f"env.{key}", "env config")
     return replace(base, **changes)
 
 

@@ -9,7 +9,6 @@ models/mlp_model.py); the actor and critic widths default to the paper's network
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import tomli_w
 
 from controller.params import Params, ParamsError
+from controller.params.coerce import coerce, field_hints
 from controller.params.rules import read_toml
 from controller.rl.env_config import EnvConfig, env_config_from_dict
 
@@ -221,32 +221,6 @@ def rsl_rl_cfg(cfg: TrainConfig) -> dict[str, Any]:
 # --------------------------------------------------------------------------- TOML
 
 
-def _coerce(current: Any, value: Any, name: str) -> Any:
-    if isinstance(current, bool):
-        if not isinstance(value, bool):
-            raise ParamsError(f"train config '{name}' must be true or false")
-        return value
-    if isinstance(current, (int, float)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ParamsError(f"train config '{name}' must be a finite number, got {value!r}")
-        if isinstance(current, int):
-            if int(value) != value:
-                raise ParamsError(f"train config '{name}' must be an integer, got {value!r}")
-            return int(value)
-        return float(value)
-    if isinstance(current, str):
-        if not isinstance(value, str):
-            raise ParamsError(f"train config '{name}' must be a string, got {value!r}")
-        return value
-    if isinstance(current, tuple):
-        # variable length on purpose: network widths and observation groups
-        if not isinstance(value, (list, tuple)) or not value:
-            raise ParamsError(f"train config '{name}' must be a non-empty list")
-        proto = current[0] if current else value[0]
-        return tuple(_coerce(proto, v, f"{name}[{i}]") for i, v in enumerate(value))
-    raise ParamsError(f"train config '{name}' cannot be set")
-
-
 def _apply(obj: Any, data: Any, where: str) -> Any:
     if not isinstance(data, dict):
         raise ParamsError(f"train config '{where.rstrip('.') or 'top'}' must be a table")
@@ -256,7 +230,10 @@ def _apply(obj: Any, data: Any, where: str) -> Any:
         if key not in known:
             raise ParamsError(f"unknown train config key '{where + key}' (known: {', '.join(sorted(known))})")
         current = getattr(obj, key)
-        changes[key] = _apply(current, value, f"{where}{key}.") if is_dataclass(current) else _coerce(current, value, where + key)
+        if is_dataclass(current):
+            changes[key] = _apply(current, value, f"{where}{key}.")
+        else:
+            changes[key] = coerce(field_hints(type(obj))[key], value, where + key, "train config")
     return replace(obj, **changes)
 
 
