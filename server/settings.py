@@ -63,7 +63,7 @@ class Settings(BaseSettings):
     # it [s]. 0: no cache (every read queries the database).
     read_cache_max_age_s: float = Field(default=2.0, ge=0)
     viser_port: int = Field(default=8081, ge=1, le=65535)
-    # How a wall-clock run's process is scheduled (controller.service.run.raise_priority):
+    # How a wall-clock run's process is scheduled (controller.run_process.run.raise_priority):
     # "realtime" asks for SCHED_FIFO (falls back to a higher nice, then to normal, without
     # privileges), so the robot's loop runs ahead of HTTP, the 3D view and any load on the host.
     run_priority: Literal["realtime", "normal"] = "realtime"

@@ -58,7 +58,7 @@ def probe_mpc(params, roll=True):
 
 def spec(raceline: dict, run_id: int, **kw):
     from controller.params import Params, to_dict
-    from controller.service import RunSpec
+    from controller.run_process import RunSpec
 
     track = json.loads((ROOT / "tracks" / "l_track.json").read_text())
     args = dict(run_id=run_id, track=track, track_name="L-track", raceline=raceline, params=to_dict(Params()),

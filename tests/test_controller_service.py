@@ -1,4 +1,4 @@
-"""controller.service: a run in its own OS process (spawned, as the server starts them).
+"""controller.run_process: a run in its own OS process (spawned, as the server starts them).
 
 Real processes, real plants and the compiled MPC; the in-process `run_laps` is the reference.
 """
@@ -20,7 +20,7 @@ from controller.loop import RunLoop, run_laps
 from controller.params import Params, to_dict
 from controller.plants.bicycle import BicyclePlant
 from controller.raceline.files import raceline_to_dict
-from controller.service import LapBuffer, Outbox, RunSpec
+from controller.run_process import LapBuffer, Outbox, RunSpec
 from controller.telemetry import SAMPLE_COLUMNS
 from server.services.executor import LocalProcessExecutor, exit_reason
 
@@ -241,7 +241,7 @@ def _scheduling_in_a_child(priority: str, clock: str) -> tuple[str, int]:
     # In a child: the test process's own scheduling must not change.
     code = (
         "import os, json\n"
-        "from controller.service.run import RunSpec, raise_priority\n"
+        "from controller.run_process.run import RunSpec, raise_priority\n"
         f"spec = RunSpec(run_id=1, track={{}}, track_name='t', raceline={{}}, params={{}}, clock={clock!r}, "
         f"priority={priority!r})\n"
         "print(json.dumps([raise_priority(spec), os.sched_getscheduler(0)]))\n"

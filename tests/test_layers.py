@@ -29,7 +29,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("loop", "sysid"),
     ("runfile",),
     ("experiment", "calibrate"),
-    ("service", "rl", "experiment_table"),
+    ("run_process", "rl", "experiment_table"),
     ("study",),
 )
 # The same for the server: the store knows nothing of the services, the services nothing of

@@ -150,8 +150,8 @@ def test_a_lockstep_bicycle_run_publishes_the_four_topics_at_their_rates(l_racel
     own reader on the ROS 2 domain gets every message: the state of every telemetry sample, the
     LTR, the command every 0.1 s and each plan, with ROS 2's type names on the wire."""
     from controller.raceline.files import raceline_to_dict
-    from controller.service import Outbox, RunSpec
-    from controller.service.run import drive
+    from controller.run_process import Outbox, RunSpec
+    from controller.run_process.run import drive
 
     monkeypatch.setenv("ROS_DOMAIN_ID", str(RUN_DOMAIN))
     listener = Listener(RUN_DOMAIN)

@@ -1,4 +1,4 @@
-"""How a run ends: the lap buffer the run process keeps (controller.service.LapBuffer), the run
+"""How a run ends: the lap buffer the run process keeps (controller.run_process.LapBuffer), the run
 status and error text of each loop end (server.services.run_end), and a real crash end to end."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from controller.laps import segment_laps
 from controller.mpc.solver import MPC
 from controller.params import Params, to_dict
 from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
-from controller.service import LapBuffer
+from controller.run_process import LapBuffer
 from server.services.run_end import RESULT_STATUS, run_error
 
 ROOT = Path(__file__).resolve().parents[1]

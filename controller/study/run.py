@@ -1,7 +1,7 @@
 """Driving one study point, the way the server drives a run, with everything kept in memory.
 
 `drive_point` builds the same `RunSpec` the run manager builds and drives it with
-`controller.service.run.drive` (the run process's own body), so a study run gives the laps,
+`controller.run_process.run.drive` (the run process's own body), so a study run gives the laps,
 samples and summary a server run gives. The messages that would go over the pipe are kept
 instead and returned as one `PointRun`, which the store writes in one transaction (all of the
 run or none of it: a worker that dies mid-run leaves nothing to clean up).
@@ -18,7 +18,7 @@ from typing import Any
 from controller.params import Params, with_overrides
 from controller.raceline.cache import cached_raceline
 from controller.raceline.files import raceline_to_dict
-from controller.service.run import Outbox, RunSpec, drive
+from controller.run_process.run import Outbox, RunSpec, drive
 from controller.track.geometry import track_from_dict
 
 

@@ -86,7 +86,7 @@ def robot_sim(
     from controller.link.sim_mocap import Go2WSimMocap
     # A nice level, not SCHED_FIFO: a simulator that falls behind steps flat out to catch up,
     # and at FIFO it would starve the controller it serves on a small machine.
-    from controller.service.run import raise_nice
+    from controller.run_process.run import raise_nice
 
     where = dict(model_path=str(robot_model) if robot_model else None, domain=domain, interface=interface,
                  start=(float(trk.x[0]), float(trk.y[0]), float(trk.psi[0])))

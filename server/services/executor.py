@@ -9,7 +9,7 @@ process, sharing its GIL): the baseline of `rollrace bench control`, and handy f
 (a debugger or profiler sees the run).
 `make_executor(name)` picks one by the setting's name (`ROLLRACE_EXECUTOR=local|thread|ray`).
 
-A handle's messages are `controller.service.run`'s, read from a one-way pipe whose write end
+A handle's messages are `controller.run_process.run`'s, read from a one-way pipe whose write end
 only the run process holds: when the process ends (or dies), reading drains what it sent and
 then raises EOFError, so a death is seen at once.
 """
@@ -25,7 +25,7 @@ import traceback
 from collections import deque
 from typing import Any, Protocol
 
-from controller.service import RunSpec, process_main, run_process
+from controller.run_process import RunSpec, process_main, run_process
 
 EXECUTORS = ("local", "thread", "ray")
 

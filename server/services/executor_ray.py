@@ -5,7 +5,7 @@ Chosen by `ROLLRACE_EXECUTOR=ray`; `ROLLRACE_RAY_ADDRESS` (else Ray's own `RAY_A
 the cluster, neither: a local `ray.init()`. Only this module imports Ray, and only
 `make_executor("ray")` imports this module, so the default executors need no Ray.
 
-The actor runs `controller.service.run_process` unchanged, on one of its threads, writing to
+The actor runs `controller.run_process.run_process` unchanged, on one of its threads, writing to
 an in-actor `_Mailbox` instead of a pipe, so a run gives the messages a run process gives, in
 the same order, and the same stop path: `stop` / `estop` set the events `run_process` watches
 (the loop ends at its next tick, the plant gets end_run).
@@ -44,8 +44,8 @@ from typing import Any
 import ray
 from ray.exceptions import ActorUnavailableError, NodeDiedError, RayActorError, RayError
 
-from controller.service import RunSpec, run_process
-from controller.service.run import raise_priority
+from controller.run_process import RunSpec, run_process
+from controller.run_process.run import raise_priority
 
 BATCH = 256  # messages per take at most
 TAKE_WAIT_S = 0.5  # how long one take waits for a message on the actor

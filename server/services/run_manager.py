@@ -5,7 +5,7 @@ status. `max_concurrent_runs` worker threads take queued runs in order (at most
 `max_queued_runs` wait: past that `start` raises TooBusy, 429). A worker prepares the run
 (track, raceline from the store or optimized and saved), starts it on the executor (by
 default, `settings.executor` "local", `LocalProcessExecutor`: each run, its loop, MPC thread,
-low level and plant, in its own OS process running `controller.service.run_process`;
+low level and plant, in its own OS process running `controller.run_process.run_process`;
 "thread": `ThreadExecutor`, the same on a thread of the server's process; "ray":
 `RayExecutor`, an actor per run on a Ray cluster), and then
 supervises it: it reads the process's messages (live samples and plans to `self.live`; laps
@@ -54,7 +54,7 @@ from controller.raceline.files import raceline_to_dict
 from controller.registry import REALTIME_ONLY, check_plant_params, check_plant_options
 from controller.run_inputs import check_int, check_run_params, parse_on_off
 from controller.runfile import code_version
-from controller.service import RunSpec
+from controller.run_process import RunSpec
 
 from server.db.models import ACTIVE_STATUSES, RUN_STATUSES, TERMINAL_STATUSES  # noqa: F401 - the lifecycle, for webui
 from server.errors import FailureLog, InvalidInput, NotFound, ServiceError, TooBusy, Unavailable

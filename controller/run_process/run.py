@@ -47,7 +47,7 @@ from controller.loop import RunLoop
 from controller.params import Params, with_overrides
 from controller.raceline.files import raceline_from_dict
 from controller.registry import make_plant
-from controller.service.book import LapBuffer
+from controller.run_process.book import LapBuffer
 from controller.track.geometry import track_from_dict
 
 MESSAGE_TYPES = ("driving", "samples", "plan", "lap", "tail", "result", "error")

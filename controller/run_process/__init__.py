@@ -1,4 +1,4 @@
-"""controller.service: one run (plant, MPC, low level, loop) in its own OS process.
+"""controller.run_process: one run (plant, MPC, low level, loop) in its own OS process.
 
 `RunSpec` is the run as plain, picklable data; `run_process(spec, conn, stop, estop)` is the
 process's entry: it builds the plant and the MPC, drives `controller.loop.run_laps`, and sends
@@ -7,7 +7,7 @@ the telemetry into laps (each lap's row and samples go out together, the moment 
 Nothing here knows about the server: the supervisor (server.services) is a layer up.
 """
 
-from controller.service.book import LapBuffer
-from controller.service.run import MESSAGE_TYPES, Outbox, RunSpec, process_main, run_process
+from controller.run_process.book import LapBuffer
+from controller.run_process.run import MESSAGE_TYPES, Outbox, RunSpec, process_main, run_process
 
 __all__ = ["LapBuffer", "MESSAGE_TYPES", "Outbox", "RunSpec", "process_main", "run_process"]
