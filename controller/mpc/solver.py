@@ -26,9 +26,13 @@ import numpy as np
 
 from controller.mpc import codegen
 from controller.symbolic import BUILD_LOCK
-from controller.model import NU, NX, V, theta_star
+from controller.model import NU, NX, PSI, PSI_DOT, THETA, V, X, Y, theta_star
 from controller.mpc.problem import (
     NREF,
+    REF_PSI,
+    REF_V,
+    REF_X,
+    REF_Y,
     input_bounds,
     prediction_model,
     input_residuals,
@@ -174,14 +178,13 @@ class MPC:
         """Cold start: states on the reference, slip zero, roll at theta*, inputs zero."""
         w = np.zeros(self.nw)
         dt = self.params.mpc.dt
-        psi = np.unwrap(ref[2])
-        psi = psi + 2 * np.pi * np.round((z0[2] - psi[0]) / (2 * np.pi))
+        psi = np.unwrap(ref[REF_PSI])
+        psi = psi + 2 * np.pi * np.round((z0[PSI] - psi[0]) / (2 * np.pi))
         psi_dot = np.gradient(psi, dt)
         for i in range(1, self.n + 1):
-            xa = np.zeros(NA)
-            xa[0], xa[1], xa[2], xa[3] = ref[0, i], ref[1, i], psi[i], psi_dot[i]
-            xa[6] = ref[3, i]
-            xa[4] = theta_star(float(xa[6]), float(xa[3]), self.params.vehicle) if self.roll else 0.0
+            xa = np.zeros(NA)  # the rest (theta_dot, beta, u_prev) starts at zero
+            xa[X], xa[Y], xa[PSI], xa[PSI_DOT], xa[V] = ref[REF_X, i], ref[REF_Y, i], psi[i], psi_dot[i], ref[REF_V, i]
+            xa[THETA] = theta_star(float(xa[V]), float(xa[PSI_DOT]), self.params.vehicle) if self.roll else 0.0
             w[self._xs[i - 1]] = xa
         return w
 
@@ -209,8 +212,8 @@ class MPC:
         else:
             w = self._shifted(self._w) if shift else self._w.copy()
             # The measured yaw may sit a turn away from the plan's: keep the plan continuous.
-            dpsi = z0[2] - w[self._xs[0, 2]]
-            w[self._xs[:, 2]] += 2 * np.pi * np.round(dpsi / (2 * np.pi))
+            dpsi = z0[PSI] - w[self._xs[0, PSI]]
+            w[self._xs[:, PSI]] += 2 * np.pi * np.round(dpsi / (2 * np.pi))
         par = np.concatenate([z0, u_prev, ref.T.ravel()])
         lo, hi = self._speed_bounds(float(z0[V]))
         iters = self.params.mpc.solver.sqp_iters * (4 if cold else 1)
