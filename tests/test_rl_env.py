@@ -14,7 +14,8 @@ from controller.params import Params, ParamsError
 from controller.plants.mujoco_go2w import MujocoGo2WPlant
 from controller.rl import commands as cmds
 from controller.policy.action import action_to_joint, targets_from_action
-from controller.rl.env import _FULL, Go2WTrainEnv
+from controller.rl.env import Go2WTrainEnv
+from controller.rl.env_model import STATE_FULL
 from controller.rl.env_config import EnvConfig, command_ranges, env_config_from_dict, load_env_config
 from controller.rl.events import EVENT_TERMS, friction_coefficient, sample_events, table_rows
 from controller.policy.observation import OBS_SLICES, build_observation
@@ -49,7 +50,7 @@ def test_the_envs_robot_and_pd_are_the_mujoco_plants(quiet_env):
     assert np.array_equal(m.body_mass, pm.body_mass) and m.opt.timestep == pm.opt.timestep
     assert np.array_equal(env.robot.tau_max, plant.tau_max)
     env.reset([0])
-    mujoco.mj_setState(pm, plant.data, env.state[0], _FULL)
+    mujoco.mj_setState(pm, plant.data, env.state[0], STATE_FULL)
     mujoco.mj_forward(pm, plant.data)
     spec, rng = default_spec(P), np.random.default_rng(0)
     for _ in range(15):  # 0.3 s of random targets, the wheels driving

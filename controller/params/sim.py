@@ -129,7 +129,7 @@ class FourWheelParams:
 
 @dataclass(frozen=True)
 class Go2WModelParams:
-    """Our Go2-W MJCF (controller/robot/go2w_model.py), from the robot's public facts.
+    """Our Go2-W MJCF (controller/robot/mjcf.py), from the robot's public facts.
 
     Sources: [U] numbers read off Unitree's compiled Go2-W MuJoCo model (unitree_mujoco,
     BSD-3; reference copy in ../shared/models/unitree_go2w), link inertias rotated into the

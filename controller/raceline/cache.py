@@ -13,6 +13,7 @@ import controller.model
 from controller.params import Params
 from controller.raceline import solve, warm_start
 from controller.raceline.files import FORMAT, VERSION, load_raceline_json, save_raceline_json
+from controller.raceline.line import RacelineError
 
 
 def _solver_code_hash() -> str:
@@ -49,7 +50,7 @@ def cached_raceline(track, params: Params = Params(), cache_dir: str | Path = "d
     if path.is_file():
         try:
             return load_raceline_json(path)
-        except solve.RacelineError:
+        except RacelineError:
             pass
     rl = solve.optimize_raceline(track, params, progress=progress)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -35,8 +35,8 @@ from controller.params import Params, ParamsError
 from controller.rl import commands as cmds
 from controller.policy.action import action_to_joint
 from controller.rl.delivered import delivered_step, heading_lateral_accel
-from controller.rl.env_model import (  # noqa: F401 - _FULL: the state layout tests read
-    _CONTROL, _FULL, Measurement, build_robot_model, initial_state, measure, set_pd_gains,
+from controller.rl.env_model import (
+    STATE_CONTROL, STATE_FULL, Measurement, build_robot_model, initial_state, measure, set_pd_gains,
 )
 from controller.rl.env_config import EnvConfig, command_ranges, speed_range, tilt_limit
 from controller.rl.events import ModelDefaults, apply_reset_sample, nominal_events, observation_noise, sample_events
@@ -97,8 +97,8 @@ class Go2WTrainEnv:
         self._datas = [mujoco.MjData(r.model) for _ in range(threads)]
         self._scratch = mujoco.MjData(r.model)
         self._pool = rollout.Rollout(nthread=threads if threads > 1 else 0)
-        nstate = mujoco.mj_stateSize(r.model, _FULL)
-        self._control = np.zeros((n, config.decimation, mujoco.mj_stateSize(r.model, _CONTROL)))
+        nstate = mujoco.mj_stateSize(r.model, STATE_FULL)
+        self._control = np.zeros((n, config.decimation, mujoco.mj_stateSize(r.model, STATE_CONTROL)))
         self._xfrc = r.model.nu + 6 * r.trunk  # the trunk's wrench within a control vector
         self._out_state = np.zeros((n, config.decimation, nstate))
         self._out_sens = np.zeros((n, config.decimation, r.model.nsensordata))
@@ -224,7 +224,7 @@ class Go2WTrainEnv:
         ctl[:, :, r.act[:N_LEG]] = q_des[:, None, :]
         ctl[:, :, r.act[N_LEG:]] = qd_des[:, None, N_LEG:]
         ctl[:, :, self._xfrc:self._xfrc + 6] = (self.impulse * (self.impulse_steps > 0)[:, None])[:, None, :]
-        self._pool.rollout(self.models, self._datas, self.state, ctl, control_spec=_CONTROL, skip_checks=True,
+        self._pool.rollout(self.models, self._datas, self.state, ctl, control_spec=STATE_CONTROL, skip_checks=True,
                            nstep=c.decimation, initial_warmstart=self._warmstart, state=self._out_state,
                            sensordata=self._out_sens)
         prev, t_prev = self.meas, self.state[:, 0].copy()

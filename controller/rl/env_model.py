@@ -15,8 +15,9 @@ from controller.plants.mujoco_go2w import tire_overrides
 from controller.robot import go2w_model as gm
 from controller.robot.legs import N_JOINT, N_LEG, LegGeometry
 
-_FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
-_CONTROL = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
+# MuJoCo state specs: a whole env's physics state (saved, restored), and the inputs a rollout sets.
+STATE_FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+STATE_CONTROL = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
 
 
 # --------------------------------------------------------------------------- the robot model
@@ -195,6 +196,6 @@ def initial_state(model: mujoco.MjModel, data: mujoco.MjData, robot: RobotModel,
     data.qpos[b + 2] -= gap + penetration
     data.qvel[dv:dv + 3] = (v0 * math.cos(yaw), v0 * math.sin(yaw), 0.0)
     data.qvel[robot.vadr[N_LEG:]] = np.asarray(geom.wheel_sign) * v0 / geom.wheel_radius
-    out = np.empty(mujoco.mj_stateSize(model, _FULL))
-    mujoco.mj_getState(model, data, out, _FULL)
+    out = np.empty(mujoco.mj_stateSize(model, STATE_FULL))
+    mujoco.mj_getState(model, data, out, STATE_FULL)
     return out
