@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test bench clean
+.PHONY: install run test test-fast bench clean
 
 install: $(STAMP)
 
@@ -18,8 +18,15 @@ $(STAMP): pyproject.toml
 run: install
 	$(BIN)/rollrace serve
 
+# The whole suite (what .ci/run calls).
 test: install
 	$(BIN)/python -m pytest -q
+
+# The inner loop: no browser, no Ray, nothing paced to the wall clock, no test of several seconds
+# (the markers are registered in pyproject.toml; tests/tiers.py checks that they are carried).
+FAST := not browser and not ray and not realtime and not slow
+test-fast: install
+	$(BIN)/python -m pytest -q -m "$(FAST)"
 
 bench: install
 	$(BIN)/rollrace bench all

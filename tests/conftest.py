@@ -5,8 +5,22 @@ import numpy as np
 import pytest
 
 from controller.mpc.reference import RacelineReference
+from tiers import check_item
 
 REPO = Path(__file__).resolve().parents[1]  # paths from here, never from the working directory
+
+
+def pytest_runtest_setup(item):
+    check_item(item)  # a test that drives a browser, Ray or the wall clock carries its tier's marker
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """One Chromium for the whole session (each test opens its own pages or contexts in it)."""
+    from browser import chromium
+
+    with chromium() as b:
+        yield b
 
 
 def circle_reference(radius=1.2, speed=1.2, n=400) -> RacelineReference:

@@ -202,6 +202,7 @@ def test_huge_track_bodies_are_refused_not_crashed(client):
     assert r.status_code == 422 and "points" in r.json()["detail"]
 
 
+@pytest.mark.realtime
 def test_stop_and_estop(client, two_runs):
     tid, _ = two_runs
     rid = client.post("/api/runs", json={"track_id": tid, "laps": 50, "realtime": True}, headers=AUTH).json()["id"]
@@ -288,6 +289,7 @@ def test_runs_spell_the_speed_limit_v_max(client, two_runs):
     assert all("v_max" in r and "vmax" not in r for r in listed)
 
 
+@pytest.mark.realtime
 def test_a_run_cannot_override_link_safety_beyond_its_range(client):
     """controller.run_inputs.SAFETY_RANGES through the API: 422 naming the parameter and the range."""
     tid = next(t["id"] for t in client.get("/api/tracks").json() if "L-track" in t["name"])
@@ -492,6 +494,7 @@ def test_a_track_with_runs_is_immutable_an_edit_is_a_new_version(client, two_run
     assert client.delete(f"/api/tracks/{new['id']}", headers=AUTH).status_code == 204
 
 
+@pytest.mark.realtime
 def test_a_full_run_queue_answers_429(tmp_path):
     # One worker, at most one run waiting: the third request is refused, not queued forever.
     settings = Settings(database_url=f"sqlite:///{tmp_path}/q.db", operator_token=TOKEN, max_concurrent_runs=1,

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 from support import api_client, finished_runs, wait_until
 
+pytestmark = pytest.mark.realtime
+
 TOKEN = "compare-n-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 

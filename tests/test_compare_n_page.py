@@ -14,7 +14,7 @@ from browser import (HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server, ass
                      wait_until)
 from support import finished_runs
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.realtime, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "compare-n-page-token"

@@ -10,7 +10,7 @@ import pytest
 from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server, assert_cells_equal, chromium
 from support import finished_runs
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "ltr-kinds-page-token"

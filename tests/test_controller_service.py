@@ -78,6 +78,7 @@ def test_a_lockstep_run_in_a_process_gives_the_samples_of_an_in_process_run(l_tr
     assert sum(m["type"] == "plan" for m in msgs) == ref.summary["solves"] - ref.summary["solve_failures"]
 
 
+@pytest.mark.realtime
 def test_stop_and_estop_end_the_process_at_once_with_the_run_stopped(l_raceline):
     ex = LocalProcessExecutor()
     for how in ("stop", "estop"):
@@ -99,6 +100,7 @@ def test_stop_and_estop_end_the_process_at_once_with_the_run_stopped(l_raceline)
         assert not h.is_alive()
 
 
+@pytest.mark.realtime
 def test_a_realtime_run_whose_supervisor_stops_reading_stops_itself(l_raceline):
     """The dead-man: the supervisor's reads are its heartbeat; silent past deadman_s, the run
     brings the robot to the soft stop by itself and says why."""
@@ -125,6 +127,7 @@ def test_a_lockstep_run_has_no_dead_man(l_raceline):
     assert msgs[-1]["type"] == "result" and msgs[-1]["status"] == "completed" and "stopped_by" not in msgs[-1], msgs[-1]
 
 
+@pytest.mark.realtime
 def test_sigkill_is_seen_as_the_end_of_the_pipe_with_the_signal_as_reason(l_raceline):
     h = LocalProcessExecutor().start(spec_for(l_raceline, laps=50, clock="realtime"))
     try:
@@ -210,6 +213,7 @@ def test_the_plant_gets_end_run_before_the_mpc_thread_is_joined(l_track, l_racel
     assert not loop.worker._thread.is_alive()
 
 
+@pytest.mark.realtime
 def test_a_stop_while_the_robot_plant_connects_ends_the_run_process_stopped(l_raceline):
     """The go2w (DDS) plant in a run process, nobody on its domain: the stop is honoured while it
     waits for the robot (long before its connect time-out), and the run ends stopped."""

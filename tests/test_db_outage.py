@@ -25,6 +25,8 @@ from controller.raceline.files import raceline_to_dict
 from server.db.engine import make_engine
 from server.errors import Unavailable
 
+pytestmark = pytest.mark.realtime
+
 PG_DEFAULT_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 TRACK = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
 TERMINAL = ("completed", "stopped", "aborted", "failed")

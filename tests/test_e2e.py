@@ -36,7 +36,7 @@ from browser import (HAVE_CHROMIUM, MAGIC, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS,
                      assert_cells_equal, assert_not_blank, camera_ready, canvas_image, changed_fraction, download,
                      chromium, project, wait_until)
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.realtime, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "e2e-operator-token"

@@ -195,6 +195,7 @@ def test_compute_raceline_waits_for_the_save_and_its_progress_moves(app):
 
 
 @browser_only
+@pytest.mark.browser
 def test_two_browsers_do_not_see_each_others_unsaved_points(app, browser):
     ctx_a, page_a, con_a, sa, client_a = open_editor(browser, app)
     ctx_b, page_b, con_b, sb, client_b = open_editor(browser, app)
@@ -242,6 +243,7 @@ def test_two_browsers_do_not_see_each_others_unsaved_points(app, browser):
 
 
 @browser_only
+@pytest.mark.browser
 def test_the_token_is_masked_checked_and_a_wrong_one_does_not_save(app, browser):
     ctx, page, console, s, client = open_editor(browser, app)
     try:
@@ -279,6 +281,7 @@ def test_the_token_is_masked_checked_and_a_wrong_one_does_not_save(app, browser)
 
 
 @browser_only
+@pytest.mark.browser
 def test_every_viser_page_links_back_to_the_dashboard(app, browser):
     ctx = browser.new_context(viewport={"width": 1280, "height": 800})
     page = ctx.new_page()
@@ -296,6 +299,7 @@ def test_every_viser_page_links_back_to_the_dashboard(app, browser):
 
 
 @browser_only
+@pytest.mark.browser
 def test_at_800_px_the_panel_leaves_the_track_free(app, browser):
     row = app.store.get_track_by_name("L-track")
     ctx, page, console, s, client = open_editor(browser, app, width=800, height=700)

@@ -51,6 +51,7 @@ def test_the_estop_needs_no_token_unless_the_server_asks_for_one(tmp_path):
         assert c.post("/api/estop", headers=AUTH).status_code == 200
 
 
+@pytest.mark.realtime
 def test_the_estop_answers_with_the_servers_thread_pool_exhausted(tmp_path):
     """Every worker thread of the pool taken (as 40 report renders take them): a sync route
     would wait for one; the e-stop does not use the pool."""
@@ -74,6 +75,7 @@ def test_the_estop_answers_with_the_servers_thread_pool_exhausted(tmp_path):
         wait_until(lambda: _status(c, rid) == "stopped", 30, "the stopped run's record")
 
 
+@pytest.mark.realtime
 def test_the_live_final_comes_from_memory_while_the_database_is_locked(tmp_path):
     with _client(tmp_path) as c:
         rid = _live_run(c)

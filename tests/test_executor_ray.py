@@ -111,6 +111,7 @@ def report(tmp_path_factory):
     return data
 
 
+@pytest.mark.ray
 def test_a_lockstep_lap_gives_a_run_process_messages_and_the_in_process_samples(report):
     r = report["lockstep"]
     assert r["kinds"][0] == "driving" and r["kinds"][-1] == "result" and r["kinds"].count("lap") == 1
@@ -123,6 +124,7 @@ def test_a_lockstep_lap_gives_a_run_process_messages_and_the_in_process_samples(
 
 
 @pytest.mark.parametrize("which", ["stop", "estop"])
+@pytest.mark.ray
 def test_stop_and_estop_end_a_realtime_run_and_the_plant_gets_end_run(report, which):
     for r in [report["stop"]] if which == "stop" else report["estops"] + report["local_estops"]:
         assert r["result"]["type"] == "result" and r["result"]["status"] == "stopped", r["result"]
@@ -133,6 +135,7 @@ def test_stop_and_estop_end_a_realtime_run_and_the_plant_gets_end_run(report, wh
             assert r["reach_ms"] is not None  # the actor got it (how fast: printed, never asserted)
 
 
+@pytest.mark.ray
 def test_a_killed_actor_is_a_death_with_the_reason(report):
     r = report["kill"]
     assert r["before"] > 0 and "result" not in r["after"]
@@ -140,6 +143,7 @@ def test_a_killed_actor_is_a_death_with_the_reason(report):
     assert r["end_reason"].startswith("Ray actor died: its worker process died (Ray: "), r["end_reason"]
 
 
+@pytest.mark.ray
 def test_a_dead_node_is_the_death_of_its_run_with_the_reason(report):
     r = report["node"]
     assert r["before"] > 0 and "result" not in r["after"]
@@ -149,6 +153,7 @@ def test_a_dead_node_is_the_death_of_its_run_with_the_reason(report):
     assert r["end_reason"].startswith("Ray actor died: its node is gone (Ray: "), r["end_reason"]
 
 
+@pytest.mark.ray
 def test_the_server_marks_a_run_whose_actor_died_failed_and_keeps_its_laps(report):
     k = report["server"]["killed_run"]
     assert len(k["pids"]) == 1, k
@@ -156,6 +161,7 @@ def test_the_server_marks_a_run_whose_actor_died_failed_and_keeps_its_laps(repor
     assert k["laps"] and k["laps"][0] == 1  # committed laps stay
 
 
+@pytest.mark.ray
 def test_the_server_with_the_ray_executor_stores_a_lap_and_estops_a_run(report):
     s = report["server"]
     assert s["ray_connected"]

@@ -91,6 +91,7 @@ def test_a_lockstep_run_gives_the_same_samples_on_a_thread_as_in_a_process(store
     assert [x["time_s"] for x in la] == [x["time_s"] for x in lb]
 
 
+@pytest.mark.realtime
 def test_stop_ends_a_run_on_the_thread_executor(store, track, make_manager):
     m = make_manager("thread")
     threads_before = set(threading.enumerate())

@@ -132,6 +132,7 @@ def link():
     sim.stop()
 
 
+@pytest.mark.realtime
 def test_the_plant_measures_the_robots_clock_against_the_wall_clock(link):
     p, sim, plant = link
     assert plant.kept_up() is None  # no run yet
@@ -151,6 +152,7 @@ def test_the_plant_measures_the_robots_clock_against_the_wall_clock(link):
     assert plant.kept_up() == pytest.approx(st["robot_s"] / st["wall_s"])
 
 
+@pytest.mark.realtime
 def test_reset_stands_the_robot_where_it_is(link):
     p, sim, plant = link
     plant.reset()
@@ -165,6 +167,7 @@ def test_reset_stands_the_robot_where_it_is(link):
     assert sim.stats["commands"] > 50 and sim.stats["rejected"] == 0
 
 
+@pytest.mark.realtime
 def test_the_sim_ignores_a_command_with_a_bad_crc(link):
     p, sim, plant = link
     plant.reset()
@@ -180,6 +183,7 @@ def test_the_sim_ignores_a_command_with_a_bad_crc(link):
     assert abs(z[4]) < 0.05 and sim.plant.data.qpos[sim.plant.base_q + 2] > 0.3  # still standing
 
 
+@pytest.mark.realtime
 def test_end_run_leaves_the_robot_damped(link):
     p, sim, plant = link
     plant.reset()
@@ -190,6 +194,7 @@ def test_end_run_leaves_the_robot_damped(link):
 
 
 @pytest.mark.parametrize("lowlevel", ["model", "policy"])
+@pytest.mark.realtime
 def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline, lowlevel):
     """The whole hierarchy against `rollrace robot-sim` in its own process, as on the lab network,
     with either low level (policy: the shipped go2w_rl, taught standing starts for this)."""
@@ -223,6 +228,7 @@ def test_closed_loop_over_dds_drives_the_l_track(l_track, l_raceline, lowlevel):
     assert sim.returncode == 0 and " 0 rejected" in err, err
 
 
+@pytest.mark.realtime
 def test_a_silent_robot_ends_the_run_as_link_lost(link, l_track, l_raceline):
     p, sim, plant = link
     silenced = []
@@ -246,6 +252,7 @@ def test_a_silent_robot_ends_the_run_as_link_lost(link, l_track, l_raceline):
     assert t_silenced < sim_time < t_silenced + STATE_TIMEOUT_S + 10.0
 
 
+@pytest.mark.realtime
 def test_robot_sim_command_serves_and_reports(tmp_path):
     domain = next(_DOMAINS)
     exe = str(Path(sys.executable).with_name("rollrace"))

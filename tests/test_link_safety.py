@@ -64,6 +64,7 @@ def _hold(plant, p) -> JointTargets:
 # --------------------------------------------------------------------------- frozen content
 
 
+@pytest.mark.realtime
 def test_a_frozen_lowstate_tick_ends_the_run_as_link_lost_with_damping(link, l_track, l_raceline):
     p, sim, plant = link
     frozen = []
@@ -89,6 +90,7 @@ def test_a_frozen_lowstate_tick_ends_the_run_as_link_lost_with_damping(link, l_t
     assert not cmd.kp.any() and np.allclose(cmd.kd, p.dds.damping_kd)
 
 
+@pytest.mark.realtime
 def test_a_frozen_mocap_stamp_is_a_lost_link(link):
     p, sim, plant = link
     plant.reset()
@@ -133,6 +135,7 @@ def test_every_command_is_clamped_to_the_robots_limits():
     assert [e.kind for e in plant.pop_events()] == ["unsafe_target"]
 
 
+@pytest.mark.realtime
 def test_an_out_of_range_target_arrives_clamped_at_the_robot(link):
     p, sim, plant = link
     plant.reset()
@@ -178,6 +181,7 @@ def test_a_stop_while_connecting_aborts_promptly_with_a_clear_error():
     assert plant.stats["damping"] >= round(p.dds.damping_s / p.plant.dt)  # damping held for damping_s
 
 
+@pytest.mark.realtime
 def test_a_stop_during_stand_up_damps_and_aborts(link):
     _, sim, _ = link
     p = with_overrides(sim.params, {"dds": {"stand_s": 20.0}})  # a long stand-up to stop inside
@@ -196,6 +200,7 @@ def test_a_stop_during_stand_up_damps_and_aborts(link):
     _wait(lambda: sim.stats["damping"] > 0, what="the sim taking damping commands")
 
 
+@pytest.mark.realtime
 def test_a_stop_during_the_run_sends_damping_at_once(link):
     p, sim, plant = link
     stop = threading.Event()

@@ -392,6 +392,7 @@ def test_a_crashed_mpc_thread_fails_the_run_at_once_and_the_plant_gets_end_run(l
 # --- timing you can see, and lockstep runs the machine cannot change ------------------------
 
 
+@pytest.mark.realtime
 def test_a_realtime_run_reports_tick_lateness_plan_age_and_misses(l_track, l_raceline, mpcs):
     rows, timings = [], []
     res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1, clock="realtime", mpc=mpcs[True],
@@ -471,6 +472,7 @@ def test_lockstep_samples_do_not_depend_on_the_machine(l_track, l_raceline, mpcs
     assert not same(base, run(measured, SleepyMPC(mpcs[True])))
 
 
+@pytest.mark.realtime
 def test_a_realtime_run_primes_the_solver_before_its_clock_and_lockstep_does_not(l_track, l_raceline):
     mpc = MPC(P, roll=True)
     rt = RunLoop(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1, clock="realtime", mpc=mpc)

@@ -254,6 +254,7 @@ def test_natnet_source_says_what_is_wrong():
 # --------------------------------------------------------------------------- robot-sim --mocap natnet
 
 
+@pytest.mark.realtime
 def test_robot_sim_streams_natnet_beside_its_dds_topics():
     """The CLI as a lab runs it; the workstation's feed reads the standing robot through NatNet
     (pose at the start line, estimated speed ~0) while the DDS MocapState_ keeps coming."""
@@ -317,6 +318,7 @@ def test_robot_sim_streams_natnet_beside_its_dds_topics():
     assert silent is None and dds_after > 5  # NatNet silent, DDS on
 
 
+@pytest.mark.realtime
 def test_robot_sim_rejects_bad_natnet_options():
     exe = str(Path(sys.executable).with_name("rollrace"))
     for args, why in ((["--mocap", "vicon"], "unknown --mocap 'vicon'"),
@@ -399,6 +401,7 @@ def test_ros2_source_reads_a_real_ros2_publisher(ros2_python, tmp_path):
     print(f"\nROS 2 PoseStamped from rclpy: {len(poses)} poses, {rate:.0f} per second of wall time")
 
 
+@pytest.mark.realtime
 def test_dds_feed_reads_robot_sims_mocap_topic():
     from controller.link.sim import Go2WSimServer
 

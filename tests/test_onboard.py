@@ -216,6 +216,7 @@ def _workstation(tmp_path, domain, laps, **dds):
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT), out
 
 
+@pytest.mark.realtime
 def test_the_chain_drives_a_lap_with_the_policy_on_board(robot, tmp_path):
     domain, procs, logs, watch = robot
     ws, out = _workstation(tmp_path, domain, laps=1, plan_timeout_s=1.0)  # a loaded test machine's plans
@@ -237,6 +238,7 @@ def test_the_chain_drives_a_lap_with_the_policy_on_board(robot, tmp_path):
           f"{ended['plan_age_ms']}, gap {ended['plan_gap_ms']}")
 
 
+@pytest.mark.realtime
 def test_a_silent_workstation_is_braked_on_board_and_nothing_moves_when_it_returns(robot, tmp_path):
     domain, procs, logs, watch = robot
     timeout_s = 0.5
@@ -331,6 +333,7 @@ def _events(path):
 
 
 @pytest.mark.parametrize("fault", ["blackout", "sigkill"])
+@pytest.mark.realtime
 def test_a_link_fault_is_braked_on_board(split_network, tmp_path, fault):
     """A 2 s blackout of the robot's link (its interface down, then up), or the workstation
     killed: the robot brakes within its plan timeout + 0.2 s, never tips, and does not move when
@@ -407,6 +410,7 @@ def test_a_link_fault_is_braked_on_board(split_network, tmp_path, fault):
 # --------------------------------------------------------------------------- the whole chain, through the API
 
 
+@pytest.mark.realtime
 def test_the_whole_chain_through_the_api(tmp_path):
     """robot-sim streaming NatNet + `rollrace onboard` reading it + a run started through the
     server's API (go2w, on board, the pose from NatNet): 2 laps of the L-track from a standing start."""
@@ -472,6 +476,7 @@ def test_the_whole_chain_through_the_api(tmp_path):
           f"{ended['plan_age_ms']} ms, gap {ended['plan_gap_ms']} ms; robot-sim kept {kept.group(1)}%")
 
 
+@pytest.mark.realtime
 def test_the_api_takes_onboard_and_mocap_for_the_robot_only(tmp_path_factory):
     from support import api_client
 
@@ -499,6 +504,7 @@ def test_the_api_takes_onboard_and_mocap_for_the_robot_only(tmp_path_factory):
 
 
 @pytest.mark.parametrize("fault", ["freeze", "silence"])
+@pytest.mark.realtime
 def test_a_natnet_stream_that_freezes_or_stops_stops_the_robot(tmp_path, fault):
     """Motive hangs (its last frame repeated) or goes silent while both sides read it: the robot
     stops within the pose timeout (dds.state_timeout_s) + 0.2 s, never tips, does not move again;

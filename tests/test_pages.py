@@ -18,7 +18,7 @@ import pytest
 from browser import (HAVE_CHROMIUM, MAGIC, NO_CHROMIUM, SHOTS, Console, app_server, assert_cells_equal, download,
                      chromium, pixels)
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "pages-test-token"

@@ -270,6 +270,7 @@ def _near(img, rgb: str, tol: int = 40) -> int:
 
 
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+@pytest.mark.browser
 def test_saved_compare_report_reads_b_then_a_in_the_run_colours(downloads, tmp_path):
     """The compare report opened from disk in Chromium: the results and bins tables' columns lie
     B, A, delta from left to right, the headline line is shown, and the lap traces are drawn in

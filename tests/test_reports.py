@@ -392,6 +392,7 @@ def _scene_part(png) -> np.ndarray:
 
 
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+@pytest.mark.browser
 def test_saved_run_report_plays_the_3d_replay_from_disk(run_html, tmp_path):
     """Open the saved report from file:// in Chromium: the iframe's scene draws (track lines and
     robot, not a blank or still-fading canvas), moves, logs no errors, and nothing but the file

@@ -181,6 +181,7 @@ def test_stop_ends_a_run_and_keeps_its_laps(store, track, make_manager):
     assert len(store.get_samples(run["id"], lap=n_laps + 1, columns=["t"])["t"]) > 0
 
 
+@pytest.mark.realtime
 def test_estop_stops_running_and_queued_runs_at_once(store, track, make_manager):
     m = make_manager(max_concurrent_runs=2)
     a = m.start(track, "bicycle", True, 5)["id"]  # lockstep
@@ -199,6 +200,7 @@ def test_estop_stops_running_and_queued_runs_at_once(store, track, make_manager)
     assert store.get_run(c)["status"] == "stopped" and m.active_ids() == []
 
 
+@pytest.mark.realtime
 def test_the_concurrency_limit_queues_the_third_run(store, track, make_manager):
     m = make_manager(max_concurrent_runs=2)
     ids = [m.start(track, "bicycle", True, 1, realtime=True)["id"] for _ in range(3)]
@@ -414,6 +416,7 @@ def test_sigkill_of_a_run_process_fails_the_run_and_keeps_its_laps(store, track,
     assert m.wait(m.start(track, "bicycle", False, 1)["id"], 60)["status"] == "completed"
 
 
+@pytest.mark.realtime
 def test_estop_stops_every_run_process_while_another_process_holds_the_write_lock(store, track, make_manager):
     m = make_manager(max_concurrent_runs=2)
     a = m.start(track, "bicycle", True, 20)["id"]  # lockstep: a lap every second, written by the writer
@@ -441,6 +444,7 @@ def test_estop_stops_every_run_process_while_another_process_holds_the_write_loc
     assert all(t.is_alive() for t in m.threads())
 
 
+@pytest.mark.realtime
 def test_the_queue_is_bounded(store, track, tmp_path):
     from server.errors import TooBusy
 
@@ -460,6 +464,7 @@ def test_the_queue_is_bounded(store, track, tmp_path):
     assert m.processes() == {}
 
 
+@pytest.mark.realtime
 def test_thirty_concurrent_starts_fill_the_queue_exactly(store, track, tmp_path):
     """A run was neither reserved nor queued between its insert and its place in the queue: 30
     concurrent starts against a limit of 8 once accepted 14."""
@@ -487,6 +492,7 @@ def test_thirty_concurrent_starts_fill_the_queue_exactly(store, track, tmp_path)
         m.shutdown()
 
 
+@pytest.mark.realtime
 def test_a_second_manager_on_the_same_database_spares_the_live_runs_of_the_first(store, track, tmp_path):
     from server.db.store import Store
 
@@ -530,6 +536,7 @@ def test_health_is_ok_with_the_database_and_every_thread(store, make_manager):
     assert h["status"] == "ok" and h["reason"] is None and h["db"]["ok"] and h["db"]["dialect"] == "sqlite"
 
 
+@pytest.mark.realtime
 def test_shutdown_reaps_every_run_process(store, track, tmp_path):
     m = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=tmp_path))
     ids = [m.start(track, "bicycle", True, 20, realtime=True)["id"] for _ in range(2)]
@@ -546,6 +553,7 @@ def test_shutdown_reaps_every_run_process(store, track, tmp_path):
     assert [store.get_run(i)["status"] for i in ids] == ["stopped", "stopped"]
 
 
+@pytest.mark.realtime
 def test_live_samples_carry_the_loops_timing_and_the_stored_ones_do_not(store, track, make_manager):
     m = make_manager()
     sub = m.live.subscribe(None, maxlen=100_000)

@@ -22,7 +22,7 @@ import pytest
 from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server, chromium
 from support import finished_runs
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "run-analysis-token"

@@ -268,6 +268,7 @@ def test_the_read_cache_never_serves_a_deleted_or_retagged_run(client):
 
 
 # --------------------------------------------------------------------------- a live run, a real one
+@pytest.mark.realtime
 def test_a_live_run_is_refused_until_it_has_ended(client):
     if _store(client).dialect != "sqlite":
         pytest.skip("one real run is enough: the rule is the API's, the same on both backends")

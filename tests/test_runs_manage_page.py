@@ -11,7 +11,7 @@ import pytest
 
 from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server, chromium
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "runs-page-token"

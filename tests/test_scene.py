@@ -161,6 +161,7 @@ def test_robot_follows_a_sample_and_the_trail_grows(env):
 def test_control_needs_the_token_and_a_live_run_is_followed(env):
     """A live run moves the robot and grows the trail (the pose rate: `rollrace bench scene`)."""
     sc = env.scene
+@pytest.mark.realtime
     store = env.store
     n_runs = len(store.list_runs())
     with pytest.raises(ControlError):
@@ -436,6 +437,7 @@ def test_browser_renders_the_relayed_live_view(env, http):
     # a lap's worth of telemetry along the stored raceline, |LTR| rising and falling
     rl = env.raceline
     k = np.arange(0, int(0.8 * len(rl.x)))
+@pytest.mark.browser
     ltr = 0.9 * np.sin(np.pi * k / len(k)) ** 2
     samples = [fake_sample(float(rl.t[i]), float(rl.x[i]), float(rl.y[i]), float(rl.psi[i]), -0.12 * ltr[j],
                            float(rl.v[i]), float(ltr[j]), loads=(30, 70, 25, 65))
@@ -500,6 +502,7 @@ def test_browser_edits_a_track_by_mouse(env, http, stored_octagon):
     before = set(editor.server.get_clients())
     with chromium() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
+@pytest.mark.browser
         # Chromium's notice for the Viser client's own pointer handling during the drag
         console = Console(page, ignore=(PASSIVE_LISTENER,))
         page.goto(f"http://{http}/viser/editor/", wait_until="load", timeout=30_000)

@@ -21,9 +21,12 @@ import threading
 import time
 
 import httpx
+import pytest
 from support import wait_until
 
 from server.process import free_port, kill, start_server
+
+pytestmark = pytest.mark.realtime
 
 TOKEN = "shutdown-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -238,6 +238,7 @@ def test_the_app_builds_without_importing_ray(tmp_path):
     assert p.returncode == 0, p.stderr
 
 
+@pytest.mark.ray
 def test_the_default_launcher_runs_a_posted_study_on_ray_in_a_loopback_namespace(tmp_path):
     """The server's default (ROLLRACE_STUDY_EXECUTOR=ray): the driver process starts a local
     Ray, which listens on every interface, so only inside a namespace that has loopback alone."""

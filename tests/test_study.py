@@ -232,6 +232,7 @@ def _complete(part: dict) -> None:
     assert all(r["status"] == "completed" and r["timed_laps"] == 1 and r["samples"] > 100 for r in runs)
 
 
+@pytest.mark.ray
 def test_two_node_study_stores_8_runs_and_the_parquet_file(cluster):
     import pyarrow.parquet as pq
 
@@ -246,6 +247,7 @@ def test_two_node_study_stores_8_runs_and_the_parquet_file(cluster):
     assert all(r["peak_lateral_accel_mps2"] > 0 and r["mean_lap_time_s"] > 0 for r in rows)
 
 
+@pytest.mark.ray
 def test_killing_the_second_node_mid_study_still_gives_exactly_8_runs(cluster):
     _, data = cluster
     part = data["node_kill"]
@@ -255,6 +257,7 @@ def test_killing_the_second_node_mid_study_still_gives_exactly_8_runs(cluster):
     assert part["summary"]["failed"] == 0
 
 
+@pytest.mark.ray
 def test_resume_after_the_driver_was_killed_runs_only_the_missing_points(cluster):
     _, data = cluster
     part = data["resume"]

@@ -19,7 +19,7 @@ import pytest
 
 from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, assert_cells_equal, chromium, pixels, serve
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
 
 TOKEN = "study-page-token"

@@ -20,7 +20,7 @@ from browser import (HAVE_CHROMIUM, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Consol
 from server.reports.robot_view import quat_yaw_roll
 from support import finished_runs
 
-pytestmark = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 TOKEN = "replay-operator-token"
 COLS = ("t", "x", "y", "psi", "theta", "theta_star", "v", "ltr", "lap")
 ANGLES = ("psi", "theta", "theta_star")
