@@ -3,9 +3,12 @@
 // delta time, track maps (with the track's edges and direction) and sector times; both LTRs by
 // kind (formula and contact) side by side; the runs' events. Tables put B (the baseline) first.
 import { CONFIG, RUN_REPORTS, api, el, errorText, metricDigits, num, numCell, pct, rollText, showMsg } from "./api.js";
-import { COLORS, colorScale, legendBar, linkGroup, mapOverlay, overlayPlot, scatterPlot, watchSize } from "./charts.js";
+import { legendBar, scatterPlot } from "./canvas_plots.js";
+import { linkGroup, overlayPlot, watchSize } from "./charts.js";
+import { COLORS, colorScale } from "./colors.js";
 import { edgedTrackMap, outlineBounds } from "./compare_charts.js";
 import { CHANNELS, RunTrace, completedSamples, deltaTime, interp } from "./laps.js";
+import { mapOverlay } from "./track_maps.js";
 
 const $ = (id) => document.getElementById(id);
 const q = new URLSearchParams(location.search);

@@ -1,7 +1,9 @@
-// Canvas drawing of the compare pages beyond charts.js: a track map with both edges, the
-// start line and the direction of travel under a colored path; the diverging gain/loss
-// scale of delta time and its legend; overlaid histograms as shares of samples.
-import { COLORS, decimals, legendRow, mapView, prepare, ticks } from "./charts.js";
+// Canvas drawing of the compare pages beyond canvas_plots.js and track_maps.js: a track map
+// with both edges, the start line and the direction of travel under a colored path; the
+// diverging gain/loss scale of delta time and its legend; overlaid histograms as shares of samples.
+import { decimals, legendRow, prepare, ticks } from "./canvas_plots.js";
+import { COLORS } from "./colors.js";
+import { mapView } from "./track_maps.js";
 
 const INK = COLORS.text, AXIS = COLORS.axis, GRID = COLORS.grid;
 
@@ -62,7 +64,7 @@ function ring(ctx, pts, X, Y) {
 
 // The track (surface between its edges, both edges, the start line and an arrow along the
 // direction of travel) with `path` {x, y, c} colored by scale.color(c) on top. Returns the
-// map's projection (charts.js mapView), for markers on a layer above it (mapOverlay).
+// map's projection (track_maps.js mapView), for markers on a layer above it (mapOverlay).
 export function edgedTrackMap(canvas, { outline, path, scale, box, empty = "no samples" }) {
   const { ctx, w, h } = prepare(canvas);
   const view = mapView(w, h, box || outlineBounds([outline], [path]), 20);

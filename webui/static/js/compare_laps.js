@@ -3,9 +3,10 @@
 // the lap table with sectors and theoretical bests, histograms per run, the tracks' edges).
 // The page's state lives in its address (?runs=&laps=&ref=&channel=&hist=&sectors=).
 import { api, el, errorText, num, numCell, rollText, showMsg } from "./api.js";
-import { linkGroup, mapOverlay, overlayPlot, watchSize } from "./charts.js";
+import { linkGroup, overlayPlot, watchSize } from "./charts.js";
 import { deltaLegend, deltaScale, edgedTrackMap, histogramPlot, outlineBounds, shadePicker } from "./compare_charts.js";
 import { interp } from "./laps.js";
+import { mapOverlay } from "./track_maps.js";
 
 const $ = (id) => document.getElementById(id);
 const SYNC = "compare-laps"; // the traces and the delta time share one cursor and x zoom
@@ -35,7 +36,7 @@ const state = {
 let data = null;
 let pending = 0;
 const link = linkGroup(SYNC);
-let layer = null;    // the map's marker layer (charts.js mapOverlay)
+let layer = null;    // the map's marker layer (track_maps.js mapOverlay)
 let mapTrace = null; // the mapped lap on the grid: {s, x, y, dt, label}
 const CURSOR_HINT = "Move over a plot or the map: where the mapped lap is at that distance, and its Δt.";
 

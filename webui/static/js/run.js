@@ -1,9 +1,12 @@
 // One run: status (live over the WebSocket while it runs), summary, laps, plots, reports.
 import { CONFIG, LIVE, api, el, errorText, metricDigits, num, numCell, rollText, showMsg, when } from "./api.js";
-import { COLORS, bounds, colorScale, legendBar, livePlot, overlayPlot, trackMap, watchSize } from "./charts.js";
+import { legendBar } from "./canvas_plots.js";
+import { livePlot, overlayPlot, watchSize } from "./charts.js";
+import { COLORS, colorScale } from "./colors.js";
 import { CHANNELS, RunTrace } from "./laps.js";
 import { runReplay } from "./replay.js";
 import { SYNC, runCursor } from "./run_cursor.js";
+import { bounds, trackMap } from "./track_maps.js";
 
 const $ = (id) => document.getElementById(id);
 const runId = Number((location.pathname.match(/\/runs\/(\d+)/) || [])[1]);

@@ -4,8 +4,9 @@
 // the nearest point of that lap; a readout lists every plotted lap's values at the cursor; the
 // part of the lap the plots are zoomed on is highlighted on the map.
 import { el } from "./api.js";
-import { linkGroup, mapOverlay } from "./charts.js";
+import { linkGroup } from "./charts.js";
 import { interp } from "./laps.js";
+import { mapOverlay } from "./track_maps.js";
 
 export const SYNC = "run";
 export const CURSOR_COLOR = "#1f2933"; // the reference lap at the cursor's distance (a ring)

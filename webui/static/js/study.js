@@ -2,7 +2,9 @@
 // one axis (lines) or two (heatmaps), roll ON vs OFF, and its runs with links to each run and
 // to the compare page for any two.
 import { CONFIG, abPair, api, badge, el, errorText, metricDigits, num, numCell, rollText, showMsg, when } from "./api.js";
-import { COLORS, colorScale, heatmap, legendBar, overlayPlot, watchSize } from "./charts.js";
+import { heatmap, legendBar } from "./canvas_plots.js";
+import { overlayPlot, watchSize } from "./charts.js";
+import { COLORS, colorScale } from "./colors.js";
 
 const $ = (id) => document.getElementById(id);
 const studyId = Number((location.pathname.match(/\/studies\/(\d+)/) || [])[1]);
