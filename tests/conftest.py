@@ -14,9 +14,12 @@ def pytest_runtest_setup(item):
     check_item(item)  # a test that drives a browser, Ray or the wall clock carries its tier's marker
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser():
-    """One Chromium for the whole session (each test opens its own pages or contexts in it)."""
+    """Chromium for a module's browser tests. Not one per session: a running Playwright (sync API)
+    holds an event loop in the main thread, so every later test's asyncio.run() and another
+    Chromium with other flags (tests/test_reports.py) would fail until it closes."""
+    pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
     from browser import chromium
 
     with chromium() as b:

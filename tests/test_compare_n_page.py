@@ -10,7 +10,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from browser import (HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server, assert_cells_equal, chromium, pixels,
+from browser import (HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server, assert_cells_equal, pixels,
                      wait_until)
 from support import finished_runs
 
@@ -47,12 +47,6 @@ def server(tmp_path_factory):
         assert api.post(f"/api/runs/{rid}/stop").json()["status"] == "stopped"
         runs["no_lap"] = rid
         yield url, api, runs
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 def _api_of_page(page, api):

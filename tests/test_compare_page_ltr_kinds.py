@@ -7,7 +7,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server, assert_cells_equal, chromium
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server, assert_cells_equal
 from support import finished_runs
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
@@ -20,12 +20,6 @@ TOKEN = "ltr-kinds-page-token"
 def base_url(tmp_path_factory):
     with app_server(tmp_path_factory.mktemp("kinds-page"), TOKEN) as (url, _app):
         yield url
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 @pytest.fixture(scope="module")

@@ -34,7 +34,7 @@ import pytest
 
 from browser import (HAVE_CHROMIUM, MAGIC, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Console, app_server,
                      assert_cells_equal, assert_not_blank, camera_ready, canvas_image, changed_fraction, download,
-                     chromium, project, wait_until)
+                     project, wait_until)
 
 pytestmark = [pytest.mark.browser, pytest.mark.realtime, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
@@ -53,12 +53,6 @@ LIVE_VIEWPORT = {"width": 1100, "height": 720}
 def live(tmp_path_factory):
     with app_server(tmp_path_factory.mktemp("e2e"), TOKEN) as (url, app):
         yield url, app
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 def _new_viser_client(server, before: set, timeout: float = 30.0):

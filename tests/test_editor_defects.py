@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from browser import (HAVE_CHROMIUM, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Console, app_server, camera_ready,
-                     chromium, project, wait_until)
+                     project, wait_until)
 from test_scene import edit_session
 from webui.editor_draw import draw_raceline
 from webui.secret_field import DOT, SecretField, token_source, unmask
@@ -31,13 +31,6 @@ browser_only = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 def app(tmp_path_factory):
     with app_server(tmp_path_factory.mktemp("defects"), TOKEN) as (url, app):
         yield SimpleNamespace(url=url, app=app, editor=app.state.viser.editor, store=app.state.rollrace.store)
-
-
-@pytest.fixture(scope="module")
-def browser():
-    pytest.importorskip("playwright.sync_api")
-    with chromium() as b:
-        yield b
 
 
 def ray_to(x, y):

@@ -41,8 +41,9 @@ SERVER_RANKS: tuple[tuple[str, ...], ...] = (
     ("api",),
     ("app",),
 )
-# webui talks to the server's services, never to its database.
-FORBIDDEN = {"webui": ("server.db",)}
+# webui talks to the server's services, never to its database; the routes (server.api) reach
+# the store and the reports through server.services only (errors and settings they may use).
+FORBIDDEN = {"webui": ("server.db",), "server.api": ("server.db", "server.reports")}
 
 
 def module_files(root: Path) -> dict[str, Path]:
@@ -117,9 +118,10 @@ def violations(graph: dict[str, set[str]]) -> list[str]:
             if LAYERS.index(ttop) > LAYERS.index(top):
                 bad.append(f"upward import: {mod} -> {t} ({top} is below {ttop})")
                 continue
-            for prefix in FORBIDDEN.get(top, ()):
-                if t == prefix or t.startswith(prefix + "."):
-                    bad.append(f"forbidden import: {mod} -> {t}")
+            for scope, prefixes in FORBIDDEN.items():
+                if mod == scope or mod.startswith(scope + "."):
+                    bad += [f"forbidden import: {mod} -> {t}" for prefix in prefixes
+                            if t == prefix or t.startswith(prefix + ".")]
             if ttop != top or top not in ("controller", "server"):
                 continue
             ranks = CONTROLLER_RANKS if top == "controller" else SERVER_RANKS
@@ -223,3 +225,114 @@ def test_the_check_fails_on_sideways_imports_and_cycles(tmp_path):
     assert "import cycle: controller.raceline.files -> controller.raceline.solve" in bad
     assert any(b.startswith("upward import inside controller: controller.mpc.solver") for b in bad)
     assert any(b.startswith("upward import inside controller: controller.params") for b in bad)
+
+
+# --- webui holds no Store ------------------------------------------------------------------------
+# Beyond its imports: webui reads through server.services.reads.Reads and writes through the
+# services, so no name or attribute `store` appears in its source, and a Store method is called
+# only where Reads offers it, on the read service (a receiver named `reads`).
+STORE_WORDS = ("run", "track", "raceline", "sample", "lap", "stud", "point", "transaction")
+
+
+def _methods(paths, keep=lambda cls: True) -> set[str]:
+    out = set()
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.ClassDef) and keep(node.name):
+                out |= {f.name for f in node.body if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+                        and not f.name.startswith("_")}
+    return out
+
+
+def store_methods(root: Path) -> set[str]:
+    """The public methods of server.db's classes that touch stored rows (by name)."""
+    return {m for m in _methods((root / "server" / "db").rglob("*.py")) if any(w in m for w in STORE_WORDS)}
+
+
+def store_uses(root: Path) -> list[str]:
+    """Every place in webui's source that holds a store or calls a Store method past Reads."""
+    methods = store_methods(root)
+    reads = _methods([root / "server" / "services" / "reads.py"], keep=lambda cls: cls == "Reads")
+    bad = []
+    for path in sorted((root / "webui").rglob("*.py")):
+        where = path.relative_to(root).as_posix()
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            named = (node.id if isinstance(node, ast.Name) else node.arg if isinstance(node, ast.arg)
+                     else node.attr if isinstance(node, ast.Attribute) else None)
+            if named in ("store", "_store"):
+                bad.append(f"a store in webui: {where}:{node.lineno} ({named})")
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in methods:
+                recv = node.func.value
+                last = recv.attr if isinstance(recv, ast.Attribute) else getattr(recv, "id", None)
+                if not (node.func.attr in reads and last == "reads"):
+                    bad.append(f"a Store method in webui: {where}:{node.lineno} ({ast.unparse(node.func)})")
+    return bad
+
+
+def test_webui_holds_no_store_and_calls_no_store_method():
+    assert {"get_run", "list_runs", "create_track", "update_track", "save_raceline"} <= store_methods(ROOT)
+    assert store_uses(ROOT) == []
+
+
+def test_the_store_check_fails_on_a_planted_store_use(tmp_path):
+    root = _tree(tmp_path, {
+        "server/db/store.py": """
+            class Store:
+                def get_run(self, run_id): ...
+                def create_track(self, name, data): ...
+                def close(self): ...
+            """,
+        "server/services/reads.py": """
+            class Reads:
+                def get_run(self, run_id):
+                    return self._store.get_run(run_id)
+            """,
+        "webui/scene.py": """
+            class LiveScene:
+                def __init__(self, reads, manager):
+                    self.reads, self.manager = reads, manager
+
+                def good(self):
+                    self.manager.close()  # not a stored row's method
+                    return self.reads.get_run(1)
+
+                def bad(self, db):
+                    db.create_track("x", {})  # a Store method past the read service
+                    return self.reads.create_track("y", {})  # not one Reads offers
+            """,
+        "webui/replay.py": """
+            def rows(live):
+                return live.store.get_run(1)
+            """,
+    })
+    bad = store_uses(root)
+    assert "a Store method in webui: webui/scene.py:11 (db.create_track)" in bad
+    assert "a Store method in webui: webui/scene.py:12 (self.reads.create_track)" in bad
+    assert "a store in webui: webui/replay.py:3 (store)" in bad
+    assert "a Store method in webui: webui/replay.py:3 (live.store.get_run)" in bad
+    assert len(bad) == 4  # the good calls pass
+
+
+def test_the_check_fails_when_a_route_reaches_past_the_services(tmp_path):
+    root = _tree(tmp_path, {
+        "server/errors.py": "",
+        "server/settings.py": "",
+        "server/db/__init__.py": "",
+        "server/db/models.py": "",
+        "server/reports/__init__.py": "",
+        "server/services/__init__.py": "",
+        "server/services/runs.py": "from server.db.models import X\n",  # the services may
+        "server/api/__init__.py": "",
+        "server/api/runs.py": """
+            from server.errors import NotFound
+            from server.services.runs import X
+            from server.settings import Settings
+            def report():
+                from server.reports import build
+            """,
+        "server/api/live.py": "from server.db.models import TERMINAL_STATUSES\n",
+        "server/app.py": "from server.db.models import X\n",  # the composition root may
+    })
+    bad = violations(import_graph(root))
+    assert bad == ["forbidden import: server.api.live -> server.db.models",
+                   "forbidden import: server.api.runs -> server.reports"]

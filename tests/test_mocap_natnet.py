@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from natnet import NatNetClient
+from support import kept_up_or_skip
 
 from controller.link.mocap import MocapError, open_source
 from controller.link.mocap_feed import MocapFeed
@@ -127,6 +128,7 @@ def test_mocap_spec_strings():
 
 
 @pytest.mark.parametrize("multicast", [True, False], ids=["multicast", "unicast"])
+@pytest.mark.realtime
 def test_the_real_natnet_client_decodes_our_server(multicast):
     cfg = natnet_config(multicast)
     frames, models = [], []
@@ -175,6 +177,7 @@ def test_the_real_natnet_client_decodes_our_server(multicast):
 
 
 @pytest.mark.parametrize("multicast,body", [(True, "go2w"), (False, "1")], ids=["multicast-by-name", "unicast-by-id"])
+@pytest.mark.realtime
 def test_natnet_source_delivers_poses_at_the_stated_rate(multicast, body):
     cfg = natnet_config(multicast)
     with Pump(NatNetServer(cfg)) as pump:
@@ -191,15 +194,20 @@ def test_natnet_source_delivers_poses_at_the_stated_rate(multicast, body):
         finally:
             src.close()
     assert first is not None and last.frame > first.frame
-    rate = (last.frame - first.frame) / (last.received - first.received)
-    print(f"\nNatNet poses delivered: {rate:.1f} per second of wall time ({src.where()})")
-    assert 80 < rate < 120
+    wall = last.received - first.received
+    rate = (last.frame - first.frame) / wall
+    # The pump is a thread on a busy machine: judge the delivered rate against the share of the
+    # wall clock its stamps kept (a machine too slow for that skips, saying so).
+    kept = kept_up_or_skip((last.stamp - first.stamp) / wall, "the NatNet pump")
+    print(f"\nNatNet poses delivered: {rate:.1f} per second of wall time, the pump kept {kept:.0%} ({src.where()})")
+    assert 80 * kept < rate < 120
     assert src.counts["invalid"] == src.counts["lost"] == src.counts["errors"] == 0
     pos, quat = pump.truth[round(last.stamp, 6)]
     assert np.linalg.norm(last.position - pos) < 6 * NOISE_M
     assert angle_between(last.quaternion, quat) < 8 * NOISE_RAD
 
 
+@pytest.mark.realtime
 def test_natnet_source_drops_and_counts_frames_with_tracking_invalid():
     cfg = natnet_config()
     with Pump(NatNetServer(cfg)) as pump:
@@ -218,6 +226,7 @@ def test_natnet_source_drops_and_counts_frames_with_tracking_invalid():
             assert src.newest() is not None
 
 
+@pytest.mark.realtime
 def test_natnet_source_sees_a_frozen_and_a_silent_server():
     cfg = natnet_config()
     with Pump(NatNetServer(cfg)) as pump:
@@ -238,6 +247,7 @@ def test_natnet_source_sees_a_frozen_and_a_silent_server():
             assert src.newest() is None
 
 
+@pytest.mark.realtime
 def test_natnet_source_says_what_is_wrong():
     cfg = natnet_config()
     t0 = time.monotonic()

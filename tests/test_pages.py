@@ -16,7 +16,7 @@ import httpx
 import pytest
 
 from browser import (HAVE_CHROMIUM, MAGIC, NO_CHROMIUM, SHOTS, Console, app_server, assert_cells_equal, download,
-                     chromium, pixels)
+                     pixels)
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
@@ -28,12 +28,6 @@ TOKEN = "pages-test-token"
 def base_url(tmp_path_factory):
     with app_server(tmp_path_factory.mktemp("pages"), TOKEN) as (url, _app):
         yield url
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 def test_dashboard_run_compare_walkthrough(base_url, browser):

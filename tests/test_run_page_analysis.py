@@ -19,7 +19,7 @@ import httpx
 import numpy as np
 import pytest
 
-from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server, chromium
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server
 from support import finished_runs
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
@@ -69,12 +69,6 @@ def app(tmp_path_factory):
         api = httpx.Client(base_url=url, timeout=60)
         runs = finished_runs(api, plants=("bicycle",), laps=2, headers={"Authorization": f"Bearer {TOKEN}"})
         yield url, api, {roll: rid for (_plant, roll), rid in runs.items()}
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 class Run:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server, chromium
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, app_server
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
@@ -30,12 +30,6 @@ def served(tmp_path_factory):
             tags = [t for t, every in (("wind", 3), ("tyres:new", 5)) if i % every == 0]
             store.update_run(rid, notes=f"seeded run {i}" if i % 4 == 0 else "", tags=tags)
         yield url, httpx.Client(base_url=url, timeout=30)
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 def _ids(api, query: str = "") -> tuple[list[int], int]:

@@ -24,6 +24,8 @@ from controller.raceline.files import raceline_to_dict
 from controller.track.geometry import track_from_dict
 from server.db.store import Store
 from server.services import JobManager, RunManager
+from server.services.reads import Reads
+from server.services.tracks import TrackService
 from server.reports.robot_view import quat_yaw_roll
 from server.reports.draw import track_lines
 from webui.run_control import ControlError
@@ -44,7 +46,7 @@ def env(tmp_path_factory, l_raceline):
     store.save_raceline(track["id"], raceline_to_dict(l_raceline), l_raceline.lap_time_s)
     manager = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=tmp))
     jobs = JobManager(store, manager.racelines)
-    scene = LiveScene(store, manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
+    scene = LiveScene(Reads(store), TrackService(store), manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
                       operator_token=TOKEN, port=0, render_unwatched=True).start()
     yield SimpleNamespace(store=store, manager=manager, jobs=jobs, scene=scene, track_id=track["id"],
                           raceline=l_raceline)
@@ -95,8 +97,8 @@ def test_track_and_raceline_are_drawn(env):
     # the slowest and the fastest points get the two ends of the color ramp
     v = np.asarray(env.raceline.v)
     assert not np.array_equal(rl.colors[int(np.argmin(v)), 0], rl.colors[int(np.argmax(v)), 0])
-    assert f"{v.max():.2f}" in sc._speed_legend.content
-    assert sc._track_dd.value == f"L-track (#{env.track_id})"
+    assert f"{v.max():.2f}" in sc.panel.speed_legend.content
+    assert sc.panel.track_dd.value == f"L-track (#{env.track_id})"
 
 
 def test_a_stored_raceline_of_other_geometry_is_not_drawn(env):
@@ -122,7 +124,7 @@ def test_robot_follows_a_sample_and_the_trail_grows(env):
     publish_samples(env.manager, FAKE_RUN, [fake_sample(0.0, x, y, psi, theta, loads=(20, 60, 30, 70))])
     wait_until(lambda: abs(trunk.position[0] - x) < 1e-6 and abs(trunk.position[1] - y) < 1e-6,
                timeout=30.0, what="the robot at the published sample")
-    assert sc.run_id == FAKE_RUN
+    assert sc.model.run_id == FAKE_RUN
     # trunk orientation: yaw psi, roll theta; trunk height puts the tires on the floor
     assert np.allclose(trunk.wxyz, quat_yaw_roll(psi, theta), atol=1e-6)
     assert 0.3 < trunk.position[2] < 0.6
@@ -147,15 +149,16 @@ def test_robot_follows_a_sample_and_the_trail_grows(env):
     assert len(chunks) >= 1 and all(len(c.points) == TRAIL_CHUNK for c in chunks)
     first, last = chunks[0].colors[1, 0], chunks[-1].colors[-1, 1]
     assert first[1] > first[0] and last[0] > last[1]  # green at |LTR| ~ 0, red near 1
-    assert sc.wheel_angle != 0.0  # the wheels spun by v / r
+    assert sc.model.wheel_angle != 0.0  # the wheels spun by v / r
     # plots at 10 Hz
-    wait_until(lambda: len(sc._plots["ltr"].data[0]) > 50, timeout=30.0, what="the LTR plot")
-    t_plot, ltr_plot = sc._plots["ltr"].data
+    wait_until(lambda: len(sc.panel.plots["ltr"].data[0]) > 50, timeout=30.0, what="the LTR plot")
+    t_plot, ltr_plot = sc.panel.plots["ltr"].data
     assert t_plot[-1] == pytest.approx(0.02 * n) and ltr_plot[-1] == pytest.approx((n - 1) / n)
-    assert "θ*" in sc._readout.content
+    assert "θ*" in sc.panel.readout.content
     env.manager.live.publish_final(FAKE_RUN, "completed")
-    wait_until(lambda: sc.run_final is not None, timeout=30.0, what="the final message")
-    assert "completed" in sc._status.content
+    wait_until(lambda: sc.model.run_final is not None, timeout=30.0, what="the final message")
+    wait_until(lambda: "completed" in sc.panel.status.content, timeout=30.0, what="the status shown")
+    assert "completed" in sc.model.status_md()
 
 
 def test_control_needs_the_token_and_a_live_run_is_followed(env):
@@ -172,24 +175,27 @@ def test_control_needs_the_token_and_a_live_run_is_followed(env):
 
     run = sc.start_run(TOKEN, "bicycle", True, 2, v_max=2.5, realtime=True)
     assert store.get_run(run["id"])["v_max"] == pytest.approx(2.5)
-    assert sc.run_id == run["id"]
-    wait_until(lambda: sc.stats["samples"] > 0 and sc.latest is not None and sc.latest.get("t", 0) > 0.3,
+    assert sc.model.run_id == run["id"]
+    m = sc.model
+    wait_until(lambda: m.stats["samples"] > 0 and m.latest is not None and m.latest.get("t", 0) > 0.3,
                timeout=60.0, what="the run's telemetry")
-    u0, s0, trail0 = sc.robot.updates, sc.stats["samples"], sc.trail_segments
+    u0, s0, trail0 = sc.robot.updates, m.stats["samples"], sc.trail_segments
     # The run keeps streaming: poses, samples and trail points keep coming (the time-out only bounds a hang).
-    wait_until(lambda: sc.robot.updates - u0 >= 10 and sc.stats["samples"] - s0 >= 50
+    wait_until(lambda: sc.robot.updates - u0 >= 10 and m.stats["samples"] - s0 >= 50
                and sc.trail_segments > trail0 + 20, timeout=60.0, what="ten more poses, 50 samples, 20 trail points")
     assert store.get_run(run["id"])["status"] == "running"
     # The robot stands at the latest pose once the view catches up (pose updates are throttled).
     trunk = node(sc, sc.robot.trunk_name)
-    wait_until(lambda: math.hypot(trunk.position[0] - sc.latest["x"], trunk.position[1] - sc.latest["y"]) < 0.15,
+    wait_until(lambda: math.hypot(trunk.position[0] - m.latest["x"], trunk.position[1] - m.latest["y"]) < 0.15,
                timeout=30.0, what="the robot near the latest sample")
-    assert sc._arrows is None or not sc._arrows.visible  # the bicycle reports no wheel loads
-    assert "not reported" in sc._notes.content
+    assert not m.loads_reported  # the bicycle reports no wheel loads
+    assert sc.arrows.handle is None or not sc.arrows.handle.visible
+    assert "not reported" in m.notes_md() and "not reported" in sc.panel.notes.content
     stopped = sc.stop_run(TOKEN)
     assert stopped["status"] == "stopped"
-    wait_until(lambda: sc.run_final is not None, timeout=30.0, what="the final message")
-    assert "stopped" in sc._status.content
+    wait_until(lambda: m.run_final is not None, timeout=30.0, what="the final message")
+    wait_until(lambda: "stopped" in sc.panel.status.content, timeout=30.0, what="the status shown")
+    assert "stopped" in m.status_md()
 
 
 # --- editor -----------------------------------------------------------------------------------
@@ -336,7 +342,7 @@ def test_editor_points_validity_save_and_raceline(env, session):
     stored = env.store.get_track_by_name("octagon")
     assert stored is not None and stored["id"] == row["id"]
     assert stored["data"]["width_m"] == 1.0 and len(stored["data"]["points"]) == 8
-    assert any("octagon" in o for o in env.scene._track_dd.options)
+    assert any("octagon" in o for o in env.scene.panel.track_dd.options)
     assert not ed.dirty
 
     # raceline job with a progress bar, drawn colored by speed
@@ -443,8 +449,8 @@ def test_browser_renders_the_relayed_live_view(env, http):
                            float(rl.v[i]), float(ltr[j]), loads=(30, 70, 25, 65))
                for j, i in enumerate(k)]
     publish_samples(env.manager, FAKE_RUN + 1, samples)
-    wait_until(lambda: sc.run_id == FAKE_RUN + 1 and sc.latest is not None
-               and sc.latest.get("t") == samples[-1]["t"], timeout=30.0, what="the telemetry")
+    wait_until(lambda: sc.model.run_id == FAKE_RUN + 1 and sc.model.latest is not None
+               and sc.model.latest.get("t") == samples[-1]["t"], timeout=30.0, what="the telemetry")
     n_clients = len(sc.server.get_clients())
     SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
     with chromium() as browser:

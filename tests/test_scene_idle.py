@@ -13,7 +13,9 @@ import pytest
 from support import wait_until
 
 from server.db.store import Store
+from server.services.reads import Reads
 from server.services.run_manager import RunManager
+from server.services.tracks import TrackService
 from webui.scene import LiveScene
 
 TRACK = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
@@ -30,14 +32,14 @@ def test_unwatched_telemetry_is_kept_but_not_drawn_until_a_client_connects(tmp_p
     store = Store(f"sqlite:///{tmp_path}/t.db")
     store.create_track("L-track", TRACK)
     manager = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path))
-    scene = LiveScene(store, manager, None, SimpleNamespace(viser_port=0, operator_token=None),
+    scene = LiveScene(Reads(store), TrackService(store), manager, None, SimpleNamespace(viser_port=0, operator_token=None),
                       operator_token="t", port=0, editor=False).start()
     stop = threading.Event()
     viewer = None
     try:
         for k in range(50):
             manager.live.publish(FAKE_RUN, {"type": "sample", "run_id": FAKE_RUN, "lap": 1, "sample": _sample(0.02 * k, 0.01 * k)})
-        wait_until(lambda: scene.stats["samples"] >= 50, timeout=30.0, what="the samples taken in")
+        wait_until(lambda: scene.model.stats["samples"] >= 50, timeout=30.0, what="the samples taken in")
         renders = scene.stats["renders"]
         threading.Event().wait(0.5)  # 15 render periods at 30 Hz
         assert scene.stats["renders"] == renders, "drawn for nobody"

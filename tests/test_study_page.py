@@ -17,7 +17,7 @@ import httpx
 import pyarrow.parquet as pq
 import pytest
 
-from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, assert_cells_equal, chromium, pixels, serve
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, assert_cells_equal, pixels, serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
@@ -51,12 +51,6 @@ def site(tmp_path_factory):
         prep = prepare(tmp / "s.toml", settings.database_url, tmp / "data" / "racelines")
         assert run_study(prep, "sequential", parquet=tmp / "s.parquet")["status"] == "completed"
         yield url, prep.study["id"]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 def test_a_finished_studys_page_shows_progress_chart_and_runs(site, browser):

@@ -129,7 +129,7 @@ def test_a_finished_run_replays_in_the_live_view(app):
         page.wait_for_timeout(300)
         check_shown(page, replay, data, replay.t)
         # the live robot and trail are hidden for this browser only
-        assert all(h.visible is False for h in replay._hidden)
+        assert all(h.visible is False for h in replay.hidden_live)
         page.get_by_role("button", name="Back to live").click()
         wait_until(lambda: replay.samples is None, timeout=30.0, what="back to live", step=0.05)
         assert client.scene.get_handle_by_name("/replay/robot") is None

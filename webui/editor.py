@@ -1,6 +1,6 @@
 """Track editor (Viser): control points on the ground plane, live validity, save, raceline.
 
-`TrackEditor(store, jobs, settings, host="127.0.0.1", port=...)` owns its own
+`TrackEditor(reads, tracks, jobs, settings, host="127.0.0.1", port=...)` owns its own
 `viser.ViserServer` (its scene is the editor's, not the live view's). The ground grid is
 shared; everything else is per browser: each Viser client gets an
 `webui.editor_session.EditSession` (its unsaved points, name, width, selection, raceline
@@ -12,8 +12,10 @@ the closed loop, or at the end in "append" mode), drag a point to move it (snapp
 z = 0), shift+click a point to delete it, or select it and press "Delete selected point".
 The track is the periodic spline of `controller.track.track_from_points`; after every change
 it is checked with `validate_track` (the server's own check) and the problem spots drawn
-red. Save writes it to the store (new, or the loaded track updated; a track that has runs is
-not changed: its edit is saved as a new version, the store's rule); "Compute raceline" (only
+red. Save writes it through `tracks` (`server.services.tracks.TrackService`: new, or the loaded
+track updated; a track that has runs is not changed: its edit is saved as a new version, the
+service's rule, as over the API); the editor reads through `reads`
+(`server.services.reads.Reads`) and holds no Store. "Compute raceline" (only
 for the track as saved) runs `jobs.submit_raceline` with a progress bar that follows the
 solver's stages and IPOPT iterations, and draws the result colored by speed.
 
@@ -30,6 +32,8 @@ import threading
 from controller.params import VehicleParams
 from webui.editor_session import EditorError, EditSession
 from server.services.operator_token import token_matches
+from server.services.reads import Reads
+from server.services.tracks import TrackService
 from webui.secret_field import token_source
 
 log = logging.getLogger("rollrace.webui")
@@ -38,15 +42,17 @@ __all__ = ["EditorError", "EditSession", "TrackEditor"]
 
 
 class TrackEditor:
-    def __init__(self, store, jobs=None, settings=None, *, host: str = "127.0.0.1", port: int | None = None,
-                 on_saved=None, robot_width_m: float | None = None, operator_token: str | None = None):
-        self.store, self.jobs, self.settings = store, jobs, settings
+    def __init__(self, reads: Reads, tracks: TrackService, jobs=None, settings=None, *, host: str = "127.0.0.1",
+                 port: int | None = None, on_saved=None, operator_token: str | None = None):
+        self.reads, self.tracks, self.jobs, self.settings = reads, tracks, jobs, settings
         self.operator_token = operator_token if operator_token is not None else getattr(settings, "operator_token", None)
         self.token_source = token_source(settings)
         self.host = host
         self.requested_port = int(port if port is not None else getattr(settings, "viser_port", 8081) + 1)
         self.on_saved = on_saved
-        self.robot_width_m = float(robot_width_m if robot_width_m is not None else VehicleParams().robot_width_m)
+        # the width the live check uses: the save gate's (the track service's), so the two agree
+        width = tracks.robot_width_m
+        self.robot_width_m = float(width if width is not None else VehicleParams().robot_width_m)
         self.server = None
         self.port: int | None = None
         self._lock = threading.Lock()

@@ -215,7 +215,7 @@ class EditorPanel:
         self.legend.visible = html is not None
 
     def refresh_stored(self) -> None:
-        rows = self.session.editor.store.list_tracks()
+        rows = self.session.editor.reads.list_tracks()
         self._labels = {f"{r['name']} (#{r['id']})": r["id"] for r in rows}
         opts = list(self._labels) or [NONE]
         value = self.stored.value if self.stored.value in opts else opts[0]

@@ -1,5 +1,6 @@
-"""An edit session's store, job and file actions: save (the operator token, the API's gate,
-read back before "saved"), the raceline job followed at POLL_S with the solver's stages and
+"""An edit session's track, job and file actions: save (the operator token, then the track
+service's gate and new-version rule, `server.services.tracks.TrackService`, as the API's; read
+back before "saved"), the raceline job followed at POLL_S with the solver's stages and
 IPOPT iterations on the progress bar, loading a stored track, JSON import and export.
 
 `StoreActions` is a part of `webui.editor_session.EditSession` (its state: points, width_m,
@@ -13,8 +14,8 @@ import re
 import threading
 import time
 
-from server.errors import ServiceError
-from server.services.racelines import checked_track, stored_raceline_fits
+from server.errors import InvalidInput
+from server.services.racelines import stored_raceline_fits
 from webui.track_design import EditorError, points_from_track_data
 
 POLL_S = 0.02  # the raceline job's progress is read this often: IPOPT iterates every few ms
@@ -25,7 +26,7 @@ class StoreActions:
         """Save the (valid) track: update the loaded one (a new version of it when it has
         runs: the returned row's id is then another), or create a new one. Needs the token."""
         self.editor.require_token(self._token(token), "not saved")
-        store = self.editor.store
+        tracks, reads = self.editor.tracks, self.editor.reads
         with self._lock:
             if not self.analysis.ok:
                 raise EditorError(f"not saved: {self.analysis.message}")
@@ -33,18 +34,16 @@ class StoreActions:
             if not name:
                 raise EditorError("not saved: give the track a name")
             data = self.data()
-            try:  # the gate POST /api/tracks applies, so the editor stores nothing the API would refuse
-                checked_track(data, name, self.editor.robot_width_m)
-            except ServiceError as exc:
+            existing = tracks.find(self.track_id) if self.track_id is not None and not as_new else None
+            try:  # the track service's gate and new-version rule, as for PUT /api/tracks
+                if existing is not None:
+                    kept = {k: v for k, v in existing["data"].items() if k == "description"}
+                    row = tracks.update(self.track_id, name, {**kept, **data})
+                else:
+                    row = tracks.create(name, data)
+            except InvalidInput as exc:
                 raise EditorError(f"not saved: {exc}") from None
-            existing = store.get_track(self.track_id) if self.track_id is not None and not as_new else None
-            if existing is not None:
-                kept = {k: v for k, v in existing["data"].items() if k == "description"}
-                row = store.update_track(self.track_id, name, {**kept, **data})
-                row = {**row, "new_version": row["id"] != self.track_id}
-            else:
-                row = store.create_track(name, data)
-            stored = store.get_track(row["id"])  # "saved" only once the store has it
+            stored = reads.get_track(row["id"])  # "saved" only once the store has it
             if stored is None or {k: stored["data"].get(k) for k in data} != data:
                 raise EditorError(f"not saved: the store does not hold track #{row['id']} as sent")
             self.track_id, self.name, self._saved_data = row["id"], row["name"], data
@@ -105,7 +104,7 @@ class StoreActions:
                 if self.panel is not None:
                     self.panel.show_rl_message(f"raceline failed: {job.get('error')}", bold=True)
                 return
-            row = self.editor.store.get_raceline(track_id)
+            row = self.editor.reads.get_raceline(track_id)
             if row is None or self.track_id != track_id or self.data() != data:
                 return  # the user moved on meanwhile
             if self.panel is not None:
@@ -117,8 +116,8 @@ class StoreActions:
                 self.panel.show_progress(100.0, False)
 
     def load_track(self, track_id: int) -> str:
-        store = self.editor.store
-        row = store.get_track(track_id)
+        reads = self.editor.reads
+        row = reads.get_track(track_id)
         if row is None:
             raise EditorError(f"track {track_id} not found")
         msg = self._set_from_data(row["data"], row["name"])
@@ -128,7 +127,7 @@ class StoreActions:
             if self.panel is not None:
                 self.panel.select_stored(row["id"])
                 self.panel.show_analysis()
-            rl = store.get_raceline(track_id)
+            rl = reads.get_raceline(track_id)
             if rl is not None and not stored_raceline_fits(row, rl):
                 rl = None  # a stored raceline of other geometry is not drawn as this track's
                 if self.panel is not None:

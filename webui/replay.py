@@ -1,6 +1,6 @@
 """Replay of a finished run in the live view, per browser: a timeline over the stored samples.
 
-`ReplayPanel(scene, client, order)` adds a "Replay" folder to one browser's panel: a finished
+`ReplayPanel(reads, client, order)` adds a "Replay" folder to one browser's panel: a finished
 run (dropdown), a slider over the run's t, Play/Pause, a speed (0.25x-4x), a readout of the
 sample at t (roll in degrees), and a plot of roll theta vs theta* [deg] over the 10 s up to t.
 In that browser's own scene (`client.scene`) it draws the Go2-W posed from the sample at t
@@ -11,7 +11,7 @@ The sample shown at t is the last stored sample with sample t <= t (no interpola
 the page shows is a row of the run's CSV. `?run=ID&t=12.3` on the live view's URL opens a
 replay there (webui.proxy hands the query over; `LiveScene` calls `open`).
 
-`RunSamples` is the data side: the run's samples from the store, ordered by t.
+`RunSamples` is the data side: the run's samples (`server.services.reads.Reads`), ordered by t.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from server.reports.draw import esc, ltr_colors, polyline_segments, segment_colors
+from server.services.reads import Reads
 from webui.trail import TRAIL_CHUNK, TRAIL_STEP_M  # the live trail's spacing and node size
 
 SPEEDS = {"0.25x": 0.25, "0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
@@ -38,8 +39,8 @@ LIVE_NODES = ("/robot", "/trail", "/loads", "/mpc")  # the live view's nodes a r
 class RunSamples:
     """One run's stored samples as float columns ordered by t (None -> NaN)."""
 
-    def __init__(self, store, run_id: int):
-        raw = store.get_samples(run_id, columns=COLUMNS)
+    def __init__(self, reads: Reads, run_id: int):
+        raw = reads.get_samples(run_id, columns=COLUMNS)
         cols = {k: np.array([np.nan if v is None else v for v in raw[k]], float) for k in COLUMNS}
         ok = np.isfinite(cols["t"]) & np.isfinite(cols["x"]) & np.isfinite(cols["y"])
         order = np.argsort(cols["t"][ok], kind="stable")
@@ -101,8 +102,8 @@ def readout_html(s: dict | None, run: dict | None) -> str:
 
 
 class ReplayPanel:
-    def __init__(self, live, client, order: float | None = None, expand: bool = False):
-        self.live, self.client = live, client
+    def __init__(self, reads: Reads, client, order: float | None = None, expand: bool = False):
+        self.reads, self.client = reads, client
         self._lock = threading.RLock()
         self.samples: RunSamples | None = None
         self.run: dict | None = None
@@ -113,7 +114,7 @@ class ReplayPanel:
         self._last_plot = 0.0
         self.robot = None
         self._tag = None
-        self._hidden: list = []
+        self.hidden_live: list = []
         self._chunks: list = []
         self._head = None
         self._trail_idx = np.zeros(0, int)
@@ -163,8 +164,8 @@ class ReplayPanel:
     # --- runs -----------------------------------------------------------------------------------
 
     def refresh_runs(self, rows: list[dict] | None = None) -> None:
-        """The run dropdown from the store's newest runs (rows: as read once for every browser)."""
-        rows = self.live.store.list_runs(limit=RUNS_LISTED) if rows is None else rows
+        """The run dropdown from the newest runs (rows: as read once for every browser)."""
+        rows = self.reads.list_runs(limit=RUNS_LISTED) if rows is None else rows
         rows = [r for r in rows if r.get("status") in FINISHED]
         opts = [f"#{r['id']} · {r.get('plant')} · roll {'ON' if r.get('roll') else 'OFF'}" for r in rows]
         opts = opts or ["(no finished run)"]
@@ -180,12 +181,12 @@ class ReplayPanel:
 
     def open(self, run_id: int, t: float | None = None) -> None:
         """Load a finished run's samples and show it at t (its start by default)."""
-        run = self.live.store.get_run(run_id)
+        run = self.reads.get_run(run_id)
         if run is None:
             raise ValueError(f"no run {run_id}")
         if run.get("status") not in FINISHED:
             raise ValueError(f"run {run_id} is {run.get('status')}: the live view shows it as it drives")
-        samples = RunSamples(self.live.store, run_id)
+        samples = RunSamples(self.reads, run_id)
         with self._lock:
             self.samples, self.run, self.playing = samples, run, False
             self._build_scene()
@@ -203,9 +204,9 @@ class ReplayPanel:
         """Back to the live view: the replay's nodes go, the live ones show again."""
         with self._lock:
             self.playing, self.samples, self.run = False, None, None
-            for h in self._chunks + ([self._head] if self._head is not None else []) + self._hidden:
+            for h in self._chunks + ([self._head] if self._head is not None else []) + self.hidden_live:
                 h.remove()
-            self._chunks, self._head, self._hidden = [], None, []
+            self._chunks, self._head, self.hidden_live = [], None, []
             if self.robot is not None:
                 self.client.scene.remove_by_name("/replay")
                 self.robot = None
@@ -219,8 +220,8 @@ class ReplayPanel:
         from server.reports.robot_view import RobotView
 
         scene = self.client.scene
-        if not self._hidden:  # client-scoped, invisible: they shadow the live nodes for this browser only
-            self._hidden = [scene.add_frame(name, show_axes=False, visible=False) for name in LIVE_NODES]
+        if not self.hidden_live:  # client-scoped, invisible: they shadow the live nodes for this browser only
+            self.hidden_live = [scene.add_frame(name, show_axes=False, visible=False) for name in LIVE_NODES]
         for h in self._chunks + ([self._head] if self._head is not None else []):
             h.remove()
         self._chunks, self._head = [], None

@@ -195,6 +195,8 @@ def format_estop_locked(r: dict) -> str:
 
 def bench_scene(seconds: float = 5.0, follows: int = 20) -> dict:
     from server.services import JobManager, RunManager
+    from server.services.reads import Reads
+    from server.services.tracks import TrackService
     from webui.scene import LiveScene
 
     token = "bench-token"
@@ -203,7 +205,7 @@ def bench_scene(seconds: float = 5.0, follows: int = 20) -> dict:
         store, track, _ = _l_track_store(tmp)
         manager = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=Path(tmp)))
         jobs = JobManager(store, manager.racelines)
-        sc = LiveScene(store, manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
+        sc = LiveScene(Reads(store), TrackService(store), manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
                        operator_token=token, port=0).start()
         try:
             trunk = sc.server.scene.get_handle_by_name(sc.robot.trunk_name)
