@@ -161,10 +161,10 @@ def test_robot_follows_a_sample_and_the_trail_grows(env):
     assert "completed" in sc.model.status_md()
 
 
+@pytest.mark.realtime
 def test_control_needs_the_token_and_a_live_run_is_followed(env):
     """A live run moves the robot and grows the trail (the pose rate: `rollrace bench scene`)."""
     sc = env.scene
-@pytest.mark.realtime
     store = env.store
     n_runs = len(store.list_runs())
     with pytest.raises(ControlError):
@@ -437,13 +437,13 @@ def test_relay_serves_the_page_and_the_websocket(env, http):
 
 
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+@pytest.mark.browser
 def test_browser_renders_the_relayed_live_view(env, http):
     pytest.importorskip("playwright.sync_api")
     sc = env.scene
     # a lap's worth of telemetry along the stored raceline, |LTR| rising and falling
     rl = env.raceline
     k = np.arange(0, int(0.8 * len(rl.x)))
-@pytest.mark.browser
     ltr = 0.9 * np.sin(np.pi * k / len(k)) ** 2
     samples = [fake_sample(float(rl.t[i]), float(rl.x[i]), float(rl.y[i]), float(rl.psi[i]), -0.12 * ltr[j],
                            float(rl.v[i]), float(ltr[j]), loads=(30, 70, 25, 65))
@@ -502,13 +502,13 @@ def stored_octagon(env):
 
 
 @pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+@pytest.mark.browser
 def test_browser_edits_a_track_by_mouse(env, http, stored_octagon):
     pytest.importorskip("playwright.sync_api")
     editor = env.scene.editor
     before = set(editor.server.get_clients())
     with chromium() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
-@pytest.mark.browser
         # Chromium's notice for the Viser client's own pointer handling during the drag
         console = Console(page, ignore=(PASSIVE_LISTENER,))
         page.goto(f"http://{http}/viser/editor/", wait_until="load", timeout=30_000)
