@@ -5,13 +5,32 @@ import numpy as np
 import pytest
 
 from controller.mpc.reference import RacelineReference
-from tiers import check_item
+from tiers import MARKERS, check_item
 
 REPO = Path(__file__).resolve().parents[1]  # paths from here, never from the working directory
 
 
 def pytest_runtest_setup(item):
     check_item(item)  # a test that drives a browser, Ray or the wall clock carries its tier's marker
+
+
+# Tests of the fast tier (no tier marker) that took longer than this, set-up included, are listed
+# at the end of the run: the candidates for `slow` (or for a shorter run of the same rule).
+FAST_TIER_MAX_S = 5.0
+_fast_tier_seconds: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    if not set(MARKERS) & set(report.keywords):
+        _fast_tier_seconds[report.nodeid] = _fast_tier_seconds.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_terminal_summary(terminalreporter):
+    slow = sorted(((s, n) for n, s in _fast_tier_seconds.items() if s > FAST_TIER_MAX_S), reverse=True)
+    if slow:
+        terminalreporter.section(f"fast-tier tests over {FAST_TIER_MAX_S:.0f} s (mark them slow, or shorten them)")
+        for seconds, nodeid in slow:
+            terminalreporter.write_line(f"{seconds:7.1f} s  {nodeid}")
 
 
 @pytest.fixture(scope="module")
