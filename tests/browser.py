@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.process import free_port, serve_in_thread  # noqa: F401 - free_port is used by the tests
+from rollrace.bench.process import free_port, serve_in_thread  # noqa: F401 - free_port is used by the tests
 from support import wait_until  # noqa: F401 - the browser tests poll with it too
 
 CHROMIUM = "/usr/bin/chromium"

@@ -12,7 +12,7 @@ from support import api_client
 from fastapi.testclient import TestClient
 
 from server.app import create_api
-from server.process import free_port, kill, start_server
+from rollrace.bench.process import free_port, kill, start_server
 from server.settings import Settings
 
 TOKEN = "test-operator-token"

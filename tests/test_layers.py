@@ -33,9 +33,9 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("study",),
 )
 # The same for the server: the store knows nothing of the services, the services nothing of
-# the routes. `errors`, `settings` and `process` are leaves everything may use.
+# the routes. `errors` and `settings` are leaves everything may use.
 SERVER_RANKS: tuple[tuple[str, ...], ...] = (
-    ("errors", "settings", "process"),
+    ("errors", "settings"),
     ("db", "reports"),
     ("services",),
     ("api",),

@@ -418,7 +418,7 @@ def test_the_whole_chain_through_the_api(tmp_path):
 
     import httpx
 
-    from server.process import free_port, kill, start_server
+    from rollrace.bench.process import free_port, kill, start_server
     from support import kept_up_or_skip
 
     domain = next(_DOMAINS)
@@ -511,7 +511,7 @@ def test_a_natnet_stream_that_freezes_or_stops_stops_the_robot(tmp_path, fault):
     the workstation's run ends link_lost with its file written."""
     import re
 
-    from server.process import free_port
+    from rollrace.bench.process import free_port
 
     domain = next(_DOMAINS)
     cmd_port, data_port = free_port(), free_port()

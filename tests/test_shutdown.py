@@ -24,7 +24,7 @@ import httpx
 import pytest
 from support import wait_until
 
-from server.process import free_port, kill, start_server
+from rollrace.bench.process import free_port, kill, start_server
 
 pytestmark = pytest.mark.realtime
 

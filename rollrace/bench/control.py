@@ -94,7 +94,7 @@ def _seed(db_url: str) -> tuple[int, float]:
 def _stop_server(proc: subprocess.Popen) -> None:
     """SIGTERM (clean shutdown: the run manager stops and reaps its run process), then SIGKILL
     to the whole process group, so nothing it started outlives the bench."""
-    from server.process import kill
+    from rollrace.bench.process import kill
 
     if proc.poll() is None:
         try:
@@ -159,7 +159,7 @@ def _chromium_wrapper(folder: str, chromium: str, nice: int) -> str:
 
 def _one(executor: str, browser, wrk: str | None, connections: int, target: str, load_s: float | None,
          client_nice: int = 10) -> dict:
-    from server.process import free_port, start_server
+    from rollrace.bench.process import free_port, start_server
 
     with tempfile.TemporaryDirectory(prefix=f"rollrace-bench-control-{executor}-") as tmp:
         db_url = f"sqlite:///{tmp}/bench.db"

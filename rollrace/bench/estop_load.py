@@ -40,7 +40,7 @@ import httpx
 
 from rollrace.bench import private_pg
 from rollrace.bench.server_load import wrk
-from server.process import free_port, kill, start_server
+from rollrace.bench.process import free_port, kill, start_server
 
 TOKEN = "bench-estop-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -22,7 +22,7 @@ import sys
 import tempfile
 import time
 
-from server.process import serve_in_thread
+from rollrace.bench.process import serve_in_thread
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",

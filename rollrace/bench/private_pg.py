@@ -21,7 +21,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from server.process import free_port
+from rollrace.bench.process import free_port
 
 TOOLS = ("initdb", "pg_ctl")
 RUN_AS = "postgres"

@@ -1,4 +1,4 @@
-"""A `rollrace serve` child process on a free loopback port (benchmarks, end-to-end tests)."""
+"""A `rollrace serve` child process on a free loopback port, or an app served in a thread (benchmarks, tests)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import httpx
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def free_port() -> int:

@@ -15,7 +15,7 @@ import time
 import httpx
 import numpy as np
 
-from server.process import free_port, kill, start_server
+from rollrace.bench.process import free_port, kill, start_server
 
 TOKEN = "bench-token"
 

@@ -16,7 +16,7 @@ import time
 
 import httpx
 
-from server.process import free_port, kill, start_server
+from rollrace.bench.process import free_port, kill, start_server
 
 TOKEN = "bench-load-token"
 GOAL_RPS, GOAL_P99_MS = 1500.0, 50.0  # issue 14: the laps and runs reads
