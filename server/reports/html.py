@@ -15,7 +15,7 @@ import json
 import logging
 from typing import Any, Iterable, Mapping, Sequence
 
-from controller.laps import METRIC_KEYS, METRIC_LABELS, LapsError, compare, summarize
+from controller.laps import METRIC_KEYS, METRIC_LABELS, compare
 from server.reports import _doc
 from server.reports.figures import (
     COLOR_A,
@@ -32,6 +32,7 @@ from server.reports.figures import (
 from server.reports.ltr_bins import headline_note, in_headline, ltr_headline
 from server.reports.ltr_kinds import headline_text, kind_rows, with_ltr_kinds
 from server.reports.replay import replay_html
+from server.reports.run_text import cell_text, meta_pairs, results_rows, run_metrics, short_kind, side_head
 from server.reports.replay3d import replay3d_html
 from server.reports.tables import lap_rows
 
@@ -92,17 +93,7 @@ def _table(head: Sequence[str], rows: Iterable[str], table_id: str = "", left: i
 
 
 def _kv_rows(pairs: Iterable[tuple[str, Any]]) -> list[str]:
-    return [f'<tr><td class="k">{e(str(k))}</td><td class="k">{e(_text(v))}</td></tr>' for k, v in pairs]
-
-
-def _text(v: Any) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "ON" if v else "OFF"
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
+    return [f'<tr><td class="k">{e(str(k))}</td><td class="k">{e(cell_text(v))}</td></tr>' for k, v in pairs]
 
 
 def _page(title: str, subtitle: str, body: str, footer: str) -> str:
@@ -179,24 +170,6 @@ def _lap_table(doc: Mapping[str, Any], table_id: str, fastest: int | None) -> st
     return _table(_LAP_HEAD, out, table_id)
 
 
-def _meta_pairs(doc: Mapping[str, Any]) -> list[tuple[str, Any]]:
-    m = _doc.meta(doc)
-    s = doc.get("summary") or {}
-    solve = s.get("mpc_solve_ms") or {}
-    pairs = [
-        ("Run id", _doc.run_id(doc)), ("Label", _doc.label(doc)), ("Track", m.get("track")),
-        ("Track length [m]", m.get("track_length_m")), ("Plant", m.get("plant")), ("Roll control", _doc.roll_name(m.get("roll"))),
-        ("Roll model", m.get("roll_model")), ("Seed", m.get("seed")), ("Clock", m.get("clock")), ("Status", m.get("status") or s.get("status")),
-        ("Raceline lap time [s]", m.get("raceline_lap_time_s")), ("Simulated time [s]", s.get("sim_time_s")),
-        ("MPC solves", s.get("solves")),
-        ("MPC solve median / p99 / max [ms]", " / ".join(_doc.fnum(solve.get(k), 2) for k in ("median", "p99", "max")) if solve else None),
-        ("Deadline misses / solve failures", f"{s.get('deadline_misses', '-')} / {s.get('solve_failures', '-')}"),
-        ("Lift-offs / rollovers / off-track", f"{s.get('lift_offs', '-')} / {s.get('rollovers', '-')} / {s.get('off_tracks', '-')}"),
-        ("Code version", m.get("code_version")), ("Created", _doc.human_time(m.get("created_at"))),
-    ]
-    return pairs
-
-
 def _params_details(m: Mapping[str, Any]) -> str:
     params = m.get("params")
     if not params:
@@ -214,17 +187,9 @@ def _events(doc: Mapping[str, Any], table_id: str = "events-table") -> str:
         x = dict(x) if isinstance(x, Mapping) else {"event": x}
         t = x.pop("t", None)
         kind = x.pop("kind", None) or x.pop("type", None) or x.pop("event", None)
-        rows.append(f'<tr>{_num_td(t, 2)}<td class="k">{e(_text(kind))}</td><td class="k">{e(json.dumps(x, default=str))}</td></tr>')
+        rows.append(f'<tr>{_num_td(t, 2)}<td class="k">{e(cell_text(kind))}</td><td class="k">{e(json.dumps(x, default=str))}</td></tr>')
     more = f'<p class="note">{len(ev) - 200} more not shown.</p>' if len(ev) > 200 else ""
     return _table(("t [s]", "Event", "Detail"), rows, table_id, left=0) + more
-
-
-def _run_metrics(doc: Mapping[str, Any], view: RunView) -> dict[str, Any]:
-    """The paper's metrics of the run, recomputed from its samples like compare() does."""
-    try:
-        return summarize(view.cols, _doc.laps(doc, view.cols["t"]))
-    except LapsError:
-        return dict(doc.get("summary") or {})
 
 
 # ----------------------------------------------------------------------------- run report
@@ -239,7 +204,7 @@ def run_report_html(doc: Mapping[str, Any], track: Any = None, replay3d: bool = 
     """
     view = run_view(doc, "", roll_color(_doc.meta(doc).get("roll")), track)
     m = _doc.meta(doc)
-    summ = _run_metrics(doc, view)
+    summ = run_metrics(doc, view)
     rows = [f'<tr data-key="{k}"><td class="k">{e(METRIC_LABELS[k])}</td>{_num_td(summ.get(k))}</tr>' for k in METRIC_KEYS]
     rows.append(f'<tr class="aux" data-key="completed_laps"><td class="k">Completed laps</td><td>{summ.get("completed_laps", "-")}</td></tr>')
     results = _table(("Metric", _doc.label(doc)), rows, "results")
@@ -257,7 +222,7 @@ def run_report_html(doc: Mapping[str, Any], track: Any = None, replay3d: bool = 
         + f'<section id="laps"><h2>Laps</h2>{_lap_table(doc, "laps-table", view.lap.lap)}</section>'
         + f'<section id="bins"><h2>Mean |LTR| per |a_y| bin</h2>{bins_html}</section>'
         + f'<section id="events"><h2>Events</h2>{_events(doc)}</section>'
-        + '<section id="meta"><h2>Run</h2>' + _table(("Field", "Value"), _kv_rows(_meta_pairs(doc)), "meta-table", 2)
+        + '<section id="meta"><h2>Run</h2>' + _table(("Field", "Value"), _kv_rows(meta_pairs(doc)), "meta-table", 2)
         + "<h2>Parameters</h2>" + _table(("Parameter", "Value"), _kv_rows(_doc.param_summary(m)), "params-table", 2)
         + _params_details(m) + "</section>"
     )
@@ -270,23 +235,8 @@ def run_report_html(doc: Mapping[str, Any], track: Any = None, replay3d: bool = 
 # ----------------------------------------------------------------------------- compare report
 
 
-def _side_head(side: Mapping[str, Any], tag: str) -> str:
-    roll = side.get("roll")
-    return f"Roll {_doc.roll_name(roll)} ({tag})" if isinstance(roll, bool) else f"{side.get('label', tag)} ({tag})"
-
-
-def results_rows(cmp: Mapping[str, Any]) -> list[tuple[str, str, Any, Any, Any]]:
-    """(key, label, B, A, Delta %) in the paper's row order, straight from compare()'s metrics."""
-    return [(k, METRIC_LABELS.get(k, k), m["b"], m["a"], m["delta_pct"]) for k, m in cmp["metrics"].items()]
-
-
 _KINDS_HEAD = ("LTR", "Mean |LTR| (B)", "Mean |LTR| (A)", "Delta %", "Peak |LTR| (B)", "Peak |LTR| (A)", "Delta %",
                "Best cut at matched |a_y|")
-
-
-def _short_kind(cmp: Mapping[str, Any]) -> str:
-    kind = cmp.get("ltr_kind")
-    return f"{kind} LTR" if kind != "mixed" else "mixed LTR kinds"
 
 
 def _kinds_html(cmp: Mapping[str, Any]) -> str:
@@ -331,7 +281,7 @@ def _bins_html(cmp: Mapping[str, Any], bins: list[dict]) -> str:
     where = (f" in the {best['ay_lo']:.2f} - {best['ay_hi']:.2f} m/s² bin" if best is not None
              else " (no bin is stable enough to make one)")
     return (_table(_BINS_HEAD, rows, "ltr-bins")
-            + f'<p id="ltr-headline"><b>Max mean |LTR| reduction at matched |a_y| ({e(_short_kind(cmp))}): '
+            + f'<p id="ltr-headline"><b>Max mean |LTR| reduction at matched |a_y| ({e(short_kind(cmp))}): '
               f'{_doc.fnum(h["best_pct"], 1)}%</b>{e(where)}.</p>'
             + f'<p class="note">{e(headline_note(h))} Bin width {_doc.fnum(cmp.get("ltr_bin_width"), 2)} m/s², '
               f'at least {cmp.get("ltr_bin_min_samples", "-")} samples per run for a bin to be listed.</p>')
@@ -345,36 +295,36 @@ def compare_report_html(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp:
     cmp = with_ltr_kinds(doc_a, doc_b, compare(doc_a, doc_b) if cmp is None else cmp)
     va = run_view(doc_a, "A", COLOR_A, track)
     vb = run_view(doc_b, "B", COLOR_B, track)
-    head_b, head_a = _side_head(cmp.get("b", {}), "B"), _side_head(cmp.get("a", {}), "A")
+    head_b, head_a = side_head(cmp.get("b", {}), "B"), side_head(cmp.get("a", {}), "A")
     rows = []
     for key, lab, b, a, d in results_rows(cmp):
         rows.append(f'<tr data-key="{e(key)}"><td class="k">{e(lab)}</td>{_num_td(b)}{_num_td(a)}{_pct_td(d)}</tr>')
     ca, cb = cmp.get("a", {}).get("completed_laps"), cmp.get("b", {}).get("completed_laps")
-    rows.append(f'<tr class="aux" data-key="completed_laps"><td class="k">Completed laps</td><td>{_text(cb)}</td>'
-                f'<td>{_text(ca)}</td><td></td></tr>')
+    rows.append(f'<tr class="aux" data-key="completed_laps"><td class="k">Completed laps</td><td>{cell_text(cb)}</td>'
+                f'<td>{cell_text(ca)}</td><td></td></tr>')
     results = _table(("Metric", head_b, head_a, "Delta %"), rows, "results")
 
     bins = cmp.get("ltr_bins") or []
     bins_html = _bins_html(cmp, bins)
 
     ma, mb = _doc.meta(doc_a), _doc.meta(doc_b)
-    pa_, pb_ = _meta_pairs(doc_a), _meta_pairs(doc_b)
-    meta_rows = [f'<tr><td class="k">{e(k)}</td><td class="k">{e(_text(vb_))}</td><td class="k">{e(_text(va_))}</td></tr>'
+    pa_, pb_ = meta_pairs(doc_a), meta_pairs(doc_b)
+    meta_rows = [f'<tr><td class="k">{e(k)}</td><td class="k">{e(cell_text(vb_))}</td><td class="k">{e(cell_text(va_))}</td></tr>'
                  for (k, va_), (_, vb_) in zip(pa_, pb_)]
     psa, psb = dict(_doc.param_summary(ma)), dict(_doc.param_summary(mb))
-    prm_rows = [f'<tr><td class="k">{e(k)}</td><td class="k">{e(_text(psb.get(k)))}</td><td class="k">{e(_text(psa.get(k)))}</td></tr>'
+    prm_rows = [f'<tr><td class="k">{e(k)}</td><td class="k">{e(cell_text(psb.get(k)))}</td><td class="k">{e(cell_text(psa.get(k)))}</td></tr>'
                 for k in dict.fromkeys(list(psb) + list(psa))]
     fa, fb = _doc.flatten(ma.get("params") or {}), _doc.flatten(mb.get("params") or {})
     diff = [k for k in dict.fromkeys(list(fb) + list(fa)) if fa.get(k) != fb.get(k)]
     diff_html = (_table(("Parameter", "B", "A"), [
-        f'<tr><td class="k">{e(k)}</td><td class="k">{e(_text(fb.get(k)))}</td><td class="k">{e(_text(fa.get(k)))}</td></tr>'
+        f'<tr><td class="k">{e(k)}</td><td class="k">{e(cell_text(fb.get(k)))}</td><td class="k">{e(cell_text(fa.get(k)))}</td></tr>'
         for k in diff], "params-diff", 3) if diff else '<p class="note">The two runs used identical parameters.</p>')
 
     body = (
         f'<section id="summary"><h2>Results: baseline vs. active roll control</h2>{results}'
         f'<p class="note">B: {e(cmp.get("b", {}).get("label", "B"))}; A: {e(cmp.get("a", {}).get("label", "A"))}. '
         f'Recomputed from each run\'s samples over its completed laps; Delta % = 100 (A - B) / B.</p>'
-        f'<h3>Mean |LTR| at matched |a_y| ({e(_short_kind(cmp))})</h3>{bins_html}'
+        f'<h3>Mean |LTR| at matched |a_y| ({e(short_kind(cmp))})</h3>{bins_html}'
         f'<h3>LTR by kind</h3>{_kinds_html(cmp)}</section>'
         + _replay_section([va, vb]) + _replay3d_section([va, vb], replay3d) + _figures([va, vb], bins)
         + f'<section id="laps"><h2>Laps</h2><h3>B: {e(vb.label)}</h3>{_lap_table(doc_b, "laps-b", vb.lap.lap)}'

@@ -27,9 +27,9 @@ from server.reports.figures import (
     run_view,
     track_map,
 )
-from server.reports.html import _meta_pairs, _run_metrics, _short_kind, _side_head, _text, results_rows
 from server.reports.ltr_bins import headline_note, in_headline, ltr_headline
 from server.reports.ltr_kinds import headline_text, kind_rows, with_ltr_kinds
+from server.reports.run_text import cell_text, meta_pairs, results_rows, run_metrics, short_kind, side_head
 from server.reports.tables import lap_rows
 
 A4 = (8.27, 11.69)  # inches, portrait: every page, tables and figures alike
@@ -106,12 +106,12 @@ class _Flow:
 def _meta_fields(doc: Mapping[str, Any]) -> list[tuple[str, Any]]:
     keep = ("Run id", "Track", "Plant", "Roll control", "Roll model", "Seed", "Clock", "Status",
             "MPC solve median / p99 / max [ms]", "Lift-offs / rollovers / off-track", "Code version", "Created")
-    out = [(k, v) for k, v in _meta_pairs(doc) if k in keep and v is not None]
+    out = [(k, v) for k, v in meta_pairs(doc) if k in keep and v is not None]
     return out + _doc.param_summary(_doc.meta(doc))
 
 
 def _clip(v: Any, n: int = 60) -> str:
-    s = _text(v)
+    s = cell_text(v)
     return s if len(s) <= n else s[: n - 1] + "…"
 
 
@@ -163,12 +163,12 @@ def _number_pages(pages: Sequence[Figure], title: str) -> None:
 def run_pages(doc: Mapping[str, Any], track: Any = None) -> list[Figure]:
     """The pages of run_report_pdf as Figures: results, laps, LTR bins, run and parameters, figures."""
     view = run_view(doc, "", roll_color(_doc.meta(doc).get("roll")), track)
-    summ = _run_metrics(doc, view)
+    summ = run_metrics(doc, view)
     f = _Flow()
     f.text(f"rollrace run: {_doc.label(doc)}", size=16, bold=True)
     f.text(_subtitle(doc), size=9, color="0.35")
     rows = [[METRIC_LABELS[k], _doc.fnum(summ.get(k))] for k in METRIC_KEYS]
-    rows.append(["Completed laps", _text(summ.get("completed_laps"))])
+    rows.append(["Completed laps", cell_text(summ.get("completed_laps"))])
     f.table(("Metric", _doc.label(doc)), rows, "Results", [0.62, 0.38])
     f.text("Over the samples of completed laps; lateral acceleration, CTE and LTR as magnitudes.", size=7.5,
            color="0.35")
@@ -208,15 +208,15 @@ def compare_pages(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp: Mappi
     f.text(COMPARE_TITLE, size=16, bold=True)
     f.text(f"A: {va.label}    B: {vb.label}    {_subtitle(doc_a)}", size=9, color="0.35")
     rows = [[lab, _doc.fnum(b), _doc.fnum(a), _doc.fpct(d)] for _, lab, b, a, d in results_rows(cmp)]
-    rows.append(["Completed laps", _text(cmp.get("b", {}).get("completed_laps")),
-                 _text(cmp.get("a", {}).get("completed_laps")), ""])
-    head = ("Metric", _side_head(cmp.get("b", {}), "B"), _side_head(cmp.get("a", {}), "A"), "Delta %")
+    rows.append(["Completed laps", cell_text(cmp.get("b", {}).get("completed_laps")),
+                 cell_text(cmp.get("a", {}).get("completed_laps")), ""])
+    head = ("Metric", side_head(cmp.get("b", {}), "B"), side_head(cmp.get("a", {}), "A"), "Delta %")
     f.table(head, rows, "Results: baseline vs. active roll control", [0.4, 0.2, 0.2, 0.2])
     f.text("Delta % = 100 (A - B) / B, over completed laps, recomputed from the samples.", size=7.5, color="0.35")
     f.space()
     bins = cmp.get("ltr_bins") or []
     h = ltr_headline(bins)
-    f.text(f"Max mean |LTR| reduction at matched |a_y| ({_short_kind(cmp)}): {_doc.fnum(h['best_pct'], 1)}%"
+    f.text(f"Max mean |LTR| reduction at matched |a_y| ({short_kind(cmp)}): {_doc.fnum(h['best_pct'], 1)}%"
            + ("" if h["best_bin"] is None else f" (bin {h['best_bin']['ay_lo']:.2f} - {h['best_bin']['ay_hi']:.2f} m/s²)"),
            size=11, bold=True)
     brows = [[f"{b['ay_lo']:.2f} - {b['ay_hi']:.2f}", str(b["n_b"]), _doc.fnum(b["ltr_b"]), str(b["n_a"]),
