@@ -2,16 +2,15 @@
 
 A run goes queued -> running -> completed | stopped | aborted | failed, and the store has its
 status. `max_concurrent_runs` worker threads take queued runs in order (at most
-`max_queued_runs` wait: past that `start` raises TooBusy, 429). A worker prepares the run
-(track, raceline from the store or optimized and saved), starts it on the executor (by
+`max_queued_runs` wait: past that `start` raises TooBusy, 429). A start request's parameters
+are built and checked by `controller.run_build` (the CLI's rules and words). A worker prepares
+the run (track, raceline from the store or optimized and saved), starts it on the executor (by
 default, `settings.executor` "local", `LocalProcessExecutor`: each run, its loop, MPC thread,
 low level and plant, in its own OS process running `controller.run_process.run_process`;
 "thread": `ThreadExecutor`, the same on a thread of the server's process; "ray":
-`RayExecutor`, an actor per run on a Ray cluster), and then
-supervises it: it reads the process's messages (live samples and plans to `self.live`; laps
-with their samples, the tail and the terminal status to the store writer) and notices at
-once (<= 0.1 s) when the process dies: the run ends `failed` with the exit code or signal,
-its committed laps stay.
+`RayExecutor`, an actor per run on a Ray cluster), and then supervises it
+(`server.services.run_supervisor`: live samples and plans to `self.live`; laps with their
+samples, the tail and the terminal status to the store writer; a dead process seen at once).
 
 Database writes happen on one writer thread (`server.services.writer.StoreWriter`), in order
 (a run's laps before its terminal status), so neither a run process nor stop / e-stop ever
@@ -23,15 +22,13 @@ thread.
 Stopping: `stop`/`estop` signal the run process first (no lock, no database: the process's
 loop ends at its next plant tick and the plant gets end_run, the robot damping), then do the
 bookkeeping; a queued run, or one still preparing, is marked stopped at once. A process that
-does not end within STOP_GRACE_S of a stop is killed. Ends of `run_laps` map to run statuses
-(RESULT_STATUS; the store's list is server.db.models.RUN_STATUSES): completed -> completed,
-stopped -> stopped, rollover, timeout and link_lost -> aborted (with the reason as the error
-text), failed (the MPC thread crashed) -> failed with the reason.
+does not end within STOP_GRACE_S of a stop is killed; how a run ended maps to its status by
+run_end's RESULT_STATUS (the store's list is server.db.models.RUN_STATUSES).
 
-Owners hold a heartbeat: every `heartbeat_s` this manager stamps `runs.heartbeat_at` of its
-active runs, and `Store.abort_stale_runs` (at construction) aborts only runs whose heartbeat
-is older than `heartbeat_timeout_s` (or absent) and whose owner is not a live local process,
-so two servers on one database do not abort each other's live runs.
+Health and heartbeat (`server.services.run_health`): a housekeeping thread probes the store
+and stamps `runs.heartbeat_at` of the active runs every `heartbeat_s`; `Store.abort_stale_runs`
+(at construction) aborts only runs whose heartbeat is older than `heartbeat_timeout_s` (or
+absent) and whose owner is not a live local process.
 
 Live telemetry goes to `self.live` (a `LiveHub`): {"type": "status" | "sample" | "lap" |
 "plan" | "final", "run_id", ...}.
@@ -44,67 +41,29 @@ import queue
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 from controller.jsonsafe import clean
 from controller.link.ros2_topics import ros2_on
-from controller.params import Params, ParamsError, to_dict, with_overrides, with_v_max
+from controller.params import ParamsError, to_dict
 from controller.raceline.files import raceline_to_dict
-from controller.registry import REALTIME_ONLY, check_plant_params, check_plant_options
-from controller.run_inputs import check_int, check_run_params, parse_on_off
+from controller.registry import REALTIME_ONLY, check_plant_options
+from controller.run_build import build_run_params
+from controller.run_inputs import check_int, parse_on_off
 from controller.runfile import code_version
 from controller.run_process import RunSpec
 
 from server.db.models import ACTIVE_STATUSES, RUN_STATUSES, TERMINAL_STATUSES  # noqa: F401 - the lifecycle, for webui
-from server.errors import FailureLog, InvalidInput, NotFound, ServiceError, TooBusy, Unavailable
-from server.services.executor import Executor, RunHandle, exit_reason, make_executor
-from server.services.run_end import RESULT_STATUS, run_error
+from server.errors import InvalidInput, NotFound, ServiceError, TooBusy, Unavailable
+from server.services.executor import Executor, RunHandle, make_executor
 from server.services.live import LiveHub
 from server.services.racelines import Racelines
+from server.services.run_health import Housekeeper, health_report
+from server.services.run_supervisor import ActiveRun, RunRequest, RunSupervisor
 from server.services.writer import StoreWriter
 
 log = logging.getLogger(__name__)
 
-STOP_GRACE_S = 15.0  # a run process still there this long after a stop is killed
-POLL_S = 0.1  # the supervisor's read time-out: a dead process is seen within this
 DB_RETRY_S = 1.0  # a queued run waiting for the database looks again this often
-HEALTH_EVERY_S = 1.0  # the background store probe behind health()
-
-
-
-@dataclass(frozen=True)
-class RunRequest:
-    """A validated start request."""
-
-    track_id: int
-    plant: str
-    roll: bool
-    laps: int
-    seed: int
-    params: Params
-    realtime: bool
-    robot_model: str | None
-    roll_model: str | None
-    ros2: bool = False  # published on ROS 2 beside it (controller.link.ros2_bridge)
-
-
-@dataclass
-class _Active:
-    """A run this manager owns (queued or running); dropped once its status is terminal."""
-
-    run_id: int
-    req: RunRequest
-    stop: threading.Event = field(default_factory=threading.Event)
-    done: threading.Event = field(default_factory=threading.Event)
-    phase: str = "queued"  # queued | preparing | driving
-    final: bool = False
-    laps_done: int = 0
-    sim_time_s: float = 0.0
-    reason: str = "stopped by the operator"
-    estop: bool = False
-    stop_at: float | None = None
-    handle: RunHandle | None = None
 
 
 class RunManager:
@@ -134,7 +93,7 @@ class RunManager:
         self.executor = executor or make_executor(getattr(settings, "executor", "local"), settings)
         self.code_version = code_version()
         self._lock = threading.RLock()
-        self._active: dict[int, _Active] = {}
+        self._active: dict[int, ActiveRun] = {}
         self._handles: dict[int, RunHandle] = {}  # every run process not yet reaped
         self._reserved = 0  # start() calls between the queue check and the queue
         self._queue: queue.Queue[int | None] = queue.Queue()
@@ -143,9 +102,8 @@ class RunManager:
         # (runs with a fresh heartbeat belong to a live owner, e.g. another server: spared).
         self.aborted_stale = self.store.abort_stale_runs(heartbeat_timeout_s=self.heartbeat_timeout_s)
         self.writer = StoreWriter(store)
-        self._probe: tuple[float, dict] = (time.monotonic(), self._probe_store())
-        self._hk_stop = threading.Event()
-        self._housekeeper = threading.Thread(target=self._housekeeping, name="run-housekeeping", daemon=True)
+        self._supervisor = RunSupervisor(store, self.writer, self.live, self._lock)
+        self._housekeeper = Housekeeper(store, self.heartbeat_s, self.active_ids)
         self._workers = [
             threading.Thread(target=self._worker, name=f"run-worker-{i}", daemon=True)
             for i in range(self.max_concurrent_runs)
@@ -157,11 +115,12 @@ class RunManager:
     # --- requests -----------------------------------------------------------------------------
 
     def validate(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
-                 robot_model=None, roll_model=None, ros2=None) -> RunRequest:
+                 robot_model=None, roll_model=None, ros2=None, *, lowlevel=None, policy=None) -> RunRequest:
         """A RunRequest, or ServiceError: NotFound (404) for the track, InvalidInput (422) else.
         ros2: None for the plant's default (on for go2w), as `rollrace run --ros2/--no-ros2`.
+        lowlevel, policy: the low-level choice, as `rollrace run --lowlevel/--policy` (wins over params).
 
-        Every rule is controller's (run_inputs, params, registry): the CLI says the same words."""
+        Every rule is controller's (run_build, run_inputs, registry): the CLI says the same words."""
         if isinstance(track_id, bool) or not isinstance(track_id, int):
             raise InvalidInput(f"track_id must be an integer, got {track_id!r}")
         if self.store.get_track(track_id) is None:
@@ -175,13 +134,7 @@ class RunManager:
                 raise ParamsError(f"the {plant} plant is the robot itself: it runs on the wall clock (realtime: true)")
             laps = check_int(laps, "laps")
             seed = check_int(seed, "seed")
-            if params is not None and not isinstance(params, dict):
-                raise ParamsError(f"params must be an object of parameter overrides, got {type(params).__name__}")
-            p = with_overrides(Params(), params)
-            if v_max is not None:
-                p = with_v_max(p, v_max)
-            check_run_params(p)
-            check_plant_params(plant, p)  # the low level against the plant, its policy loaded
+            p = build_run_params(overrides=params, v_max=v_max, lowlevel=lowlevel, policy=policy, plant=plant)
         except ParamsError as exc:
             raise InvalidInput(str(exc)) from None
         self.racelines.track(track_id, p)  # InvalidInput if the stored track cannot be raced
@@ -189,12 +142,13 @@ class RunManager:
                           str(robot_model) if robot_model is not None else None, roll_model, ros2=ros2)
 
     def start(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
-              robot_model=None, roll_model=None, notes: str = "", ros2=None) -> dict:
+              robot_model=None, roll_model=None, notes: str = "", ros2=None, *, lowlevel=None,
+              policy=None) -> dict:
         """Validate, record the run (status queued, the exact parameters) and queue it.
 
         TooBusy (429) when max_queued_runs runs are already waiting for a worker."""
         req = self.validate(track_id, plant, roll, laps, v_max, seed, params, realtime, robot_model, roll_model,
-                            ros2=ros2)
+                            ros2=ros2, lowlevel=lowlevel, policy=policy)
         with self._lock:
             if self._closed:
                 raise ServiceError("the run manager is shut down", 503)
@@ -217,7 +171,7 @@ class RunManager:
             self.store.heartbeat([run["id"]])  # owned and alive from the start
         except ServiceError:
             pass  # the housekeeper's next beat
-        a = _Active(run["id"], req)
+        a = ActiveRun(run["id"], req)
         with self._lock:  # reserved until it counts as queued: no moment when it is neither
             self._reserved -= 1
             closed = self._closed
@@ -259,7 +213,6 @@ class RunManager:
                     self.live.publish_final(run_id, run["status"], run.get("error"))
         return sub
 
-
     # --- stopping -----------------------------------------------------------------------------
 
     @staticmethod
@@ -271,7 +224,7 @@ class RunManager:
         except Exception:  # noqa: BLE001 - a handle that cannot be signalled is killed by its supervisor
             log.exception("could not signal run process %s", getattr(h, "run_id", "?"))
 
-    def _request_stop(self, a: _Active, reason: str, estop: bool = False) -> None:
+    def _request_stop(self, a: ActiveRun, reason: str, estop: bool = False) -> None:
         """Signal the run process (first), then the bookkeeping: a run not yet driving is
         marked stopped right away."""
         self._signal(a.handle, estop)
@@ -325,7 +278,12 @@ class RunManager:
 
     def threads(self) -> list[threading.Thread]:
         """The manager's own threads (workers, the store writer, the housekeeper)."""
-        return [*self._workers, self.writer._thread, self._housekeeper]
+        return [*self._workers, self.writer.thread, self._housekeeper.thread]
+
+    def health(self) -> dict:
+        """{"status": "ok" | "degraded", "reason", "db", "runs"} (run_health.health_report): no query."""
+        return health_report(self._housekeeper.probe, self.writer, self.threads(), closed=self._closed,
+                             active=len(self.active_ids()), processes=len(self._handles))
 
     def shutdown(self, timeout: float = 10.0) -> None:
         """Stop every run, mark queued ones stopped, join the workers, reap every run process,
@@ -345,56 +303,12 @@ class RunManager:
             h.kill()
             h.close()
             self._handles.pop(rid, None)
-        self._hk_stop.set()
-        self._housekeeper.join(5)
+        self._housekeeper.close(5)
         self.writer.close(max(1.0, deadline - time.monotonic()))
-
-    # --- health and heartbeat -----------------------------------------------------------------
-
-    def _probe_store(self) -> dict:
-        try:
-            return self.store.health()
-        except Exception as exc:  # noqa: BLE001 - health reports, never raises
-            return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
-
-    def health(self) -> dict:
-        """{"status": "ok" | "degraded", "reason", "db", "runs"}: from the last background probe
-        of the store (<= HEALTH_EVERY_S old), the writer's backlog and the threads; no query."""
-        at, db = self._probe
-        reasons = []
-        age = time.monotonic() - at
-        if not db.get("ok"):
-            reasons.append(f"database unavailable: {db.get('error', 'no answer')}")
-        elif age > 5 * HEALTH_EVERY_S + 5.0:
-            reasons.append(f"database probe has not answered for {age:.0f} s")
-        if self.writer.outage is not None:
-            reasons.append(f"{self.writer.pending()} write(s) waiting for the database: {self.writer.outage}")
-        if not self._closed:
-            dead = [t.name for t in self.threads() if not t.is_alive()]
-            if dead:
-                reasons.append(f"dead threads: {', '.join(dead)}")
-        return {"status": "degraded" if reasons else "ok", "reason": "; ".join(reasons) or None, "db": db,
-                "runs": {"active": len(self.active_ids()), "processes": len(self._handles),
-                         "writes_pending": self.writer.pending()}}
-
-    def _housekeeping(self) -> None:
-        next_beat = time.monotonic() + self.heartbeat_s
-        failures = FailureLog(log, "run manager housekeeping")
-        while not self._hk_stop.wait(min(HEALTH_EVERY_S, self.heartbeat_s)):
-            try:
-                self._probe = (time.monotonic(), self._probe_store())
-                if time.monotonic() >= next_beat:
-                    next_beat = time.monotonic() + self.heartbeat_s
-                    ids = self.active_ids()
-                    if ids:
-                        self.store.heartbeat(ids)
-                failures.ok()
-            except Exception as exc:  # noqa: BLE001 - the housekeeper never dies
-                failures.failed(exc)
 
     # --- the worker ---------------------------------------------------------------------------
 
-    def _finish(self, a: _Active, status: str, error: str | None = None, summary: dict | None = None) -> bool:
+    def _finish(self, a: ActiveRun, status: str, error: str | None = None, summary: dict | None = None) -> bool:
         """Record the terminal status once (whoever comes first: the supervisor or a stop).
 
         The final goes out live at once, from memory (a database that is locked or down never
@@ -454,12 +368,12 @@ class RunManager:
         if stopped:
             self._signal(handle, a.estop)
         try:
-            self._supervise(a, handle, trk, rl)
+            self._finish(a, *self._supervisor.supervise(a, handle, trk, rl))
         finally:
             self._handles.pop(run_id, None)
             handle.close()
 
-    def _prepare(self, a: _Active):
+    def _prepare(self, a: ActiveRun):
         """(RunSpec, track, raceline), or None when the run was stopped meanwhile. While the
         database is unavailable the run waits (it stays queued in the store) and looks again."""
         req = a.req
@@ -482,89 +396,3 @@ class RunManager:
         if a.stop.is_set() or a.final:
             return None
         return spec, trk, rl
-
-    def _supervise(self, a: _Active, h: RunHandle, trk, rl) -> None:
-        """Relay the process's messages until it ends; then record how the run ended."""
-        outcome: dict | None = None
-        dead_since: float | None = None
-        while True:
-            try:
-                msg = h.recv(POLL_S)
-            except (EOFError, OSError):
-                break  # the process has ended and everything it sent is read
-            except Exception:  # noqa: BLE001 - a message that cannot be read: the run cannot be trusted
-                log.exception("run %s: unreadable message from the run process", a.run_id)
-                h.kill()
-                continue
-            if msg is None:
-                now = time.monotonic()
-                if not h.is_alive():
-                    dead_since = dead_since or now
-                    if now - dead_since > 1.0:
-                        break
-                elif a.stop_at is not None and now - a.stop_at > STOP_GRACE_S:
-                    log.error("run %s: the process did not end %.0f s after the stop: killed", a.run_id, STOP_GRACE_S)
-                    h.kill()
-                continue
-            try:
-                if self._on_message(a, msg):
-                    outcome = msg
-                    break
-            except Exception:  # noqa: BLE001 - the relay goes on
-                log.exception("run %s: message %s", a.run_id, msg.get("type") if isinstance(msg, dict) else msg)
-        if not h.join(5.0):  # after its result the process only closes down
-            h.kill()
-            h.join(5.0)
-        code = h.exitcode
-        if outcome is None:
-            why = getattr(h, "end_reason", None) or exit_reason(code)  # a Ray actor's: Ray's words
-            self._finish(a, "failed", error=f"run process died ({why})")
-        elif outcome["type"] == "error":
-            log.error("run %s failed in its process:\n%s", a.run_id, outcome.get("traceback", ""))
-            self._finish(a, "failed", error=outcome["error"])
-        else:
-            result = SimpleNamespace(status=outcome["status"], events=outcome.get("events", []),
-                                     laps=[None] * int(outcome.get("n_laps", 0)), summary=outcome.get("summary", {}))
-            status = RESULT_STATUS.get(result.status, "failed")
-            error = run_error(result, a.req.laps, "e-stop" if a.estop else outcome.get("stopped_by") or a.reason)
-            summary = dict(result.summary)
-            summary.update(raceline_lap_time_s=rl.lap_time_s, track_length_m=trk.length_m, events=result.events,
-                           n_events=outcome.get("n_events", len(result.events)),
-                           live_dropped=outcome.get("live_dropped", 0))
-            self._finish(a, status, error=error, summary=summary)
-
-    def _on_message(self, a: _Active, msg: dict) -> bool:
-        """Relay one message; True for the last one (result or error)."""
-        kind, run_id = msg.get("type"), a.run_id
-        if kind == "samples":
-            rows = msg["rows"]
-            if rows:
-                a.sim_time_s = rows[-1]["t"]
-            if self.live.has_subscribers(run_id):
-                for row in rows:
-                    self.live.publish(run_id, {"type": "sample", "run_id": run_id, "lap": msg["lap"], "sample": row})
-        elif kind == "plan":
-            if self.live.has_subscribers(run_id):
-                self.live.publish(run_id, {"type": "plan", "run_id": run_id, "t": msg["t"], "x": msg["x"],
-                                           "y": msg["y"]})
-        elif kind == "lap":
-            row, cols = msg["lap"], msg["samples"]
-            a.laps_done = row["lap"]
-
-            def lap_stored(stored, exc, row=row):
-                # A retried write whose first try did commit reads as a conflict: stored all the same.
-                if exc is None or "already has lap" in str(exc):
-                    self.live.publish(run_id, {"type": "lap", "run_id": run_id, "lap": row})
-
-            self.writer.submit(f"run {run_id} lap {row['lap']}", lambda: self.store.add_lap(run_id, row, cols),
-                               lap_stored)
-        elif kind == "tail":
-            lap, cols = msg["lap"], msg["samples"]
-            self.writer.submit(f"run {run_id} last samples", lambda: self.store.add_samples(run_id, lap, cols))
-        elif kind == "driving":
-            with self._lock:
-                if not a.final:
-                    a.phase = "driving"
-        elif kind in ("result", "error"):
-            return True
-        return False

@@ -55,8 +55,8 @@ class StoreWriter:
         self.written = 0
         self.retries = 0
         self.dropped: list[str] = []  # refused writes (what, error), the last 100
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
+        self.thread = threading.Thread(target=self._run, name=name, daemon=True)  # the writer's one thread, for health checks
+        self.thread.start()
 
     # --- callers ------------------------------------------------------------------------------
 
@@ -71,7 +71,7 @@ class StoreWriter:
             return len(self._q)
 
     def is_alive(self) -> bool:
-        return self._thread.is_alive()
+        return self.thread.is_alive()
 
     def flush(self, timeout: float | None = None) -> bool:
         """Wait until the buffer is empty (True) or the time-out."""
@@ -90,7 +90,7 @@ class StoreWriter:
             self._closing = True
             self._deadline = time.monotonic() + timeout
             self._cond.notify_all()
-        self._thread.join(timeout + 5.0)
+        self.thread.join(timeout + 5.0)
         with self._cond:
             lost = list(self._q)
             self._q.clear()
