@@ -26,7 +26,7 @@ CONTROLLER_RANKS: tuple[tuple[str, ...], ...] = (
     ("link",),
     ("onboard",),
     ("registry", "recording"),
-    ("loop", "sysid"),
+    ("loop", "sysid", "run_build"),
     ("runfile",),
     ("experiment", "calibrate"),
     ("run_process", "rl", "experiment_table"),

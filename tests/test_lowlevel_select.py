@@ -157,14 +157,27 @@ def test_a_policy_run_on_mujoco_records_its_low_level(client, policy_file):
 
 # --- the live view's panel -------------------------------------------------------------------
 
-def test_the_live_views_panel_refuses_a_policy_on_the_bicycle():
+def test_the_live_views_panel_refuses_a_policy_on_the_bicycle(store, tmp_path):
+    """The run manager's refusal (the one check), in the panel's words; nothing is queued."""
+    import json
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from server.services.run_manager import RunManager
     from webui.run_control import ControlError, RunControl
 
+    data = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
+    tid = store.create_track("L-track", data)["id"]
+    manager = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path))
     started = []
-    rc = RunControl(None, TOKEN, 3.0, shown_track=lambda: 1, followed_run=lambda: None, on_started=started.append)
-    with pytest.raises(ControlError, match=re.escape(NOT_ON_BICYCLE)):
-        rc.start_run(TOKEN, "bicycle", True, 1, lowlevel="policy")
-    assert started == []
+    try:
+        rc = RunControl(manager, TOKEN, 3.0, shown_track=lambda: tid, followed_run=lambda: None,
+                        on_started=started.append)
+        with pytest.raises(ControlError, match=re.escape(NOT_ON_BICYCLE)):
+            rc.start_run(TOKEN, "bicycle", True, 1, lowlevel="policy")
+    finally:
+        manager.shutdown()
+    assert started == [] and store.list_runs() == []
 
 
 def test_delivery_gains_scale_what_each_low_level_reads():

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from typing import Callable
 
-from controller.params import ParamsError, Params, with_overrides
-from controller.registry import PLANTS, check_plant_params, lowlevel_choices
-from controller.run_inputs import RUN_LIMITS, ui_v_max_range, with_lowlevel
+from controller.registry import PLANTS, lowlevel_choices
+from controller.run_inputs import RUN_LIMITS, ui_v_max_range
+from server.errors import InvalidInput
 from server.reports.draw import esc
 from server.services.estop import estop_everything
 from server.services.operator_token import token_matches
@@ -60,20 +60,17 @@ class RunControl:
                   policy: str | None = None) -> dict:
         """Start a run on the shown track (RunManager.start); the owner follows it.
 
-        lowlevel, policy: as the API's (controller.run_inputs.with_lowlevel), checked against
-        the plant (controller.registry.check_plant_params) before the run is queued."""
+        lowlevel, policy: as the API's; the manager checks them with the rest of the request
+        (controller.run_build), and a request it refuses is refused here with its words."""
         self._require(token)
         tid = track_id if track_id is not None else self._shown_track()
         if tid is None:
             raise ControlError("no track selected")
-        params = with_lowlevel(None, lowlevel, policy)
-        if params is not None:
-            try:
-                check_plant_params(plant, with_overrides(Params(), params))
-            except ParamsError as exc:
-                raise ControlError(str(exc)) from None
-        run = self.manager.start(tid, plant, bool(roll), int(laps), v_max=v_max, realtime=bool(realtime),
-                                 params=params, notes="started from the live view")
+        try:
+            run = self.manager.start(tid, plant, bool(roll), int(laps), v_max=v_max, realtime=bool(realtime),
+                                     lowlevel=lowlevel, policy=policy, notes="started from the live view")
+        except InvalidInput as exc:
+            raise ControlError(str(exc)) from None
         self._on_started(run)
         return run
 

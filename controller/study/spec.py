@@ -32,7 +32,8 @@ from typing import Any
 
 from controller.params import Params, ParamsError, with_overrides
 from controller.registry import REALTIME_ONLY, check_plant_options
-from controller.run_inputs import check_int, check_run_params, parse_on_off
+from controller.run_build import build_run_params
+from controller.run_inputs import check_int, parse_on_off
 
 KEYS = ("name", "track", "plants", "roll", "laps", "seeds", "samples", "mc_seed", "params", "axes", "description")
 MAX_POINTS = 100_000  # a typo in a grid should not queue a million runs
@@ -229,7 +230,7 @@ def point_params(spec: StudySpec, values: dict[str, Any]) -> Params:
     for path, v in values.items():
         overrides = merge(overrides, nested(path, v))
     try:
-        return check_run_params(with_overrides(Params(), overrides))
+        return build_run_params(overrides=overrides)
     except ParamsError as exc:
         shown = ", ".join(f"{k}={v!r}" for k, v in values.items())
         raise StudyError(f"point {shown or '(no axes)'}: {exc}") from None

@@ -38,27 +38,15 @@ OUT_LAP_HELP = "Drive an untimed out-lap first; metrics over the timed laps only
 def load_params_checked(params_file: Optional[Path], v_max: Optional[float], plant: Optional[str] = None,
                         lowlevel: Optional[str] = None, policy: Optional[str] = None,
                         start: Optional[str] = None, out_lap: Optional[bool] = None):
-    """Defaults, the file, then --v-max, --lowlevel, --policy, --start and --out-lap; the same
-    rules and messages as the API's. With `plant`: the low level checked against it (and its
-    policy file loaded)."""
-    from controller.params import ParamsError, load_params, with_overrides, with_v_max
-    from controller.registry import check_plant_params
-    from controller.run_inputs import check_run_params, lowlevel_override
+    """Defaults, the file, then --lowlevel, --policy, --start, --out-lap and --v-max
+    (controller.run_build: the same rules and messages as the API's). With `plant`: the low
+    level checked against it (and its policy file loaded)."""
+    from controller.params import ParamsError
+    from controller.run_build import build_run_params
 
     try:
-        params = load_params(params_file)
-        if v_max is not None:
-            params = with_v_max(params, v_max)
-        choice = lowlevel_override(lowlevel, policy)
-        if choice is not None:
-            params = with_overrides(params, {"lowlevel": choice})
-        laps = {k: v for k, v in (("start", start), ("out_lap", out_lap)) if v is not None}
-        if laps:
-            params = with_overrides(params, {"laps": laps})
-        params = check_run_params(params)
-        if plant is not None:
-            check_plant_params(plant, params)
-        return params
+        return build_run_params(params_file=params_file, v_max=v_max, lowlevel=lowlevel, policy=policy, start=start,
+                                out_lap=out_lap, plant=plant)
     except ParamsError as exc:
         fail(str(exc))
 

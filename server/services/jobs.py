@@ -19,8 +19,8 @@ from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from controller.params import Params, ParamsError, with_overrides, with_v_max
-from controller.run_inputs import check_run_params
+from controller.params import Params, ParamsError
+from controller.run_build import build_run_params
 
 from server.errors import InvalidInput, NotFound
 from server.services.racelines import Racelines
@@ -45,10 +45,7 @@ class JobManager:
         force: recompute even if a stored raceline fits the parameters (the default: asking
         for a job means asking for a computation)."""
         try:
-            p = with_overrides(Params(), params)
-            if v_max is not None:
-                p = with_v_max(p, v_max)
-            check_run_params(p)  # a raceline is computed for runs: the same speed limit
+            p = build_run_params(overrides=params, v_max=v_max)  # a raceline is computed for runs: their rules
         except ParamsError as exc:
             raise InvalidInput(str(exc)) from None
         self.racelines.track(track_id, p)  # NotFound / InvalidInput now, not in the job
