@@ -47,6 +47,7 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 GOALS = {"answer_p99_ms": 100.0, "last_sample_ms": 50.0, "health_p99_ms": 100.0, "deadline_misses": 0}
 SCENARIOS = ("none", "heavy", "heavy+locked", "heavy+pg-down")
 PG_SCENARIO = "heavy+pg-down"
+ANSWER_TIMEOUT_S = 60.0  # an e-stop with no answer by then is counted at this time, HTTP status 0
 LOCKER = ("import sqlite3, sys, time\nc = sqlite3.connect(sys.argv[1], isolation_level=None)\n"
           "c.execute('BEGIN IMMEDIATE'); c.execute('UPDATE tracks SET name = name')\n"
           "print('locked', flush=True); time.sleep(float(sys.argv[2])); c.execute('ROLLBACK')\n")
@@ -55,7 +56,10 @@ LOCKER = ("import sqlite3, sys, time\nc = sqlite3.connect(sys.argv[1], isolation
 def _wait(base: str, rid: int, done, timeout: float = 120.0) -> dict:
     t0, run = time.monotonic(), {"status": "no answer"}
     while time.monotonic() - t0 < timeout:
-        r = httpx.get(f"{base}/api/runs/{rid}", timeout=30)
+        try:
+            r = httpx.get(f"{base}/api/runs/{rid}", timeout=30)
+        except httpx.TimeoutException:  # a server that does not answer under load: asked again
+            continue
         if r.status_code == 200:  # a 503 while the database is away: asked again
             run = r.json()
             if done(run):
@@ -67,10 +71,17 @@ def _wait(base: str, rid: int, done, timeout: float = 120.0) -> dict:
 def _healthy(base: str, timeout: float = 120.0) -> None:
     """Until /api/health says ok: a round after an outage starts on a server that is back."""
     t0 = time.monotonic()
-    while httpx.get(f"{base}/api/health", timeout=30).json().get("status") != "ok":
+    while _health_status(base) != "ok":
         if time.monotonic() - t0 > timeout:
             raise RuntimeError(f"the server is not healthy {timeout:.0f} s after the round")
         time.sleep(0.2)
+
+
+def _health_status(base: str) -> str:
+    try:
+        return httpx.get(f"{base}/api/health", timeout=30).json().get("status", "?")
+    except httpx.TimeoutException:
+        return "no answer"
 
 
 class _Stream(threading.Thread):
@@ -146,11 +157,15 @@ def _round(base: str, port: int, tid: int, load: list[str], outage=None) -> dict
     try:
         if outage is not None:
             outage.begin()
-        with httpx.Client(timeout=60) as client:  # made before: building one (its TLS context) costs ~15 ms
-            client.get(f"{base}/api/health")  # and connected
+        with httpx.Client(timeout=ANSWER_TIMEOUT_S) as client:  # made before: building one costs ~15 ms
+            with contextlib.suppress(httpx.TimeoutException):  # and connected, if the server answers at all
+                client.get(f"{base}/api/health", timeout=5.0)
             sent = time.time()
             t0 = time.perf_counter()
-            answer = client.post(f"{base}/api/estop", headers=AUTH)
+            try:
+                status = client.post(f"{base}/api/estop", headers=AUTH).status_code
+            except httpx.TimeoutException:  # the old design under load: no answer is a figure, not a crash
+                status = 0
             answer_ms = (time.perf_counter() - t0) * 1e3
         for p in loaders:
             p.wait(30)
@@ -166,7 +181,7 @@ def _round(base: str, port: int, tid: int, load: list[str], outage=None) -> dict
         last_ms.append((s.offset + t_last - sent) * 1e3 if math.isfinite(s.offset) else None)
         misses += int((run.get("summary") or {}).get("deadline_misses", 0))
     _healthy(base)
-    return {"answer_ms": answer_ms, "status": answer.status_code, "last_sample_ms": _max(last_ms),
+    return {"answer_ms": answer_ms, "status": status, "last_sample_ms": _max(last_ms),
             "deadline_misses": misses, "stopped": [e["status"] for e in ends],
             # wrk prints a zero latency when no request came back at all: that is no answer, not 0 ms
             "health_p99_ms": health.get("p99_ms") if health.get("rps", 0.0) > 0 else None}
@@ -187,8 +202,15 @@ def _scenarios(root: Path, db_url: str, data_dir: Path, names: list[str], rounds
         a, b = pair
         load = [f"/api/runs/{a}/report.pdf", f"/api/runs/{a}/report.html", f"/api/compare?a={a}&b={b}",
                 f"/api/runs/{a}/delivery"]
-        return {name: _summary([_round(base, port, tid, [] if name == "none" else load, outage_of(name))
-                                for _ in range(rounds)]) for name in names}
+        out = {}
+        for name in names:
+            out[name] = _summary([_round(base, port, tid, [] if name == "none" else load, outage_of(name))
+                                  for _ in range(rounds)])
+            s = out[name]  # a long bench says how far it is (stderr: stdout stays the table or JSON)
+            print(f"  {root.name} {name}: answer p99 {s['answer_p99_ms']:.1f} ms, last sample "
+                  f"{_cell(s['last_sample_max_ms'])} ms, health p99 {_cell(s['health_p99_ms'])} ms, "
+                  f"misses {s['deadline_misses']}", file=sys.stderr, flush=True)
+        return out
     finally:
         kill(proc)
 
