@@ -26,6 +26,8 @@ from server.api.deps import AppState, error_response
 from server.api.heavy_gate import HeavyGate
 from server.api.read_cache import FastReads, ReadCache
 from server.errors import ServiceError
+from server.services.schemas import Health
+from server.services.schemas_studies import StudySpec
 from server.settings import Settings, get_settings
 
 log = logging.getLogger("rollrace.server")
@@ -131,12 +133,31 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
             problems.append(f"{where}: {err.get('msg', 'invalid')}")
         return JSONResponse({"detail": "; ".join(problems) or "invalid request"}, status_code=422)
 
-    @app.get("/api/health", tags=["health"])
-    async def health(request: Request) -> dict:  # async: no thread pool to queue behind (it reads memory only)
+    @app.get("/api/health", tags=["health"], response_model_exclude_unset=True)
+    async def health(request: Request) -> Health:  # async: no thread pool to queue behind (it reads memory only)
         # {"status": "ok" | "degraded", "reason", "db", "runs"}: the run manager's last
         # background probe of the store (<= 1 s old), its writer's backlog, its threads.
         return request.app.state.rollrace.manager.health()
 
     for module in (tracks, runs, compare, live, studies, operator):
         app.include_router(module.router)
+    _document_raw_bodies(app, (StudySpec,))
     return app
+
+
+def _document_raw_bodies(app: FastAPI, models) -> None:
+    """Put the models of bodies a route reads raw (a study spec: JSON or TOML) in /openapi.json's
+    components, where the route's `openapi_extra` refers to them by name."""
+    make = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = make()
+            components = schema.setdefault("components", {}).setdefault("schemas", {})
+            for model in models:
+                spec = model.model_json_schema(ref_template="#/components/schemas/{model}")
+                components.update(spec.pop("$defs", {}))
+                components[model.__name__] = spec
+        return app.openapi_schema
+
+    app.openapi = openapi

@@ -8,12 +8,13 @@ from server.api.deps import AppState, state
 from server.api.read_cache import cache_key
 from server.errors import InvalidInput
 from server.services import heavy
+from server.services.schemas_reports import LapsComparison
 from server.services.lap_compare import MAX_RUNS, checked_expression, parse_picks, parse_runs
 
 router = APIRouter(tags=["reports"])  # included by server.api.compare under its /api prefix
 
 
-@router.get("/compare/laps")
+@router.get("/compare/laps", response_model=LapsComparison)
 async def get_compare_laps(
     request: Request,
     laps: str = Query("", description="picked laps, RUN:LAP,RUN:LAP (none: the fastest lap of each run)"),

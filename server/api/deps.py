@@ -2,13 +2,40 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any, Protocol, Sequence
 
 from fastapi import HTTPException, Request
 from fastapi.responses import JSONResponse
 
+from server.api.read_cache import ReadCache
 from server.errors import ServiceError
+from server.services.heavy import HeavyWork
+from server.services.jobs import JobManager
 from server.services.operator_token import token_matches
+from server.services.run_manager import RunManager
+from server.services.study_jobs import StudyService
+from server.settings import Settings
+
+Row = dict[str, Any]
+
+
+class RunStore(Protocol):
+    """What the routes read of the store (server.db.store.Store, which server.api does not import:
+    tests/test_layers.py): runs, their laps and samples, and the write generations the read
+    cache keys on. Tracks go through server.services.tracks."""
+
+    generation: int
+
+    def run_generation(self, run_id: int) -> int: ...
+    def get_run(self, run_id: int) -> Row | None: ...
+    def list_runs(self, **filters: Any) -> list[Row]: ...
+    def count_runs(self, **filters: Any) -> int: ...
+    def update_run(self, run_id: int, notes: str | None = None, tags: Sequence[str] | None = None) -> Row: ...
+    def delete_run(self, run_id: int) -> bool: ...
+    def get_laps(self, run_id: int, out_lap: bool = False) -> list[Row]: ...
+    def get_samples(self, run_id: int, lap: int | None = None) -> dict[str, list]: ...
+    def get_track(self, track_id: int) -> Row | None: ...
 
 
 # A page's offset at most: past it a list is empty anyway, and beyond 2^63 SQLite's driver
@@ -18,23 +45,17 @@ OFFSET_MAX = 2 ** 31 - 1
 
 @dataclass
 class AppState:
-    settings: object
-    store: object
-    manager: object
-    jobs: object
+    settings: Settings
+    store: RunStore
+    manager: RunManager
+    jobs: JobManager
     operator_token: str
-    studies: object = None  # server.services.study_jobs.StudyService
-    read_cache: object = None  # server.api.read_cache.ReadCache (the hot reads' JSON)
+    studies: StudyService | None = None  # None: POST /api/studies answers 503
+    read_cache: ReadCache = field(default_factory=ReadCache)  # the hot reads' JSON
     # Where an operator finds the token: "environment" (ROLLRACE_OPERATOR_TOKEN, the settings) or
     # "printed" (made at start-up and printed to the server's stderr).
     token_source: str = "environment"
-    heavy: object = None  # server.services.heavy.HeavyWork (reports, comparisons, deliveries)
-
-    def __post_init__(self) -> None:
-        if self.read_cache is None:
-            from server.api.read_cache import ReadCache
-
-            self.read_cache = ReadCache()
+    heavy: HeavyWork | None = None  # reports, comparisons, deliveries, Parquet files
 
 
 def error_response(exc: ServiceError) -> JSONResponse:

@@ -1,4 +1,6 @@
 """Live telemetry over WebSocket: samples while the run is live, then its final status.
+(OpenAPI has no WebSocket routes: tests/test_openapi.py holds this to be the only route outside
+/openapi.json, and tests/test_api.py reads its messages.)
 
 Only the process that drives a run has its telemetry. A socket for a run that is queued or
 running in another process (the CLI, another server on the same database) gets one error
@@ -10,7 +12,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from server.db.models import TERMINAL_STATUSES
+from server.services.run_manager import TERMINAL_STATUSES
 
 router = APIRouter(tags=["live"])
 

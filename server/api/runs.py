@@ -2,61 +2,25 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
 from urllib.parse import urlencode
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field
 
 from controller.registry import lowlevel_choices
-from controller.run_inputs import RUN_LIMITS, limits, with_link, with_lowlevel
+from controller.run_inputs import limits, with_link, with_lowlevel
 from server.api.deps import OFFSET_MAX, AppState, require_operator, state
 from server.api.read_cache import cache_key
-from server.db.models import ACTIVE_STATUSES, RUN_STATUSES
 from server.errors import Conflict
 from server.services import heavy
 from server.services.estop import estop_everything
+from server.services.run_manager import ACTIVE_STATUSES, RUN_STATUSES
+from server.services.schemas import Estopped
+from server.services.schemas_runs import (Delivery, LapOut, Limits, RunDeleted, RunIn, RunOut, RunPatch,
+                                          RunStatus, RunStatusName, Samples)
 
 router = APIRouter(prefix="/api", tags=["runs"])
-Status = Literal[RUN_STATUSES]  # a tuple subscript is the same as listing them
-
-
-class RunIn(BaseModel):
-    """Types only: the ranges are the run manager's (controller.run_inputs, params), so a bad
-    value gets the same message here as from the CLI."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    track_id: int
-    plant: str = "bicycle"
-    roll: bool = True
-    laps: int = RUN_LIMITS["laps"]["default"]
-    # "vmax": the field's name before it was spelled like the parameter (deprecated).
-    v_max: float | None = Field(None, validation_alias=AliasChoices("v_max", "vmax"))
-    seed: int = RUN_LIMITS["seed"]["default"]
-    params: dict[str, Any] | None = None
-    # The low level on the joint-level plants: "model" or "policy" (params.lowlevel.kind); policy:
-    # a shipped policy's name or a policy file (params.lowlevel.policy; alone it means "policy").
-    lowlevel: str | None = None
-    policy: str | None = None
-    realtime: bool = False
-    # Publish the run on ROS 2 (ROS_DOMAIN_ID of the server); None: the plant's default, on for go2w.
-    ros2: bool | None = None
-    # go2w: the low level on the robot (`rollrace onboard`; params dds.onboard, the policy unless
-    # lowlevel says), and where the pose comes from (params dds.mocap: dds, natnet:..., ros2:...).
-    onboard: bool | None = None
-    mocap: str | None = Field(None, max_length=300)
-    notes: str = Field("", max_length=2000)
-
-
-class RunPatch(BaseModel):
-    """What an operator may change after a run: its notes, its tags (the whole list: it
-    replaces the run's tags). The tags' rules are the store's (server.db.run_reads)."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    notes: str | None = Field(None, max_length=2000)
-    tags: list[str] | None = None
+# Answers keep the services' keys as they are: a field a row lacks is not added as null.
+OUT = {"response_model_exclude_unset": True}
 
 
 PAGE_DEFAULT, PAGE_MAX = 50, 500
@@ -69,8 +33,8 @@ def _run(st: AppState, run_id: int) -> dict:
     return run
 
 
-@router.post("/runs", status_code=202, dependencies=[Depends(require_operator)])
-def start_run(body: RunIn, st: AppState = Depends(state)) -> dict:
+@router.post("/runs", status_code=202, dependencies=[Depends(require_operator)], **OUT)
+def start_run(body: RunIn, st: AppState = Depends(state)) -> RunOut:
     # The low level rides in the params (params.lowlevel); the manager checks it with the rest.
     params = with_lowlevel(body.params, body.lowlevel, body.policy)
     params = with_link(params, body.onboard, body.mocap, body.lowlevel is not None or body.policy is not None)
@@ -78,21 +42,21 @@ def start_run(body: RunIn, st: AppState = Depends(state)) -> dict:
                             params=params, realtime=body.realtime, notes=body.notes, ros2=body.ros2)
 
 
-@router.get("/limits")
-def get_limits() -> dict:
+@router.get("/limits", **OUT)
+def get_limits() -> Limits:
     """What a run may ask for (laps, v_max, seed, low level and shipped policies) and the run
     statuses: the forms' ranges and choices."""
     return {**limits(), **lowlevel_choices(), "run_statuses": list(RUN_STATUSES)}
 
 
-@router.post("/runs/{run_id}/stop", dependencies=[Depends(require_operator)])
-def stop_run(run_id: int, st: AppState = Depends(state)) -> dict:
+@router.post("/runs/{run_id}/stop", dependencies=[Depends(require_operator)], **OUT)
+def stop_run(run_id: int, st: AppState = Depends(state)) -> RunOut:
     _run(st, run_id)
     return st.manager.stop(run_id)
 
 
 @router.post("/estop")
-async def estop(request: Request, st: AppState = Depends(state)) -> dict:
+async def estop(request: Request, st: AppState = Depends(state)) -> Estopped:
     """Emergency stop: every run (and every study's driver) is signalled at once, on the event
     loop, before anything else: no thread pool to queue behind, no database, no wait. The
     records are written afterwards by the run manager's writer. No token unless the server was
@@ -105,9 +69,9 @@ async def estop(request: Request, st: AppState = Depends(state)) -> dict:
     return estop_everything(st.manager, st.studies, origin)
 
 
-@router.get("/runs", response_model=list[dict])
+@router.get("/runs", response_model=list[RunOut])
 async def list_runs(request: Request, track_id: int | None = None, plant: str | None = None,
-                    roll: bool | None = None, status: Status | None = None,
+                    roll: bool | None = None, status: RunStatusName | None = None,
                     tag: list[str] = Query([], description="runs having every one of these tags (repeatable)"),
                     limit: int = Query(PAGE_DEFAULT, ge=1, le=PAGE_MAX), offset: int = Query(0, ge=0, le=OFFSET_MAX),
                     st: AppState = Depends(state)) -> Response:
@@ -131,14 +95,14 @@ async def list_runs(request: Request, track_id: int | None = None, plant: str | 
     return page
 
 
-@router.get("/runs/{run_id}")
-def get_run(run_id: int, st: AppState = Depends(state)) -> dict:
+@router.get("/runs/{run_id}", **OUT)
+def get_run(run_id: int, st: AppState = Depends(state)) -> RunStatus:
     _run(st, run_id)
     return st.manager.status(run_id)
 
 
-@router.patch("/runs/{run_id}", dependencies=[Depends(require_operator)])
-def patch_run(run_id: int, body: RunPatch, st: AppState = Depends(state)) -> dict:
+@router.patch("/runs/{run_id}", dependencies=[Depends(require_operator)], **OUT)
+def patch_run(run_id: int, body: RunPatch, st: AppState = Depends(state)) -> RunOut:
     """Edit a run's notes and/or tags (any status: a live run's notes too)."""
     if body.notes is None and body.tags is None:
         raise HTTPException(422, "nothing to change: give notes and/or tags")
@@ -146,7 +110,7 @@ def patch_run(run_id: int, body: RunPatch, st: AppState = Depends(state)) -> dic
 
 
 @router.delete("/runs/{run_id}", dependencies=[Depends(require_operator)])
-def delete_run(run_id: int, st: AppState = Depends(state)) -> dict:
+def delete_run(run_id: int, st: AppState = Depends(state)) -> RunDeleted:
     """Delete a finished run with its laps, samples and tags (one transaction); 409 while it
     is live: queued, running, or stopping (its process not yet ended and its records written)."""
     run = _run(st, run_id)
@@ -160,11 +124,11 @@ def delete_run(run_id: int, st: AppState = Depends(state)) -> dict:
         raise Conflict(f"run {run_id} is live (queued or running); stop it first, then delete it") from None
     if not deleted:  # gone meanwhile
         raise HTTPException(404, f"run {run_id} not found")
-    return {"deleted": run_id}
+    return RunDeleted(deleted=run_id)
 
 
 # The store raises NotFound (-> 404) for an unknown run: one query per read, not two.
-@router.get("/runs/{run_id}/laps", response_model=list[dict])
+@router.get("/runs/{run_id}/laps", response_model=list[LapOut])
 async def get_laps(request: Request, run_id: int, out_lap: bool = False, st: AppState = Depends(state)) -> Response:
     """Timed laps; ?out_lap=true puts the run's untimed out-lap (lap 0) first when it has one."""
     store = st.store
@@ -172,7 +136,7 @@ async def get_laps(request: Request, run_id: int, out_lap: bool = False, st: App
                                        lambda: store.get_laps(run_id, out_lap=out_lap))
 
 
-@router.get("/runs/{run_id}/samples", response_model=dict)
+@router.get("/runs/{run_id}/samples", response_model=Samples)
 async def get_samples(request: Request, run_id: int, lap: int | None = Query(None, ge=0),
                       st: AppState = Depends(state)) -> Response:
     """All samples, or one lap's (lap 0: the out-lap, or the samples outside every lap)."""
@@ -181,7 +145,7 @@ async def get_samples(request: Request, run_id: int, lap: int | None = Query(Non
                                        lambda: store.get_samples(run_id, lap=lap))
 
 
-@router.get("/runs/{run_id}/delivery", response_model=dict)
+@router.get("/runs/{run_id}/delivery", response_model=Delivery)
 async def get_delivery(request: Request, run_id: int, st: AppState = Depends(state)) -> Response:
     """The run's delivered command identified from its own telemetry (rollrace identify): per
     input gain, delay and their 95 % bootstrap intervals; the paper's gains beside them. The
