@@ -1,5 +1,5 @@
 """The paper's delivery identification (sec. MPC Gain Tuning) on a run's own telemetry
-(controller.rl.evaluate.delivery_of_samples): delay by cross-correlation, gain through the origin."""
+(controller.sysid.delivery.delivery_of_samples): delay by cross-correlation, gain through the origin."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 from controller.model import V, discrete_step
 from controller.params import Params
-from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+from controller.sysid.delivery import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
 
 P = Params()
 

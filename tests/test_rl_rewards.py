@@ -9,7 +9,7 @@ import pytest
 from controller.model import A_X, M_PSI, M_THETA, PSI_DOT, V, discrete_step, lateral_accel
 from controller.params import Params
 from controller.rl import rewards as rw
-from controller.rl.delivered import delivered_command, delivered_step, heading_lateral_accel
+from controller.sysid.delivered import delivered_command, delivered_step, heading_lateral_accel
 from controller.rl.env_config import EnvConfig
 
 P = Params()

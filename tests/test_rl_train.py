@@ -11,7 +11,8 @@ import pytest
 
 from controller.params import Params, ParamsError
 from controller.policy.action import action_to_joint
-from controller.rl.evaluate import fit_delay_gain, step_sequence
+from controller.rl.evaluate import step_sequence
+from controller.sysid.delivery import fit_delay_gain
 from controller.policy.spec import default_spec, permuted_spec
 from controller.rl.teacher import action_from_targets, teacher_action
 from controller.rl.train_config import (

@@ -34,7 +34,7 @@ from controller.model import V, discrete_step
 from controller.params import Params, ParamsError
 from controller.rl import commands as cmds
 from controller.policy.action import action_to_joint
-from controller.rl.delivered import delivered_step, heading_lateral_accel
+from controller.sysid.delivered import delivered_step, heading_lateral_accel
 from controller.rl.env_model import (
     STATE_CONTROL, STATE_FULL, Measurement, build_robot_model, initial_state, measure, set_pd_gains,
 )

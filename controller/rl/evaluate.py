@@ -3,10 +3,10 @@
 For each low level (the policy, the model-based one) and each start speed, the robot drives on
 the MuJoCo plant (500 Hz PD, 50 Hz low level) while one input at a time steps through levels
 over the operating envelope (0, +A, 0, -A, ... with the others at 0). The delivered command is
-read off the measured motion through the MPC's own model (controller/rl/delivered.py) and
-compared with the command as the paper's sec. "MPC Gain Tuning" does: the delay by
-cross-correlation, then one gain through the origin fitted by least squares on the
-delay-aligned signals; next to it the tracking RMSE. The paper's identified gains
+read off the measured motion through the MPC's own model and compared with the command as the
+paper's sec. "MPC Gain Tuning" does (controller.sysid.delivery: the delay by cross-correlation,
+then one gain through the origin fitted by least squares on the delay-aligned signals); next to
+it the tracking RMSE. The paper's identified gains
 (params.delivery: 0.95 / 0.76 / 1.05) are printed beside ours.
 
 The model-based low level gets the command as the loop gives it (body_command of u and the
@@ -22,12 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.lowlevel.command import body_command
-from controller.model import BETA, PSI, V, discrete_step
+from controller.model import V, discrete_step
 from controller.params import Params
-from controller.rl.delivered import delivered_command, heading_lateral_accel
-
-INPUTS = ("a_x", "m_psi", "m_theta")
-UNITS = {"a_x": "m/s^2", "m_psi": "N m", "m_theta": "N m"}
+from controller.sysid.delivery import INPUTS, UNITS, delivered_of_trace, fit_delay_gain
 
 
 @dataclass(frozen=True)
@@ -50,104 +47,6 @@ def step_sequence(amplitudes, hold_s: float, dt: float) -> np.ndarray:
     for a in amplitudes:
         levels += [a, 0.0, -a, 0.0]
     return np.repeat(np.asarray(levels, dtype=float), k)
-
-
-def fit_delay_gain(pairs, dt: float, max_delay_s: float) -> tuple[float, float]:
-    """(delay [s], gain) of delivered vs commanded (sec. MPC Gain Tuning): the lag k >= 0 that
-    maximizes the cross-correlation sum_t c[t] d[t+k] (summed over every (c, d) pair), then the
-    least-squares gain through the origin g = sum c d / sum c^2 on the signals aligned by k."""
-    pairs = [(np.asarray(c, dtype=float), np.asarray(d, dtype=float)) for c, d in pairs]
-    n_lag = max(0, int(round(max_delay_s / dt)))
-    score = np.zeros(n_lag + 1)
-    for c, d in pairs:
-        for k in range(min(n_lag, len(c) - 1) + 1):
-            score[k] += float(np.dot(c[: len(c) - k], d[k:]))
-    k = int(np.argmax(score))
-    num = sum(float(np.dot(c[: len(c) - k], d[k:])) for c, d in pairs)
-    den = sum(float(np.dot(c[: len(c) - k], c[: len(c) - k])) for c, _ in pairs)
-    return k * dt, (num / den if den > 0 else math.nan)
-
-
-def world_velocity(z: np.ndarray) -> np.ndarray:
-    """(..., 2) horizontal world velocity from z (v forward in the heading frame, beta)."""
-    v, psi, beta = z[..., V], z[..., PSI], z[..., BETA]
-    v_lat = v * np.tan(beta)
-    return np.stack([v * np.cos(psi) - v_lat * np.sin(psi), v * np.sin(psi) + v_lat * np.cos(psi)], axis=-1)
-
-
-def delivered_of_trace(zs: np.ndarray, dt: float, params: Params) -> np.ndarray:
-    """(n-2, 3) delivered [a_x, M_psi, M_theta] at samples 1..n-2 of a 50 Hz state trace (n, 8);
-    a_y by central differences of the world velocity, in the heading frame."""
-    vw = world_velocity(zs)
-    a_y = heading_lateral_accel(vw[:-2], vw[2:], zs[:-2, PSI], zs[2:, PSI], 2.0 * dt)
-    return delivered_command(zs[:-2], zs[1:-1], zs[2:], a_y, dt, params.vehicle)
-
-
-STATE_COLUMNS = ("x", "y", "psi", "psi_dot", "theta", "theta_dot", "v", "beta")  # z, as the telemetry names it
-COMMAND_COLUMNS = ("a_x_cmd", "m_psi_cmd", "m_theta_cmd")
-
-
-def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4, resamples: int = 0,
-                        block_s: float = 1.0, level: float = 0.95, seed: int = 0,
-                        commands: tuple[str, ...] = COMMAND_COLUMNS) -> dict:
-    """The paper's identification (sec. MPC Gain Tuning) on a run's own 50 Hz telemetry: per
-    input the delay and the delivery gain of delivered vs commanded, from laps, as the paper
-    fit them on its experimental laps. Samples below the MPC's v_min are left out (the model's
-    beta and psi_dot equations divide by v). {input: {"gain", "delay_s", "rmse", "n"}}.
-
-    resamples > 0 adds confidence intervals ("gain_ci", "delay_ci_s": [lo, hi] at `level`) by a
-    moving-block bootstrap: blocks of block_s seconds drawn with replacement (blocks keep the
-    signals' autocorrelation, which single samples would not), each draw fit as above.
-
-    commands: the commanded columns, the low level's (COMMAND_COLUMNS: after the latency) or the
-    MPC's as issued (controller.telemetry.ISSUED_COLUMNS: the delay then includes the latency)."""
-    zs = np.stack([np.asarray(samples[c], dtype=float) for c in STATE_COLUMNS], axis=-1)
-    cmd = np.stack([np.asarray(samples[c], dtype=float) for c in commands], axis=-1)[1:-1]
-    t = np.asarray(samples["t"], dtype=float)
-    dt = float(np.median(np.diff(t)))
-    delivered = delivered_of_trace(zs, dt, params)
-    keep = (zs[1:-1, V] >= params.mpc.bounds.v_min) & np.all(np.isfinite(delivered), axis=-1)
-    rng = np.random.default_rng(seed)
-    out = {}
-    for i, name in enumerate(INPUTS):
-        c = np.where(keep, cmd[:, i], 0.0)
-        d = np.where(keep, delivered[:, i], 0.0)
-        if not np.any(np.abs(c) > 1e-9):
-            out[name] = {"gain": math.nan, "delay_s": math.nan, "rmse": math.nan, "n": int(keep.sum())}
-            continue
-        delay, gain = fit_delay_gain([(c, d)], dt, max_delay_s)
-        k = int(round(delay / dt))
-        rmse = float(np.sqrt(np.mean((d[k:] - c[: len(c) - k]) ** 2)))
-        out[name] = {"gain": gain, "delay_s": delay, "rmse": rmse, "n": int(keep.sum())}
-        if resamples > 0:
-            out[name].update(delay_gain_intervals(c, d, dt, max_delay_s, resamples, block_s, level, rng))
-    return out
-
-
-def delay_gain_intervals(c: np.ndarray, d: np.ndarray, dt: float, max_delay_s: float, resamples: int,
-                         block_s: float, level: float, rng: np.random.Generator) -> dict:
-    """Intervals of fit_delay_gain's (delay, gain) by a moving-block bootstrap over time. Every lag
-    is scored over the same samples t < n - max lag (products c[t] d[t + k]), so a resample's
-    cross-correlation is a sum of its blocks' and no lag is favoured by a longer overlap."""
-    n_lag = min(int(round(max_delay_s / dt)), len(c) - 2)
-    m = len(c) - n_lag
-    prods = np.stack([c[:m] * d[k:k + m] for k in range(n_lag + 1)])  # (lags, m)
-    cum = np.concatenate([np.zeros((n_lag + 1, 1)), np.cumsum(prods, axis=1)], axis=1)
-    cum2 = np.concatenate([[0.0], np.cumsum(c[:m] ** 2)])
-    length = min(m, max(1, int(round(block_s / dt))))
-    n_blocks = max(1, m // length)
-    picks = rng.integers(0, m - length + 1, size=(resamples, n_blocks))
-    score = (cum[:, picks + length] - cum[:, picks]).sum(axis=2)  # (lags, resamples)
-    energy = (cum2[picks + length] - cum2[picks]).sum(axis=1)  # (resamples,)
-    k = np.argmax(score, axis=0)
-    ok = energy > 0
-    gains = score[k, np.arange(resamples)][ok] / energy[ok]
-    delays = k[ok] * dt
-    if not len(gains):
-        return {"gain_ci": [math.nan, math.nan], "delay_ci_s": [math.nan, math.nan]}
-    lo, hi = 100 * (1 - level) / 2, 100 * (1 + level) / 2
-    return {"gain_ci": [float(np.percentile(gains, lo)), float(np.percentile(gains, hi))],
-            "delay_ci_s": [float(np.percentile(delays, lo)), float(np.percentile(delays, hi))]}
 
 
 def _amplitudes(name: str, sweep: SweepConfig, params: Params) -> list[float]:

@@ -36,7 +36,7 @@ class RewardState:
     """What the reward terms read, one row per env (SDK joint order for the legs)."""
 
     command: np.ndarray  # (B, 3) commanded [a_x, M_psi, M_theta]
-    delivered: np.ndarray  # (B, 3) delivered (controller.rl.delivered)
+    delivered: np.ndarray  # (B, 3) delivered (controller.sysid.delivered)
     gravity_b: np.ndarray  # (B, 3) unit gravity direction in the trunk frame
     lin_vel_b: np.ndarray  # (B, 3) trunk linear velocity, trunk frame [m/s]
     ang_vel_b: np.ndarray  # (B, 3) trunk angular velocity, trunk frame [rad/s]

@@ -16,7 +16,7 @@ INPUT_LABELS = (("a_x", "a_x"), ("m_psi", "M_psi"), ("m_theta", "M_theta"))
 
 def run_samples(path: Path) -> dict:
     """A run file's samples, checked for what the identification reads; one-line failure otherwise."""
-    from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS
+    from controller.sysid.delivery import COMMAND_COLUMNS, STATE_COLUMNS
 
     try:
         doc = json.loads(path.read_text())
@@ -93,7 +93,7 @@ def register(app: typer.Typer) -> None:
         if not runs:
             fail("give run files to identify (or --maneuver KIND to drive one)")
         from controller.params import ParamsError, load_params
-        from controller.rl.evaluate import COMMAND_COLUMNS, delivery_of_samples
+        from controller.sysid.delivery import COMMAND_COLUMNS, delivery_of_samples
         from controller.telemetry import ISSUED_COLUMNS
 
         if resamples < 0 or not block_s > 0:

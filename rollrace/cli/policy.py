@@ -172,7 +172,7 @@ def delivery_cmd(
     The paper's identification (sec. MPC Gain Tuning): the delay by
     cross-correlation, the gain through the origin, per run. rollrace identify
     adds confidence intervals."""
-    from controller.rl.evaluate import delivery_of_samples
+    from controller.sysid.delivery import delivery_of_samples
     from rollrace.cli.identify import run_samples
 
     params = _params(params_file)

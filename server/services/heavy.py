@@ -166,26 +166,10 @@ def comparison_report(store, a: int, b: int, fmt: str) -> tuple[bytes, str, str]
 
 
 def delivery(store, run_id: int) -> dict:
-    """The run's delivered command identified from its telemetry (see GET .../delivery)."""
-    from controller.jsonsafe import clean
-    from controller.params import Params, ParamsError, with_overrides
-    from controller.rl.evaluate import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+    """The run's delivered command identified from its telemetry (server.services.delivery)."""
+    from server.services.delivery import run_delivery
 
-    run = store.get_run(run_id)
-    if run is None:
-        raise NotFound(f"no run {run_id}")
-    samples = store.get_samples(run_id, columns=["t", *STATE_COLUMNS, *COMMAND_COLUMNS])
-    try:
-        params = with_overrides(Params(), run.get("params") or {})
-    except ParamsError:
-        params = Params()  # a run stored by an older version: the MPC model's defaults
-    d = params.delivery
-    paper = {"a_x": d.a_x, "m_psi": d.m_psi, "m_theta": d.m_theta}
-    if len(samples.get("t") or []) < 50:
-        return {"run_id": run_id, "inputs": None, "paper": paper, "note": "too few samples to identify anything"}
-    got = delivery_of_samples({k: [float("nan") if x is None else x for x in v] for k, v in samples.items()},
-                              params, resamples=100)
-    return clean({"run_id": run_id, "inputs": got, "paper": paper, "note": None})
+    return run_delivery(store, run_id)
 
 
 def laps_comparison(store, ids: list[int], picks: list, ref, channel: str, hist: str, sectors: int, points: int,
