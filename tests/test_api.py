@@ -128,6 +128,7 @@ def test_a_runs_identified_delivery_next_to_the_papers(client, two_runs):
     assert client.get("/api/runs/999999/delivery").status_code == 404
 
 
+@pytest.mark.slow
 def test_compare_and_every_report_format(client, two_runs):
     _, runs = two_runs
     a, b = runs[True], runs[False]
@@ -219,6 +220,7 @@ def test_stop_and_estop(client, two_runs):
         _wait(client, f"/api/runs/{rid}", lambda r: r["status"] == "stopped", timeout=30.0)
 
 
+@pytest.mark.slow
 def test_sigkill_during_a_run_keeps_its_completed_laps(tmp_path):
     db, port = tmp_path / "kill.db", free_port()
     base = f"http://127.0.0.1:{port}"

@@ -20,6 +20,7 @@ def test_the_objective_is_zero_on_the_papers_row_and_grows_off_it():
     assert objective(dict(row, completed_laps=2), 3) == FAILED
 
 
+@pytest.mark.slow
 def test_a_short_fit_writes_a_preset_that_loads_and_a_report_of_every_row(l_track, tmp_path):
     res = calibrate(l_track, "fourwheel", Params(), tmp_path, evaluations=3, fit_laps=1, report_laps=1)
     assert res["evaluations"] == 3 and len(res["history"]) == 3
@@ -37,6 +38,7 @@ def test_a_short_fit_writes_a_preset_that_loads_and_a_report_of_every_row(l_trac
     assert "| mean_lap_time_s | 11.030 |" in report and "roll OFF only" in report
 
 
+@pytest.mark.slow
 def test_a_roll_on_model_of_its_own_gets_the_fitted_knobs_and_a_preset(l_track, tmp_path):
     """calibrate --params-on: the fit drives roll OFF on --params; roll ON drives its own model with
     the fitted plant knobs; each configuration's preset is one --params file with its start table."""
@@ -84,6 +86,7 @@ def test_the_shipped_fourwheel_preset_drives_roll_off_near_the_papers_lap(l_trac
     assert res.summary["mean_lap_time_s"] == pytest.approx(PAPER["mean_lap_time_s"][0], rel=0.05)
 
 
+@pytest.mark.slow
 def test_the_shipped_mujoco_presets_drive_roll_off_near_the_papers_lap(l_track, l_raceline):
     """controller/params/presets/calibrated_mujoco{,_roll_on}.toml (calibrate on the identified
     models): the plant knobs shared, each configuration its own identified vehicle model, and

@@ -79,6 +79,7 @@ def test_bad_input_is_one_line_and_exit_code_2(bad_tracks, args, message):
     assert "Traceback" not in res.stderr
 
 
+@pytest.mark.slow
 def test_run_json_and_output_file_then_compare(tmp_path):
     out_on, out_off = tmp_path / "on.json", tmp_path / "off.json"
     res = _rollrace("run", "--track", "tracks/l_track.json", "--plant", "bicycle", "--roll", "on", "--laps", "1",

@@ -104,6 +104,7 @@ def test_the_live_final_comes_from_memory_while_the_database_is_locked(tmp_path)
 
 
 @pytest.mark.parametrize("in_process", [True, False], ids=["thread", "driver-process"])
+@pytest.mark.slow
 def test_the_estop_stops_a_running_study_and_marks_it_stopped(tmp_path, in_process):
     launcher = lambda s: StudyLauncher(s.database_url, s.data_dir, "sequential", in_process=in_process)  # noqa: E731
     with _client(tmp_path, launcher) as c:

@@ -31,6 +31,7 @@ def test_paper_table_writes_runs_table_and_figures(tmp_path, l_track):
     assert "LTR by kind" in res["table"] and "(not measured by this plant)" in res["table"]
 
 
+@pytest.mark.slow
 def test_both_baselines_drive_two_roll_off_runs_against_one_roll_on(tmp_path, l_track):
     from controller.mpc.problem import stage_terms
     from controller.mpc.roll_off import FAIR_LTR_MAX, roll_off_params
@@ -90,6 +91,7 @@ def test_the_ltr_bound_is_zero_inside_and_grows_outside():
         assert float(ca.sumsqr(f(x, np.zeros(8)))) == pytest.approx(want**2)
 
 
+@pytest.mark.slow
 def test_speed_sweep_reports_the_highest_clean_vmax(tmp_path, l_track):
     res = speed_sweep(l_track, PlantSpec("bicycle"), Params(), [1.0, 2.0], laps=1, out_dir=tmp_path)
     assert len(res["rows"]) == 4
@@ -104,6 +106,7 @@ def test_speed_sweep_reports_the_highest_clean_vmax(tmp_path, l_track):
     assert "Highest clean v_max" in format_sweep(res)
 
 
+@pytest.mark.slow
 def test_params_off_drives_the_roll_off_runs_with_their_own_model(tmp_path, l_track):
     """paper-table --params-off: roll OFF runs get their own (identified) vehicle model, roll ON
     keeps --params', on one raceline."""
@@ -129,6 +132,7 @@ def test_the_ltr_figure_names_its_kind_on_the_axis(tmp_path):
         assert label.startswith("|LTR| [-]") and (words is None and label == "|LTR| [-]" or words in label)
 
 
+@pytest.mark.slow
 def test_a_pair_with_different_geometry_gets_one_formula(tmp_path, l_track):
     """Each configuration its own identified model (h, w differ): both runs' formula LTR uses the
     paper's table, and says so; with one model it uses the runs' own."""
@@ -148,6 +152,7 @@ def test_a_pair_with_different_geometry_gets_one_formula(tmp_path, l_track):
     assert "the paper's table (the two runs' h, w differ)" in res["table"]
 
 
+@pytest.mark.slow
 def test_the_fidelity_table_reads_paper_table_outputs(tmp_path, l_track):
     """rollrace experiment table: the three rows of each output from its run files, beside the
     paper's hardware rows; one-line refusals for what is not an output."""

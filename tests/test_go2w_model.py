@@ -245,6 +245,7 @@ def _rollrace(*args):
 
 
 @pytest.mark.parametrize("scene", [False, True])
+@pytest.mark.slow
 def test_cli_export_writes_a_model_mujoco_loads(tmp_path, scene):
     out = tmp_path / "go2w.xml"
     res = _rollrace("model", "export", "-o", str(out), "--scene" if scene else "--no-scene")

@@ -28,6 +28,7 @@ def _alive(pid: int) -> bool:
         return f.read().split()[2] != "Z"
 
 
+@pytest.mark.slow
 def test_jobs_run_in_worker_processes_and_close_terminates_them(tmp_path):
     work = HeavyWork(f"sqlite:///{tmp_path / 'h.db'}", workers=2, queue=0)
     from server.db.store import Store

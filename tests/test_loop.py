@@ -36,6 +36,7 @@ def test_telemetry_is_at_50_hz_and_laps_are_segmented(l_track, l_raceline, mpcs)
         assert np.all(np.isfinite(res.samples[col])), col
 
 
+@pytest.mark.slow
 def test_a_standing_start_begins_at_rest_and_level_and_still_laps(l_track, l_raceline, mpcs):
     res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=True, laps=1, mpc=mpcs[True], start="standing")
     s = res.samples
@@ -49,6 +50,7 @@ def test_a_standing_start_begins_at_rest_and_level_and_still_laps(l_track, l_rac
         RunLoop(l_track, l_raceline, BicyclePlant(P), P, start="rolling")
 
 
+@pytest.mark.slow
 def test_an_out_lap_comes_first_untimed_and_the_metrics_leave_it_out(l_track, l_raceline, mpcs):
     """laps.out_lap: one lap more is driven; on_lap reports it as lap 0, the result's laps and
     summary are the timed laps only, and a standing start's acceleration is in no mean."""
@@ -68,6 +70,7 @@ def test_an_out_lap_comes_first_untimed_and_the_metrics_leave_it_out(l_track, l_
         with_overrides(P, {"laps": {"start": "rolling"}})
 
 
+@pytest.mark.slow
 def test_latency_compensation_plans_from_the_state_the_plan_will_meet(l_track, l_raceline):
     """mpc.predict_s = the plant's latency: every plan starts from the measured state predicted
     0.05 s ahead and is timed from then, so it drives from its own start time on."""
@@ -123,6 +126,7 @@ def test_stop_event_ends_the_run(l_track, l_raceline, mpcs):
 
 
 @pytest.mark.parametrize("roll", [True, False], ids=["roll_on", "roll_off"])
+@pytest.mark.slow
 def test_l_track_ten_laps(l_track, l_raceline, mpcs, roll):
     """The acceptance runs of the core issue (deadline misses are measured in `make bench`)."""
     res = run_laps(l_track, l_raceline, BicyclePlant(P), P, roll=roll, laps=10, mpc=mpcs[roll])

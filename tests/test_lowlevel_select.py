@@ -133,6 +133,7 @@ def test_the_api_refuses_a_low_level_with_a_422(client, fields, message):
     assert len(client.get("/api/runs").json()) == n  # nothing stored
 
 
+@pytest.mark.slow
 def test_a_policy_run_on_mujoco_records_its_low_level(client, policy_file):
     r = client.post("/api/runs", json={"track_id": _l_track(client), "plant": "mujoco", "laps": 1,
                                        "lowlevel": "policy", "policy": str(policy_file)}, headers=AUTH)

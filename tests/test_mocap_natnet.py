@@ -381,6 +381,7 @@ def ros2_python() -> str:
     return out.stdout.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_ros2_source_reads_a_real_ros2_publisher(ros2_python, tmp_path):
     """rclpy on Fast DDS publishing PoseStamped (reliable, as a mocap driver): our best-effort
     cyclonedds reader matches it and reads every field right."""

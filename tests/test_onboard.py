@@ -70,6 +70,7 @@ def test_a_plan_message_round_trips_and_a_broken_one_is_refused():
 # --------------------------------------------------------------------------- a small install
 
 
+@pytest.mark.slow
 def test_the_onboard_side_imports_no_heavy_package(tmp_path):
     """What the robot's computer imports for a policy run: no MuJoCo, CasADi, torch, server."""
     from dataclasses import asdict

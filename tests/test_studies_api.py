@@ -203,6 +203,7 @@ def test_the_servers_launcher_runs_the_study_in_a_driver_process(tmp_path):
         assert st["driver"]["summary"]["parquet_rows"] == 2
 
 
+@pytest.mark.slow
 def test_stopping_the_server_interrupts_its_driver_and_the_same_spec_resumes(tmp_path):
     spec = {**SPEC, "name": "interrupted", "roll": ["on"], "seeds": [0, 1, 2],
             "axes": {"mpc.bounds.v_max": [2.5, 3.0]}}

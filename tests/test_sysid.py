@@ -177,6 +177,7 @@ def test_a_mujoco_maneuver_is_identified_and_predicts_better_than_the_paper_tabl
     assert ident[1.0]["theta"] < prior[1.0]["theta"]
 
 
+@pytest.mark.slow
 def test_the_shipped_identified_mujoco_models_load_and_drive_a_lap(l_track, l_raceline):
     """controller/params/presets/identified_mujoco_roll_{on,off}.toml: all nine fields, the MJCF's
     mass and geometry, and the roll ON model drives our Go2-W round the L-track."""
