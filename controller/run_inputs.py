@@ -104,7 +104,7 @@ def lowlevel_override(lowlevel: str | None, policy: str | None) -> dict[str, str
 
     A policy alone means the policy low level; the model-based one clears any policy a
     parameter file named, since a policy it does not run would be silently ignored (the
-    parameters refuse one: controller.params.sim.LowLevelParams)."""
+    parameters refuse one: controller.params.lowlevel.LowLevelParams)."""
     if lowlevel is None and policy is None:
         return None
     kind = "policy" if lowlevel is None else lowlevel
