@@ -96,7 +96,11 @@ def test_two_lap_run_completes_with_laps_and_samples_in_the_store(store, track, 
 
     msgs = drain(sub)
     assert msgs[0] == {"type": "status", "run_id": run["id"], "status": "running"}
-    assert msgs[-1] == {"type": "final", "run_id": run["id"], "status": "completed", "error": None}
+    # The final goes out from memory at once; a lap is announced once the writer has stored it,
+    # so on a busy machine a lap's message may follow the final. Nothing else may.
+    after_laps = [msg for msg in msgs if msg["type"] != "lap"]
+    assert after_laps[-1] == {"type": "final", "run_id": run["id"], "status": "completed", "error": None}
+    assert sum(msg["type"] == "final" for msg in msgs) == 1
     samples = [msg for msg in msgs if msg["type"] == "sample"]
     assert all(msg["run_id"] == run["id"] for msg in samples)
     n_stored = len(store.get_samples(run["id"], columns=["t"])["t"])
