@@ -16,11 +16,9 @@ from webui.pages import router as pages_router
 
 def _live_scene(app: FastAPI, state: AppState):
     """The Viser live view and track editor, started with the services and stopped before them."""
-    from server.services.reads import Reads
-    from server.services.tracks import TrackService
     from webui.scene import LiveScene
 
-    scene = LiveScene(Reads(state.store), TrackService(state.store), state.manager, state.jobs, state.settings,
+    scene = LiveScene(state.reads, state.tracks, state.manager, state.jobs, state.settings,
                       operator_token=state.operator_token, studies=state.studies).start()
     app.state.viser = scene
     return scene.stop

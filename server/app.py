@@ -59,8 +59,11 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
         from server.db.store import Store
         from server.services.jobs import JobManager
         from server.services.heavy import HeavyWork
+        from server.services.reads import Reads
         from server.services.run_manager import RunManager
+        from server.services.runs import RunService
         from server.services.study_jobs import StudyService
+        from server.services.tracks import TrackService
 
         store = Store(settings.database_url)
         _seed_tracks(store)
@@ -73,7 +76,13 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
                   file=sys.stderr, flush=True)
         studies_svc = StudyService(store, settings.data_dir, study_launcher)
         heavy = HeavyWork(settings.database_url, settings.heavy_workers, settings.heavy_queue)
-        app.state.rollrace = AppState(settings, store, manager, jobs, token, studies_svc,
+        reads = Reads(store)
+        # The routes and the live view reach the store through these services only. The Store
+        # is on app.state for whoever composes the app (the tests write their rows through it:
+        # the read cache keys on its write generations, which another Store would not bump).
+        app.state.store = store
+        app.state.rollrace = AppState(settings, RunService(store, reads), TrackService(store), reads, manager,
+                                      jobs, token, studies_svc,
                                       read_cache=ReadCache(max_age_s=settings.read_cache_max_age_s),
                                       token_source="environment" if settings.operator_token else "printed",
                                       heavy=heavy)

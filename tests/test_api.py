@@ -425,20 +425,20 @@ def test_a_stored_raceline_of_another_track_is_neither_served_nor_used(client, t
 
     st = client.app.state.rollrace
     square = next(t["id"] for t in client.get("/api/tracks").json() if t["name"] == "square")
-    own = st.store.get_raceline(square)
+    own = client.app.state.store.get_raceline(square)
     assert own is not None and "track_key" in own["data"]
     r = client.post("/api/tracks", json=dict(SQUARE, name="other square", width_m=1.0,
                                              segments=[[3.0, 0.0], [math.pi / 2 * 1.5, 1.5]] * 4), headers=AUTH)
     other = r.json()["id"]
     for data in (own["data"], {k: v for k, v in own["data"].items() if k != "track_key"}):  # keyed, and legacy
-        st.store.save_raceline(other, data, own["lap_time_s"])
+        client.app.state.store.save_raceline(other, data, own["lap_time_s"])
         r = client.get(f"/api/tracks/{other}/raceline")
         assert r.status_code == 409 and "does not fit" in r.json()["detail"], r.text
         assert st.jobs.racelines.stored(other, Params()) is None  # a run or job recomputes it
     legacy = {k: v for k, v in own["data"].items() if k != "track_key"}
-    st.store.save_raceline(square, legacy, own["lap_time_s"])  # on its own track it fits (by geometry)
+    client.app.state.store.save_raceline(square, legacy, own["lap_time_s"])  # on its own track it fits (by geometry)
     assert client.get(f"/api/tracks/{square}/raceline").status_code == 200
-    st.store.save_raceline(square, own["data"], own["lap_time_s"])
+    client.app.state.store.save_raceline(square, own["data"], own["lap_time_s"])
     assert client.delete(f"/api/tracks/{other}", headers=AUTH).status_code == 204
 
 
@@ -446,7 +446,7 @@ def test_a_live_socket_for_a_run_this_process_does_not_drive_closes_at_once(clie
     from starlette.websockets import WebSocketDisconnect
 
     st = client.app.state.rollrace
-    run = st.store.create_run(_l_track(client), "bicycle", True, 1, None, 0, {}, "test")  # queued, no loop here
+    run = client.app.state.store.create_run(_l_track(client), "bicycle", True, 1, None, 0, {}, "test")  # queued, no loop here
     try:
         assert run["id"] not in st.manager.active_ids()
         t0 = time.monotonic()
@@ -457,7 +457,7 @@ def test_a_live_socket_for_a_run_this_process_does_not_drive_closes_at_once(clie
                 ws.receive_json()
         assert closed.value.code == 4409 and time.monotonic() - t0 < 5.0
     finally:
-        st.store.set_run_status(run["id"], "aborted", error="test run, never driven")
+        client.app.state.store.set_run_status(run["id"], "aborted", error="test run, never driven")
 
 
 def test_a_track_with_runs_is_immutable_an_edit_is_a_new_version(client, two_runs):
@@ -468,7 +468,7 @@ def test_a_track_with_runs_is_immutable_an_edit_is_a_new_version(client, two_run
     tid, runs = two_runs
     _wait(client, f"/api/runs/{runs[False]}", lambda r: r["status"] == "completed")
     old = client.get(f"/api/tracks/{tid}").json()
-    docs = {rid: run_document(st.store, st.store.get_run(rid)) for rid in runs.values()}
+    docs = {rid: run_document(client.app.state.store, client.app.state.store.get_run(rid)) for rid in runs.values()}
     cmp = client.get(f"/api/compare?a={runs[True]}&b={runs[False]}").json()
     laps = {rid: client.get(f"/api/runs/{rid}/laps").json() for rid in runs.values()}
 
@@ -484,7 +484,7 @@ def test_a_track_with_runs_is_immutable_an_edit_is_a_new_version(client, two_run
     for rid in runs.values():
         run = client.get(f"/api/runs/{rid}").json()
         assert run["track_id"] == tid
-        doc = run_document(st.store, st.store.get_run(rid))
+        doc = run_document(client.app.state.store, client.app.state.store.get_run(rid))
         assert doc["meta"]["track_length_m"] == docs[rid]["meta"]["track_length_m"]
         assert doc["track"] == docs[rid]["track"]
         assert client.get(f"/api/runs/{rid}/laps").json() == laps[rid]

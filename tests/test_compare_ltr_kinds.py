@@ -37,7 +37,7 @@ def _compare(client, runs, a, b) -> dict:
 
 def _docs(client, runs, a, b):
     st = client.app.state.rollrace
-    return [run_document(st.store, st.store.get_run(runs[k])) for k in (a, b)]
+    return [run_document(client.app.state.store, client.app.state.store.get_run(runs[k])) for k in (a, b)]
 
 
 def test_a_fourwheel_pair_has_both_kinds_and_the_headline_is_the_contact_ltr(client, runs):

@@ -30,7 +30,7 @@ browser_only = pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
     with app_server(tmp_path_factory.mktemp("defects"), TOKEN) as (url, app):
-        yield SimpleNamespace(url=url, app=app, editor=app.state.viser.editor, store=app.state.rollrace.store)
+        yield SimpleNamespace(url=url, app=app, editor=app.state.viser.editor, store=app.state.store)
 
 
 def ray_to(x, y):

@@ -70,7 +70,7 @@ def test_the_lap_comparison_is_computed_in_a_worker(client, study):
     assert [l["key"] for l in d["laps"]] == [f"{on}:1", f"{off}:1"]
     assert [(x["run_id"], x["completed_laps"]) for x in d["runs"]] == [(on, 1), (off, 1)]
     # What the worker answered is what this process computes from the same database.
-    here = heavy.laps_comparison(client.app.state.rollrace.store, [on, off], [(on, 1), (off, 1)], None, "v",
+    here = heavy.laps_comparison(client.app.state.store, [on, off], [(on, 1), (off, 1)], None, "v",
                                  "abs(ltr)", 3, 500, 30)
     assert d == json.loads(json.dumps(here))
     r = client.get("/api/compare/laps", params={"laps": f"{on}:1,999999:1"})

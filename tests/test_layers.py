@@ -227,10 +227,12 @@ def test_the_check_fails_on_sideways_imports_and_cycles(tmp_path):
     assert any(b.startswith("upward import inside controller: controller.params") for b in bad)
 
 
-# --- webui holds no Store ------------------------------------------------------------------------
-# Beyond its imports: webui reads through server.services.reads.Reads and writes through the
-# services, so no name or attribute `store` appears in its source, and a Store method is called
-# only where Reads offers it, on the read service (a receiver named `reads`).
+# --- webui and server.api hold no Store ------------------------------------------------------------
+# Beyond their imports: webui reads through server.services.reads.Reads and writes through the
+# services; the routes reach runs through server.services.runs.RunService and tracks through the
+# track service. So no name or attribute `store` appears in their source, and a Store method is
+# called only where the package's service offers it, on that service (a receiver named as in
+# STORE_DOORS).
 STORE_WORDS = ("run", "track", "raceline", "sample", "lap", "stud", "point", "transaction")
 
 
@@ -249,29 +251,40 @@ def store_methods(root: Path) -> set[str]:
     return {m for m in _methods((root / "server" / "db").rglob("*.py")) if any(w in m for w in STORE_WORDS)}
 
 
-def store_uses(root: Path) -> list[str]:
-    """Every place in webui's source that holds a store or calls a Store method past Reads."""
+# package -> (the receiver's name, the service's module, its class): the one door to stored rows.
+STORE_DOORS = {"webui": ("reads", "server/services/reads.py", "Reads"),
+               "server.api": ("runs", "server/services/runs.py", "RunService")}
+
+
+def store_uses(root: Path, package: str = "webui") -> list[str]:
+    """Every place in the package's source that holds a store or calls a Store method past
+    its service."""
     methods = store_methods(root)
-    reads = _methods([root / "server" / "services" / "reads.py"], keep=lambda cls: cls == "Reads")
+    door, module, cls_name = STORE_DOORS[package]
+    offered = _methods([root / module], keep=lambda cls: cls == cls_name)
     bad = []
-    for path in sorted((root / "webui").rglob("*.py")):
+    for path in sorted((root / package.replace(".", "/")).rglob("*.py")):
         where = path.relative_to(root).as_posix()
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
             named = (node.id if isinstance(node, ast.Name) else node.arg if isinstance(node, ast.arg)
                      else node.attr if isinstance(node, ast.Attribute) else None)
             if named in ("store", "_store"):
-                bad.append(f"a store in webui: {where}:{node.lineno} ({named})")
+                bad.append(f"a store in {package}: {where}:{node.lineno} ({named})")
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in methods:
                 recv = node.func.value
                 last = recv.attr if isinstance(recv, ast.Attribute) else getattr(recv, "id", None)
-                if not (node.func.attr in reads and last == "reads"):
-                    bad.append(f"a Store method in webui: {where}:{node.lineno} ({ast.unparse(node.func)})")
+                if not (node.func.attr in offered and last == door):
+                    bad.append(f"a Store method in {package}: {where}:{node.lineno} ({ast.unparse(node.func)})")
     return bad
 
 
 def test_webui_holds_no_store_and_calls_no_store_method():
     assert {"get_run", "list_runs", "create_track", "update_track", "save_raceline"} <= store_methods(ROOT)
     assert store_uses(ROOT) == []
+
+
+def test_the_routes_hold_no_store_and_call_store_methods_on_the_run_service_only():
+    assert store_uses(ROOT, "server.api") == []
 
 
 def test_the_store_check_fails_on_a_planted_store_use(tmp_path):
@@ -336,3 +349,38 @@ def test_the_check_fails_when_a_route_reaches_past_the_services(tmp_path):
     bad = violations(import_graph(root))
     assert bad == ["forbidden import: server.api.live -> server.db.models",
                    "forbidden import: server.api.runs -> server.reports"]
+
+
+def test_the_routes_store_check_fails_on_a_planted_store_use(tmp_path):
+    root = _tree(tmp_path, {
+        "server/db/store.py": """
+            class Store:
+                def get_run(self, run_id): ...
+                def get_laps(self, run_id): ...
+                def run_generation(self, run_id): ...
+            """,
+        "server/services/reads.py": "class Reads: ...\n",
+        "server/services/runs.py": """
+            class RunService:
+                def get(self, run_id): ...
+                def run_generation(self, run_id): ...
+            """,
+        "server/api/runs.py": """
+            def laps(st, run_id):
+                st.runs.get(run_id)
+                key = st.runs.run_generation(run_id)  # the service offers it
+                return st.store.get_laps(run_id)
+            """,
+        "server/api/live.py": """
+            def live(runs, db):
+                runs.get_laps(1)  # not one RunService offers
+                return db.get_run(1)
+            """,
+    })
+    bad = store_uses(root, "server.api")
+    assert "a store in server.api: server/api/runs.py:5 (store)" in bad
+    assert "a Store method in server.api: server/api/runs.py:5 (st.store.get_laps)" in bad
+    assert "a Store method in server.api: server/api/live.py:3 (runs.get_laps)" in bad
+    assert "a Store method in server.api: server/api/live.py:4 (db.get_run)" in bad
+    assert len(bad) == 4  # the service's own calls pass
+    assert store_uses(root) == []  # webui is not the routes

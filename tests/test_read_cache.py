@@ -18,7 +18,7 @@ def client(tmp_path_factory):
 
 def test_a_write_is_seen_by_the_next_read_and_repeats_are_hits(client):
     st = client.app.state.rollrace
-    cache, store = st.read_cache, st.store
+    cache, store = st.read_cache, client.app.state.store
     tid = store.get_track_by_name("L-track")["id"]
     run = make_run(store, tid)
     url = f"/api/runs/{run['id']}/laps"
@@ -54,8 +54,8 @@ def test_a_zero_age_reads_the_database_every_time(client):
     saved = st.read_cache
     st.read_cache = ReadCache(max_age_s=0.0)
     try:
-        tid = st.store.get_track_by_name("L-track")["id"]
-        run = make_run(st.store, tid)
+        tid = client.app.state.store.get_track_by_name("L-track")["id"]
+        run = make_run(client.app.state.store, tid)
         for _ in range(3):
             assert client.get(f"/api/runs/{run['id']}/laps").json() == []
         assert st.read_cache.hits == 0 and st.read_cache.misses == 3
@@ -65,7 +65,7 @@ def test_a_zero_age_reads_the_database_every_time(client):
 
 def test_a_heartbeat_leaves_the_cached_reads_alone_and_a_status_change_does_not(client):
     st = client.app.state.rollrace
-    store = st.store
+    store = client.app.state.store
     run = make_run(store, store.get_track_by_name("L-track")["id"])
     store.set_run_status(run["id"], "running")
     g = store.generation
@@ -81,7 +81,7 @@ def test_repeats_are_answered_before_routing_with_the_routes_own_headers(client)
     carry the headers the route sent (a runs page's X-Total-Count), and a write sends the next
     read to the route again."""
     st = client.app.state.rollrace
-    cache, store = st.read_cache, st.store
+    cache, store = st.read_cache, client.app.state.store
     run = make_run(store, store.get_track_by_name("L-track")["id"])
     url = "/api/runs?limit=2"
     first = client.get(url)

@@ -247,7 +247,7 @@ def test_compare_html_marks_unstable_bins_and_says_what_the_headline_is(client, 
     a, b = runs
     cmp = client.get(f"/api/compare?a={a}&b={b}").json()
     fake = dict(cmp, ltr_bins=UNSTABLE_BINS, ltr_reduction_max_pct=97.5)
-    store = client.app.state.rollrace.store
+    store = client.app.state.store
     da, db = (run_document(store, store.get_run(i)) for i in (a, b))
     text = compare_report_html(da, db, with_ltr_kinds(da, db, fake), replay3d=False)
     rows = Tables(text).tables["ltr-bins"]["rows"]

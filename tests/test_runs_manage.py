@@ -40,7 +40,7 @@ def client(request, tmp_path_factory):
 
 
 def _store(client):
-    return client.app.state.rollrace.store
+    return client.app.state.store
 
 
 def _finished(store, n: int = 1, **kw) -> list[int]:
@@ -241,7 +241,7 @@ def test_twenty_tags_and_the_last_offset_are_still_a_list(client):
 # --------------------------------------------------------------------------- the read cache
 def test_the_read_cache_never_serves_a_deleted_or_retagged_run(client):
     st = client.app.state.rollrace
-    cache, store = st.read_cache, st.store
+    cache, store = st.read_cache, client.app.state.store
     tid = store.get_track_by_name("L-track")["id"]
     rid = make_run(store, tid)["id"]
     store.set_run_status(rid, "running")

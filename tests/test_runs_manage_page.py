@@ -22,7 +22,7 @@ ROW_IDS = "[...document.querySelectorAll('#runs-body tr[data-run-id]:not(.edit-r
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
     with app_server(tmp_path_factory.mktemp("runs_page"), TOKEN) as (url, app):
-        store = app.state.rollrace.store
+        store = app.state.store
         tid = store.get_track_by_name("L-track")["id"]
         for i in range(N_RUNS):
             rid = store.create_run(tid, "bicycle", i % 2 == 0, 2, 1.8, i, {"mpc": {"N": 20}}, "test")["id"]

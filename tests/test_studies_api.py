@@ -163,7 +163,7 @@ def test_unknown_studies_are_404_and_bad_ids_422(client):
 def test_the_list_is_paginated_newest_first(client, small_study):
     from server.db.studies import StudyStore
 
-    store = client.app.state.rollrace.store
+    store = client.app.state.store
     for i in range(3):
         StudyStore(store).open_study(f"page-{i}", {"name": f"page-{i}", "axes": {}}, 4)
     everything = client.get("/api/studies?limit=500").json()

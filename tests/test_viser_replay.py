@@ -36,7 +36,7 @@ def app(tmp_path_factory):
 
 
 def stored(app, run_id) -> dict:
-    raw = app.state.rollrace.store.get_samples(run_id, columns=COLS)
+    raw = app.state.store.get_samples(run_id, columns=COLS)
     cols = {k: np.array([np.nan if v is None else v for v in raw[k]], float) for k in COLS}
     order = np.argsort(cols["t"], kind="stable")
     return {k: v[order] for k, v in cols.items()}

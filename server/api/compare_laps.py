@@ -44,8 +44,8 @@ async def get_compare_laps(
     if len(ids) > MAX_RUNS:
         raise InvalidInput(f"at most {MAX_RUNS} runs at once, got {len(ids)}")
     channel, hist = checked_expression("channel", channel), checked_expression("hist", hist)
-    store = st.store
+    runs = st.runs
     ref_lap = ref_pick[0] if ref_pick else None
     return await st.read_cache.respond(
-        cache_key(request), lambda: sum(store.run_generation(r) for r in ids),
+        cache_key(request), lambda: sum(runs.run_generation(r) for r in ids),
         afetch=lambda: st.heavy.run(heavy.laps_comparison, ids, picks, ref_lap, channel, hist, sectors, points, bins))

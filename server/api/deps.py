@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Protocol, Sequence
 
 from fastapi import HTTPException, Request
 from fastapi.responses import JSONResponse
@@ -13,30 +12,12 @@ from server.errors import ServiceError
 from server.services.heavy import HeavyWork
 from server.services.jobs import JobManager
 from server.services.operator_token import token_matches
+from server.services.reads import Reads
 from server.services.run_manager import RunManager
+from server.services.runs import RunService
 from server.services.study_jobs import StudyService
+from server.services.tracks import TrackService
 from server.settings import Settings
-
-Row = dict[str, Any]
-
-
-class RunStore(Protocol):
-    """What the routes read of the store (server.db.store.Store, which server.api does not import:
-    tests/test_layers.py): runs, their laps and samples, and the write generations the read
-    cache keys on. Tracks go through server.services.tracks."""
-
-    generation: int
-
-    def run_generation(self, run_id: int) -> int: ...
-    def get_run(self, run_id: int) -> Row | None: ...
-    def list_runs(self, **filters: Any) -> list[Row]: ...
-    def count_runs(self, **filters: Any) -> int: ...
-    def update_run(self, run_id: int, notes: str | None = None, tags: Sequence[str] | None = None) -> Row: ...
-    def delete_run(self, run_id: int) -> bool: ...
-    def get_laps(self, run_id: int, out_lap: bool = False) -> list[Row]: ...
-    def get_samples(self, run_id: int, lap: int | None = None) -> dict[str, list]: ...
-    def get_track(self, track_id: int) -> Row | None: ...
-
 
 # A page's offset at most: past it a list is empty anyway, and beyond 2^63 SQLite's driver
 # overflows (a 500) where PostgreSQL answers; the same bound as the ids' (32-bit columns).
@@ -45,8 +26,14 @@ OFFSET_MAX = 2 ** 31 - 1
 
 @dataclass
 class AppState:
+    """The services the routes and the composition root's extensions (the live view) use; the
+    Store is not among them (tests/test_layers.py): runs, tracks and the web UI's reads are the
+    services over it."""
+
     settings: Settings
-    store: RunStore
+    runs: RunService
+    tracks: TrackService
+    reads: Reads
     manager: RunManager
     jobs: JobManager
     operator_token: str

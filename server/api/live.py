@@ -21,7 +21,7 @@ router = APIRouter(tags=["live"])
 async def live(websocket: WebSocket, run_id: int) -> None:
     st = websocket.app.state.rollrace
     await websocket.accept()
-    run = st.store.get_run(run_id) if 0 < run_id < 2**31 else None
+    run = st.runs.find(run_id) if 0 < run_id < 2**31 else None
     if run is None:
         await websocket.send_json({"type": "error", "detail": f"run {run_id} not found"})
         await websocket.close(code=4404)
@@ -31,7 +31,7 @@ async def live(websocket: WebSocket, run_id: int) -> None:
                 and st.manager.live.final_of(run_id) is None)
 
     if elsewhere():
-        run = st.store.get_run(run_id) or run  # read again: a run of ours may have ended just now
+        run = st.runs.find(run_id) or run  # read again: a run of ours may have ended just now
     if elsewhere():
         await websocket.send_json({
             "type": "error", "live": False, "run_id": run_id, "status": run["status"], "owner": run.get("owner"),

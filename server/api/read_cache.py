@@ -2,8 +2,9 @@
 
 A dashboard polls the same few URLs many times a second per viewer, and a finished run's laps
 never change. Each response is kept as its JSON bytes under the store's write generation of
-what it shows (server.db.store.Store: `generation`, bumped by every write this server makes,
-for the runs list; `run_generation(id)`, bumped by a run's lap and sample writes, for its laps
+what it shows (the store's counters, read through server.services.runs.RunService:
+`generation()`, bumped by every write this server makes, for the runs list;
+`run_generation(id)`, bumped by a run's lap and sample writes, for its laps
 and samples, so a live run's laps leave another run's cached), so a read after a write always
 sees it; `max_age_s` bounds what a second server writing to the same database
 can leave stale. The cache hit never leaves the event loop: no thread hop, no query, no

@@ -26,13 +26,6 @@ OUT = {"response_model_exclude_unset": True}
 PAGE_DEFAULT, PAGE_MAX = 50, 500
 
 
-def _run(st: AppState, run_id: int) -> dict:
-    run = st.store.get_run(run_id)
-    if run is None:
-        raise HTTPException(404, f"run {run_id} not found")
-    return run
-
-
 @router.post("/runs", status_code=202, dependencies=[Depends(require_operator)], **OUT)
 def start_run(body: RunIn, st: AppState = Depends(state)) -> RunOut:
     # The low level rides in the params (params.lowlevel); the manager checks it with the rest.
@@ -51,7 +44,7 @@ def get_limits() -> Limits:
 
 @router.post("/runs/{run_id}/stop", dependencies=[Depends(require_operator)], **OUT)
 def stop_run(run_id: int, st: AppState = Depends(state)) -> RunOut:
-    _run(st, run_id)
+    st.runs.get(run_id)
     return st.manager.stop(run_id)
 
 
@@ -77,16 +70,16 @@ async def list_runs(request: Request, track_id: int | None = None, plant: str | 
                     st: AppState = Depends(state)) -> Response:
     """One page of runs, newest first; `X-Total-Count` says how many match the filters, and a
     `Link: <...>; rel="next"` header points to the next page while there is one."""
-    store = st.store
+    runs = st.runs
     filters = {"track_id": track_id, "plant": plant, "roll": roll, "status": status, "tags": tag}
-    generation = lambda: store.generation  # noqa: E731 - both entries: every write of this server
+    generation = runs.generation  # both entries: every write of this server
     page = await st.read_cache.respond(cache_key(request), generation,
-                                       lambda: store.list_runs(limit=limit, offset=offset, **filters))
+                                       lambda: runs.list(limit=limit, offset=offset, **filters))
     # The count is cached apart, by the filters alone (repeated tags included): every page of
     # one listing shares it. Its key starts without "/", so it is never a request's path.
     shown = [(k, v) for k, v in request.query_params.multi_items() if k not in ("limit", "offset")]
     counted = await st.read_cache.respond(f"count:{request.scope['path']}?{urlencode(shown)}", generation,
-                                          lambda: store.count_runs(**filters))
+                                          lambda: runs.count(**filters))
     total = int(counted.body)
     page.headers["X-Total-Count"] = str(total)
     if offset + limit < total:
@@ -97,7 +90,7 @@ async def list_runs(request: Request, track_id: int | None = None, plant: str | 
 
 @router.get("/runs/{run_id}", **OUT)
 def get_run(run_id: int, st: AppState = Depends(state)) -> RunStatus:
-    _run(st, run_id)
+    st.runs.get(run_id)
     return st.manager.status(run_id)
 
 
@@ -106,20 +99,20 @@ def patch_run(run_id: int, body: RunPatch, st: AppState = Depends(state)) -> Run
     """Edit a run's notes and/or tags (any status: a live run's notes too)."""
     if body.notes is None and body.tags is None:
         raise HTTPException(422, "nothing to change: give notes and/or tags")
-    return st.store.update_run(run_id, notes=body.notes, tags=body.tags)
+    return st.runs.update(run_id, notes=body.notes, tags=body.tags)
 
 
 @router.delete("/runs/{run_id}", dependencies=[Depends(require_operator)])
 def delete_run(run_id: int, st: AppState = Depends(state)) -> RunDeleted:
     """Delete a finished run with its laps, samples and tags (one transaction); 409 while it
     is live: queued, running, or stopping (its process not yet ended and its records written)."""
-    run = _run(st, run_id)
+    run = st.runs.get(run_id)
     if run_id in st.manager.active_ids() or run_id in st.manager.processes():
         if run["status"] in ACTIVE_STATUSES:
             raise Conflict(f"run {run_id} is {run['status']}; stop it first, then delete it")
         raise Conflict(f"run {run_id} is stopping; wait until it has ended, then delete it")
     try:
-        deleted = st.store.delete_run(run_id)
+        deleted = st.runs.delete(run_id)
     except Conflict:
         raise Conflict(f"run {run_id} is live (queued or running); stop it first, then delete it") from None
     if not deleted:  # gone meanwhile
@@ -127,22 +120,22 @@ def delete_run(run_id: int, st: AppState = Depends(state)) -> RunDeleted:
     return RunDeleted(deleted=run_id)
 
 
-# The store raises NotFound (-> 404) for an unknown run: one query per read, not two.
+# The run service raises NotFound (-> 404) for an unknown run: one query per read, not two.
 @router.get("/runs/{run_id}/laps", response_model=list[LapOut])
 async def get_laps(request: Request, run_id: int, out_lap: bool = False, st: AppState = Depends(state)) -> Response:
     """Timed laps; ?out_lap=true puts the run's untimed out-lap (lap 0) first when it has one."""
-    store = st.store
-    return await st.read_cache.respond(cache_key(request), lambda: store.run_generation(run_id),
-                                       lambda: store.get_laps(run_id, out_lap=out_lap))
+    runs = st.runs
+    return await st.read_cache.respond(cache_key(request), lambda: runs.run_generation(run_id),
+                                       lambda: runs.laps(run_id, out_lap=out_lap))
 
 
 @router.get("/runs/{run_id}/samples", response_model=Samples)
 async def get_samples(request: Request, run_id: int, lap: int | None = Query(None, ge=0),
                       st: AppState = Depends(state)) -> Response:
     """All samples, or one lap's (lap 0: the out-lap, or the samples outside every lap)."""
-    store = st.store
-    return await st.read_cache.respond(cache_key(request), lambda: store.run_generation(run_id),
-                                       lambda: store.get_samples(run_id, lap=lap))
+    runs = st.runs
+    return await st.read_cache.respond(cache_key(request), lambda: runs.run_generation(run_id),
+                                       lambda: runs.samples(run_id, lap=lap))
 
 
 @router.get("/runs/{run_id}/delivery", response_model=Delivery)
@@ -151,6 +144,6 @@ async def get_delivery(request: Request, run_id: int, st: AppState = Depends(sta
     input gain, delay and their 95 % bootstrap intervals; the paper's gains beside them. The
     bootstrap takes ~0.3 s for a 10-lap run, in a worker process (server.services.heavy): kept
     until the run's samples change; 429 when the workers are busy."""
-    store = st.store
-    return await st.read_cache.respond(cache_key(request), lambda: store.run_generation(run_id),
+    runs = st.runs
+    return await st.read_cache.respond(cache_key(request), lambda: runs.run_generation(run_id),
                                        afetch=lambda: st.heavy.run(heavy.delivery, run_id))

@@ -11,15 +11,10 @@ from fastapi import APIRouter, Depends
 
 from server.api.deps import AppState, require_operator, state
 from server.services.schemas import JobOut, JobStarted, RacelineOut, TrackIn, TrackOut, TrackSaved
-from server.services.tracks import TrackService
 
 router = APIRouter(prefix="/api", tags=["tracks"])
 # Answers keep the services' keys as they are: a field a row lacks is not added as null.
 OUT = {"response_model_exclude_unset": True}
-
-
-def tracks_of(st: AppState) -> TrackService:
-    return TrackService(st.store)
 
 
 def _split(body: TrackIn) -> tuple[str, dict]:
@@ -32,38 +27,38 @@ def _split(body: TrackIn) -> tuple[str, dict]:
 
 @router.post("/tracks", status_code=201, dependencies=[Depends(require_operator)], **OUT)
 def create_track(body: TrackIn, st: AppState = Depends(state)) -> TrackOut:
-    return tracks_of(st).create(*_split(body))
+    return st.tracks.create(*_split(body))
 
 
 @router.get("/tracks", **OUT)
 def list_tracks(st: AppState = Depends(state)) -> list[TrackOut]:
-    return tracks_of(st).list()
+    return st.tracks.list()
 
 
 @router.get("/tracks/{track_id}", **OUT)
 def get_track(track_id: int, st: AppState = Depends(state)) -> TrackOut:
-    return tracks_of(st).get(track_id)
+    return st.tracks.get(track_id)
 
 
 @router.put("/tracks/{track_id}", dependencies=[Depends(require_operator)], **OUT)
 def update_track(track_id: int, body: TrackIn, st: AppState = Depends(state)) -> TrackSaved:
-    return tracks_of(st).update(track_id, *_split(body))
+    return st.tracks.update(track_id, *_split(body))
 
 
 @router.delete("/tracks/{track_id}", status_code=204, dependencies=[Depends(require_operator)])
 def delete_track(track_id: int, st: AppState = Depends(state)) -> None:
-    tracks_of(st).delete(track_id)
+    st.tracks.delete(track_id)
 
 
 @router.post("/tracks/{track_id}/raceline", status_code=202, dependencies=[Depends(require_operator)])
 def compute_raceline(track_id: int, st: AppState = Depends(state)) -> JobStarted:
-    tracks_of(st).get(track_id)
+    st.tracks.get(track_id)
     return JobStarted(job_id=st.jobs.submit_raceline(track_id))
 
 
 @router.get("/tracks/{track_id}/raceline", **OUT)
 def get_raceline(track_id: int, st: AppState = Depends(state)) -> RacelineOut:
-    tracks_of(st).get(track_id)
+    st.tracks.get(track_id)
     return st.jobs.racelines.served(track_id)["data"]  # 404 without one, 409 if it does not fit the track
 
 
