@@ -16,7 +16,8 @@
     ROLLRACE_HEAVY_WORKERS=2         ROLLRACE_HEAVY_QUEUE=6  (reports, comparisons, deliveries, Parquet: worker processes)
 
 Use `get_settings()` (cached; `get_settings.cache_clear()` after changing the environment,
-e.g. in tests) or build `Settings(...)` directly and inject it.
+e.g. in tests) or build `Settings(...)` directly and inject it. A service built without settings
+uses `Settings.defaults()`, which reads neither the environment nor `.env`.
 """
 
 from __future__ import annotations
@@ -92,6 +93,12 @@ class Settings(BaseSettings):
     # After SIGTERM (and uvicorn's 2 s grace for requests in flight): how long study drivers and
     # run processes get to end before they are killed [s]. 7: the server is gone within 10 s.
     shutdown_s: float = Field(default=7.0, gt=0, le=120)
+
+    @classmethod
+    def defaults(cls) -> Settings:
+        """The declared defaults alone, read from neither the environment nor `.env`: what a
+        service constructed without settings runs with, the same on every machine."""
+        return cls.model_construct()
 
     @field_validator("executor", "study_executor", mode="before")
     @classmethod

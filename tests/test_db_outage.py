@@ -14,7 +14,6 @@ import subprocess
 import time
 import uuid
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 from support import wait_until
@@ -24,6 +23,7 @@ from sqlalchemy.engine import make_url
 from controller.raceline.files import raceline_to_dict
 from server.db.engine import make_engine
 from server.errors import Unavailable
+from server.settings import Settings
 
 pytestmark = pytest.mark.realtime
 
@@ -86,7 +86,7 @@ def test_postgresql_stopped_and_started_mid_run(pg_store, tmp_path):
     from server.services import RunManager
 
     store, track = pg_store
-    m = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path))
+    m = RunManager(store, Settings(max_concurrent_runs=1, data_dir=str(tmp_path)))
     try:
         a = m.start(track, "bicycle", True, 2, realtime=True)["id"]  # ~16 s on the wall clock
         b = m.start(track, "bicycle", False, 1)["id"]  # queued behind it
@@ -127,14 +127,14 @@ def test_two_managers_on_one_postgresql_do_not_abort_each_others_live_runs(pg_st
     from server.services import RunManager
 
     store, track = pg_store
-    m1 = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path, heartbeat_s=0.2))
+    m1 = RunManager(store, Settings(max_concurrent_runs=1, data_dir=str(tmp_path), heartbeat_s=0.2))
     try:
         live = m1.start(track, "bicycle", True, 5, realtime=True)["id"]
         wait_until(lambda: store.get_run(live)["status"] == "running", 60, "the run to start")
         time.sleep(2.0)
         other = Store(pg_url)
         try:
-            m2 = RunManager(other, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path, heartbeat_timeout_s=1.5))
+            m2 = RunManager(other, Settings(max_concurrent_runs=1, data_dir=str(tmp_path), heartbeat_timeout_s=1.5))
             try:
                 assert m2.aborted_stale == 0
                 assert store.get_run(live)["status"] == "running"

@@ -121,10 +121,10 @@ def test_the_masked_field_keeps_what_was_typed():
     assert unmask("abc", DOT * 3 + "d") == "abcd"  # typed at the end
     assert unmask("abcd", DOT * 3) == "abc"  # backspace
     assert unmask("abc", "xyz") == "xyz"  # selected all and typed over
-    assert token_source(SimpleNamespace(operator_token="x")) == "set by the ROLLRACE_OPERATOR_TOKEN environment variable"
-    assert "start-up" in token_source(SimpleNamespace(operator_token=None))
     from server.settings import Settings  # the variable the settings really read
 
+    assert token_source(Settings(operator_token="x")) == "set by the ROLLRACE_OPERATOR_TOKEN environment variable"
+    assert "start-up" in token_source(Settings(operator_token=None))
     assert Settings.model_config["env_prefix"] + "operator_token".upper() == "ROLLRACE_OPERATOR_TOKEN"
     import viser
 

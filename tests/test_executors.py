@@ -8,7 +8,6 @@ import json
 import threading
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 from support import wait_until
@@ -28,7 +27,7 @@ def make_manager(store, tmp_path):
     made: list[RunManager] = []
 
     def make(executor: str) -> RunManager:
-        m = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path, executor=executor))
+        m = RunManager(store, Settings(max_concurrent_runs=1, data_dir=str(tmp_path), executor=executor))
         made.append(m)
         return m
 

@@ -162,14 +162,14 @@ def test_the_live_views_panel_refuses_a_policy_on_the_bicycle(store, tmp_path):
     """The run manager's refusal (the one check), in the panel's words; nothing is queued."""
     import json
     from pathlib import Path
-    from types import SimpleNamespace
 
     from server.services.run_manager import RunManager
+    from server.settings import Settings
     from webui.run_control import ControlError, RunControl
 
     data = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
     tid = store.create_track("L-track", data)["id"]
-    manager = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path))
+    manager = RunManager(store, Settings(max_concurrent_runs=1, data_dir=str(tmp_path)))
     started = []
     try:
         rc = RunControl(manager, TOKEN, 3.0, shown_track=lambda: tid, followed_run=lambda: None,

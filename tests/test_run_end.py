@@ -17,6 +17,7 @@ from controller.params import Params, to_dict
 from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
 from controller.run_process import LapBuffer
 from server.services.run_end import RESULT_STATUS, run_error
+from server.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = json.loads((ROOT / "tracks" / "l_track.json").read_text())
@@ -128,7 +129,7 @@ def test_a_run_whose_mpc_thread_crashes_ends_failed_with_the_reason(store, run_i
 
     track_id = store.get_run(run_id)["track_id"]
     store.save_raceline(track_id, raceline_to_dict(l_raceline), l_raceline.lap_time_s)
-    m = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path),
+    m = RunManager(store, Settings(max_concurrent_runs=1, data_dir=str(tmp_path)),
                    mpc_factory=f"{__name__}:CrashingMPC")
     try:
         run = m.start(track_id, "bicycle", True, 2)

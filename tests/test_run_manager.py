@@ -12,7 +12,6 @@ import json
 import threading
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from controller.telemetry import SAMPLE_COLUMNS
 from controller.params import Params, to_dict
 from controller.raceline.files import raceline_from_dict
 from server.services import InvalidInput, JobManager, LiveHub, NotFound, RunManager, ServiceError
+from server.settings import Settings
 
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = json.loads((ROOT / "tracks" / "l_track.json").read_text())
@@ -34,7 +34,7 @@ def make_manager(store, tmp_path):
     made: list[RunManager] = []
 
     def make(max_concurrent_runs: int = 2) -> RunManager:
-        m = RunManager(store, SimpleNamespace(max_concurrent_runs=max_concurrent_runs, data_dir=tmp_path))
+        m = RunManager(store, Settings(max_concurrent_runs=max_concurrent_runs, data_dir=str(tmp_path)))
         made.append(m)
         return m
 
@@ -452,7 +452,7 @@ def test_estop_stops_every_run_process_while_another_process_holds_the_write_loc
 def test_the_queue_is_bounded(store, track, tmp_path):
     from server.errors import TooBusy
 
-    m = RunManager(store, SimpleNamespace(max_concurrent_runs=1, max_queued_runs=1, data_dir=tmp_path))
+    m = RunManager(store, Settings(max_concurrent_runs=1, max_queued_runs=1, data_dir=str(tmp_path)))
     try:
         a = m.start(track, "bicycle", True, 5, realtime=True)["id"]
         wait_until(lambda: phase(m, a) in ("preparing", "driving"), 30, "the first run to start")
@@ -476,7 +476,7 @@ def test_thirty_concurrent_starts_fill_the_queue_exactly(store, track, tmp_path)
 
     from server.errors import TooBusy
 
-    m = RunManager(store, SimpleNamespace(max_concurrent_runs=1, max_queued_runs=8, data_dir=tmp_path))
+    m = RunManager(store, Settings(max_concurrent_runs=1, max_queued_runs=8, data_dir=str(tmp_path)))
     try:
         first = m.start(track, "bicycle", True, 5, realtime=True)["id"]  # holds the only worker
         wait_until(lambda: phase(m, first) in ("preparing", "driving"), 30, "the first run to start")
@@ -501,7 +501,7 @@ def test_a_second_manager_on_the_same_database_spares_the_live_runs_of_the_first
     from server.db.store import Store
 
     # The first beats every 0.2 s; the second calls an owner dead after 1.5 s without a beat.
-    m1 = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path, heartbeat_s=0.2))
+    m1 = RunManager(store, Settings(max_concurrent_runs=1, data_dir=str(tmp_path), heartbeat_s=0.2))
     try:
         live = m1.start(track, "bicycle", True, 5, realtime=True)["id"]
         queued = m1.start(track, "bicycle", True, 1)["id"]
@@ -511,7 +511,7 @@ def test_a_second_manager_on_the_same_database_spares_the_live_runs_of_the_first
         dead = store.create_run(track, "bicycle", True, 3, 3.0, 0, to_dict(Params()), "test")["id"]
         store.set_run_status(dead, "running")
         with Store(f"sqlite:///{store.url.database}") as other:
-            m2 = RunManager(other, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path, heartbeat_timeout_s=1.5))
+            m2 = RunManager(other, Settings(max_concurrent_runs=1, data_dir=str(tmp_path), heartbeat_timeout_s=1.5))
             try:
                 assert m2.aborted_stale == 1
                 assert store.get_run(dead)["status"] == "aborted"
@@ -542,7 +542,7 @@ def test_health_is_ok_with_the_database_and_every_thread(store, make_manager):
 
 @pytest.mark.realtime
 def test_shutdown_reaps_every_run_process(store, track, tmp_path):
-    m = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=tmp_path))
+    m = RunManager(store, Settings(max_concurrent_runs=2, data_dir=str(tmp_path)))
     ids = [m.start(track, "bicycle", True, 20, realtime=True)["id"] for _ in range(2)]
     wait_until(lambda: all(phase(m, i) == "driving" for i in ids), 60, "two runs driving")
     procs = list(m.processes().values())

@@ -26,6 +26,7 @@ from server.db.store import Store
 from server.services import JobManager, RunManager
 from server.services.reads import Reads
 from server.services.tracks import TrackService
+from server.settings import Settings
 from server.reports.robot_view import quat_yaw_roll
 from server.reports.draw import track_lines
 from webui.run_control import ControlError
@@ -44,9 +45,9 @@ def env(tmp_path_factory, l_raceline):
     store = Store(f"sqlite:///{tmp}/t.db")
     track = store.create_track("L-track", TRACK)
     store.save_raceline(track["id"], raceline_to_dict(l_raceline), l_raceline.lap_time_s)
-    manager = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=tmp))
+    manager = RunManager(store, Settings(max_concurrent_runs=2, data_dir=str(tmp)))
     jobs = JobManager(store, manager.racelines)
-    scene = LiveScene(Reads(store), TrackService(store), manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
+    scene = LiveScene(Reads(store), TrackService(store), manager, jobs, Settings(operator_token=None),
                       operator_token=TOKEN, port=0, render_unwatched=True).start()
     yield SimpleNamespace(store=store, manager=manager, jobs=jobs, scene=scene, track_id=track["id"],
                           raceline=l_raceline)

@@ -7,7 +7,6 @@ import asyncio
 import json
 import threading
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 from support import wait_until
@@ -16,6 +15,7 @@ from server.db.store import Store
 from server.services.reads import Reads
 from server.services.run_manager import RunManager
 from server.services.tracks import TrackService
+from server.settings import Settings
 from webui.scene import LiveScene
 
 TRACK = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.json").read_text())
@@ -31,8 +31,8 @@ def test_unwatched_telemetry_is_kept_but_not_drawn_until_a_client_connects(tmp_p
     websockets = pytest.importorskip("websockets")
     store = Store(f"sqlite:///{tmp_path}/t.db")
     store.create_track("L-track", TRACK)
-    manager = RunManager(store, SimpleNamespace(max_concurrent_runs=1, data_dir=tmp_path))
-    scene = LiveScene(Reads(store), TrackService(store), manager, None, SimpleNamespace(viser_port=0, operator_token=None),
+    manager = RunManager(store, Settings(max_concurrent_runs=1, data_dir=str(tmp_path)))
+    scene = LiveScene(Reads(store), TrackService(store), manager, None, Settings(operator_token=None),
                       operator_token="t", port=0, editor=False).start()
     stop = threading.Event()
     viewer = None

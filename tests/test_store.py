@@ -689,6 +689,14 @@ def test_settings_defaults_and_environment(monkeypatch, tmp_path):
         assert s.database_url == f"sqlite:///{db}" and s.port == 9001 and s.operator_token == "xq-secret-7"
         assert s.cors_origins == ["http://a:1", "http://b:2"] and s.estop_requires_token is True
         assert "xq-secret-7" not in repr(s)
+        (tmp_path / ".env").write_text("ROLLRACE_HOST=0.0.0.0\n")
+        assert Settings().host == "0.0.0.0"
+        # What a service built without settings runs with: the declared defaults, read from
+        # neither the environment nor .env.
+        d = Settings.defaults()
+        assert (d.database_url, d.host, d.port, d.operator_token) == ("sqlite:///data/rollrace.db", "127.0.0.1", 8000, None)
+        assert d.cors_origins == [] and d.estop_requires_token is False and d.executor == "local"
+        (tmp_path / ".env").unlink()
         with Store() as store:  # DATABASE_URL picks the database
             assert store.dialect == "sqlite" and db.exists()
         monkeypatch.setenv("ROLLRACE_CORS_ORIGINS", '["http://c"]')

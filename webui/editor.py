@@ -34,6 +34,7 @@ from webui.editor_session import EditorError, EditSession
 from server.services.operator_token import token_matches
 from server.services.reads import Reads
 from server.services.tracks import TrackService
+from server.settings import Settings
 from webui.secret_field import token_source
 
 log = logging.getLogger("rollrace.webui")
@@ -42,13 +43,15 @@ __all__ = ["EditorError", "EditSession", "TrackEditor"]
 
 
 class TrackEditor:
-    def __init__(self, reads: Reads, tracks: TrackService, jobs=None, settings=None, *, host: str = "127.0.0.1",
+    def __init__(self, reads: Reads, tracks: TrackService, jobs=None, settings: Settings | None = None, *,
+                 host: str = "127.0.0.1",
                  port: int | None = None, on_saved=None, operator_token: str | None = None):
+        settings = settings if settings is not None else Settings.defaults()
         self.reads, self.tracks, self.jobs, self.settings = reads, tracks, jobs, settings
-        self.operator_token = operator_token if operator_token is not None else getattr(settings, "operator_token", None)
+        self.operator_token = operator_token if operator_token is not None else settings.operator_token
         self.token_source = token_source(settings)
         self.host = host
-        self.requested_port = int(port if port is not None else getattr(settings, "viser_port", 8081) + 1)
+        self.requested_port = int(port if port is not None else settings.viser_port + 1)
         self.on_saved = on_saved
         # the width the live check uses: the save gate's (the track service's), so the two agree
         width = tracks.robot_width_m

@@ -43,6 +43,7 @@ from server.errors import FailureLog
 from server.reports.draw import esc, track_view
 from server.services.racelines import stored_raceline_fits
 from server.services.reads import Reads
+from server.settings import Settings
 from webui.live_layers import Horizon, LoadArrows, draw_raceline, draw_track
 from webui.live_model import LiveModel
 from webui.live_panel import LivePanel
@@ -68,14 +69,15 @@ def client_query(server, client) -> dict[str, str]:
 
 
 class LiveScene:
-    def __init__(self, reads: Reads, tracks, manager, jobs=None, settings=None, *, operator_token: str | None = None,
-                 host: str = "127.0.0.1", port: int | None = None, editor: bool = True,
+    def __init__(self, reads: Reads, tracks, manager, jobs=None, settings: Settings | None = None, *,
+                 operator_token: str | None = None, host: str = "127.0.0.1", port: int | None = None, editor: bool = True,
                  render_hz: float = 30.0, plot_hz: float = 10.0, plot_window_s: float = 10.0,
                  render_unwatched: bool = False, studies=None):
+        settings = settings if settings is not None else Settings.defaults()
         self.reads, self.tracks, self.manager, self.jobs, self.settings = reads, tracks, manager, jobs, settings
-        self.operator_token = operator_token if operator_token is not None else getattr(settings, "operator_token", None)
+        self.operator_token = operator_token if operator_token is not None else settings.operator_token
         self.host = host
-        self.requested_port = int(port if port is not None else getattr(settings, "viser_port", 8081))
+        self.requested_port = int(port if port is not None else settings.viser_port)
         self.with_editor = editor
         self.render_hz, self.plot_hz, self.plot_window_s = float(render_hz), float(plot_hz), float(plot_window_s)
         # False: the scene is drawn only while a browser watches (the server's GIL serves the API).
@@ -109,7 +111,7 @@ class LiveScene:
                                   shown_track=lambda: self.track_id, followed_run=lambda: self.model.run_id,
                                   on_started=lambda run: self.model.follow_started(run["id"]),
                                   token_source=token_source(settings),
-                                  estop_requires_token=getattr(settings, "estop_requires_token", False),
+                                  estop_requires_token=settings.estop_requires_token,
                                   studies=studies)  # the E-stop stops studies too
         self.replays: dict[int, ReplayPanel] = {}  # client id -> that browser's replay
 

@@ -11,14 +11,16 @@ from __future__ import annotations
 import threading
 from typing import Callable
 
+from server.settings import Settings
+
 DOT = "\u2022"
 TOKEN_ENV = "ROLLRACE_OPERATOR_TOKEN"  # server.settings: env_prefix "ROLLRACE_" + operator_token
 
 
-def token_source(settings) -> str:
+def token_source(settings: Settings) -> str:
     """Where the operator finds the token: the environment variable when it was set, else the
     line the server printed at start-up (server.app makes one up then)."""
-    if getattr(settings, "operator_token", None):
+    if settings.operator_token:
         return f"set by the {TOKEN_ENV} environment variable"
     return "printed on the server's console at start-up"
 

@@ -23,7 +23,6 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -68,10 +67,11 @@ def _l_track_store(tmp: str):
 def bench_stop(repeats: int = 3) -> dict:
     from controller.params import Params, to_dict
     from server.services import RunManager
+    from server.settings import Settings
 
     with tempfile.TemporaryDirectory() as tmp:
         store, track, _ = _l_track_store(tmp)
-        m = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=Path(tmp)))
+        m = RunManager(store, Settings(max_concurrent_runs=2, data_dir=tmp))
         try:
             # Baseline: what a stop must at least do, write the terminal status and read it back.
             writes = []
@@ -141,6 +141,7 @@ def bench_estop_locked(repeats: int = 2, lock_s: float = 10.0) -> dict:
     import sys
 
     from server.services import RunManager
+    from server.settings import Settings
 
     def once(m, track, store, lock: bool) -> dict:
         a = m.start(track, "bicycle", True, 20)["id"]  # lockstep: laps keep coming to the writer
@@ -167,7 +168,7 @@ def bench_estop_locked(repeats: int = 2, lock_s: float = 10.0) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         store, track, _ = _l_track_store(tmp)
-        m = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=Path(tmp)))
+        m = RunManager(store, Settings(max_concurrent_runs=2, data_dir=tmp))
         try:
             free = [once(m, track, store, False) for _ in range(repeats)]
             locked = [once(m, track, store, True) for _ in range(repeats)]
@@ -197,15 +198,16 @@ def bench_scene(seconds: float = 5.0, follows: int = 20) -> dict:
     from server.services import JobManager, RunManager
     from server.services.reads import Reads
     from server.services.tracks import TrackService
+    from server.settings import Settings
     from webui.scene import LiveScene
 
     token = "bench-token"
     fake_run = 10**6  # a run id the manager never hands out: samples published here
     with tempfile.TemporaryDirectory() as tmp:
         store, track, _ = _l_track_store(tmp)
-        manager = RunManager(store, SimpleNamespace(max_concurrent_runs=2, data_dir=Path(tmp)))
+        manager = RunManager(store, Settings(max_concurrent_runs=2, data_dir=tmp))
         jobs = JobManager(store, manager.racelines)
-        sc = LiveScene(Reads(store), TrackService(store), manager, jobs, SimpleNamespace(viser_port=0, operator_token=None),
+        sc = LiveScene(Reads(store), TrackService(store), manager, jobs, Settings(operator_token=None),
                        operator_token=token, port=0).start()
         try:
             trunk = sc.server.scene.get_handle_by_name(sc.robot.trunk_name)

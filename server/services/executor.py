@@ -26,6 +26,7 @@ from collections import deque
 from typing import Any, Protocol
 
 from controller.run_process import RunSpec, process_main, run_process
+from server.settings import Settings
 
 EXECUTORS = ("local", "thread", "ray")
 
@@ -302,7 +303,7 @@ class ThreadExecutor:
         return handle
 
 
-def make_executor(name: str | None = "local", settings=None) -> Executor:
+def make_executor(name: str | None = "local", settings: Settings | None = None) -> Executor:
     """The executor a setting names: "local" (a process per run, the default), "thread", or
     "ray" (an actor per run on the cluster `settings.ray_address` names, else RAY_ADDRESS, else
     a local Ray; Ray is imported only here)."""
@@ -314,5 +315,5 @@ def make_executor(name: str | None = "local", settings=None) -> Executor:
     if key == "ray":
         from server.services.executor_ray import RayExecutor
 
-        return RayExecutor(getattr(settings, "ray_address", None))
+        return RayExecutor(settings.ray_address if settings is not None else None)
     raise ValueError(f"unknown executor {name!r}: choose one of {', '.join(EXECUTORS)}")

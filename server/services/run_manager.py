@@ -60,6 +60,7 @@ from server.services.racelines import Racelines
 from server.services.run_health import Housekeeper, health_report
 from server.services.run_supervisor import ActiveRun, RunRequest, RunSupervisor
 from server.services.writer import StoreWriter
+from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
@@ -67,10 +68,10 @@ DB_RETRY_S = 1.0  # a queued run waiting for the database looks again this often
 
 
 class RunManager:
-    def __init__(self, store, settings=None, live: LiveHub | None = None, racelines: Racelines | None = None,
+    def __init__(self, store, settings: Settings | None = None, live: LiveHub | None = None, racelines: Racelines | None = None,
                  sample_every: int = 1, executor: Executor | None = None, mpc_factory: str | None = None):
-        """`settings`: anything with `max_concurrent_runs` (default 2), `data_dir`, and optionally
-        `max_queued_runs` (8), `heartbeat_s` (5), `heartbeat_timeout_s` (30).
+        """`settings`: workers, queue, heartbeats, the run processes' priority and dead-man, the
+        executor (None: `Settings.defaults()`, never the environment's).
 
         sample_every: publish every n-th telemetry sample live (1: all, 50 Hz simulated).
         executor: where runs execute (default: the one `settings.executor` names, "local": a
@@ -79,18 +80,18 @@ class RunManager:
         (default controller.mpc.solver.MPC); for experiments and tests.
         """
         self.store = store
-        self.max_concurrent_runs = max(1, int(getattr(settings, "max_concurrent_runs", 2) or 1))
-        self.max_queued_runs = max(0, int(getattr(settings, "max_queued_runs", 8)))
-        self.heartbeat_s = float(getattr(settings, "heartbeat_s", 5.0))
-        self.heartbeat_timeout_s = float(getattr(settings, "heartbeat_timeout_s", 30.0))
-        self.data_dir = getattr(settings, "data_dir", "data")
+        settings = settings if settings is not None else Settings.defaults()
+        self.max_concurrent_runs = settings.max_concurrent_runs
+        self.max_queued_runs = settings.max_queued_runs
+        self.heartbeat_s = settings.heartbeat_s
+        self.heartbeat_timeout_s = settings.heartbeat_timeout_s
         self.live = live or LiveHub()
         self.racelines = racelines or Racelines(store)
         self.sample_every = max(1, int(sample_every))
         self.mpc_factory = mpc_factory
-        self.run_priority = str(getattr(settings, "run_priority", "realtime"))
-        self.deadman_s = float(getattr(settings, "deadman_s", 5.0))
-        self.executor = executor or make_executor(getattr(settings, "executor", "local"), settings)
+        self.run_priority = settings.run_priority
+        self.deadman_s = settings.deadman_s
+        self.executor = executor or make_executor(settings.executor, settings)
         self.code_version = code_version()
         self._lock = threading.RLock()
         self._active: dict[int, ActiveRun] = {}
