@@ -35,7 +35,6 @@ import threading
 import time
 from urllib.parse import parse_qs, urlsplit
 
-import numpy as np
 
 from controller.params import Params, VehicleParams
 from controller.track.geometry import TrackError, track_from_dict
