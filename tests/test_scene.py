@@ -123,8 +123,10 @@ def test_robot_follows_a_sample_and_the_trail_grows(env):
     trunk = node(sc, sc.robot.trunk_name)
     x, y, psi, theta = 1.25, 0.4, 0.7, -0.08
     publish_samples(env.manager, FAKE_RUN, [fake_sample(0.0, x, y, psi, theta, loads=(20, 60, 30, 70))])
-    wait_until(lambda: abs(trunk.position[0] - x) < 1e-6 and abs(trunk.position[1] - y) < 1e-6,
-               timeout=30.0, what="the robot at the published sample")
+    # The render thread sets the trunk's position and then its orientation: wait for both.
+    wait_until(lambda: abs(trunk.position[0] - x) < 1e-6 and abs(trunk.position[1] - y) < 1e-6
+               and np.allclose(trunk.wxyz, quat_yaw_roll(psi, theta), atol=1e-6),
+               timeout=30.0, what="the robot at the published sample, turned to its yaw and roll")
     assert sc.model.run_id == FAKE_RUN
     # trunk orientation: yaw psi, roll theta; trunk height puts the tires on the floor
     assert np.allclose(trunk.wxyz, quat_yaw_roll(psi, theta), atol=1e-6)
