@@ -15,6 +15,7 @@ let editor = null; // {id, node}: the open notes/tags form
 let lastSignature = "";
 let timer = null;
 let loading = false;
+let asked = false; // a refresh was asked for while one was loading: run again when it ends
 let loadFailed = false; // the runs-msg shows a failed load (cleared by the next good one)
 
 function filterParams() {
@@ -204,12 +205,16 @@ async function fetchRuns(path) {
 // new filter or page), since the last load's rows were built for the old state.
 export async function refreshRuns({ redraw = false } = {}) {
   if (redraw) lastSignature = "";
-  if (loading) return;
+  if (loading) { asked = true; return; }
   loading = true;
+  asked = false;
   clearTimeout(timer);
   try {
     const q = pageParams();
     let got = await fetchRuns(`/api/runs${q.toString() ? `?${q}` : ""}`);
+    // The page or the filters changed while this page loaded (a click on "next" during the
+    // periodic refresh): its rows are not what the pager will say; load the page asked for.
+    if (q.toString() !== pageParams().toString()) { asked = true; return; }
     if (!got.page.length && offset > 0 && got.count > 0) { // the last page emptied (a delete): step back
       offset = Math.floor((got.count - 1) / PAGE) * PAGE;
       saveFilters();
@@ -229,7 +234,7 @@ export async function refreshRuns({ redraw = false } = {}) {
   } finally {
     loading = false;
     // Fast while a run is live, slow otherwise (runs started elsewhere still show up).
-    timer = setTimeout(refreshRuns, runs.some((r) => LIVE.includes(r.status)) ? 1000 : 5000);
+    timer = setTimeout(refreshRuns, asked ? 0 : runs.some((r) => LIVE.includes(r.status)) ? 1000 : 5000);
   }
 }
 
