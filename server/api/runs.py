@@ -7,7 +7,7 @@ from urllib.parse import urlencode
 from fastapi import APIRouter, Depends, HTTPException, Query, Request, Response
 
 from controller.registry import lowlevel_choices
-from controller.run_inputs import limits, with_link, with_lowlevel
+from controller.run_inputs import limits
 from server.api.deps import OFFSET_MAX, AppState, require_operator, state
 from server.api.read_cache import cache_key
 from server.errors import Conflict
@@ -28,11 +28,10 @@ PAGE_DEFAULT, PAGE_MAX = 50, 500
 
 @router.post("/runs", status_code=202, dependencies=[Depends(require_operator)], **OUT)
 def start_run(body: RunIn, st: AppState = Depends(state)) -> RunOut:
-    # The low level rides in the params (params.lowlevel); the manager checks it with the rest.
-    params = with_lowlevel(body.params, body.lowlevel, body.policy)
-    params = with_link(params, body.onboard, body.mocap, body.lowlevel is not None or body.policy is not None)
+    # The run builder (controller.run_build, through the manager) merges the choices into params.
     return st.manager.start(body.track_id, body.plant, body.roll, body.laps, v_max=body.v_max, seed=body.seed,
-                            params=params, realtime=body.realtime, notes=body.notes, ros2=body.ros2)
+                            params=body.params, realtime=body.realtime, notes=body.notes, ros2=body.ros2,
+                            lowlevel=body.lowlevel, policy=body.policy, onboard=body.onboard, mocap=body.mocap)
 
 
 @router.get("/limits", **OUT)

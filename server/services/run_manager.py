@@ -116,11 +116,11 @@ class RunManager:
     # --- requests -----------------------------------------------------------------------------
 
     def validate(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
-                 robot_model=None, roll_model=None, ros2=None, *, lowlevel=None, policy=None) -> RunRequest:
+                 robot_model=None, roll_model=None, ros2=None, *, lowlevel=None, policy=None, onboard=None,
+                 mocap=None) -> RunRequest:
         """A RunRequest, or ServiceError: NotFound (404) for the track, InvalidInput (422) else.
         ros2: None for the plant's default (on for go2w), as `rollrace run --ros2/--no-ros2`.
-        lowlevel, policy: the low-level choice, as `rollrace run --lowlevel/--policy` (wins over params).
-
+        lowlevel, policy, onboard, mocap: as `rollrace run --lowlevel/--policy/--onboard/--mocap` (win over params).
         Every rule is controller's (run_build, run_inputs, registry): the CLI says the same words."""
         if isinstance(track_id, bool) or not isinstance(track_id, int):
             raise InvalidInput(f"track_id must be an integer, got {track_id!r}")
@@ -135,7 +135,8 @@ class RunManager:
                 raise ParamsError(f"the {plant} plant is the robot itself: it runs on the wall clock (realtime: true)")
             laps = check_int(laps, "laps")
             seed = check_int(seed, "seed")
-            p = build_run_params(overrides=params, v_max=v_max, lowlevel=lowlevel, policy=policy, plant=plant)
+            p = build_run_params(overrides=params, v_max=v_max, plant=plant, lowlevel=lowlevel, policy=policy,
+                                 onboard=onboard, mocap=mocap)
         except ParamsError as exc:
             raise InvalidInput(str(exc)) from None
         self.racelines.track(track_id, p)  # InvalidInput if the stored track cannot be raced
@@ -144,12 +145,11 @@ class RunManager:
 
     def start(self, track_id, plant, roll, laps, v_max=None, seed=0, params=None, realtime=False,
               robot_model=None, roll_model=None, notes: str = "", ros2=None, *, lowlevel=None,
-              policy=None) -> dict:
+              policy=None, onboard=None, mocap=None) -> dict:
         """Validate, record the run (status queued, the exact parameters) and queue it.
-
         TooBusy (429) when max_queued_runs runs are already waiting for a worker."""
         req = self.validate(track_id, plant, roll, laps, v_max, seed, params, realtime, robot_model, roll_model,
-                            ros2=ros2, lowlevel=lowlevel, policy=policy)
+                            ros2=ros2, lowlevel=lowlevel, policy=policy, onboard=onboard, mocap=mocap)
         with self._lock:
             if self._closed:
                 raise ServiceError("the run manager is shut down", 503)
