@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dds_domains import BLOCKS
 from support import wait_until
 
 from controller.loop import RunLoop, run_laps
@@ -219,7 +220,7 @@ def test_a_stop_while_the_robot_plant_connects_ends_the_run_process_stopped(l_ra
     waits for the robot (long before its connect time-out), and the run ends stopped."""
     pytest.importorskip("cyclonedds")
     params = to_dict(Params())
-    params["dds"] = dict(params["dds"], domain=99, interface="lo", connect_timeout_s=20.0, state_timeout_s=2.0)
+    params["dds"] = dict(params["dds"], domain=BLOCKS["controller_service"][0], interface="lo", connect_timeout_s=20.0, state_timeout_s=2.0)
     h = LocalProcessExecutor().start(spec_for(l_raceline, plant="go2w", clock="realtime", params=params))
     try:
         msgs, deadline = [], time.monotonic() + 60

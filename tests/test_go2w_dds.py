@@ -25,9 +25,10 @@ from controller.link import msgs
 from controller.plants.base import PlantError
 from controller.link.plant import Go2WDDSPlant
 from controller.link.sim import Go2WSimServer, command_ok, targets_from_lowcmd
+from dds_domains import domains
 from support import kept_up_or_skip
 
-_DOMAINS = iter(range(41, 90))
+_DOMAINS = domains("go2w_dds")
 ROOT = Path(__file__).resolve().parents[1]
 # Link time-outs sized for a loaded machine (the product's defaults, 3 s / 0.25 s, are for a
 # robot on a quiet lab network): a busy test machine can leave the plant's thread unscheduled

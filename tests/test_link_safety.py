@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from dds_domains import domains
 
 from controller.link.plant import Go2WDDSPlant, LinkStopped, gain_limits
 from controller.link.sim import Go2WSimServer, targets_from_lowcmd
@@ -24,9 +25,7 @@ from controller.plants.base import PlantError
 from controller.robot.legs import JointTargets, lean_leg_angles
 from controller.run_inputs import GO2W_FACTS, SAFETY_RANGES, check_run_params
 
-# Apart from test_go2w_dds's 41-89, and below 101: a domain's ports are 7400 + 250 d + ..., and
-# from d = 101 on they fall in the ephemeral range, where another socket may hold them.
-_DOMAINS = iter(range(20, 41))
+_DOMAINS = domains("link_safety")
 # Link time-outs for a loaded machine, as test_go2w_dds (not runs: outside the safety ranges).
 STATE_TIMEOUT_S = 2.0
 CONNECT_TIMEOUT_S = 20.0

@@ -2,7 +2,7 @@
 judged by the real `natnet` client from PyPI over loopback UDP, multicast and unicast; the mocap
 sources (natnet, ros2, dds) and the --mocap parser.
 
-Each test takes free UDP ports and its own DDS domain (180-199), so tests running in parallel
+Each test takes free UDP ports and its own DDS domain (tests/dds_domains.py), so tests running in parallel
 and a developer's robot-sim (ports 1510/1511, domain 1) never answer one another.
 """
 
@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from natnet import NatNetClient
+from dds_domains import domains
 from support import kept_up_or_skip
 
 from controller.link.mocap import MocapError, open_source
@@ -28,7 +29,7 @@ from controller.link.natnet_sim import NatNetConfig, NatNetServer
 from controller.params import Params, with_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
-_DOMAINS = iter(range(180, 200))
+_DOMAINS = domains("mocap_natnet")
 NOISE_M, NOISE_RAD = 0.001, 0.001
 
 

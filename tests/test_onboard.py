@@ -2,7 +2,7 @@
 
 Real processes over loopback DDS: `rollrace robot-sim` (MuJoCo behind the robot's interface),
 `rollrace onboard` (the policy at 50 Hz, LowCmd_ at 500 Hz) and the workstation's run; each test
-on a DDS domain of its own (140-149: no other test uses them).
+on a DDS domain of its own (tests/dds_domains.py: no other test uses them).
 """
 
 import json
@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dds_domains import BLOCKS, domains
 
 from controller.onboard import guard as gd
 from controller.onboard.msgs import OnboardPlan, plan_msg, plan_of
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.executable).with_name("rollrace")
-_DOMAINS = iter(range(140, 150))
+_DOMAINS = domains("onboard")
 
 
 # --------------------------------------------------------------------------- the guard, pure
@@ -340,7 +341,7 @@ def test_a_link_fault_is_braked_on_board(split_network, tmp_path, fault):
     killed: the robot brakes within its plan timeout + 0.2 s, never tips, and does not move when
     the link is back; the workstation's run ends link_lost with its file written (blackout)."""
     robot, ws, ns = split_network
-    link, bus, timeout_s = 150, 151, 0.5
+    (link, bus), timeout_s = BLOCKS["onboard_split"], 0.5
     watch_file = tmp_path / "watch.jsonl"
     procs = [subprocess.Popen(ns(robot, str(EXE), "robot-sim", "--domain", str(bus), "--interface", "lo",
                                  "--duration", "200"), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT),

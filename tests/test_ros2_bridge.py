@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dds_domains import BLOCKS
 from support import api_client, wait_until
 
 from controller.link import ros2_msgs as m
@@ -30,7 +31,7 @@ from controller.params import Params, to_dict
 from controller.plants.pose import euler_to_quat, trunk_state
 
 HERE = Path(__file__).resolve().parent
-RUN_DOMAIN, RCLPY_DOMAIN, API_DOMAIN, CLI_DOMAIN = 91, 92, 93, 94
+RUN_DOMAIN, RCLPY_DOMAIN, API_DOMAIN, CLI_DOMAIN = BLOCKS["ros2_bridge"]
 TOKEN = "ros2-test-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
