@@ -145,3 +145,35 @@ def test_two_managers_on_one_postgresql_do_not_abort_each_others_live_runs(pg_st
     finally:
         m1.shutdown()
     assert store.get_run(live)["status"] == "stopped"
+
+
+def test_heavy_reads_are_answered_503_at_the_gate_while_postgresql_is_away(pg_url, tmp_path):
+    """With PostgreSQL stopped, a report or a comparison is refused before routing (503, Retry-After,
+    the reason), not sent to a worker to fail there; once it is back they are served again."""
+    from fastapi.testclient import TestClient
+
+    from server.app import create_api
+
+    url = pg_url.render_as_string(hide_password=False)
+    token = "outage-token"
+    with TestClient(create_api(Settings(database_url=url, operator_token=token, data_dir=str(tmp_path)))) as c:
+        tid = next(t["id"] for t in c.get("/api/tracks").json() if t["name"] == "L-track")
+        r = c.post("/api/runs", json={"track_id": tid, "plant": "bicycle", "laps": 1},
+                   headers={"Authorization": f"Bearer {token}"})
+        assert r.status_code == 202, r.text
+        rid = r.json()["id"]
+        wait_until(lambda: c.get(f"/api/runs/{rid}").json()["status"] == "completed", 180, "the run")
+        assert c.get(f"/api/runs/{rid}/report.html").status_code == 200
+        pg_ctl("stop")
+        try:
+            wait_until(lambda: c.get("/api/health").json()["status"] == "degraded", 10, "health to say degraded")
+            for path in (f"/api/runs/{rid}/report.pdf", f"/api/runs/{rid}/delivery",
+                         f"/api/compare?a={rid}&b={rid}"):
+                got = c.get(path)
+                assert got.status_code == 503, (path, got.status_code, got.text[:200])
+                assert got.headers.get("Retry-After") and "database is unavailable" in got.json()["detail"], path
+        finally:
+            pg_ctl("start")
+        wait_until(pg_ready, 60, "PostgreSQL back", 0.2)
+        wait_until(lambda: c.get("/api/health").json()["status"] == "ok", 30, "health to say ok again")
+        assert c.get(f"/api/runs/{rid}/report.pdf").status_code == 200

@@ -5,13 +5,20 @@ not in the read cache, a study's Parquet file) that finds every worker place tak
 Under a storm of heavy requests most are refused; refusing each through the router cost ~1-2 ms
 of the event loop, and 40 clients retrying at once kept the loop busy enough to delay
 /api/health and the e-stop by a hundred milliseconds. Here a refusal costs a regex and one
-response. The route refuses too (server.services.heavy.HeavyWork.run), for what gets past."""
+response. The route refuses too (server.services.heavy.HeavyWork.run), for what gets past.
+
+While the run manager's store probe says the database is away (PostgreSQL down), heavy requests
+are answered 503 with Retry-After here as well: each would only fail in a worker a moment later,
+and 40 clients retrying those failures as fast as they came back kept the event loop as busy as
+the storm above did (/api/health p99 ~150-190 ms with PostgreSQL stopped)."""
 
 from __future__ import annotations
 
 import re
 
 from server.api.deps import error_response
+from server.errors import Unavailable
+from server.services.heavy import RETRY_AFTER_S
 
 HEAVY_PATHS = re.compile(r"/api/(runs/\d+/(report\.\w+|delivery)|compare(/report\.\w+|/laps)?"
                          r"|studies/\d+/results\.parquet)")
@@ -28,4 +35,16 @@ class HeavyGate:
             if heavy is not None and heavy.full():
                 await error_response(heavy.busy())(scope, receive, send)
                 return
+            manager = getattr(state, "manager", None)
+            away = manager.database_away() if manager is not None else None
+            if away is not None:
+                await error_response(database_away(away))(scope, receive, send)
+                return
         await self.app(scope, receive, send)
+
+
+def database_away(why: str) -> Unavailable:
+    exc = Unavailable(f"the database is unavailable ({why}): reports, comparisons and deliveries are "
+                      f"served again when it is back; try again in a few seconds")
+    exc.retry_after = RETRY_AFTER_S  # error_response's Retry-After, as for a full pool
+    return exc

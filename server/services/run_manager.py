@@ -281,6 +281,12 @@ class RunManager:
         """The manager's own threads (workers, the store writer, the housekeeper)."""
         return [*self._workers, self.writer.thread, self._housekeeper.thread]
 
+    def database_away(self) -> str | None:
+        """Why the store's last background probe (<= 1 s old) failed; None while it answers. No
+        query: cheap enough for every request's admission (server.api.heavy_gate)."""
+        _, db = self._housekeeper.probe
+        return None if db.get("ok") else str(db.get("error", "no answer"))
+
     def health(self) -> dict:
         """{"status": "ok" | "degraded", "reason", "db", "runs"} (run_health.health_report): no query."""
         return health_report(self._housekeeper.probe, self.writer, self.threads(), closed=self._closed,
