@@ -16,6 +16,7 @@ import uuid
 from pathlib import Path
 
 import pytest
+from machine_locks import stopping_postgresql
 from support import wait_until
 from sqlalchemy import text
 from sqlalchemy.engine import make_url
@@ -44,7 +45,13 @@ def pg_ctl(action: str) -> None:
 
 @pytest.fixture
 def pg_url():
-    """A fresh schema on the test server; PostgreSQL is always running again afterwards."""
+    """A fresh schema on the test server; PostgreSQL is always running again afterwards. Nobody
+    else uses the server meanwhile (tests/machine_locks.py: the suite runs in several processes)."""
+    with stopping_postgresql():
+        yield from _pg_url()
+
+
+def _pg_url():
     base = os.environ.get("ROLLRACE_TEST_POSTGRES_URL") or PG_DEFAULT_URL
     if shutil.which("pg_ctlcluster") is None or not os.path.isdir("/etc/postgresql"):
         pytest.skip("no pg_ctlcluster: cannot stop and start PostgreSQL here")

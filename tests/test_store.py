@@ -21,6 +21,7 @@ from datetime import datetime, timedelta
 from pathlib import Path
 
 import pytest
+from machine_locks import using_postgresql
 from sqlalchemy import func, inspect, select, text
 from sqlalchemy.engine import make_url
 
@@ -55,7 +56,7 @@ def pg_base_url() -> str:
     url = os.environ.get("ROLLRACE_TEST_POSTGRES_URL") or PG_DEFAULT_URL
     engine = make_engine(url, connect_timeout_s=2)
     try:
-        with engine.connect() as conn:
+        with using_postgresql(), engine.connect() as conn:  # not while test_db_outage has it stopped
             conn.execute(text("SELECT 1"))
     except Exception as exc:  # noqa: BLE001 - any failure to answer means: skip, saying why
         reason = (str(getattr(exc, "orig", None) or exc).strip().splitlines() or [type(exc).__name__])[0]
@@ -70,16 +71,17 @@ def pg_schema(base: str, prefix: str) -> Iterator[str]:
     """The URL of a fresh schema `<prefix>_<random>` on the server at `base` (its search_path),
     dropped with everything in it afterwards."""
     schema = f"{prefix}_{uuid.uuid4().hex[:12]}"
-    admin = make_engine(base, connect_timeout_s=2)
-    with admin.begin() as conn:
-        conn.execute(text(f'CREATE SCHEMA "{schema}"'))
-    try:
-        url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
-        yield url.render_as_string(hide_password=False)
-    finally:
+    with using_postgresql():  # test_db_outage stops the server: not while this schema is in use
+        admin = make_engine(base, connect_timeout_s=2)
         with admin.begin() as conn:
-            conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
+            conn.execute(text(f'CREATE SCHEMA "{schema}"'))
+        try:
+            url = make_url(base).update_query_dict({"options": f"-csearch_path={schema}"})
+            yield url.render_as_string(hide_password=False)
+        finally:
+            with admin.begin() as conn:
+                conn.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+            admin.dispose()
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
