@@ -58,23 +58,11 @@ def register(app: typer.Typer) -> None:
         laps, seed = run_counts(laps, seed)
         if onboard and plant != "go2w":
             fail(f"--onboard drives the real robot's on-board side: use it with --plant go2w, not {plant}")
-        if onboard and lowlevel is None and policy is None:
-            lowlevel = "policy"  # the paper's on-board low level
         if clock not in ("lockstep", "realtime"):
             fail(f"unknown clock '{clock}' (use lockstep or realtime)")
         params, trk, rl = load_inputs(track, params_file, v_max_option(v_max, v_max_old), raceline_file,
                                       quiet=as_json, plant=plant, lowlevel=lowlevel, policy=policy,
-                                      start=start, out_lap=out_lap)
-        dds = {k: v for k, v in (("onboard", True if onboard else None), ("mocap", mocap)) if v is not None}
-        if dds:
-            from controller.params import with_overrides
-            from controller.registry import check_mocap
-
-            try:
-                params = with_overrides(params, {"dds": dds})
-                check_mocap(plant, params)
-            except ParamsError as exc:
-                fail(str(exc))
+                                      start=start, out_lap=out_lap, onboard=True if onboard else None, mocap=mocap)
         try:
             plant_obj = make_plant(plant, params, seed=seed, roll_model=roll_model,
                                    robot_model=str(robot_model) if robot_model else None)

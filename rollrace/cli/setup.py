@@ -37,16 +37,17 @@ OUT_LAP_HELP = "Drive an untimed out-lap first; metrics over the timed laps only
 
 def load_params_checked(params_file: Optional[Path], v_max: Optional[float], plant: Optional[str] = None,
                         lowlevel: Optional[str] = None, policy: Optional[str] = None,
-                        start: Optional[str] = None, out_lap: Optional[bool] = None):
-    """Defaults, the file, then --lowlevel, --policy, --start, --out-lap and --v-max
-    (controller.run_build: the same rules and messages as the API's). With `plant`: the low
-    level checked against it (and its policy file loaded)."""
+                        start: Optional[str] = None, out_lap: Optional[bool] = None,
+                        onboard: Optional[bool] = None, mocap: Optional[str] = None):
+    """Defaults, the file, then --lowlevel, --policy, --onboard, --mocap, --start, --out-lap and
+    --v-max (controller.run_build: the same rules and messages as the API's). With `plant`: the
+    low level and the pose source checked against it (and its policy file loaded)."""
     from controller.params import ParamsError
     from controller.run_build import build_run_params
 
     try:
         return build_run_params(params_file=params_file, v_max=v_max, lowlevel=lowlevel, policy=policy, start=start,
-                                out_lap=out_lap, plant=plant)
+                                out_lap=out_lap, onboard=onboard, mocap=mocap, plant=plant)
     except ParamsError as exc:
         fail(str(exc))
 
@@ -65,14 +66,15 @@ def load_track_checked(track_path: Path, params):
 def load_inputs(track_path: Path, params_file: Optional[Path], v_max: Optional[float],
                 raceline_file: Optional[Path], quiet: bool, plant: Optional[str] = None,
                 lowlevel: Optional[str] = None, policy: Optional[str] = None,
-                start: Optional[str] = None, out_lap: Optional[bool] = None):
+                start: Optional[str] = None, out_lap: Optional[bool] = None,
+                onboard: Optional[bool] = None, mocap: Optional[str] = None):
     """(params, track, raceline): the raceline from a file, or computed once and cached; the
     parameters as load_params_checked gives them."""
     from controller.raceline.solve import RacelineError
     from controller.raceline.cache import cached_raceline
     from controller.raceline.files import load_raceline_json
 
-    params = load_params_checked(params_file, v_max, plant, lowlevel, policy, start, out_lap)
+    params = load_params_checked(params_file, v_max, plant, lowlevel, policy, start, out_lap, onboard, mocap)
     trk = load_track_checked(track_path, params)
     try:
         if raceline_file is not None:
