@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import asyncio
 import os
+import time
 
 import pytest
 from fastapi.testclient import TestClient
 from support import finished_runs
 
+from server.api.heavy_gate import REFUSAL_HOLD_S
 from server.app import create_api
 from server.services import heavy
 from server.errors import TooBusy
@@ -73,9 +75,14 @@ def test_a_full_pool_answers_429_with_retry_after_and_then_serves(client):
     try:
         for url in (f"/api/runs/{a}/report.pdf", f"/api/compare?a={a}&b={b}", f"/api/compare/report.html?a={a}&b={b}",
                     f"/api/runs/{a}/delivery"):
+            t0 = time.monotonic()
             r = client.get(url)
+            held = time.monotonic() - t0
             assert r.status_code == 429 and r.headers["Retry-After"] == "2", (url, r.status_code)
             assert "try again" in r.json()["detail"]
+            # held before it is sent (a lower bound, which no load can break): a client retrying
+            # at once asks four times a second, not thousands
+            assert held >= REFUSAL_HOLD_S, (url, held)
     finally:
         for _ in range(work.capacity):
             work.release()
