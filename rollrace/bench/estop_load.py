@@ -253,10 +253,13 @@ def _terminated(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def bench_estop_load(rounds: int = 20, baseline: str | None = None) -> dict:
-    """Each scenario `rounds` times with this checkout, and with `baseline` (a git revision of the
-    old design, checked out in a temporary worktree) when given. The private PostgreSQL cluster
-    lives for the whole bench and is removed on the way out, also on Ctrl-C or SIGTERM."""
+def bench_estop_load(rounds: int = 20, baseline: str | None = None, baseline_rounds: int | None = None) -> dict:
+    """Each scenario `rounds` times with this checkout, and `baseline_rounds` times (default:
+    `rounds`) with `baseline` (a git revision of the old design, checked out in a temporary
+    worktree) when given: the old design's e-stop under load takes up to a minute a round. The
+    private PostgreSQL cluster lives for the whole bench and is removed on the way out, also on
+    Ctrl-C or SIGTERM."""
+    baseline_rounds = rounds if baseline_rounds is None else baseline_rounds
     if shutil.which("wrk") is None:
         return {"error": "wrk is not installed (apt-get install wrk)"}
     root = Path(__file__).resolve().parents[2]
@@ -276,7 +279,8 @@ def bench_estop_load(rounds: int = 20, baseline: str | None = None) -> dict:
                 subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(old), baseline],
                                check=True, capture_output=True)
                 try:
-                    out["baseline"] = {"rev": baseline, **_design(old, Path(tmp), rounds, pg, "baseline")}
+                    out["baseline"] = {"rev": baseline, "rounds": baseline_rounds,
+                                       **_design(old, Path(tmp), baseline_rounds, pg, "baseline")}
                 finally:
                     subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(old)],
                                    capture_output=True)
@@ -294,7 +298,10 @@ def format_estop_load(r: dict) -> str:
     if "error" in r:
         return f"estop-load: not measured ({r['error']})"
     g = r["goals"]
-    lines = [f"e-stop with 2 live real-time runs, {r['rounds']} e-stops per scenario; goals: answer p99 <= "
+    per = f"{r['rounds']} e-stops per scenario" + (
+        f" ({r['baseline']['rounds']} for the baseline)" if r.get("baseline", {}).get("rounds", r["rounds"]) != r["rounds"]
+        else "")
+    lines = [f"e-stop with 2 live real-time runs, {per}; goals: answer p99 <= "
              f"{g['answer_p99_ms']:.0f} ms, last sample <= {g['last_sample_ms']:.0f} ms after, /api/health p99 <= "
              f"{g['health_p99_ms']:.0f} ms, 0 deadline misses",
              f"{'design':<9} {'load':<13} {'answer p50':>10} {'p99 [ms]':>9} {'last sample':>12} {'health p99':>11} "

@@ -196,6 +196,9 @@ def bench_estop_load_cmd(
     rounds: int = typer.Option(20, "--rounds", min=1, help="E-stops per scenario (each ends two fresh live runs)."),
     baseline: Optional[str] = typer.Option(None, "--baseline", help="A git revision of the old design, measured "
                                            "the same way in the same run (a temporary worktree)."),
+    baseline_rounds: Optional[int] = typer.Option(None, "--baseline-rounds", min=1, help="E-stops per scenario for "
+                                                  "the baseline (default: --rounds; its stops under load take up "
+                                                  "to a minute each)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON."),
 ) -> None:
     """E-stop of 2 live real-time runs under load, with the SQLite lock held, and on PostgreSQL.
@@ -205,7 +208,7 @@ def bench_estop_load_cmd(
     from rollrace.bench.estop_load import bench_estop_load, format_estop_load
 
     _starting(as_json, f"estop-load: {rounds} e-stops per scenario" + (f", and the baseline {baseline}" if baseline else ""))
-    r = bench_estop_load(rounds=rounds, baseline=baseline)
+    r = bench_estop_load(rounds=rounds, baseline=baseline, baseline_rounds=baseline_rounds)
     print_json(r) if as_json else typer.echo(format_estop_load(r))
 
 
