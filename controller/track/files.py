@@ -117,14 +117,20 @@ def read_track_csv(path: str | Path) -> dict:
     """A TUMFTM centerline CSV as a points description with per-point widths."""
     path = Path(path)
     try:
-        lines = path.read_text().splitlines()
+        text = path.read_text()
     except FileNotFoundError:
         raise TrackError(f"track file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise TrackError(f"cannot read track file {path}: {exc}") from None
+    return parse_track_csv(text, str(path))
+
+
+def parse_track_csv(content: str, where: str = "CSV") -> dict:
+    """TUMFTM centerline CSV `content` as a points description with per-point widths; `where` names
+    the source in the messages (a path, or an uploaded file's name)."""
     order = list(range(4))
     rows: list[list[float]] = []
-    for lineno, line in enumerate(lines, 1):
+    for lineno, line in enumerate(content.splitlines(), 1):
         text = line.strip()
         if not text:
             continue
@@ -132,26 +138,26 @@ def read_track_csv(path: str | Path) -> dict:
         if not rows and (text.startswith("#") or any(c[:1].isalpha() for c in cells)):
             # Header: accept the columns in any order, as long as all four are named.
             if sorted(cells) != sorted(_CSV_COLUMNS):
-                raise TrackError(f"{path}: header must name the columns {', '.join(_CSV_COLUMNS)}, got {text!r}")
+                raise TrackError(f"{where}: header must name the columns {', '.join(_CSV_COLUMNS)}, got {text!r}")
             order = [cells.index(c) for c in _CSV_COLUMNS]
             continue
         if text.startswith("#"):
             continue
         if len(cells) != 4:
-            raise TrackError(f"{path} line {lineno}: expected 4 comma-separated numbers, got {len(cells)}")
+            raise TrackError(f"{where} line {lineno}: expected 4 comma-separated numbers, got {len(cells)}")
         try:
             values = [float(c) for c in cells]
         except ValueError:
-            raise TrackError(f"{path} line {lineno}: not a number in {text!r}") from None
+            raise TrackError(f"{where} line {lineno}: not a number in {text!r}") from None
         if not all(math.isfinite(v) for v in values):
-            raise TrackError(f"{path} line {lineno}: value is not finite in {text!r}")
+            raise TrackError(f"{where} line {lineno}: value is not finite in {text!r}")
         if not all(abs(v) <= MAX_ABS_M for v in values):
-            raise TrackError(f"{path} line {lineno}: value out of range (at most {MAX_ABS_M:g} m) in {text!r}")
+            raise TrackError(f"{where} line {lineno}: value out of range (at most {MAX_ABS_M:g} m) in {text!r}")
         rows.append([values[i] for i in order])
         if len(rows) > MAX_INPUT_POINTS:
-            raise TrackError(f"{path}: more than the {MAX_INPUT_POINTS} points allowed")
+            raise TrackError(f"{where}: more than the {MAX_INPUT_POINTS} points allowed")
     if not rows:
-        raise TrackError(f"{path}: no centerline points")
+        raise TrackError(f"{where}: no centerline points")
     a = np.asarray(rows)
     return {
         "points": a[:, :2].tolist(),

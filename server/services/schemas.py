@@ -71,6 +71,30 @@ class TrackSaved(TrackOut):
     new_version: bool = Field(description="the edited track has runs: this is a new track (another id)")
 
 
+class TrackOutline(BaseModel):
+    center: list[list[float]] = Field(description="[x_m, y_m] along the centre line (at most 1500)")
+    left: list[list[float]]
+    right: list[list[float]]
+
+
+class TrackCheck(BaseModel):
+    """Whether a track would be stored (the validator's gate), without storing it."""
+
+    ok: bool
+    problem: str | None = Field(description="the validator's message; null when ok")
+    length_m: float | None = Field(description="null when the track cannot be built at all")
+    outline: TrackOutline | None
+    spots: list[list[float]] = Field(description="[x_m, y_m] of the places the problem names")
+
+
+class TrackImported(BaseModel):
+    """A track file's text as a track description, not stored."""
+
+    name: str
+    data: TrackData
+    note: str = Field(description="what was made of the file (a CSV's widths: their mean)")
+
+
 class RacelineOut(Open):
     """The minimum-time raceline of a track (controller.raceline): its arrays along the path and
     the solve's numbers."""
