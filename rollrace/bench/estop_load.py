@@ -326,5 +326,5 @@ def format_estop_load(r: dict) -> str:
             if "skipped" in r["this"][name] or "skipped" in r["baseline"][name]:
                 continue
             a, b = r["this"][name]["answer_p99_ms"], r["baseline"][name]["answer_p99_ms"]
-            lines.append(f"answer p99 {name}: this / baseline ({r['baseline']['rev']}) = {a / b:.3f}")
+            lines.append(f"answer p99 {name}: this / baseline ({r['baseline']['rev']}) = {a / b:.3g}")
     return "\n".join(lines)
