@@ -14,6 +14,9 @@ from controller.jsonsafe import clean
 from controller.ltr_kinds import two_ltrs
 from server.services.documents import run_document
 
+# Each module fixture drives fourwheel and bicycle pairs through a server (10-20 s): the full suite, not the inner loop.
+pytestmark = pytest.mark.slow
+
 TOKEN = "ltr-kinds-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 

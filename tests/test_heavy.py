@@ -62,6 +62,7 @@ def client(tmp_path_factory):
         yield c
 
 
+@pytest.mark.slow
 def test_a_full_pool_answers_429_with_retry_after_and_then_serves(client):
     runs = finished_runs(client, plants=("bicycle",), headers={"Authorization": f"Bearer {TOKEN}"})
     a, b = runs[("bicycle", True)], runs[("bicycle", False)]

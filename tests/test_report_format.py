@@ -19,6 +19,9 @@ from server.reports.ltr_bins import MIN_BASELINE_LTR, ltr_headline
 from support import finished_runs
 from test_reports import Tables
 
+# The module fixture drives runs and downloads every report format (about 25 s): the full suite, not the inner loop.
+pytestmark = pytest.mark.slow
+
 ISO = re.compile(r"\d{4}-\d{2}-\d{2}T\d{2}:\d{2}")  # a raw ISO timestamp, as the database keeps it
 HUMAN = re.compile(r"\d{4}-\d{2}-\d{2} \d{2}:\d{2} UTC")
 A4_PORTRAIT = (595.0, 842.0)  # points

@@ -139,6 +139,7 @@ def _rows(out: Path) -> list[tuple[str, int]]:
         return [(r["phase"], int(r["iteration"])) for r in csv.DictReader(fh)]
 
 
+@pytest.mark.slow
 def test_tiny_run_checkpoints_resumes_and_exports(tmp_path):
     from controller.policy.files import load_policy
     from controller.rl.actor import export_checkpoint

@@ -299,6 +299,7 @@ def test_raceline_job_reports_progress_and_saves_the_raceline(store):
     assert raceline_from_dict(stored["data"]).lap_time_s == pytest.approx(stored["lap_time_s"])
 
 
+@pytest.mark.slow
 def test_a_run_computes_the_missing_raceline_and_one_for_its_own_vmax(store, make_manager):
     t = store.create_track("L-fresh", TRACK)["id"]
     assert store.get_raceline(t) is None
@@ -397,6 +398,7 @@ def hold_sqlite_write_lock(db_path: str, seconds: float):
     return proc
 
 
+@pytest.mark.slow
 def test_sigkill_of_a_run_process_fails_the_run_and_keeps_its_laps(store, track, make_manager):
     import os
     import signal
