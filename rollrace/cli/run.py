@@ -38,6 +38,8 @@ def register(app: typer.Typer) -> None:
                                      "(`rollrace onboard` there; the shipped policy unless --lowlevel says), plans "
                                      "sent from here (params dds.onboard)."),
         output: Optional[Path] = typer.Option(None, "--output", "-o", help="Write the full run (samples included) here."),
+        plans: bool = typer.Option(False, "--plans", help="Keep the MPC's plans (its predicted paths, 10 Hz) in the -o file: "
+                                   "the horizon of its .mcap report."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
     ) -> None:
         """Drive LAPS laps of TRACK on PLANT, roll ON or OFF, and print lap times and metrics."""
@@ -58,6 +60,8 @@ def register(app: typer.Typer) -> None:
         laps, seed = run_counts(laps, seed)
         if onboard and plant != "go2w":
             fail(f"--onboard drives the real robot's on-board side: use it with --plant go2w, not {plant}")
+        if plans and output is None:
+            fail("--plans keeps the MPC's plans in the run file: give -o FILE too")
         if clock not in ("lockstep", "realtime"):
             fail(f"unknown clock '{clock}' (use lockstep or realtime)")
         params, trk, rl = load_inputs(track, params_file, v_max_option(v_max, v_max_old), raceline_file,
@@ -68,10 +72,11 @@ def register(app: typer.Typer) -> None:
                                    robot_model=str(robot_model) if robot_model else None)
         except (ValueError, PlantError) as exc:  # PlantError: a pose source that does not answer
             fail(str(exc))
+        kept: list | None = [] if plans else None  # the plans, as the live stream sends them
         bridge = _ros2_bridge(ros2, plant, params)
         try:
             result = _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet=as_json,
-                            bridge=bridge)
+                            bridge=bridge, plans=kept)
         except (PlantError, ValueError) as exc:  # a robot that does not answer, a clock it cannot run on
             fail(str(exc))
         finally:
@@ -80,6 +85,8 @@ def register(app: typer.Typer) -> None:
             result.summary["ros2"] = ros2_stats
         doc = run_document(result, track=trk, raceline=rl, plant=plant, roll=roll_on, seed=seed, params=params,
                            clock=clock, roll_model=getattr(plant_obj, "roll_model", None))
+        if kept is not None:
+            doc["plans"] = kept
         if output is not None:
             try:
                 write_run(doc, output)
@@ -113,12 +120,22 @@ def _ros2_bridge(flag: Optional[bool], plant: str, params):
         fail(str(exc))
 
 
-def _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet: bool, bridge=None):
+def _drive(run_laps, trk, rl, plant_obj, params, roll_on, laps, clock, seed, quiet: bool, bridge=None,
+           plans: list | None = None):
     """The run with its laps shown on stderr as they complete (a bar in a terminal, else a line
-    per lap, with the ETA); nothing under --json. With a bridge, the run goes out on ROS 2 too."""
+    per lap, with the ETA); nothing under --json. With a bridge, the run goes out on ROS 2 too;
+    with `plans`, each MPC plan is appended to it as the live stream sends it ({"t", "x", "y"})."""
+    from controller.jsonsafe import clean
     from rollrace.cli.progress import Progress
+
+    def on_plan(plan) -> None:
+        if plans is not None:
+            plans.append({"t": plan.t, "x": clean(plan.Z[:, 0]), "y": clean(plan.Z[:, 1])})
+        if bridge is not None:
+            bridge.on_plan(plan)
 
     with Progress("run", laps, "laps", quiet=quiet) as progress:
         return run_laps(trk, rl, plant_obj, params, roll=roll_on, laps=laps, clock=clock, seed=seed,
                         on_lap=progress.on_lap(f"roll {'ON' if roll_on else 'OFF'}", laps),
-                        on_sample=bridge.on_sample if bridge else None, on_plan=bridge.on_plan if bridge else None)
+                        on_sample=bridge.on_sample if bridge else None,
+                        on_plan=on_plan if bridge is not None or plans is not None else None)

@@ -77,3 +77,21 @@ def kind_rows(cmp: Mapping[str, Any]) -> list[dict[str, Any]]:
             row |= {"mean": r["mean_abs_ltr"], "peak": r["peak_abs_ltr"], "best_cut_pct": cut}
         rows.append(row)
     return rows
+
+
+def ltr_columns(meta: Mapping[str, Any], cols: Mapping[str, Any]) -> dict[str, Any]:
+    """Both LTRs of one run per sample, as columns `ltr_formula` and `ltr_contact` (the latter only
+    with all four wheel loads): controller.ltr_kinds.ltr_series with the run's own h, w and g (the
+    paper's table where its parameters do not say or do not parse). {} without a_y and theta."""
+    from controller.ltr_kinds import ltr_series
+    from controller.params import Params, with_overrides
+
+    if "a_y" not in cols or "theta" not in cols:
+        return {}
+    raw = meta.get("params") if isinstance(meta, Mapping) else None
+    vehicle = raw.get("vehicle") if isinstance(raw, Mapping) else None
+    try:
+        params = with_overrides(Params(), {"vehicle": dict(vehicle)}) if isinstance(vehicle, Mapping) else Params()
+    except ValueError:
+        params = Params()
+    return {f"ltr_{kind}": series for kind, series in ltr_series(cols, params).items()}

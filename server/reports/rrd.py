@@ -16,16 +16,29 @@ import numpy as np
 
 from server.reports import _doc
 from server.reports.colors import roll_color
+from server.reports.ltr_kinds import ltr_columns
 
 # Time series logged on the "time" timeline (seconds since the run started): (column, entity, scale, name).
+# ltr_formula / ltr_contact are derived here (server.reports.foxglove_msgs' definitions): both LTRs, named.
+DEG = 180.0 / np.pi
 SERIES: tuple[tuple[str, str, float, str], ...] = (
-    ("v", "series/v", 1.0, "speed v [m/s]"),
-    ("a_y", "series/a_y", 1.0, "lateral accel. a_y [m/s^2]"),
-    ("ltr", "series/ltr", 1.0, "LTR [-]"),
-    ("theta", "series/theta", 180.0 / np.pi, "roll theta [deg]"),
-    ("theta_star", "series/theta_star", 180.0 / np.pi, "theta* [deg]"),
-    ("cte", "series/cte", 1.0, "CTE [m]"),
-    ("solve_ms", "series/solve_ms", 1.0, "MPC solve [ms]"),
+    ("v", "series/speed/v", 1.0, "speed v [m/s]"),
+    ("a_y", "series/a_y/a_y", 1.0, "lateral accel. a_y [m/s^2]"),
+    ("ltr", "series/ltr/telemetry", 1.0, "LTR, telemetry [-]"),
+    ("ltr_formula", "series/ltr/formula", 1.0, "LTR, formula [-]"),
+    ("ltr_contact", "series/ltr/contact", 1.0, "LTR, contact [-]"),
+    ("theta", "series/roll/theta", DEG, "roll theta [deg]"),
+    ("theta_star", "series/roll/theta_star", DEG, "theta* [deg]"),
+    ("cte", "series/cte/cte", 1.0, "CTE [m]"),
+    ("a_x_cmd", "series/command/a_x", 1.0, "a_x cmd [m/s^2]"),
+    ("m_psi_cmd", "series/command/m_psi", 1.0, "M_psi cmd [N m]"),
+    ("m_theta_cmd", "series/command/m_theta", 1.0, "M_theta cmd [N m]"),
+    ("solve_ms", "series/mpc/solve_ms", 1.0, "MPC solve [ms]"),
+)
+# The blueprint's plots, top to bottom: (entity origin, title); each shows the series under it.
+PLOTS: tuple[tuple[str, str], ...] = (
+    ("series/speed", "speed v [m/s]"), ("series/ltr", "LTR, both kinds [-]"), ("series/roll", "roll and theta* [deg]"),
+    ("series/a_y", "a_y [m/s^2]"), ("series/command", "commands"), ("series/mpc", "MPC solve [ms]"),
 )
 RRD_MAGIC = b"RRF2"  # rerun 0.41's file header: every .rrd it writes starts with these bytes
 
@@ -54,24 +67,28 @@ def _meta_markdown(doc: Mapping[str, Any]) -> str:
 
 
 def _blueprint(rrb) -> Any:
+    """The layout the recording opens in (its default blueprint): the 3D track with the robot and
+    the run's notes on the left, the plots of PLOTS on the right; no views added automatically."""
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(rrb.Spatial3DView(origin="world", name="track"), rrb.TextDocumentView(origin="meta", name="run")),
-            rrb.Vertical(*[rrb.TimeSeriesView(origin=entity, name=name) for col, entity, _, name in SERIES
-                           if col in ("v", "ltr", "theta", "a_y", "cte", "solve_ms")]),
-            column_shares=[2, 3],
+            rrb.Vertical(rrb.Spatial3DView(origin="world", name="track and robot"),
+                         rrb.TextDocumentView(origin="meta", name="run"), row_shares=[3, 1]),
+            rrb.Vertical(*[rrb.TimeSeriesView(origin=origin, name=name) for origin, name in PLOTS]),
+            column_shares=[3, 2],
         ),
-        collapse_panels=True,
+        auto_layout=False, auto_views=False, collapse_panels=True,
     )
 
 
 def run_recording_rrd(doc: Mapping[str, Any], track: Any = None) -> bytes:
     """The run as a rerun recording: the track and driven path in 3D (static), the robot's position
-    over time, and the time series v, a_y, LTR, theta, theta*, CTE, solve_ms on the 'time' timeline."""
+    and, where the document carries its plans (doc["plans"]), the MPC's predicted path over time;
+    the time series of SERIES on the 'time' timeline; the blueprint of _blueprint, so it opens laid out."""
     import rerun as rr
     import rerun.blueprint as rrb
 
     cols = _doc.samples(doc)
+    cols.update(ltr_columns(_doc.meta(doc), cols))
     t = cols["t"]
     trk = _doc.track_geometry(doc, track)
     rec = rr.RecordingStream("rollrace", recording_id=_doc.recording_id(doc), send_properties=False)
@@ -101,6 +118,14 @@ def run_recording_rrd(doc: Mapping[str, Any], track: Any = None) -> bytes:
                                  columns=rr.Points3D.columns(positions=xyz[ok] + [0.0, 0.0, 0.05]))
                 rgb = [int(roll_color(_doc.meta(doc).get("roll"))[i:i + 2], 16) for i in (1, 3, 5)]  # the run's colour
                 rec.log("world/robot", rr.Points3D.from_fields(radii=0.08, colors=[rgb]), static=True)
+        for plan in doc.get("plans") or []:  # each plan's predicted path until the next one
+            xy = np.array([[np.nan if a is None else a, np.nan if b is None else b]
+                           for a, b in zip(plan.get("x") or [], plan.get("y") or [])], dtype=float).reshape(-1, 2)
+            xy = xy[np.all(np.isfinite(xy), axis=1)]
+            if len(xy) >= 2:
+                rec.set_time("time", duration=float(plan["t"]))
+                rec.log("world/horizon", rr.LineStrips3D([np.column_stack([xy, np.full(len(xy), 0.03)])],
+                                                         colors=[[214, 42, 158]], radii=0.012))
         for col, entity, scale, name in SERIES:
             if col not in cols:
                 continue

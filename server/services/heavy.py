@@ -136,7 +136,15 @@ def run_report(store, run_id: int, fmt: str) -> tuple[bytes, str, str]:
         why = doc["meta"]["status"] + (f": {doc['summary'].get('error')}" if doc["summary"].get("error") else "")
         raise Conflict(f"run {run_id} has no samples ({why}): it ended before it drove, so there is no "
                        f"report of it; its parameters and status are at GET /api/runs/{run_id}")
-    return build_run_report(doc, fmt)
+    raceline = None
+    if fmt == "mcap":  # the recording's scene draws the track's raceline, where one is stored for it
+        from server.services.racelines import stored_raceline_fits
+
+        track_id = store.get_run(run_id)["track_id"]
+        row, track_row = store.get_raceline(track_id), store.get_track(track_id)
+        raceline = row["data"] if row is not None and track_row is not None and stored_raceline_fits(track_row, row) \
+            else None
+    return build_run_report(doc, fmt, raceline=raceline)
 
 
 def _compared(store, a: int, b: int) -> tuple[dict, dict, dict]:
