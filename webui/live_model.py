@@ -25,6 +25,7 @@ from typing import Callable
 
 import numpy as np
 
+from controller.run_process.stage import stage_text
 from server.reports.draw import esc
 from server.services.reads import Reads
 from webui.trail import TrailPoints
@@ -51,6 +52,7 @@ class LiveModel:
         self.laps: list[dict] = []
         self.lap = None
         self.latest: dict | None = None
+        self.stage: dict | None = None  # the followed run's stage (status messages): raceline, MPC, lap k of n
         self.wheel_angle = 0.0
         self.samples: deque[tuple[float, ...]] = deque(maxlen=SAMPLES_KEPT)
         self.trail = TrailPoints()
@@ -98,6 +100,7 @@ class LiveModel:
         self.samples.clear()
         self.trail.clear()
         self.horizon = None
+        self.stage = None
         try:
             self.run_row = self.reads.get_run(rid)
         except Exception:  # noqa: BLE001 - the store unreachable: followed without its row
@@ -120,8 +123,9 @@ class LiveModel:
                 if self._accept(rid):
                     self._on_sample(msg.get("sample") or {}, msg.get("lap"))
             elif kind == "status":
-                if msg.get("status") == "running":
-                    self._accept(rid)
+                if msg.get("status") == "running" and self._accept(rid) and msg.get("stage"):
+                    self.stage = msg["stage"]
+                    self.changed["text"] += 1
             elif kind == "plan":
                 if rid == self.run_id and "x" in msg and "y" in msg:
                     appeared = self.horizon is None
@@ -196,7 +200,7 @@ class LiveModel:
                 lines.append(f"**{self.run_final.get('status')}**" + (f": {esc(str(err))}" if err else "")
                              + f" · [replay it](?run={self.run_id})")  # this page again, with the replay open
             else:
-                lines.append("live")
+                lines.append(f"live · {stage_text(self.stage)}" if self.stage else "live")
             return "  \n".join(lines)
 
     def notes_md(self) -> str:

@@ -6,6 +6,8 @@ give in-process), and sends messages over `conn` (one end of a pipe; the supervi
 other), in this order:
 
     {"type": "driving"}                               plant and MPC built; connect, stand-up, drive
+    {"type": "stage", "stage": {...}}                 the out-lap or lap k of n and its share driven
+                                                      (controller.run_process.stage; a few a second)
     {"type": "samples", "lap": n, "rows": [...]}      live view: every `sample_every`-th sample,
                                                       batched (<= sample_batch rows, <= 20 ms)
     {"type": "plan", "t", "x", "y"}                   live view: the MPC's predicted path (10 Hz)
@@ -48,9 +50,10 @@ from controller.params import Params, with_overrides
 from controller.raceline.files import raceline_from_dict
 from controller.registry import make_plant
 from controller.run_process.book import LapBuffer
+from controller.run_process.stage import StageReporter
 from controller.track.geometry import track_from_dict
 
-MESSAGE_TYPES = ("driving", "samples", "plan", "lap", "tail", "result", "error")
+MESSAGE_TYPES = ("driving", "stage", "samples", "plan", "lap", "tail", "result", "error")
 LIVE_TYPES = ("samples", "plan")
 
 
@@ -208,8 +211,12 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
         timing.update(lateness_ms=tm["lateness_ms"], plan_age_ms=tm["plan_age_ms"],
                       deadline_misses=tm["deadline_misses"])
 
+    stages = StageReporter(lambda st: outbox.put({"type": "stage", "stage": st}), track.length_m,
+                           params.laps.out_laps, spec.laps)
+
     def on_sample(row: dict) -> None:
         buf.on_sample(row)  # stored: exactly the telemetry columns
+        stages.on_sample(row["progress_m"])
         if (buf.count - 1) % every == 0:
             if not batch:
                 batch_t0[0] = time.perf_counter()
@@ -229,6 +236,7 @@ def drive(spec: RunSpec, outbox: Outbox, stop: threading.Event) -> dict:
     if bridge is not None:  # after the live view's callbacks: its writes never wait on DDS anyway
         on_sample, on_plan = _both(on_sample, bridge.on_sample), _both(on_plan, bridge.on_plan)
     outbox.put({"type": "driving"})
+    stages.start()
     # The protected region starts before connecting and standing up (RunLoop.__init__ resets
     # the plant): whatever fails there, the plant gets end_run (RunLoop.run has it from then on).
     try:

@@ -31,7 +31,9 @@ and stamps `runs.heartbeat_at` of the active runs every `heartbeat_s`; `Store.ab
 absent) and whose owner is not a live local process.
 
 Live telemetry goes to `self.live` (a `LiveHub`): {"type": "status" | "sample" | "lap" |
-"plan" | "final", "run_id", ...}.
+"plan" | "final", "run_id", ...}; a status message carries the run's `stage` as it changes (the
+raceline planned here, the MPC built, the out-lap, lap k of n: controller.run_process.stage), and
+`status()`'s live field has the newest.
 """
 
 from __future__ import annotations
@@ -190,12 +192,13 @@ class RunManager:
         return run
 
     def status(self, run_id: int) -> dict:
-        """The stored run, plus "live": {phase, laps_done, sim_time_s} while this process owns it."""
+        """The stored run, plus "live": {phase, laps_done, sim_time_s, stage} while this process owns it."""
         run = dict(self.get(run_id))
         with self._lock:
             a = self._active.get(run_id)
             if a is not None and not a.final:
-                run["live"] = {"phase": a.phase, "laps_done": a.laps_done, "sim_time_s": a.sim_time_s}
+                run["live"] = {"phase": a.phase, "laps_done": a.laps_done, "sim_time_s": a.sim_time_s,
+                              "stage": a.stage}
         return run
 
     def active_ids(self) -> list[int]:
@@ -363,6 +366,7 @@ class RunManager:
             if prepared is None:
                 return  # stopped while preparing (already recorded)
             spec, trk, rl = prepared
+            self._supervisor.stage(a, {"name": "mpc_build"})  # the run process's first job
             handle = self.executor.start(spec)
         except Exception as exc:  # noqa: BLE001 - any failure ends the run as failed
             log.error("run %s failed:\n%s", run_id, traceback.format_exc())
@@ -384,12 +388,16 @@ class RunManager:
         """(RunSpec, track, raceline), or None when the run was stopped meanwhile. While the
         database is unavailable the run waits (it stays queued in the store) and looks again."""
         req = a.req
+
+        def planning(fraction: float, detail: str) -> None:  # the raceline's solver, as it goes
+            self._supervisor.stage(a, {"name": "raceline", "fraction": round(float(fraction), 3), "detail": detail})
+
         while True:
             if a.stop.is_set() or a.final:
                 return None
             try:
                 row = self.racelines.track_row(req.track_id)
-                trk, rl, _ = self.racelines.ensure(req.track_id, req.params)
+                trk, rl, _ = self.racelines.ensure(req.track_id, req.params, progress=planning)
                 break
             except Unavailable as exc:
                 log.warning("run %s waits for the database: %s", a.run_id, exc)

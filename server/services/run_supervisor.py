@@ -2,7 +2,8 @@
 
 While the process runs, its live samples and plans go to the live hub (only when someone
 watches), its laps with their samples and the tail of the run to the store writer (a lap goes
-out live once it is stored). The process's death is seen at once (<= POLL_S): the run ends
+out live once it is stored), its stages (`stage`: the out-lap, lap k of n) to the run's live state and
+to live watchers as status messages. The process's death is seen at once (<= POLL_S): the run ends
 `failed` with the exit code or signal, its committed laps stay. A process that does not end
 within STOP_GRACE_S of a stop is killed. Ends of `run_laps` map to run statuses (run_end's
 RESULT_STATUS). The supervisor returns the run's record; the run manager writes it.
@@ -63,6 +64,12 @@ class ActiveRun:
     estop: bool = False
     stop_at: float | None = None
     handle: RunHandle | None = None
+    # Where its long work is (controller.run_process.stage): raceline, mpc_build, out_lap, lap.
+    stage: dict | None = None
+    stage_sent: tuple = ()  # (name, k, monotonic time) of the last stage published live
+
+
+STAGE_LIVE_S = 0.2  # within one stage, a live status message at most this often (the run process sends <= 4 a second)
 
 
 class RunSupervisor:
@@ -71,6 +78,21 @@ class RunSupervisor:
 
     def __init__(self, store, writer: StoreWriter, live: LiveHub, lock: threading.RLock):
         self.store, self.writer, self.live, self._lock = store, writer, live, lock
+
+    def stage(self, a: ActiveRun, stage: dict) -> None:
+        """The run's stage now (GET /api/runs/{id}'s live field), and to live watchers as a
+        status message: a new stage at once, the same one's progress at most every STAGE_LIVE_S."""
+        with self._lock:
+            if a.final:
+                return
+            a.stage = stage
+        key, now = (stage.get("name"), stage.get("k")), time.monotonic()
+        sent = a.stage_sent
+        if sent and sent[:2] == key and now - sent[2] < STAGE_LIVE_S and stage.get("fraction") != 1.0:
+            return  # a stage's end (fraction 1) always goes out
+        a.stage_sent = (*key, now)
+        if self.live.has_subscribers(a.run_id):
+            self.live.publish(a.run_id, {"type": "status", "run_id": a.run_id, "status": "running", "stage": stage})
 
     def supervise(self, a: ActiveRun, h: RunHandle, trk, rl) -> tuple[str, str | None, dict | None]:
         """Relay the process's messages until it ends; (status, error, summary) of the run."""
@@ -149,6 +171,8 @@ class RunSupervisor:
         elif kind == "tail":
             lap, cols = msg["lap"], msg["samples"]
             self.writer.submit(f"run {run_id} last samples", lambda: self.store.add_samples(run_id, lap, cols))
+        elif kind == "stage":
+            self.stage(a, msg["stage"])
         elif kind == "driving":
             with self._lock:
                 if not a.final:

@@ -82,10 +82,25 @@ class RunOut(Open):
     tags: list[str] | None = None
 
 
+class Stage(BaseModel):
+    """Where a live run's long work is (controller.run_process.stage)."""
+
+    name: Literal["raceline", "mpc_build", "out_lap", "lap"] = Field(
+        description="raceline: planned by the server before the run starts (its first run on a track, or a new "
+                    "v_max); mpc_build: the run process builds the plant and the MPC; out_lap: the untimed lap; "
+                    "lap: timed lap k of n")
+    fraction: float | None = Field(None, ge=0, le=1, description="share of the stage done (of the lap's distance "
+                                                                  "for laps); absent where nothing measures it")
+    k: int | None = Field(None, description="lap: the lap being driven (1-based)")
+    n: int | None = Field(None, description="lap: the timed laps asked for")
+    detail: str | None = Field(None, description="raceline: the solver's step (IPOPT iteration and lap time)")
+
+
 class LiveState(BaseModel):
     phase: str
     laps_done: int
     sim_time_s: float | None = None
+    stage: Stage | None = None
 
 
 class RunStatus(RunOut):

@@ -1,6 +1,7 @@
 // One row of the dashboard's runs table and the form that edits a run's notes and tags in
 // place: DOM built from a run, its actions handed in by the table (runs_table.js).
 import { LIVE, badge, el, num, rollText, showMsg, when } from "./api.js";
+import { stageLine } from "./stage.js";
 
 export const TAG = /^[A-Za-z0-9_.:-]{1,40}$/; // the store's rule (server/db/run_reads.py)
 
@@ -50,7 +51,8 @@ export function runRow(r, picked, on) {
     el("td", {}, r.track_name || `track ${r.track_id}`),
     el("td", {}, r.plant),
     el("td", {}, el("span", { class: r.roll ? "roll-on" : "roll-off" }, rollText(r.roll))),
-    el("td", { class: "status-cell", title: r.error || "" }, badge(r.status), r.error ? el("span", { class: "err-note" }, " ⚠") : null),
+    el("td", { class: "status-cell", title: r.error || "" }, badge(r.status), r.error ? el("span", { class: "err-note" }, " ⚠") : null,
+      r.live && r.live.stage ? stageLine(r.live.stage) : null), // the table reads a live run's stage (runs_table.js)
     el("td", { class: "num" }, `${r.laps_completed}/${r.laps_requested}`),
     el("td", { class: "num col-vmax" }, num(r.v_max, 2)),
     el("td", { class: "num" }, num(summary.fastest_lap_s, 2)),

@@ -201,6 +201,15 @@ async function fetchRuns(path) {
   return { page: data, count: Number(resp.headers.get("X-Total-Count") ?? data.length) };
 }
 
+// The list has the stored rows only: a running run's stage (the raceline planned for it, the MPC
+// built, the out-lap, lap k of n, with progress) is in its own GET /api/runs/{id} (live field).
+// At most max_concurrent_runs run at once, so these are few; one that fails shows no stage.
+async function addLiveStages(page) {
+  await Promise.all(page.filter((r) => r.status === "running").map(async (r) => {
+    try { r.live = (await api(`/api/runs/${r.id}`)).live || null; } catch { r.live = null; }
+  }));
+}
+
 // Reload the page of runs now; redraw: render it even if nothing changed (after an edit, a
 // new filter or page), since the last load's rows were built for the old state.
 export async function refreshRuns({ redraw = false } = {}) {
@@ -222,8 +231,9 @@ export async function refreshRuns({ redraw = false } = {}) {
     }
     runs = got.page;
     total = got.count;
+    await addLiveStages(runs);
     const signature = JSON.stringify([offset, total, runs.map((r) => [r.id, r.status, r.laps_completed, r.error, r.notes, r.tags,
-      r.summary && r.summary.fastest_lap_s])]);
+      r.summary && r.summary.fastest_lap_s, r.live && r.live.stage])]);
     // An open edit form keeps its row while the user types in it (re-rendering would move the focus).
     const typing = editor && editor.node.contains(document.activeElement);
     if (signature !== lastSignature && !typing) { lastSignature = signature; render(); }
