@@ -136,3 +136,92 @@ def test_trail_points_keep_one_point_per_step_and_say_what_is_new():
     assert trail.since(0) == list(trail.points)  # more new than held: what is held
     trail.clear()
     assert trail.kept == 0 and trail.generation == 1 and trail.since(0) == []
+
+
+# --- issue 23: the 3D view's defects, on its pure parts ------------------------------------------
+
+
+def test_the_replayed_heading_reads_wrapped_to_plus_minus_180():
+    from webui.replay import heading_deg, readout_html
+
+    assert heading_deg(math.radians(724.75)) == pytest.approx(4.75)  # the issue's "psi +724.75°"
+    assert heading_deg(math.pi) == pytest.approx(180.0) and heading_deg(-math.pi) == pytest.approx(180.0)
+    assert heading_deg(math.radians(-190.0)) == pytest.approx(170.0)
+    assert heading_deg(math.radians(-179.0)) == pytest.approx(-179.0) and heading_deg(0.0) == 0.0
+    for deg in np.linspace(-1000.0, 1000.0, 401):
+        w = heading_deg(math.radians(deg))
+        turns = (w - deg) / 360.0
+        assert -180.0 < w <= 180.0 and abs(turns - round(turns)) < 1e-9, (deg, w)
+    psi = math.radians(724.75)
+    html = readout_html({"t": 30.0, "psi": psi, "theta": -0.1}, {"id": 1, "plant": "bicycle", "roll": True})
+    # the shown text wrapped; the cell's data-value the stored (unwrapped) radians
+    assert f"data-key='psi' data-value='{psi!r}'><b>+4.75</b>" in html
+    assert "-5.73" in html  # roll theta: plain degrees
+
+
+def test_the_follow_and_top_down_cameras_frame_the_robot_and_the_track():
+    from controller.track.geometry import track_from_dict
+    from webui.camera import FOLLOW_BACK_M, FOLLOW_UP_M, MODES, follow_view, top_down_view
+
+    assert MODES == ("follow", "top-down", "free")
+    pos, look = follow_view(2.0, 1.0, math.pi / 2)  # heading +y: the camera behind it, at -y, and above
+    assert pos == pytest.approx([2.0, 1.0 - FOLLOW_BACK_M, FOLLOW_UP_M]) and look[1] > 1.0 and look[0] == pytest.approx(2.0)
+    subtends = 0.5 / np.linalg.norm(pos - np.array([2.0, 1.0, 0.3]))  # the 0.5 m robot: ~0.25 rad of the view
+    assert subtends > 0.2
+    trk = track_from_dict(TRACK, name="L-track")
+    fov, aspect = 1.0, 1.6
+    pos, look = top_down_view(trk, fov, aspect)
+    left, right = trk.boundaries()
+    pts = np.vstack([left, right])
+    assert look[:2] == pytest.approx(0.5 * (pts.min(axis=0) + pts.max(axis=0)))
+    # every edge point inside the view: angle off the view axis below half the fov (vertical) / (horizontal)
+    axis = (look - pos) / np.linalg.norm(look - pos)
+    assert axis[2] < -0.99  # looking (nearly) straight down
+    rel = np.column_stack([pts, np.zeros(len(pts))]) - pos
+    along = rel @ axis
+    assert np.all(np.abs(rel[:, 1] - along * axis[1]) / along < math.tan(fov / 2))
+    assert np.all(np.abs(rel[:, 0]) / along < aspect * math.tan(fov / 2))
+
+
+def test_the_scene_layers_have_distinct_strong_colors_and_a_legend():
+    """Issue 23: on the L-track the edges, centre line, raceline and trail, all pale, looked alike."""
+    from server.reports.draw import (CENTER_RGB, HORIZON_RGB, LTR_STOPS, RACELINE_STOPS, START_RGB, TRACK_RGB,
+                                     colormap)
+    from webui.live_layers import layers_legend_html, raceline_colors
+
+    u = np.linspace(0.0, 1.0, 50)
+    raceline = raceline_colors(u, 0.0, 1.0).astype(float)
+    trail = colormap(u, 0.0, 1.0, LTR_STOPS).astype(float)
+    solid = {"edges": TRACK_RGB, "centre": CENTER_RGB, "start": START_RGB, "horizon": HORIZON_RGB}
+
+    def dist(a, b):
+        return np.linalg.norm(np.asarray(a, float)[:, None, :] - np.asarray(b, float)[None, :, :], axis=-1).min()
+
+    assert dist(raceline, trail) > 90  # no raceline color near any trail color
+    for name, rgb in solid.items():
+        for other, ramp in (("raceline", raceline), ("trail", trail)):
+            assert dist([rgb], ramp) > 60, (name, other)
+    names = list(solid)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            assert dist([solid[a]], [solid[b]]) > 60, (a, b)
+
+    def luminance(rgb):
+        return 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
+
+    # strong on viser's white ground and its grid (210-ish greys): the track's lines and every raceline color
+    for rgb in (TRACK_RGB, CENTER_RGB, START_RGB, *raceline):
+        assert luminance(rgb) < 160, rgb
+    assert all(rgb[2] > rgb[0] + 60 for _, rgb in RACELINE_STOPS)  # blues only
+    legend = layers_legend_html()
+    for text in ("track edges", "centre line", "start line", "raceline, by speed", "trail, by |LTR|", "MPC predicted horizon"):
+        assert text in legend
+    assert f"rgb{TRACK_RGB}" in legend and "repeating-linear-gradient" in legend  # the centre line drawn dashed
+
+
+def test_a_replaying_browser_is_told_which_run_it_replays():
+    from webui.replay import banner_md
+
+    text = banner_md({"id": 1, "plant": "bicycle", "roll": True, "laps_completed": 2})
+    assert text.startswith("**replaying run #1**") and "roll ON" in text and "2 laps" in text
+    assert "live view's" in text

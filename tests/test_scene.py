@@ -28,7 +28,7 @@ from server.services.reads import Reads
 from server.services.tracks import TrackService
 from server.settings import Settings
 from server.reports.robot_view import quat_yaw_roll
-from server.reports.draw import track_lines
+from server.reports.draw import dashed, track_lines
 from webui.run_control import ControlError
 from webui.scene import LiveScene
 from webui.trail import TRAIL_CHUNK
@@ -37,6 +37,15 @@ TRACK = json.loads((Path(__file__).resolve().parents[1] / "tracks" / "l_track.js
 TOKEN = "test-operator-token"
 SCREENSHOT = SHOTS / "live_view.png"
 FAKE_RUN = 10**6  # a run id the run manager never hands out: telemetry published by the test
+# Every opacity the page sets on a canvas, in order, with its time (window.__canvasOpacities:
+# [[ms since the page began, opacity], ...]), watched from before the page's scripts run.
+WATCH_CANVAS_OPACITY = """
+window.__canvasOpacities = [];
+new MutationObserver((records) => {
+  for (const r of records) if (r.target.tagName === "CANVAS" && r.target.style.opacity !== "")
+    window.__canvasOpacities.push([Math.round(performance.now()), r.target.style.opacity]);
+}).observe(document, {attributes: true, attributeFilter: ["style"], subtree: true});
+"""
 
 
 @pytest.fixture(scope="module")
@@ -89,8 +98,8 @@ def test_track_and_raceline_are_drawn(env):
     expected = track_lines(trk)
     for side in ("left", "right", "center"):
         h = node(sc, f"/track/{side}")
-        assert h.points.shape == expected[side].shape
-        assert len(h.points) > 100  # the 17.5 m track at 5 cm
+        assert h.points.shape == (dashed(expected[side]) if side == "center" else expected[side]).shape
+        assert len(h.points) > 100 // (2 if side == "center" else 1)  # the 17.5 m track at 5 cm (centre: dashed)
     rl = node(sc, "/track/raceline")
     assert rl.points.shape == (len(env.raceline.x), 2, 3)
     colors = {tuple(c) for c in rl.colors.reshape(-1, 3)}
@@ -199,6 +208,67 @@ def test_control_needs_the_token_and_a_live_run_is_followed(env):
     wait_until(lambda: m.run_final is not None, timeout=30.0, what="the final message")
     wait_until(lambda: "stopped" in sc.panel.status.content, timeout=30.0, what="the status shown")
     assert "stopped" in m.status_md()
+
+
+def test_a_replaying_browser_sees_its_run_and_its_camera_follows(env):
+    """Issue 23, on a real Viser server and a Viser peer (no browser): the "Track and run" box of
+    a browser replaying run A names run A (the shared status names the live run); the replay's
+    heading reads wrapped; the browser's camera follows the replayed robot, not the live one,
+    until it goes back to live; top-down frames the track; the scene has no environment map."""
+    from controller.telemetry import SAMPLE_COLUMNS
+    from viser import _messages
+
+    from webui.camera import follow_view, top_down_view
+
+    sc, store = env.scene, env.store
+    run = store.create_run(env.track_id, "bicycle", True, 1, 2.0, 0, {}, "test")
+    n = 200
+    t = 0.02 * np.arange(n)
+    ang = np.linspace(0.0, 4.0 * np.pi + 0.3, n)  # two turns and a bit: psi unwrapped past 720 degrees
+    cols = {c: [0.0] * n for c in SAMPLE_COLUMNS}
+    cols.update(t=t.tolist(), x=(3.0 * np.cos(ang)).tolist(), y=(2.0 * np.sin(ang)).tolist(),
+                psi=(ang + np.pi / 2).tolist(), theta=[-0.05] * n, v=[1.5] * n, ltr=[0.3] * n)
+    store.add_samples(run["id"], 0, cols)
+    store.set_run_status(run["id"], "running")
+    store.set_run_status(run["id"], "completed")
+    before = set(sc.cameras)
+    with viser_peer(sc.port):
+        wait_until(lambda: set(sc.cameras) - before and max(set(sc.cameras) - before) in sc.replays,
+                   timeout=20.0, what="the peer's camera mode and replay panel")
+        cid = max(set(sc.cameras) - before)
+        camera, replay = sc.cameras[cid], sc.replays[cid]
+        client = sc.server.get_clients()[cid]
+        assert camera.mode == "follow"
+        replay.open(run["id"], t=t[-1])
+        # the box names the replayed run, at its top, for this browser only
+        assert replay.banner is not None and replay.banner.content.startswith(f"**replaying run #{run['id']}**")
+        assert replay.banner.order < sc.panel.track_dd.order
+        assert replay.banner._impl.parent_container_id == sc.panel.track_folder._impl.uuid
+        assert f"replaying run #{run['id']}" not in sc.panel.status.content
+        psi = ang[-1] + np.pi / 2
+        wrapped = (math.degrees(psi) + 180.0) % 360.0 - 180.0
+        assert math.degrees(psi) > 720 and f"<b>{wrapped:+.2f}</b>" in replay.readout.content
+        # the camera behind the replayed robot; a live pose meanwhile does not move it
+        _, look = follow_view(float(cols["x"][-1]), float(cols["y"][-1]), psi)
+        assert np.allclose(client.camera.look_at, look, atol=1e-6)
+        sc._follow(10.0, 10.0, 0.0)
+        assert np.allclose(client.camera.look_at, look, atol=1e-6)
+        replay.close()
+        assert replay.banner is None
+        sc._follow(10.0, 10.0, 0.0)  # back to live: the live robot
+        assert np.allclose(client.camera.look_at, follow_view(10.0, 10.0, 0.0)[1], atol=1e-6)
+        camera.dropdown.value = "top-down"
+        camera.frame_track()
+        assert np.allclose(client.camera.look_at, top_down_view(sc.track, client.camera.fov,
+                                                                client.camera.image_width / client.camera.image_height)[1])
+        camera.dropdown.value = "free"
+        sc._follow(11.0, 10.0, 0.0)  # free: the mouse's
+        assert not np.allclose(client.camera.look_at, follow_view(11.0, 10.0, 0.0)[1], atol=1e-3)
+    # the scene's environment map is none (viser's default one kept the canvas at 5 % opacity for
+    # seconds, server.reports.lighting): the message every new browser gets
+    buffered = sc.server._websock_server.get_message_buffer().message_from_id.values()
+    env_maps = [m for m in buffered if isinstance(m, _messages.EnvironmentMapMessage)]
+    assert env_maps and all(m.hdri_data is None for m in env_maps)
 
 
 # --- editor -----------------------------------------------------------------------------------
@@ -459,11 +529,20 @@ def test_browser_renders_the_relayed_live_view(env, http):
     with chromium() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 800})
         console = Console(page)
+        page.add_init_script(WATCH_CANVAS_OPACITY)
         page.goto(f"http://{http}/viser/", wait_until="load", timeout=30_000)
         wait_until(lambda: len(sc.server.get_clients()) > n_clients, timeout=20.0,
                    what="the browser's WebSocket through the relay", step=0.05)
         page.wait_for_selector("canvas", timeout=20_000)
         page.wait_for_timeout(4000)
+        # Issue 23: the scene faded in for 8-15 s. The client dims the canvas (0.05) while an
+        # environment map loads (on software WebGL: to about 10 s after the page began, then a
+        # fade); ours has none, so the canvas is at full opacity once the server's state arrives.
+        # (The client mounts its default map before that state, so on a loaded machine it may
+        # still begin a fade: only the end is asserted.)
+        seen = page.evaluate("window.__canvasOpacities")  # [[ms since the page began, opacity], ...]
+        print(f"\nlive view canvas opacity [ms, value]: {seen}")
+        assert seen and float(seen[-1][1]) == 1.0, f"the canvas is still dimmed: {seen}"
         canvas = canvas_image(page, SCREENSHOT)
         # this browser's run control: locked until the operator token is typed
         cid = next(c for c in sc.server.get_clients() if c in sc.control.controls)

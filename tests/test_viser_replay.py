@@ -19,6 +19,7 @@ from browser import (HAVE_CHROMIUM, NO_CHROMIUM, PASSIVE_LISTENER, SHOTS, Consol
                      camera_ready, canvas_image, chromium, wait_until)
 from server.reports.robot_view import quat_yaw_roll
 from support import finished_runs
+from webui.replay import heading_deg
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 TOKEN = "replay-operator-token"
@@ -63,7 +64,9 @@ def check_shown(page, replay, data, t_expected) -> float:
     for key in COLS:
         value, text = shown[key]
         assert value == pytest.approx(s[key], abs=1e-9), f"{key}: page {value}, stored {s[key]}"
-        if key in ANGLES:  # degrees on the page, radians in the data
+        if key == "psi":  # the heading in degrees wrapped to (-180, 180] (the stored psi is unwrapped)
+            assert text == f"{heading_deg(s[key]):+.2f}" and -180.0 < float(text) <= 180.0, (key, text)
+        elif key in ANGLES:  # degrees on the page, radians in the data
             assert text == f"{math.degrees(s[key]):+.2f}", (key, text)
     trunk = replay.client.scene.get_handle_by_name(replay.robot.trunk_name)
     assert trunk.position[:2] == pytest.approx((s["x"], s["y"]), abs=1e-9)

@@ -31,6 +31,7 @@ import threading
 
 from controller.params import VehicleParams
 from webui.editor_session import EditorError, EditSession
+from server.reports.lighting import light_scene
 from server.services.operator_token import token_matches
 from server.services.reads import Reads
 from server.services.tracks import TrackService
@@ -71,6 +72,7 @@ class TrackEditor:
         self.port = self.server.get_port()
         scene = self.server.scene
         scene.set_up_direction("+z")
+        light_scene(scene)  # no environment map: the canvas shows at once (server.reports.lighting)
         scene.add_grid("/ground", width=30.0, height=30.0, plane="xy", cell_size=0.5, section_size=1.0,
                        cell_color=(210, 210, 215), section_color=(160, 160, 175), position=(0.0, 0.0, -0.002))
         scene.add_frame("/origin", axes_length=0.4, axes_radius=0.01)

@@ -6,8 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from server.reports.draw import (
+    CENTER_RGB,
     SPEED_STOPS,
     TRACK_RGB,
+    dashed,
     decimate,
     legend_html,
     polyline_segments,
@@ -47,7 +49,7 @@ def draw_track(scene, a) -> None:
         return
     idx = decimate(len(trk.s), int(round(0.05 / trk.ds)))
     lines = track_lines(trk)
-    scene.add_line_segments("/editor/center", lines["center"], (150, 150, 160), thickness=0.01)
+    scene.add_line_segments("/editor/center", dashed(lines["center"]), CENTER_RGB, thickness=0.015)
     for side, bad in (("left", a.bad_left), ("right", a.bad_right)):
         # a decimated vertex is bad when any sample up to the next vertex is
         flags = np.logical_or.reduceat(bad, idx) if len(idx) else np.zeros(0, bool)
@@ -64,13 +66,13 @@ def draw_track(scene, a) -> None:
         scene.remove_by_name("/editor/problems")
 
 
-def raceline_legend(v, lap: float) -> tuple[str, float, float]:
+def raceline_legend(v, lap: float, stops=SPEED_STOPS) -> tuple[str, float, float]:
     """(legend HTML, lo, hi) of a raceline's speed colors (webui.track_design.speed_range);
-    the live view's raceline legend too."""
+    the live view's raceline legend too (its own color stops: blues, apart from its trail)."""
     v = np.asarray(v, float)
     lo, hi = speed_range(v)
     title = f"raceline speed {np.nanmin(v):.2f}-{np.nanmax(v):.2f} m/s, scale {lo:.2f}-{hi:.2f} (lap {lap:.2f} s)"
-    return legend_html(title, SPEED_STOPS, lo, hi), lo, hi
+    return legend_html(title, stops, lo, hi), lo, hi
 
 
 def draw_raceline(scene, d: dict) -> tuple[int, str]:

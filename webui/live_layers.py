@@ -11,22 +11,45 @@ import math
 
 import numpy as np
 
-from server.reports.draw import (CENTER_RGB, HORIZON_RGB, START_RGB, TRACK_RGB, ltr_colors, polyline_segments,
-                                 segment_colors, speed_colors, track_lines)
+from server.reports.draw import (CENTER_RGB, HORIZON_RGB, LTR_STOPS, RACELINE_STOPS, START_RGB, TRACK_RGB, colormap,
+                                 dashed, esc, ltr_colors, polyline_segments, segment_colors, track_lines)
 from webui.editor_draw import raceline_legend
 
 WHEELS = ("fr", "fl", "rr", "rl")
 
 
+def _swatch(rgb, dash: bool = False) -> str:
+    fill = (f"repeating-linear-gradient(to right, rgb{tuple(rgb)} 0 6px, transparent 6px 10px)" if dash
+            else f"rgb{tuple(rgb)}")
+    return f"<span style='display:inline-block;width:26px;height:5px;margin-right:6px;background:{fill}'></span>"
+
+
+def _ramp(stops) -> str:
+    grad = ", ".join(f"rgb{c} {100 * p:.0f}%" for p, c in stops)
+    return (f"<span style='display:inline-block;width:26px;height:5px;margin-right:6px;"
+            f"background:linear-gradient(to right, {grad})'></span>")
+
+
+def layers_legend_html() -> str:
+    """Which line is which in the scene (the colors of draw_track, draw_raceline, the trail and
+    the horizon), for the panel's legend."""
+    rows = [(_swatch(TRACK_RGB), "track edges"), (_swatch(CENTER_RGB, dash=True), "centre line"),
+            (_swatch(START_RGB), "start line"), (_ramp(RACELINE_STOPS), "raceline, by speed (light: slow, navy: fast)"),
+            (_ramp(LTR_STOPS), "trail, by |LTR| (green: level, red: lift-off)"),
+            (_swatch(HORIZON_RGB), "MPC predicted horizon")]
+    return ("<div class='scene-legend' style='font-size:0.8em;line-height:1.6'>"
+            + "".join(f"<div>{sw}{esc(text)}</div>" for sw, text in rows) + "</div>")
+
+
 def draw_track(scene, grid, trk) -> None:
-    """Centerline, both boundaries and the start line; the ground grid around the track."""
+    """Centerline (dashed), both boundaries and the start line; the ground grid around the track."""
     lines = track_lines(trk)
-    scene.add_line_segments("/track/center", lines["center"], CENTER_RGB, thickness=0.01)
-    scene.add_line_segments("/track/left", lines["left"], TRACK_RGB, thickness=0.03)
-    scene.add_line_segments("/track/right", lines["right"], TRACK_RGB, thickness=0.03)
+    scene.add_line_segments("/track/center", dashed(lines["center"]), CENTER_RGB, thickness=0.02)
+    scene.add_line_segments("/track/left", lines["left"], TRACK_RGB, thickness=0.04)
+    scene.add_line_segments("/track/right", lines["right"], TRACK_RGB, thickness=0.04)
     left, right = trk.boundaries()
     start = np.array([[[left[0, 0], left[0, 1], 0.005], [right[0, 0], right[0, 1], 0.005]]], np.float32)
-    scene.add_line_segments("/track/start", start, START_RGB, thickness=0.05)
+    scene.add_line_segments("/track/start", start, START_RGB, thickness=0.06)
     lo = np.min(np.vstack(trk.boundaries()), axis=0)
     hi = np.max(np.vstack(trk.boundaries()), axis=0)
     grid.width = grid.height = math.ceil(float(np.max(hi - lo)) + 4.0)
@@ -42,10 +65,16 @@ def draw_raceline(scene, row: dict | None) -> str | None:
     d = row["data"]
     x, y, v = (np.asarray(d[k], float) for k in ("x", "y", "v"))
     # the editor's legend: a scale never stretched over a few cm/s (webui.track_design.speed_range)
-    legend, v_lo, v_hi = raceline_legend(v, row.get("lap_time_s") or float("nan"))
+    legend, v_lo, v_hi = raceline_legend(v, row.get("lap_time_s") or float("nan"), RACELINE_STOPS)
+    # under the trail (z 0.008) and wider, so the trail reads on top of it
     scene.add_line_segments("/track/raceline", polyline_segments(x, y, 0.006),
-                            segment_colors(speed_colors(v, v_lo, v_hi)), thickness=0.07)
+                            segment_colors(raceline_colors(v, v_lo, v_hi)), thickness=0.06)
     return legend
+
+
+def raceline_colors(v, v_lo: float, v_hi: float) -> np.ndarray:
+    """The live view's raceline colors by speed (RACELINE_STOPS: blues, apart from the trail's)."""
+    return colormap(v, v_lo, v_hi, RACELINE_STOPS)
 
 
 class LoadArrows:

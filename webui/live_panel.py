@@ -15,7 +15,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from server.reports.draw import LTR_STOPS, SPEED_STOPS, legend_html
+from server.reports.draw import LTR_STOPS, RACELINE_STOPS, legend_html
+from webui.live_layers import layers_legend_html
 from webui.live_model import SAMPLE_COLUMNS
 
 AUTO = "newest running run"
@@ -65,10 +66,14 @@ class LivePanel:
         gui.configure_theme(control_width="large", dark_mode=False, show_logo=False, show_share_button=False)
         # the page is /viser/: ../ is the dashboard
         gui.add_markdown("**rollrace live view** · [← dashboard](../) · [track editor](editor/)")
-        with gui.add_folder("Track and run"):
+        # Per-browser elements join this box (client elements in a server folder): a replaying
+        # browser's banner at its top (`box_top`), each browser's camera mode after the status.
+        with gui.add_folder("Track and run") as self.track_folder:
             self.track_dd = gui.add_dropdown("Track", [NO_TRACKS], initial_value=NO_TRACKS)
             self.run_dd = gui.add_dropdown("Follow", [AUTO], initial_value=AUTO)
             self.status = gui.add_markdown("_no run yet_")
+        self.box_top = self.track_dd.order - 0.5
+        self.box_end = self.status.order + 0.5
         self.control_folder = gui.add_folder("Control")
         with gui.add_folder("Roll theta vs theta*"):
             self.readout = gui.add_html(readout_html(None))
@@ -88,7 +93,8 @@ class LivePanel:
                     series=({"label": "t [s]"}, {"label": title, "stroke": "#2b6cb0", "width": 1.5}),
                     title=title, scales=scales, height=120, aspect=2.5)
         with gui.add_folder("Legend"):
-            self.speed_legend = gui.add_html(legend_html("raceline speed", SPEED_STOPS, 0.0, v_max, "m/s"))
+            self.layers_legend = gui.add_html(layers_legend_html())  # which line is which
+            self.speed_legend = gui.add_html(legend_html("raceline speed", RACELINE_STOPS, 0.0, v_max, "m/s"))
             gui.add_html(legend_html("trail |LTR| (1: wheel lift-off)", LTR_STOPS, 0.0, 1.0))
             self.notes = gui.add_markdown("")
 

@@ -74,16 +74,25 @@ class RunSamples:
         return np.asarray(keep, int)
 
 
+def heading_deg(psi_rad: float) -> float:
+    """A heading [rad] in degrees wrapped to (-180, 180]: the stored psi is continuous (unwrapped),
+    so after two left laps it reads 724.75 where a person reads 4.75 (issue 23)."""
+    d = math.degrees(psi_rad)
+    w = d - 360.0 * math.ceil((d - 180.0) / 360.0)
+    return 180.0 if w <= -180.0 else w
+
+
 def readout_html(s: dict | None, run: dict | None) -> str:
     """The sample at t; each value cell carries data-key / data-value (the stored number, radians
-    for angles) beside the shown text (degrees), so a page and the data can be compared."""
+    for angles) beside the shown text (degrees; the heading wrapped to (-180, 180]), so a page
+    and the data can be compared."""
     def cell(key, text, value):
         v = "" if value is None else repr(float(value))
         return f"<td data-key='{key}' data-value='{v}'><b>{text}</b></td>"
 
-    def deg(key):
+    def deg(key, wrap=False):
         v = None if s is None else s.get(key)
-        return cell(key, "–" if v is None else f"{math.degrees(v):+.2f}", v)
+        return cell(key, "–" if v is None else f"{heading_deg(v) if wrap else math.degrees(v):+.2f}", v)
 
     def num(key, fmt):
         v = None if s is None else s.get(key)
@@ -95,15 +104,29 @@ def readout_html(s: dict | None, run: dict | None) -> str:
     return (f"<div class='replay-readout' style='font-size:0.85em'><div>{head}</div><table style='width:100%'>"
             f"<tr><td {td}>t [s]</td>{num('t', '.2f')}<td {td}>lap</td>{num('lap', '.0f')}</tr>"
             f"<tr><td {td}>x [m]</td>{num('x', '.3f')}<td {td}>y [m]</td>{num('y', '.3f')}</tr>"
-            f"<tr><td {td}>psi [deg]</td>{deg('psi')}<td {td}>v [m/s]</td>{num('v', '.2f')}</tr>"
+            f"<tr><td {td}>psi [deg]</td>{deg('psi', wrap=True)}<td {td}>v [m/s]</td>{num('v', '.2f')}</tr>"
             f"<tr><td {td}>roll θ [deg]</td>{deg('theta')}<td {td}>θ* [deg]</td>{deg('theta_star')}</tr>"
             f"<tr><td {td}>LTR</td>{num('ltr', '+.3f')}<td {td}>a_y [m/s²]</td>{num('a_y', '+.2f')}</tr>"
             "</table></div>")
 
 
+def banner_md(run: dict) -> str:
+    """What a replaying browser's "Track and run" box says first: the replayed run, not the live one."""
+    laps = run.get("laps_completed")
+    return (f"**replaying run #{run['id']}** · {esc(str(run.get('plant')))} · roll {'ON' if run.get('roll') else 'OFF'}"
+            + (f" · {laps} laps" if laps is not None else "") + "  \n<small>the status below is the live view's</small>")
+
+
 class ReplayPanel:
-    def __init__(self, reads: Reads, client, order: float | None = None, expand: bool = False):
+    """run_box: (the shared "Track and run" folder, an order at its top) where a replaying browser
+    is told which run it replays; camera: this browser's webui.camera.CameraMode, which follows
+    the replayed robot."""
+
+    def __init__(self, reads: Reads, client, order: float | None = None, expand: bool = False,
+                 run_box: tuple | None = None, camera=None):
         self.reads, self.client = reads, client
+        self.run_box, self.camera = run_box, camera
+        self.banner = None
         self._lock = threading.RLock()
         self.samples: RunSamples | None = None
         self.run: dict | None = None
@@ -198,6 +221,7 @@ class ReplayPanel:
             self.play_btn.label = "Play"
             self.msg.content = (f"{len(samples)} samples, t {samples.t_start:.2f}-{samples.t_end:.2f} s · "
                                 f"link: `/viser/?run={run_id}&t=...`")
+            self._show_banner()
             self.seek(samples.t_start if t is None else t, force_plot=True)
 
     def close(self) -> None:
@@ -213,6 +237,22 @@ class ReplayPanel:
             self.slider.disabled = self.play_btn.disabled = self.live_btn.disabled = True
             self.readout.content = readout_html(None, None)
             self.msg.content = "_back to the live view_"
+            if self.banner is not None:
+                self.banner.remove()
+                self.banner = None
+
+    def _show_banner(self) -> None:
+        """The replayed run named at the top of the shared "Track and run" box, for this browser
+        only (a client element in the server's folder: the others keep the live status)."""
+        if self.run_box is None:
+            return
+        text = banner_md(self.run)
+        if self.banner is not None:
+            self.banner.content = text
+            return
+        folder, order = self.run_box
+        with folder:
+            self.banner = self.client.gui.add_markdown(text, order=order)
 
     # --- the scene ------------------------------------------------------------------------------
 
@@ -273,6 +313,8 @@ class ReplayPanel:
             with self.client.atomic():
                 self.robot.pose(s["x"], s["y"], s["psi"] or 0.0, s["theta"] or 0.0,
                                 (wheel / self.robot.geom.wheel_radius) % (2 * math.pi))
+                if self.camera is not None:
+                    self.camera.robot_at(s["x"], s["y"], s["psi"] or 0.0)
                 self._draw_trail(i)
                 self.slider.value = round(self.t, 2)
                 now = time.monotonic()

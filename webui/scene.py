@@ -21,11 +21,16 @@ What is drawn:
   (`webui.trail`), per-wheel load arrows when the plant reports `load_fr..load_rl`, the MPC's
   predicted horizon from the run's `{"type": "plan", "x": [...], "y": [...]}` messages (10 Hz),
   roll theta vs theta* side by side (readout and a uPlot), uPlots of LTR, a_y, v and solve time.
-- per browser: run control (`webui.run_control`: plant, roll ON/OFF, laps, v_max, Start, Stop,
+- lit without viser's default environment map (`server.reports.lighting`: with it the canvas
+  stayed faint for seconds on software WebGL); colors and a legend that tell the layers apart
+  (`webui.live_layers`);
+- per browser: the camera mode (`webui.camera`: follow the robot, by default, top-down, free);
+  run control (`webui.run_control`: plant, roll ON/OFF, laps, v_max, Start, Stop,
   E-stop), unlocked only by the operator token typed into that browser's (masked) token field;
   the replay of a finished run (`webui.replay`: timeline, play/pause, speed), opened from its
   folder or by the page URL `/viser/?run=ID&t=12.3` (the query reaches Viser through
-  `webui.proxy`; `client_query` reads it).
+  `webui.proxy`; `client_query` reads it); a replaying browser's "Track and run" box names the
+  replayed run, and its camera follows the replayed robot.
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ from server.reports.draw import esc, track_view
 from server.services.racelines import stored_raceline_fits
 from server.services.reads import Reads
 from server.settings import Settings
+from server.reports.lighting import light_scene
+from webui.camera import CameraMode
 from webui.live_layers import Horizon, LoadArrows, draw_raceline, draw_track
 from webui.live_model import LiveModel
 from webui.live_panel import LivePanel
@@ -113,6 +120,7 @@ class LiveScene:
                                   estop_requires_token=settings.estop_requires_token,
                                   studies=studies)  # the E-stop stops studies too
         self.replays: dict[int, ReplayPanel] = {}  # client id -> that browser's replay
+        self.cameras: dict[int, CameraMode] = {}  # client id -> that browser's camera mode (webui.camera)
 
     @property
     def run_id(self) -> int | None:
@@ -136,6 +144,7 @@ class LiveScene:
         self.port = self.server.get_port()
         scene = self.server.scene
         scene.set_up_direction("+z")
+        light_scene(scene)  # no environment map: the canvas shows at once (server.reports.lighting)
         self._grid = scene.add_grid("/ground", width=20.0, height=20.0, plane="xy", cell_size=0.5,
                                     section_size=1.0, cell_color=(210, 210, 215), section_color=(170, 170, 180),
                                     position=(0.0, 0.0, -0.002))
@@ -189,12 +198,18 @@ class LiveScene:
     # --- per-browser run control (webui.run_control) and replay ----------------------------------
 
     def _on_connect(self, client) -> None:
-        if self.track is not None:
-            self._frame_camera(client)
+        camera = CameraMode(client, self.panel.track_folder, lambda: self.track, order=self.panel.box_end)
+        self.cameras[client.client_id] = camera
+        camera.frame_track()
+        with self._lock:
+            s = self.model.latest
+            if s is not None and s.get("x") is not None:  # follow: straight to the live robot
+                camera.robot_at(float(s["x"]), float(s["y"]), float(s.get("psi") or 0.0))
         self.control.add_panel(client, self.panel.control_folder)
         query = client_query(self.server, client)
         # above Control: a replay opened by its URL is what that browser came for
-        replay = ReplayPanel(self.reads, client, order=self.panel.control_folder.order - 0.5, expand="run" in query)
+        replay = ReplayPanel(self.reads, client, order=self.panel.control_folder.order - 0.5, expand="run" in query,
+                             run_box=(self.panel.track_folder, self.panel.box_top), camera=camera)
         self.replays[client.client_id] = replay
         if "run" in query:
             try:
@@ -205,6 +220,7 @@ class LiveScene:
     def _on_disconnect(self, client) -> None:
         self.control.forget(client.client_id)
         self.replays.pop(client.client_id, None)
+        self.cameras.pop(client.client_id, None)
 
     def check_token(self, given: str | None) -> bool:
         return self.control.check_token(given)
@@ -273,18 +289,9 @@ class LiveScene:
             pos, look = track_view(trk)
             self.server.initial_camera.position = tuple(pos)
             self.server.initial_camera.look_at = tuple(look)
-            for client in self.server.get_clients().values():
-                self._frame_camera(client)
+            for camera in list(self.cameras.values()):
+                camera.frame_track()
         return True
-
-    def _frame_camera(self, client) -> None:
-        pos, look = track_view(self.track)
-        try:
-            with client.atomic():
-                client.camera.position = tuple(pos)
-                client.camera.look_at = tuple(look)
-        except Exception:  # noqa: BLE001 - a client that has not reported its camera yet
-            pass
 
     def _draw_raceline(self, track_row: dict) -> None:
         row = self.reads.get_raceline(track_row["id"])
@@ -328,9 +335,19 @@ class LiveScene:
                 self.trail.draw(m.trail)
                 if horizon:
                     self.horizon.draw(m.horizon)
+            if pose and s is not None and s.get("x") is not None:  # each browser's own camera
+                self._follow(float(s["x"]), float(s["y"]), float(s.get("psi") or 0.0))
             seen["pose"], seen["horizon"] = m.changed["pose"], m.changed["horizon"]
             self.stats["renders"] += 1
             return True
+
+    def _follow(self, x: float, y: float, psi: float) -> None:
+        """Each browser in follow mode looks at the live robot, but one that replays a run (its
+        replay moves its camera)."""
+        for cid, camera in list(self.cameras.items()):
+            replay = self.replays.get(cid)
+            if replay is None or replay.samples is None:
+                camera.robot_at(x, y, psi)
 
     def update_plots(self) -> bool:
         """uPlot data (the last `plot_window_s` of simulated time, <= 300 points) and readouts."""

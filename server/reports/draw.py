@@ -19,10 +19,17 @@ SPEED_STOPS = ((0.0, (48, 18, 59)), (0.15, (70, 107, 227)), (0.35, (40, 188, 235
                (0.65, (164, 252, 60)), (0.8, (251, 185, 56)), (0.92, (230, 86, 20)), (1.0, (122, 4, 3)))
 # |LTR|: green (level) -> yellow -> red at 1 (wheel lift-off).
 LTR_STOPS = ((0.0, (40, 170, 80)), (0.5, (240, 210, 40)), (0.8, (240, 110, 30)), (1.0, (200, 20, 30)))
-TRACK_RGB = (230, 230, 235)
-CENTER_RGB = (150, 150, 160)
-START_RGB = (250, 250, 250)
+# The 3D views' layers, told apart on viser's light ground (issue 23: pale edges, centre line,
+# raceline and trail looked alike): the track in neutral darks (edges solid, the centre line
+# dashed, the start line black), the raceline in blues only (RACELINE_STOPS), the trail in the
+# |LTR| greens to reds (LTR_STOPS), the MPC horizon magenta: no two layers share a hue.
+TRACK_RGB = (55, 58, 66)
+CENTER_RGB = (135, 138, 148)
+START_RGB = (0, 0, 0)
 HORIZON_RGB = (220, 60, 220)
+# Raceline speed in the live view, slow -> fast: light cyan -> blue -> navy (no green, yellow or red:
+# those are the trail's |LTR|).
+RACELINE_STOPS = ((0.0, (0, 190, 235)), (0.5, (35, 100, 225)), (1.0, (25, 25, 120)))
 
 
 def colormap(values, lo: float, hi: float, stops=SPEED_STOPS) -> np.ndarray:
@@ -51,6 +58,13 @@ def polyline_segments(x, y, z: float = 0.0, closed: bool = True) -> np.ndarray:
     q = np.roll(p, -1, axis=0) if closed else p[1:]
     p = p if closed else p[:-1]
     return np.stack([p, q], axis=1).astype(np.float32)
+
+
+def dashed(segments: np.ndarray, on: int = 2, off: int = 2) -> np.ndarray:
+    """Every other run of `on` segments of (N, 2, 3) line segments, `off` left out between: a
+    dashed line (Viser's line segments have no dash pattern of their own)."""
+    keep = (np.arange(len(segments)) % (on + off)) < on
+    return segments[keep]
 
 
 def segment_colors(rgb: np.ndarray, closed: bool = True) -> np.ndarray:

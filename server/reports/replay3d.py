@@ -31,7 +31,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from server.reports.figures import RunView, roll_color, run_view
-from server.reports.draw import polyline_segments
+from server.reports.draw import CENTER_RGB, START_RGB, TRACK_RGB, dashed, polyline_segments
+from server.reports.lighting import light_scene
 
 log = logging.getLogger("rollrace.reports")
 
@@ -41,9 +42,6 @@ MAX_FRAMES = 400
 _STDOUT_LOCK = threading.Lock()
 # viridis at 0, .25, .5, .75, 1 (the track map's and the 2D replay's |LTR| colormap)
 _VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
-TRACK_RGB = (120, 120, 130)
-CENTER_RGB = (175, 175, 185)
-START_RGB = (60, 60, 70)
 
 
 def viser_available() -> bool:
@@ -167,6 +165,7 @@ def _record(server, RobotView, runs: Sequence[RunView], data: list[dict], track,
 
     scene = server.scene
     scene.set_up_direction("+z")
+    light_scene(scene)  # the player's canvas shows at once (server.reports.lighting)
     pos, look, ext = _camera(track, data)
     server.initial_camera.position = tuple(float(v) for v in pos)
     server.initial_camera.look_at = tuple(float(v) for v in look)
@@ -177,11 +176,12 @@ def _record(server, RobotView, runs: Sequence[RunView], data: list[dict], track,
     if track is not None:
         left, right = track.boundaries()
         idx = _decimate(len(track.x), 600)
-        scene.add_line_segments("/track/center", polyline_segments(track.x[idx], track.y[idx], 0.003, True),
-                                CENTER_RGB, thickness=0.01)
+        # the live view's track colors (server.reports.draw): solid dark edges, a dashed centre line
+        scene.add_line_segments("/track/center", dashed(polyline_segments(track.x[idx], track.y[idx], 0.003, True)),
+                                CENTER_RGB, thickness=0.02)
         for name, b in (("left", left), ("right", right)):
             scene.add_line_segments(f"/track/{name}", polyline_segments(b[idx, 0], b[idx, 1], 0.004, True), TRACK_RGB,
-                                    thickness=0.03)
+                                    thickness=0.04)
         start = np.array([[[left[0, 0], left[0, 1], 0.005], [right[0, 0], right[0, 1], 0.005]]], np.float32)
         scene.add_line_segments("/track/start", start, START_RGB, thickness=0.04)
     ltr_max = max(float(np.nanmax(np.abs(d["ltr"]))) if d["ltr"] is not None and np.any(np.isfinite(d["ltr"]))
