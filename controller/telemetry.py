@@ -12,3 +12,14 @@ WHEEL_COLUMNS = ("load_fr", "load_fl", "load_rr", "load_rl")  # plants that meas
 # *_cmd columns are the command as the low level got it. Run files only (`rollrace run -o`,
 # experiments): it is what the paper's delay identification cross-correlates against.
 ISSUED_COLUMNS = ("a_x_issued", "m_psi_issued", "m_theta_issued")
+# Each column's unit as stored: SI, angles in radians (the pages and the live view show degrees).
+# "": dimensionless (LTR is a ratio). The CSV export names it in the header
+# (server.reports.tables.csv_header); a column not listed here goes out as it is named.
+UNITS = {
+    "t": "s", "x": "m", "y": "m", "psi": "rad", "psi_dot": "rad/s", "theta": "rad", "theta_dot": "rad/s",
+    "v": "m/s", "beta": "rad", "a_y": "m/s^2", "ltr": "", "theta_star": "rad", "progress_m": "m", "cte": "m",
+    "a_x_cmd": "m/s^2", "m_psi_cmd": "N m", "m_theta_cmd": "N m", "lean_target": "rad", "solve_ms": "ms",
+    "load_fr": "N", "load_fl": "N", "load_rr": "N", "load_rl": "N",
+    "a_x_issued": "m/s^2", "m_psi_issued": "N m", "m_theta_issued": "N m",
+    "lateness_ms": "ms", "plan_age_ms": "ms",
+}

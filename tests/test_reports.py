@@ -22,6 +22,7 @@ from controller.loop import run_laps
 from controller.params import Params
 from controller.plants.bicycle import BicyclePlant
 from controller.runfile import run_document
+from server.reports.tables import csv_header
 from server.reports import (
     COMPARE_FORMATS,
     REPORT_FORMATS,
@@ -117,7 +118,7 @@ def _csv_rows(data: bytes) -> list[list[str]]:
 def test_samples_csv_one_row_per_sample_with_exact_values_and_laps(doc_on):
     rows = _csv_rows(samples_csv(doc_on))
     columns = list(doc_on["samples"])
-    assert rows[0] == columns + ["lap"]
+    assert rows[0] == csv_header(columns + ["lap"])
     body = rows[1:]
     n = len(doc_on["samples"]["t"])
     assert len(body) == n and n > 300
@@ -131,10 +132,28 @@ def test_samples_csv_one_row_per_sample_with_exact_values_and_laps(doc_on):
     assert inside.sum() > 0.9 * n
 
 
+def test_the_csv_header_names_each_columns_unit_and_angles_are_radians(doc_on):
+    """Issue 23: the CSV's header had no units, and its angles (radians) passed for the pages' degrees."""
+    header = _csv_rows(samples_csv(doc_on))[0]
+    for name in ("t_s", "x_m", "y_m", "psi_rad", "psi_dot_radps", "theta_rad", "theta_star_rad", "lean_target_rad",
+                 "v_mps", "a_y_mps2", "cte_m", "a_x_cmd_mps2", "m_theta_cmd_Nm", "solve_ms", "progress_m", "ltr",
+                 "lap"):
+        assert name in header, (name, header)
+    assert not {"t", "psi", "theta", "v", "a_y"} & set(header)  # no column without its unit
+    body = _csv_rows(samples_csv(doc_on))[1:]
+    theta = np.array([float(r[header.index("theta_rad")]) for r in body])
+    # radians as stored: the roll of a lap is a few degrees, well under 1 rad (in degrees it would exceed 1)
+    assert theta.tolist() == doc_on["samples"]["theta"] and 0.02 < np.abs(theta).max() < 0.5
+    laps_head = _csv_rows(laps_csv(doc_on))[0]
+    assert laps_head[:4] == ["lap", "time_s", "t_start_s", "t_end_s"] and "mean_speed_mps" in laps_head
+
+
 def test_samples_parquet_round_trips_the_csv_columns(doc_on):
     table = pq.read_table(io.BytesIO(samples_parquet(doc_on)))
     header = _csv_rows(samples_csv(doc_on))[0]
-    assert table.column_names == header
+    assert csv_header(table.column_names) == header  # the plain names; their units in the fields' metadata
+    assert table.schema.field("theta").metadata == {b"unit": b"rad"}
+    assert table.schema.field("v").metadata == {b"unit": b"m/s"}
     assert table.num_rows == len(doc_on["samples"]["t"])
     for c, values in doc_on["samples"].items():
         assert table.schema.field(c).type == pa.float64()
@@ -149,7 +168,7 @@ def test_samples_parquet_round_trips_the_csv_columns(doc_on):
 
 def test_laps_csv_rows_are_the_document_laps(doc_on):
     rows = _csv_rows(laps_csv(doc_on))
-    assert rows[0][:4] == ["lap", "time_s", "t_start", "t_end"]
+    assert rows[0][:4] == ["lap", "time_s", "t_start_s", "t_end_s"]
     assert [(int(r[0]), float(r[1])) for r in rows[1:]] == [(lp["lap"], lp["time_s"]) for lp in doc_on["laps"]]
     head = rows[0]
     # per-lap mean speed over the lap's samples, computed here independently
@@ -353,6 +372,11 @@ def test_run_html_embeds_a_self_contained_3d_replay(run_html, doc_on):
     assert {"/track/center", "/track/left", "/track/right", "/path/run"} <= names
     assert types.count("CylinderMessage") >= 12  # the robot's legs and tires, not only its trunk
     assert "SetCameraPositionMessage" in types and "GlbMessage" not in types
+    # no environment map (issue 23: the client kept its canvas at 5 % opacity until viser's default
+    # HDR map had loaded and been prefiltered, 8-15 s on software WebGL): lit by plain lights
+    env = [m for _, m in rec["messages"] if m["type"] == "EnvironmentMapMessage"]
+    assert env and all(m["hdri_data"] is None for m in env)
+    assert "HemisphereLightMessage" in types
     # after frame 0 only poses change: nothing is re-created
     later = {m["type"] for t, m in rec["messages"] if t > 0}
     assert later <= {"SetPositionMessage", "SetOrientationMessage"}
@@ -472,7 +496,7 @@ def test_rrd_is_a_rerun_recording(doc_on, l_track):
 
 
 def test_dispatcher_formats_and_rejections(doc_on, docs):
-    assert REPORT_FORMATS == {"csv", "parquet", "html", "pdf", "rrd"} and COMPARE_FORMATS == {"html", "pdf"}
+    assert REPORT_FORMATS == {"csv", "parquet", "html", "pdf", "rrd", "mcap"} and COMPARE_FORMATS == {"html", "pdf"}
     data, media, name = build_run_report(doc_on, "csv")
     assert data == samples_csv(doc_on) and media.startswith("text/csv") and name == "roll-on-bicycle.csv"
     data, media, name = build_run_report(doc_on, "parquet")
