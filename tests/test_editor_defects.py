@@ -161,6 +161,37 @@ def test_clicks_sent_in_a_burst_all_land_in_order(app):
         assert s.points[-1] == pytest.approx([2.6, 0.3])
 
 
+def test_the_token_refusal_goes_once_the_right_token_is_typed(app):
+    """Issue 23: after the right token was typed, "not saved: type the operator token" stayed up
+    until the next save. Save pressed and the token typed as the browser sends them (the WebSocket)."""
+    from viser import _messages
+
+    with edit_session(app.editor) as (s, send):
+        for x, y in OVAL:
+            s._on_scene_click(ray_to(x, y))
+        p = s.panel
+
+        def press_save():
+            send(_messages.GuiUpdateMessage(p.save_btn._impl.uuid, {"value": True}))
+
+        def type_token(text):
+            send(_messages.GuiUpdateMessage(p.token.handle._impl.uuid, {"value": text}))
+
+        press_save()
+        wait_until(lambda: "not saved: type the operator token" in p.save_md.content, timeout=30.0,
+                   what="the refusal without a token", step=0.02)
+        type_token("not-the-token")
+        wait_until(lambda: "wrong token" in p.token_md.content, timeout=30.0, what="the wrong token", step=0.02)
+        assert "not saved: type the operator token" in p.save_md.content  # a wrong token answers nothing
+        press_save()
+        wait_until(lambda: "the operator token is wrong" in p.save_md.content, timeout=30.0,
+                   what="the refusal of the wrong token", step=0.02)
+        type_token(TOKEN)  # the browser sends the field's text: all new, no dots kept
+        wait_until(lambda: p.token_md.content == "token accepted", timeout=30.0, what="token accepted", step=0.02)
+        assert "operator token" not in p.save_md.content and "token accepted, press Save" in p.save_md.content
+        assert s.track_id is None  # nothing saved by typing
+
+
 def test_compute_raceline_waits_for_the_save_and_its_progress_moves(app):
     with edit_session(app.editor) as (s, _send):
         for x, y in OVAL:
@@ -258,7 +289,9 @@ def test_the_token_is_masked_checked_and_a_wrong_one_does_not_save(app, browser)
         assert page.get_by_text(re.compile("saved as")).count() == 0
         assert len(app.store.list_tracks()) == n_tracks
         token.fill(TOKEN)
-        page.get_by_text("token accepted").wait_for(timeout=30_000)
+        page.get_by_text("token accepted", exact=True).wait_for(timeout=30_000)
+        page.get_by_text("token accepted, press Save").wait_for(timeout=30_000)  # the refusal is gone (issue 23)
+        assert page.get_by_text(re.compile("not saved: the operator token is wrong")).count() == 0
         assert token.input_value() == DOT * len(TOKEN) and TOKEN not in page.content()
         page.get_by_role("button", name="Save to database").click()
         page.get_by_text(re.compile(r"saved as 'token oval' \(#\d+\)")).wait_for(timeout=30_000)

@@ -19,6 +19,7 @@ from webui.track_design import EditorError, slug
 log = logging.getLogger("rollrace.webui")
 
 NARROW_PX = 1000  # a window narrower than this gets the small control panel
+TOKEN_REFUSAL = "operator token"  # in each refusal of webui.editor.TrackEditor.require_token
 NONE = "(none)"
 
 
@@ -154,6 +155,13 @@ class EditorPanel:
     def _token_changed(self, value: str) -> None:
         ok = self.session.editor.check_token(value) if value else None
         self.token_md.content = self._token_hint(ok)
+        if ok:
+            # A refusal for want of the token is answered now: it must not stay up until the next
+            # save, as if the right token had been refused too.
+            for md, now in ((self.save_md, "_not saved yet: token accepted, press Save_"),
+                            (self.rl_md, "_token accepted: compute the raceline_")):
+                if TOKEN_REFUSAL in md.content:
+                    md.content = now
         self.show_analysis()
 
     def show_name(self, name: str) -> None:
