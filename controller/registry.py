@@ -17,6 +17,12 @@ ROLL_MODEL_PLANTS = ("bicycle",)  # take a roll model (plant.roll_model's words)
 # model-based one or a policy (params.lowlevel). The bicycle and four-wheel plants realise u
 # themselves, so a policy there would be silently ignored.
 LOWLEVEL_PLANTS = ("mujoco", "go2w")
+# What a run's seed draws from, by plant: every pose the MPC gets passes through the loop's
+# motion-capture noise (controller.loop.RunLoop.sense); only the bicycle also perturbs the command
+# it delivers (controller.plants.bicycle). The four-wheel and MuJoCo plants are deterministic, so
+# where all of a plant's are 0 every seed drives the same run (tests/test_study_seeds.py).
+SEEDED_PARAMS = {"bicycle": ("plant.noise_std", "plant.mocap_noise_std"), "fourwheel": ("plant.mocap_noise_std",),
+                 "mujoco": ("plant.mocap_noise_std",), "go2w": ("plant.mocap_noise_std",)}
 
 
 def check_plant_options(name: str, roll_model: str | None = None, robot_model: str | None = None) -> None:

@@ -33,6 +33,8 @@ plants = ["bicycle"]
 roll = ["on", "off"]
 laps = 1
 seeds = [0, 1]
+[params]
+plant.mocap_noise_std = 0.001  # what the seeds draw: without it both seeds are one run
 [axes]
 "mpc.bounds.v_max" = [2.5, 3.0]
 """

@@ -20,7 +20,7 @@ from server.settings import Settings
 TOKEN = "estop-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 STUDY = {"name": "estopped", "track": "L-track", "plants": ["bicycle"], "roll": ["on"], "laps": 1, "seeds": [0, 1, 2],
-         "axes": {"mpc.bounds.v_max": [2.5, 3.0]}}
+         "axes": {"mpc.bounds.v_max": [2.5, 3.0]}, "params": {"plant": {"mocap_noise_std": 0.001}}}  # seeds that differ
 
 
 def _client(tmp, launcher=None, **settings) -> TestClient:

@@ -206,7 +206,7 @@ def test_the_servers_launcher_runs_the_study_in_a_driver_process(tmp_path):
 @pytest.mark.slow
 def test_stopping_the_server_interrupts_its_driver_and_the_same_spec_resumes(tmp_path):
     spec = {**SPEC, "name": "interrupted", "roll": ["on"], "seeds": [0, 1, 2],
-            "axes": {"mpc.bounds.v_max": [2.5, 3.0]}}
+            "axes": {"mpc.bounds.v_max": [2.5, 3.0]}, "params": {"plant": {"mocap_noise_std": 0.001}}}
     with _client(tmp_path, _sequential(False)) as c:
         r = c.post("/api/studies", json=spec, headers=AUTH)
         assert r.status_code == 202, r.text

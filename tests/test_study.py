@@ -19,7 +19,7 @@ from support import loopback_namespace_missing, run_in_loopback_namespace
 ROOT = Path(__file__).resolve().parents[1]
 TRACK = str(ROOT / "tracks" / "l_track.json")
 BASE = {"name": "s", "track": TRACK, "plants": ["bicycle"], "roll": ["on", "off"], "laps": 1, "seeds": [0, 1],
-        "axes": {"mpc.bounds.v_max": [2.5, 3.0]}}
+        "axes": {"mpc.bounds.v_max": [2.5, 3.0]}, "params": {"plant": {"mocap_noise_std": 0.001}}}  # noise: seeds differ
 
 
 def spec(**changes):
@@ -50,7 +50,7 @@ def test_monte_carlo_ranges_are_seeded_draws_inside_the_range():
 
 
 def test_seeds_count_and_params_table():
-    s = spec(seeds={"count": 3}, params={"plant": {"latency_s": 0.02}})
+    s = spec(seeds={"count": 3}, params={"plant": {"latency_s": 0.02, "noise_std": 0.01}})
     assert s.seeds == (0, 1, 2)
     assert all(p.params["plant"]["latency_s"] == 0.02 for p in expand(s))
 

@@ -1,6 +1,7 @@
 """controller.study: parameter studies, knowing nothing of Ray or the database.
 
-`spec` parses and checks a study spec (TOML), `points` expands it into points with stable keys,
+`spec` parses and checks a study spec (TOML), `points` expands it into points with stable keys
+(`seeds`: refused where its seeds would vary nothing),
 `run` drives one point as the server drives a run (in memory, for one transaction), `results`
 makes the result table's rows. The Ray driver is `rollrace.study`; the tables, `server.db.studies`.
 """

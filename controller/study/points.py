@@ -17,6 +17,7 @@ import numpy as np
 
 from controller.params import ParamsError, to_dict
 from controller.registry import check_plant_params
+from controller.study.seeds import check_seeds_vary
 from controller.study.spec import StudyError, StudySpec, point_params
 
 
@@ -62,7 +63,8 @@ def draws(spec: StudySpec) -> list[dict[str, float]]:
 
 
 def expand(spec: StudySpec) -> list[Point]:
-    """Every point of the study, each checked (its parameters, the low level on its plant)."""
+    """Every point of the study, each checked (its parameters, the low level on its plant), and
+    seeds that vary something (controller.study.seeds)."""
     grids = [a for a in spec.axes if not a.is_range]
     order = [a.path for a in spec.axes]
     points: list[Point] = []
@@ -78,6 +80,7 @@ def expand(spec: StudySpec) -> list[Point]:
         points.append(Point(len(points), plant, roll, seed, tuple((k, values[k]) for k in order), to_dict(p)))
     if len({pt.key for pt in points}) != len(points):  # grid values equal once coerced, e.g. 3 and 3.0
         raise StudyError("two points of the spec are the same run (repeated axis values?)")
+    check_seeds_vary(spec.seeds, spec.plants, points)
     return points
 
 

@@ -30,6 +30,8 @@ plants = ["bicycle"]
 roll = ["on", "off"]
 laps = 1
 seeds = {{count = 4}}
+[params]
+plant.mocap_noise_std = 0.001  # 1 mm of mocap jitter: the seeds draw it (all 0, the 4 seeds would be one run)
 [axes]
 "mpc.bounds.v_max" = [2.5, 3.0]
 """
