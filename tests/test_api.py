@@ -123,8 +123,12 @@ def test_a_runs_identified_delivery_next_to_the_papers(client, two_runs):
         x = on["inputs"][key]
         assert x["gain"] == pytest.approx(on["paper"][key], rel=0.05), (key, x)
         assert x["gain_ci"][0] <= x["gain"] <= x["gain_ci"][1]
+        assert x["identifiable"] and x["why_not"] is None, (key, x)
+    # the suspension-roll bicycle applies no M_theta: its fitted gain is said not to be identifiable, and why
+    assert not on["inputs"]["m_theta"]["identifiable"] and "no roll joint" in on["inputs"]["m_theta"]["why_not"]
     off = client.get(f"/api/runs/{runs[False]}/delivery").json()
     assert off["inputs"]["m_theta"]["gain"] is None  # roll OFF commands no roll moment
+    assert not off["inputs"]["m_theta"]["identifiable"]
     assert client.get("/api/runs/999999/delivery").status_code == 404
 
 

@@ -10,7 +10,8 @@ import pytest
 
 from controller.model import V, discrete_step
 from controller.params import Params
-from controller.sysid.delivery import COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples
+from controller.sysid.delivery import (COMMAND_COLUMNS, STATE_COLUMNS, delivery_of_samples, undelivered_inputs,
+                                       why_not_identifiable)
 
 P = Params()
 
@@ -53,9 +54,32 @@ def test_delay_and_gain_are_recovered_from_a_run_of_the_papers_model(gains, dela
         # a sample is the motion over [t_k-1, t_k+1]: half a step after the command it holds
         assert got[name]["delay_s"] == pytest.approx((delay_steps + 0.5) * dt, abs=0.5 * dt + 1e-9), (name, got[name])
         assert got[name]["gain"] == pytest.approx(g, rel=0.06), (name, got[name])
+        assert got[name]["identifiable"] and got[name]["why_not"] is None and got[name]["explained"] > 0.9
     # roll OFF: no M_theta commanded, nothing to fit
     samples["m_theta_cmd"] = np.zeros(n)
-    assert math.isnan(delivery_of_samples(samples, P)["m_theta"]["gain"])
+    off = delivery_of_samples(samples, P)["m_theta"]
+    assert math.isnan(off["gain"]) and not off["identifiable"] and "never commanded" in off["why_not"]
+
+
+def test_a_gain_the_run_cannot_identify_says_why():
+    """Issue 23: a bicycle run's panel showed M_theta gain -0.34 (95 % -0.60 to -0.00) beside the
+    paper's 1.05 with no word on why. The rule names the reason, plant first."""
+    roll_free = undelivered_inputs("bicycle", "suspension")
+    assert set(roll_free) == {"m_theta"} and "no roll joint" in roll_free["m_theta"]
+    assert undelivered_inputs("bicycle", None) == roll_free  # suspension is the default roll model
+    assert set(undelivered_inputs("fourwheel", "suspension")) == {"m_theta"}
+    assert undelivered_inputs("bicycle", "paper") == {} and undelivered_inputs("mujoco", "suspension") == {}
+    good = {"gain": 0.97, "gain_ci": [0.93, 1.01], "explained": 0.95}
+    assert why_not_identifiable(good) is None
+    assert why_not_identifiable(good, roll_free["m_theta"]) == roll_free["m_theta"]  # the plant's reason wins
+    # the issue's numbers: an interval wider than the gain
+    seen = why_not_identifiable({"gain": -0.34, "gain_ci": [-0.60, -0.004], "explained": 0.3})
+    assert seen is not None and "wider than the gain -0.34" in seen and "-0.60 to -0.00" in seen
+    assert "holds 0" in why_not_identifiable({"gain": 0.2, "gain_ci": [-0.1, 0.5], "explained": 0.5})
+    weak = why_not_identifiable({"gain": 0.9, "gain_ci": [0.85, 0.95], "explained": 0.04})
+    assert "too little excitation" in weak and "4 %" in weak
+    assert "never commanded" in why_not_identifiable({"gain": math.nan})
+    assert why_not_identifiable({"gain": 0.9, "explained": 0.5}) is None  # no interval asked for: not judged on one
 
 
 def test_the_delivery_command_reads_run_files(tmp_path):
@@ -121,9 +145,19 @@ def test_identify_gives_back_the_bicycle_plants_delivery_gains(l_track, l_raceli
     for name in ("a_x", "m_psi", "m_theta"):
         assert got[name]["gain"] == pytest.approx(getattr(P.delivery, name), rel=0.05), (name, got[name])
         assert got[name]["gain_ci"][0] <= got[name]["gain"] <= got[name]["gain_ci"][1]
+        assert got[name]["identifiable"], (name, got[name])  # the paper's roll equation delivers M_theta
     assert got["command"] == "received"
     table = CliRunner().invoke(app, ["identify", str(path), "--resamples", "20"])
     assert table.exit_code == 0 and "| M_theta |" in table.output and "gain 95 %" in table.output
+    assert "not identifiable" not in table.output
+    # the same run file said to come from the suspension-roll bicycle: M_theta is named as not identifiable
+    doc["meta"]["roll_model"] = "suspension"
+    write_run(doc, path)
+    susp = CliRunner().invoke(app, ["identify", str(path), "--resamples", "20"])
+    assert susp.exit_code == 0 and "M_theta is not identifiable from this run: the bicycle plant has no roll joint" \
+        in susp.output, susp.output
+    doc["meta"]["roll_model"] = "paper"
+    write_run(doc, path)
     # The MPC's command as issued (before the 50 ms latency) is in the run file too; against it the
     # delay is no shorter, and no longer than the latency: the time-indexed plan absorbs the rest.
     from controller.telemetry import ISSUED_COLUMNS

@@ -18,6 +18,49 @@ from controller.sysid.delivered import delivered_command, heading_lateral_accel
 
 INPUTS = ("a_x", "m_psi", "m_theta")
 UNITS = {"a_x": "m/s^2", "m_psi": "N m", "m_theta": "N m"}
+# A fitted gain is reported as not identifiable (`why_not_identifiable`) when the fitted command
+# explains less than this share of the delivered signal's energy (too little excitation: the
+# gain is then mostly noise through the origin) ...
+MIN_EXPLAINED = 0.1
+# ... or when its interval is wider than MAX_CI_WIDTH times the gain itself, or holds 0.
+MAX_CI_WIDTH = 1.0
+
+
+def undelivered_inputs(plant: str | None, roll_model: str | None) -> dict[str, str]:
+    """The inputs a plant does not act on at all, each with why: no run of it can identify their
+    gain, whatever its excitation (the fit then relates the command to motion that something
+    else made). The bicycle with the suspension roll model and the four-wheel plant roll by their
+    legs tracking the lean target (controller.plants: "M_theta is not applied")."""
+    if plant == "bicycle" and (roll_model or "suspension") == "suspension":
+        return {"m_theta": "the bicycle plant has no roll joint driven by M_theta: its roll follows the lean "
+                           "target (plant.roll_model suspension), so the gain relates M_theta to a lean it did not make"}
+    if plant == "fourwheel":
+        return {"m_theta": "the fourwheel plant does not apply M_theta: its legs' suspension tracks the lean target"}
+    return {}
+
+
+def why_not_identifiable(fit: dict, undelivered: str | None = None) -> str | None:
+    """Why one input's fitted gain says nothing about its delivery, or None when it may be read:
+    the plant does not deliver the input (`undelivered`, from undelivered_inputs), it was never
+    commanded, the command explains under MIN_EXPLAINED of the delivered signal, or the gain's
+    interval (when there is one) holds 0 or is wider than MAX_CI_WIDTH times the gain."""
+    if undelivered:
+        return undelivered
+    gain = fit.get("gain")
+    if gain is None or not math.isfinite(gain):
+        return "never commanded above the MPC's v_min on this run: nothing to fit"
+    explained = fit.get("explained")
+    if explained is not None and math.isfinite(explained) and explained < MIN_EXPLAINED:
+        return (f"too little excitation: the fitted command explains {100 * max(explained, 0.0):.0f} % of the "
+                f"delivered signal (under {100 * MIN_EXPLAINED:.0f} %)")
+    lo, hi = (fit.get("gain_ci") or [math.nan, math.nan])[:2]
+    if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
+        if lo <= 0.0 <= hi:
+            return f"the 95 % interval ({lo:.2f} to {hi:.2f}) holds 0: the run does not tell the gain's sign"
+        if hi - lo > MAX_CI_WIDTH * abs(gain):
+            return (f"the 95 % interval ({lo:.2f} to {hi:.2f}) is wider than the gain {gain:.2f} itself: "
+                    "too little excitation for this run to fix it")
+    return None
 
 
 def fit_delay_gain(pairs, dt: float, max_delay_s: float) -> tuple[float, float]:
@@ -57,11 +100,16 @@ COMMAND_COLUMNS = ("a_x_cmd", "m_psi_cmd", "m_theta_cmd")
 
 def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4, resamples: int = 0,
                         block_s: float = 1.0, level: float = 0.95, seed: int = 0,
-                        commands: tuple[str, ...] = COMMAND_COLUMNS) -> dict:
+                        commands: tuple[str, ...] = COMMAND_COLUMNS, plant: str | None = None,
+                        roll_model: str | None = None) -> dict:
     """The paper's identification (sec. MPC Gain Tuning) on a run's own 50 Hz telemetry: per
     input the delay and the delivery gain of delivered vs commanded, from laps, as the paper
     fit them on its experimental laps. Samples below the MPC's v_min are left out (the model's
-    beta and psi_dot equations divide by v). {input: {"gain", "delay_s", "rmse", "n"}}.
+    beta and psi_dot equations divide by v). {input: {"gain", "delay_s", "rmse", "n",
+    "explained" (the share of the delivered signal's energy the fitted gain explains),
+    "identifiable", "why_not" (why_not_identifiable: None when identifiable)}}; plant: the
+    plant that drove the run (roll_model: its roll model, params.plant's by default), for the
+    inputs it does not deliver (undelivered_inputs).
 
     resamples > 0 adds confidence intervals ("gain_ci", "delay_ci_s": [lo, hi] at `level`) by a
     moving-block bootstrap: blocks of block_s seconds drawn with replacement (blocks keep the
@@ -76,19 +124,26 @@ def delivery_of_samples(samples: dict, params: Params, max_delay_s: float = 0.4,
     delivered = delivered_of_trace(zs, dt, params)
     keep = (zs[1:-1, V] >= params.mpc.bounds.v_min) & np.all(np.isfinite(delivered), axis=-1)
     rng = np.random.default_rng(seed)
+    undelivered = undelivered_inputs(plant, roll_model or params.plant.roll_model)
     out = {}
     for i, name in enumerate(INPUTS):
         c = np.where(keep, cmd[:, i], 0.0)
         d = np.where(keep, delivered[:, i], 0.0)
         if not np.any(np.abs(c) > 1e-9):
-            out[name] = {"gain": math.nan, "delay_s": math.nan, "rmse": math.nan, "n": int(keep.sum())}
-            continue
-        delay, gain = fit_delay_gain([(c, d)], dt, max_delay_s)
-        k = int(round(delay / dt))
-        rmse = float(np.sqrt(np.mean((d[k:] - c[: len(c) - k]) ** 2)))
-        out[name] = {"gain": gain, "delay_s": delay, "rmse": rmse, "n": int(keep.sum())}
-        if resamples > 0:
-            out[name].update(delay_gain_intervals(c, d, dt, max_delay_s, resamples, block_s, level, rng))
+            out[name] = {"gain": math.nan, "delay_s": math.nan, "rmse": math.nan, "n": int(keep.sum()),
+                         "explained": math.nan}
+        else:
+            delay, gain = fit_delay_gain([(c, d)], dt, max_delay_s)
+            k = int(round(delay / dt))
+            ca, da = c[: len(c) - k], d[k:]
+            rmse = float(np.sqrt(np.mean((da - ca) ** 2)))
+            energy = float(np.dot(da, da))
+            explained = 1.0 - float(np.dot(da - gain * ca, da - gain * ca)) / energy if energy > 0 else math.nan
+            out[name] = {"gain": gain, "delay_s": delay, "rmse": rmse, "n": int(keep.sum()), "explained": explained}
+            if resamples > 0:
+                out[name].update(delay_gain_intervals(c, d, dt, max_delay_s, resamples, block_s, level, rng))
+        why = why_not_identifiable(out[name], undelivered.get(name))
+        out[name].update(identifiable=why is None, why_not=why)
     return out
 
 

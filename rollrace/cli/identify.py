@@ -16,6 +16,11 @@ INPUT_LABELS = (("a_x", "a_x"), ("m_psi", "M_psi"), ("m_theta", "M_theta"))
 
 def run_samples(path: Path) -> dict:
     """A run file's samples, checked for what the identification reads; one-line failure otherwise."""
+    return run_file(path)[0]
+
+
+def run_file(path: Path) -> tuple[dict, dict]:
+    """(samples, meta) of a run file, the samples checked as run_samples says."""
     from controller.sysid.delivery import COMMAND_COLUMNS, STATE_COLUMNS
 
     try:
@@ -28,7 +33,8 @@ def run_samples(path: Path) -> dict:
         fail(f"{path}: the samples lack {', '.join(missing)}")
     if len(samples["t"]) < 50:
         fail(f"{path}: {len(samples['t'])} samples: too short to identify anything")
-    return samples
+    meta = doc.get("meta")
+    return samples, meta if isinstance(meta, dict) else {}
 
 
 def register(app: typer.Typer) -> None:
@@ -106,13 +112,14 @@ def register(app: typer.Typer) -> None:
             fail(str(exc))
         rows = {}
         for p in runs:
-            samples = run_samples(p)
+            samples, meta = run_file(p)
             has_issued = all(c in samples for c in ISSUED_COLUMNS)
             if command == "issued" and not has_issued:
                 fail(f"{p}: no issued-command columns (recorded by runs of this version; use --command received)")
             which = command
             rows[str(p)] = delivery_of_samples(samples, params, resamples=resamples, block_s=block_s,
-                                               commands=ISSUED_COLUMNS if which == "issued" else COMMAND_COLUMNS)
+                                               commands=ISSUED_COLUMNS if which == "issued" else COMMAND_COLUMNS,
+                                               plant=meta.get("plant"), roll_model=meta.get("roll_model"))
             rows[str(p)]["command"] = which
         if as_json:
             print_json(clean(rows))
@@ -132,3 +139,7 @@ def register(app: typer.Typer) -> None:
                 dci = x.get("delay_ci_s", [float("nan")] * 2)
                 typer.echo(f"| {name} | {label} | {x['gain']:.3f} | {ci[0]:.3f} - {ci[1]:.3f} | {x['delay_s']:.2f} | "
                            f"{dci[0]:.2f} - {dci[1]:.2f} | {x['rmse']:.3f} | {x['n']} | {getattr(paper, key):.2f} |")
+        why = [(name, label, r[key]["why_not"]) for name, r in rows.items() for key, label in INPUT_LABELS
+               if r[key].get("why_not")]
+        for name, label, text in why:  # controller.sysid.delivery.why_not_identifiable
+            typer.echo(f"\n{name}: {label} is not identifiable from this run: {text}")

@@ -17,8 +17,10 @@ RESAMPLES = 100  # bootstrap draws: ~0.3 s for a 10-lap run
 
 
 def run_delivery(store, run_id: int) -> dict[str, Any]:
-    """{"run_id", "inputs": {input: {"gain", "delay_s", "rmse", "n", "gain_ci", "delay_ci_s"}} or
-    None, "paper": the paper's gains, "note": why there are no inputs, or None}."""
+    """{"run_id", "inputs": {input: {"gain", "delay_s", "rmse", "n", "gain_ci", "delay_ci_s",
+    "explained", "identifiable", "why_not"}} or None, "paper": the paper's gains, "note": why there
+    are no inputs, or None}. why_not: the rule of controller.sysid.delivery.why_not_identifiable
+    (the plant does not deliver the input, too little excitation, too wide an interval)."""
     run = store.get_run(run_id)
     if run is None:
         raise NotFound(f"no run {run_id}")
@@ -33,5 +35,5 @@ def run_delivery(store, run_id: int) -> dict[str, Any]:
         return {"run_id": run_id, "inputs": None, "paper": paper, "note": "too few samples to identify anything"}
     # a missing value (None, e.g. before the first command) as NumPy's NaN
     got = delivery_of_samples({k: [float("nan") if x is None else x for x in v] for k, v in samples.items()},
-                              params, resamples=RESAMPLES)
+                              params, resamples=RESAMPLES, plant=run.get("plant"))
     return clean({"run_id": run_id, "inputs": got, "paper": paper, "note": None})
