@@ -23,6 +23,7 @@ from fastapi.responses import JSONResponse
 
 from server.api import compare, live, operator, runs, studies, tracks
 from server.api.deps import AppState, error_response
+from server.api.docs import add_docs
 from server.api.heavy_gate import HeavyGate
 from server.api.read_cache import FastReads, ReadCache
 from server.errors import ServiceError
@@ -111,7 +112,8 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
     # checks were ~10 % of a cached read's time.
     app = FastAPI(title="rollrace mission control", version="0.1.0", lifespan=lifespan,
                   description="Tracks, racelines, roll ON/OFF runs, live telemetry and lap reports.",
-                  telemetry={"tracing": False, "metrics": False, "logs": False})
+                  telemetry={"tracing": False, "metrics": False, "logs": False},
+                  docs_url=None, redoc_url=None)  # FastAPI's pages load from a CDN: ours are offline (add_docs)
     # Innermost: heavy requests refused before routing while every worker place is taken (after
     # the read cache had its chance at them).
     app.add_middleware(HeavyGate)
@@ -151,6 +153,7 @@ def create_api(settings: Settings | None = None, extensions: Sequence[Extension]
     for module in (tracks, runs, compare, live, studies, operator):
         app.include_router(module.router)
     _document_raw_bodies(app, (StudySpec,))
+    add_docs(app)
     return app
 
 
