@@ -8,6 +8,7 @@ import re
 import pytest
 from fastapi.testclient import TestClient
 
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server
 from server.api.docs import DOCS_ASSETS
 from server.app import create_api
 from server.settings import Settings
@@ -55,3 +56,19 @@ def test_the_assets_are_the_real_bundles_and_the_spec_is_there(client):
     assert client.get("/openapi.json").json()["info"]["title"] == "rollrace mission control"
     assert client.get("/docs/oauth2-redirect").status_code == 200
     assert client.get(f"{DOCS_ASSETS}/nothing.js").status_code == 404
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)
+def test_swagger_ui_renders_the_operations_in_chromium_with_no_network_beyond_the_server(tmp_path, browser):
+    with app_server(tmp_path, "docs-token") as (url, _app):
+        page = browser.new_page()
+        console = Console(page)
+        elsewhere: list[str] = []
+        page.on("request", lambda req: None if req.url.startswith(url) else elsewhere.append(req.url))
+        page.goto(f"{url}/docs")
+        page.wait_for_selector(".opblock-summary-path", timeout=60_000)
+        paths = page.eval_on_selector_all(".opblock-summary-path", "els => els.map(e => e.textContent)")
+        assert "/api/runs" in " ".join(paths) and len(paths) >= 30, paths
+        assert elsewhere == [], elsewhere
+        console.check("/docs", page_messages=False)
