@@ -30,8 +30,8 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader"
 # Test runs write their screenshots under data/ (git-ignored) so `make test` leaves the tree
 # clean; ROLLRACE_SCREENSHOTS=docs/screenshots refreshes the README's copies.
 SHOTS = Path(os.environ.get("ROLLRACE_SCREENSHOTS") or Path(__file__).resolve().parents[1] / "data" / "screenshots")
-# Magic bytes of each report format (CSV: its header line).
-MAGIC = {"csv": b"t,", "parquet": b"PAR1", "html": b"<!DOCTYPE html", "pdf": b"%PDF", "rrd": b"RRF2"}
+# Magic bytes of each report format (CSV: its header line, the first column with its unit).
+MAGIC = {"csv": b"t_s,", "parquet": b"PAR1", "html": b"<!DOCTYPE html", "pdf": b"%PDF", "rrd": b"RRF2"}
 # Chromium's intervention notice for the Viser client's own pointer handling during a drag
 # (a passive wheel/touch listener calling preventDefault); nothing of ours.
 PASSIVE_LISTENER = "preventDefault inside passive event listener"
