@@ -71,10 +71,11 @@ def parse(expr: str) -> ast.Expression:
         raise ChannelMathError("expression is empty")
     if len(text) > MAX_LENGTH:
         raise ChannelMathError(f"expression too long ({len(text)} characters, at most {MAX_LENGTH})")
+    lead = len(expr) - len(expr.lstrip())  # columns count in the text as typed
     try:
         tree = ast.parse(text, mode="eval")
     except SyntaxError as exc:
-        raise ChannelMathError(f"bad syntax at column {exc.offset or '?'}: {exc.msg}") from None
+        raise ChannelMathError(f"bad syntax at column {_column(exc, text) + lead}: {_syntax_msg(exc, text)}") from None
     except (ValueError, RecursionError, MemoryError):
         raise ChannelMathError("bad syntax") from None
     count = sum(1 for _ in ast.walk(tree))
@@ -82,6 +83,20 @@ def parse(expr: str) -> ast.Expression:
         raise ChannelMathError(f"expression too complex ({count} terms, at most {MAX_NODES})")
     _check(tree.body)
     return tree
+
+
+def _column(exc: SyntaxError, text: str) -> int:
+    """The 1-based column of a syntax error in `text`. Python gives none (or one past the end)
+    for an expression cut short (`v +`): the error is then at its end, one past its last character."""
+    if exc.lineno not in (None, 1):  # a line break in the text: count the lines before
+        lines = text.split("\n")
+        return sum(len(x) + 1 for x in lines[: exc.lineno - 1]) + min(exc.offset or 1, len(lines[exc.lineno - 1]) + 1)
+    return exc.offset if exc.offset and 0 < exc.offset <= len(text) else len(text) + 1
+
+
+def _syntax_msg(exc: SyntaxError, text: str) -> str:
+    at_end = not exc.offset or exc.offset > len(text)
+    return "the expression ends too early" if at_end and exc.msg == "invalid syntax" else exc.msg
 
 
 def _check(node: ast.AST) -> None:
@@ -165,7 +180,7 @@ def _eval(node: ast.AST, channels: Mapping[str, np.ndarray]):
             return np.asarray(channels[node.id], dtype=float)
         if node.id in CONSTANTS:
             return CONSTANTS[node.id]
-        known = ", ".join(sorted(channels)) or "none"
+        known = ", ".join(channels) or "none"  # in the caller's order: the list its page shows
         raise ChannelMathError(f"unknown channel '{node.id}' (channels: {known})")
     if isinstance(node, ast.UnaryOp):
         v = _eval(node.operand, channels)

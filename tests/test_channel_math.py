@@ -113,3 +113,26 @@ def test_overflow_is_nan_not_inf():
 def test_unequal_columns_are_refused():
     with pytest.raises(ChannelMathError, match="unequal lengths"):
         evaluate("v + ltr", {"v": np.ones(3), "ltr": np.ones(4)})
+
+
+@pytest.mark.parametrize("expr, column", [
+    ("v +", 4),        # cut short: Python names no column; the error is where the text ends
+    ("  v +", 6),      # counted in the text as typed, leading spaces included
+    ("v +* 2", 4),
+])
+def test_a_syntax_error_names_its_real_column(expr, column):
+    with pytest.raises(ChannelMathError) as err:
+        parse(expr)
+    text = str(err.value)
+    assert f"bad syntax at column {column}:" in text and "?" not in text, text
+
+
+def test_a_cut_short_expression_says_so():
+    with pytest.raises(ChannelMathError, match="at column 4: the expression ends too early"):
+        parse("v +")
+
+
+def test_an_unknown_channel_lists_the_channels_in_the_callers_order():
+    with pytest.raises(ChannelMathError) as err:
+        evaluate("speed", {"v": CH["v"], "ltr": CH["ltr"], "a_y": CH["a_y"]})
+    assert "(channels: v, ltr, a_y)" in str(err.value)

@@ -23,9 +23,13 @@ import numpy as np
 from controller import channel_math
 from controller.jsonsafe import clean
 from controller.laps import LapsError, in_laps, lap_table, timed_run
+from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
 from controller.track.geometry import track_from_dict
 from server.errors import InvalidInput
 
+# The telemetry channels of channel math: every recorded column, the wheel loads where the
+# plant measures them (controller.telemetry); not the store's bookkeeping (lap).
+MATH_CHANNELS: tuple[str, ...] = (*SAMPLE_COLUMNS, *WHEEL_COLUMNS)
 MAX_RUNS = 20
 MAX_LAPS = 40
 OUTLINE_POINTS = 400  # points per track edge sent to a page (a canvas map needs no more)
@@ -152,8 +156,14 @@ def checked_expression(what: str, expr: str) -> str:
     return expr.strip()
 
 
+def math_channels(samples: Mapping[str, Any]) -> dict[str, Any]:
+    """The columns channel math may read, in MATH_CHANNELS' order: the one list the pages show
+    (CONFIG.math_channels) and an unknown channel's error names."""
+    return {k: samples[k] for k in MATH_CHANNELS if k in samples}
+
+
 def _values(run: _Run, expr: str, what: str = "channel") -> np.ndarray:
-    return _math(what, expr, channel_math.evaluate, run.samples)
+    return _math(what, expr, channel_math.evaluate, math_channels(run.samples))
 
 
 def _histogram(runs: Sequence[_Run], expr: str, bins: int) -> dict:
