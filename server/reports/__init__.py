@@ -14,11 +14,12 @@ from typing import Any, Mapping
 from server.reports._doc import ReportError, compare_stem, filename_stem
 from server.reports.html import compare_report_html, run_report_html
 from server.reports.ltr_bins import ltr_headline
+from server.reports.mcap import MCAP_MAGIC, run_recording_mcap
 from server.reports.pdf import compare_report_pdf, run_report_pdf
 from server.reports.rrd import RRD_MAGIC, run_recording_rrd
 from server.reports.tables import laps_csv, samples_csv, samples_parquet
 
-REPORT_FORMATS = frozenset({"csv", "parquet", "html", "pdf", "rrd"})
+REPORT_FORMATS = frozenset({"csv", "parquet", "html", "pdf", "rrd", "mcap"})
 COMPARE_FORMATS = frozenset({"html", "pdf"})
 
 MEDIA_TYPES = {
@@ -27,6 +28,7 @@ MEDIA_TYPES = {
     "html": "text/html; charset=utf-8",
     "pdf": "application/pdf",
     "rrd": "application/octet-stream",  # rerun registers no media type
+    "mcap": "application/octet-stream",  # nor does MCAP
 }
 
 
@@ -37,10 +39,12 @@ def _format(fmt: Any, allowed: frozenset[str], what: str) -> str:
     return f
 
 
-def build_run_report(doc: Mapping[str, Any], fmt: str, track: Any = None) -> tuple[bytes, str, str]:
+def build_run_report(doc: Mapping[str, Any], fmt: str, track: Any = None,
+                     raceline: Any = None) -> tuple[bytes, str, str]:
     """(content, media type, file name) of one run's report in `fmt` (one of REPORT_FORMATS).
 
     csv: the samples, one row per sample with a lap column (laps_csv gives the lap table).
+    raceline (mcap only; default doc["raceline"]): drawn by speed in the recording's scene.
     """
     f = _format(fmt, REPORT_FORMATS, "report")
     if f == "csv":
@@ -51,6 +55,8 @@ def build_run_report(doc: Mapping[str, Any], fmt: str, track: Any = None) -> tup
         data = run_report_html(doc, track=track).encode("utf-8")
     elif f == "pdf":
         data = run_report_pdf(doc, track=track)
+    elif f == "mcap":
+        data = run_recording_mcap(doc, track=track, raceline=raceline)
     else:
         data = run_recording_rrd(doc, track=track)
     return data, MEDIA_TYPES[f], f"{filename_stem(doc)}.{f}"
@@ -69,7 +75,8 @@ def build_compare_report(doc_a: Mapping[str, Any], doc_b: Mapping[str, Any], cmp
 
 
 __all__ = [
-    "COMPARE_FORMATS", "MEDIA_TYPES", "REPORT_FORMATS", "RRD_MAGIC", "ReportError", "build_compare_report",
-    "build_run_report", "compare_report_html", "compare_report_pdf", "laps_csv", "ltr_headline", "run_recording_rrd",
+    "COMPARE_FORMATS", "MCAP_MAGIC", "MEDIA_TYPES", "REPORT_FORMATS", "RRD_MAGIC", "ReportError", "build_compare_report",
+    "build_run_report", "compare_report_html", "compare_report_pdf", "laps_csv", "ltr_headline", "run_recording_mcap",
+    "run_recording_rrd",
     "run_report_html", "run_report_pdf", "samples_csv", "samples_parquet",
 ]

@@ -14,7 +14,7 @@ from server.services.schemas import Open
 
 # format -> media type, as server.reports.MEDIA_TYPES has them (without the charset)
 RUN_REPORT_MEDIA = {"csv": "text/csv", "html": "text/html", "parquet": "application/vnd.apache.parquet",
-                    "pdf": "application/pdf", "rrd": "application/octet-stream"}
+                    "pdf": "application/pdf", "rrd": "application/octet-stream", "mcap": "application/octet-stream"}
 COMPARE_REPORT_MEDIA = {f: RUN_REPORT_MEDIA[f] for f in ("html", "pdf")}
 
 
