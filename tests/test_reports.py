@@ -148,6 +148,18 @@ def test_the_csv_header_names_each_columns_unit_and_angles_are_radians(doc_on):
     assert laps_head[:4] == ["lap", "time_s", "t_start_s", "t_end_s"] and "mean_speed_mps" in laps_head
 
 
+def test_the_run_report_says_which_delivery_gains_the_run_cannot_identify(run_html):
+    """Issue 23: the suspension-roll bicycle applies no M_theta, so its fitted M_theta gain is no
+    finding: the report's delivery table says so, and why; a_x and M_psi are identified."""
+    sec = re.search(r'<section id="delivery">(.*?)</section>', run_html, re.S).group(1)
+    rows = dict(re.findall(r'<tr data-key="(\w+)" data-identifiable="(\w+)">', sec))
+    assert rows == {"a_x": "true", "m_psi": "true", "m_theta": "false"}
+    assert "M_theta (not identifiable)" in sec and re.search(r'<li data-key="m_theta">M_theta: the bicycle plant has '
+                                                             r'no roll joint', sec)
+    gain = float(re.search(r'<tr data-key="a_x"[^>]*><td class="k">a_x</td><td data-value="([^"]+)"', sec).group(1))
+    assert gain == pytest.approx(0.95, rel=0.05)  # the bicycle's a_x delivery, recovered
+
+
 def test_samples_parquet_round_trips_the_csv_columns(doc_on):
     table = pq.read_table(io.BytesIO(samples_parquet(doc_on)))
     header = _csv_rows(samples_csv(doc_on))[0]

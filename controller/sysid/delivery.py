@@ -171,3 +171,25 @@ def delay_gain_intervals(c: np.ndarray, d: np.ndarray, dt: float, max_delay_s: f
     lo, hi = 100 * (1 - level) / 2, 100 * (1 + level) / 2
     return {"gain_ci": [float(np.percentile(gains, lo)), float(np.percentile(gains, hi))],
             "delay_ci_s": [float(np.percentile(delays, lo)), float(np.percentile(delays, hi))]}
+
+
+MIN_SAMPLES = 50  # fewer: nothing to identify
+RESAMPLES = 100  # bootstrap draws of a run's delivery table: ~0.3 s for a 10-lap run
+
+
+def run_delivery(samples: dict, params: Params, plant: str | None, roll_model: str | None = None,
+                 resamples: int = RESAMPLES) -> dict:
+    """A run's delivery as the run page and the run report show it: {"inputs":
+    delivery_of_samples(...) or None, "paper": the paper's gains (params.delivery), "note": why
+    there are no inputs, or None}. samples: the run's columns (t, STATE_COLUMNS, COMMAND_COLUMNS),
+    a missing value as None or NaN."""
+    d = params.delivery
+    paper = {"a_x": d.a_x, "m_psi": d.m_psi, "m_theta": d.m_theta}
+    missing = [c for c in ("t", *STATE_COLUMNS, *COMMAND_COLUMNS) if c not in samples]
+    if missing:
+        return {"inputs": None, "paper": paper, "note": f"the run has no {', '.join(missing)} to identify from"}
+    if len(samples["t"]) < MIN_SAMPLES:
+        return {"inputs": None, "paper": paper, "note": "too few samples to identify anything"}
+    cols = {k: [math.nan if x is None else x for x in samples[k]] for k in ("t", *STATE_COLUMNS, *COMMAND_COLUMNS)}
+    return {"inputs": delivery_of_samples(cols, params, resamples=resamples, plant=plant, roll_model=roll_model),
+            "paper": paper, "note": None}

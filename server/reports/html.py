@@ -170,6 +170,43 @@ def _lap_table(doc: Mapping[str, Any], table_id: str, fastest: int | None) -> st
     return _table(_LAP_HEAD, out, table_id)
 
 
+_DELIVERY_INPUTS = (("a_x", "a_x"), ("m_psi", "M_psi"), ("m_theta", "M_theta"))
+
+
+def _delivery_section(doc: Mapping[str, Any]) -> str:
+    """The delivered command identified from the run's own telemetry (as GET /api/runs/{id}/delivery
+    and the run page), each gain that the run cannot identify named as such, with why."""
+    from controller.params import Params, ParamsError, with_overrides
+    from controller.sysid.delivery import run_delivery
+
+    m = _doc.meta(doc)
+    try:
+        params = with_overrides(Params(), m.get("params") or {})
+    except ParamsError:
+        params = Params()
+    cols = {k: v.tolist() for k, v in _doc.samples(doc).items()}
+    d = run_delivery(cols, params, m.get("plant"), m.get("roll_model"))
+    head = '<section id="delivery"><h2>Delivered command</h2>'
+    if d["inputs"] is None:
+        return head + f'<p class="note">{e(d["note"])}.</p></section>'
+    rows, why = [], []
+    for key, label in _DELIVERY_INPUTS:
+        x = d["inputs"][key]
+        ci = x.get("gain_ci") or [None, None]
+        ok = x["identifiable"]
+        name = e(label) + ("" if ok else " (not identifiable)")
+        rows.append(f'<tr data-key="{key}" data-identifiable="{str(ok).lower()}"><td class="k">{name}</td>'
+                    f'{_num_td(x["gain"], 2)}<td>{_doc.fnum(ci[0], 2)} - {_doc.fnum(ci[1], 2)}</td>'
+                    f'{_num_td(x["delay_s"], 2)}{_num_td(d["paper"][key], 2)}</tr>')
+        if not ok:
+            why.append(f'<li data-key="{key}">{e(label)}: {e(x["why_not"])}</li>')
+    table = _table(("Input", "Gain", "Gain 95 %", "Delay [s]", "Paper gain"), rows, "delivery-table")
+    note = ('<p class="note">Delivered vs commanded, identified from this run (the paper\'s tuning method): delay by '
+            'cross-correlation, gain through the origin, 95 % block-bootstrap intervals.</p>')
+    return head + table + note + (f'<p>Not identifiable from this run:</p><ul>{"".join(why)}</ul>' if why else "") \
+        + "</section>"
+
+
 def _params_details(m: Mapping[str, Any]) -> str:
     params = m.get("params")
     if not params:
@@ -221,7 +258,7 @@ def run_report_html(doc: Mapping[str, Any], track: Any = None, replay3d: bool = 
         + _replay_section([view]) + _replay3d_section([view], replay3d) + _figures([view], None)
         + f'<section id="laps"><h2>Laps</h2>{_lap_table(doc, "laps-table", view.lap.lap)}</section>'
         + f'<section id="bins"><h2>Mean |LTR| per |a_y| bin</h2>{bins_html}</section>'
-        + f'<section id="events"><h2>Events</h2>{_events(doc)}</section>'
+        + f'<section id="events"><h2>Events</h2>{_events(doc)}</section>' + _delivery_section(doc)
         + '<section id="meta"><h2>Run</h2>' + _table(("Field", "Value"), _kv_rows(meta_pairs(doc)), "meta-table", 2)
         + "<h2>Parameters</h2>" + _table(("Parameter", "Value"), _kv_rows(_doc.param_summary(m)), "params-table", 2)
         + _params_details(m) + "</section>"
