@@ -158,4 +158,4 @@ export function errorText(err) {
   return err instanceof ApiError ? err.message : `Unexpected error: ${err && err.message ? err.message : err}`;
 }
 
-export const RUN_REPORTS = [["html", "HTML"], ["pdf", "PDF"], ["csv", "CSV"], ["parquet", "Parquet"], ["rrd", "rerun .rrd"]];
+export const RUN_REPORTS = [["html", "HTML"], ["pdf", "PDF"], ["csv", "CSV"], ["parquet", "Parquet"], ["rrd", "rerun .rrd"], ["mcap", "Foxglove .mcap"]];
