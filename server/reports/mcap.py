@@ -9,8 +9,9 @@ MPC plan, where the document carries them (`doc["plans"]`: [{"t", "x": [...], "y
 live stream's plan messages): `/mpc/horizon`; per timed lap, at its end: `/laps`. The run's meta
 goes in an MCAP metadata record "rollrace.run".
 
-Times: log time = the run's start (meta.created_at, else the epoch) + t, in ns; every message
-lies within the samples' time range, so the file's time range is the run's. The layout for
+Times: log time = meta.created_at in whole seconds (a stored run: when it was created; a run
+file: when it was written; else the epoch) + t, in ns; every message lies within the samples'
+time range, so the file's time range is the run's. The layout for
 Foxglove's app is shipped beside this module (server/reports/foxglove_layout.json).
 """
 
