@@ -234,7 +234,7 @@ def test_ab_page_events_bins_order_and_track_edges(server, browser):
 
     # The bins table: B before A, then the reduction; unstable bins marked, out of the headline.
     heads = page.eval_on_selector_all("#bins-table thead th", "els => els.map(e => e.textContent)")
-    assert heads == ["|ay| [m/s²]", "n B", "n A", "|LTR| B", "|LTR| A", "Reduction", "Bin"]
+    assert heads == ["|ay| [m/s²]", "n B", "n A", "|LTR| B", "|LTR| A", "Reduction", "In headline"]
     keys = page.eval_on_selector_all("#bins-table tbody tr", "els => els.map(e => [...e.querySelectorAll('[data-key]')].map(c => c.dataset.key.split('.').pop()))")
     assert keys and all(k == ["n_b", "n_a", "ltr_b", "ltr_a", "reduction_pct"] for k in keys)
     assert assert_cells_equal(page, "#bins-table", cmp) == 5 * len(cmp["ltr_bins"])

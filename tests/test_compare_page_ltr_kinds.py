@@ -51,6 +51,37 @@ def test_a_fourwheel_pair_shows_both_kinds_and_names_the_headline(browser, base_
     page.close()
 
 
+# Every delta cell of the page with its number, its text and its colour class.
+DELTAS_JS = """() => [...document.querySelectorAll('#results-table td[data-key$=".delta_pct"], #kinds-table td[data-key$=".delta_pct"],'
+  + ' #kinds-table td[data-key$=".ltr_reduction_max_pct"], #bins-table tr[data-unstable=false] td.reduction')]
+  .map((td) => ({key: td.dataset.key, value: td.dataset.value === 'null' ? null : +td.dataset.value, text: td.textContent,
+                 cls: ['better', 'worse', 'same'].filter((c) => td.classList.contains(c))}))"""
+
+
+def test_every_delta_cell_is_coloured_by_one_rule_and_the_page_fits_800_px(browser, base_url, runs):
+    page, console, cmp, rows = _open(browser, base_url, runs[("fourwheel", True)], runs[("fourwheel", False)])
+    deltas = page.evaluate(DELTAS_JS)
+    assert len(deltas) >= len(cmp["metrics"]) + 4, deltas
+    higher = ("speed", "lateral_accel", "reduction")  # deltas.js: higher is better for these, lower for the rest
+    for d in deltas:
+        if d["value"] is None:
+            assert d["cls"] == [], d
+            continue
+        sign = 1 if any(h in d["key"] for h in higher) else -1
+        want = "same" if round(d["value"], 1) == 0 else "better" if d["value"] * sign > 0 else "worse"
+        assert d["cls"] == [want], d
+    # The bins' last column says whether the bin counts toward the headline, not "counts".
+    status = page.eval_on_selector_all("#bins-table td.bin-status", "els => els.map(e => e.textContent)")
+    assert status and all(t == "yes" or t.startswith("no: unstable") for t in status), status
+    # The sector caption says what green and bold mean; at 800 px nothing scrolls sideways.
+    note = page.locator("#sectors-note").inner_text()
+    assert "Green" in note and "ties" in note and "bold" in note
+    page.set_viewport_size({"width": 800, "height": 900})
+    assert page.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth") <= 0
+    console.check("compare page, deltas and 800 px")
+    page.close()
+
+
 def test_a_bicycle_pair_shows_the_formula_and_no_contact(browser, base_url, runs):
     page, console, cmp, rows = _open(browser, base_url, runs[("bicycle", True)], runs[("bicycle", False)])
     assert [r[:3] for r in rows] == [["formula", "formula (headline)", 7], ["contact", "contact", 0]]

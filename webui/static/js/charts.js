@@ -3,7 +3,7 @@
 // (scatter, heatmap) and track_maps.js (maps), the colours in colors.js.
 
 import { COLORS } from "./colors.js";
-import { linkedPlot, paddedRange, valueAt } from "./charts_link.js";
+import { cursorX, linkedPlot, paddedRange, valueAtX } from "./charts_link.js";
 
 // the linked cursor and zoom (charts_link.js), here for the pages that import charts.js
 export { linkGroup } from "./charts_link.js";
@@ -14,9 +14,32 @@ function plotWidth(container) {
   return Math.max(240, Math.floor(container.clientWidth || container.parentElement.clientWidth || 480));
 }
 
+// The y axis's label as it fits along the plot: uPlot draws it rotated, centred, and cuts what
+// is longer than the plot is high ("Lateral acceleration a_y [m"). A label too long loses its
+// words before the unit (the heading above each plot names the channel in full).
+const LABEL_FONT = "bold 12px system-ui, -apple-system, \"Segoe UI\", Roboto, sans-serif";
+let measureCtx = null;
+export function labelWidth(text, font = LABEL_FONT) {
+  measureCtx = measureCtx || document.createElement("canvas").getContext("2d");
+  measureCtx.font = font;
+  return measureCtx.measureText(text).width;
+}
+
+export function fitLabel(text, room, font = LABEL_FONT) {
+  if (!text || labelWidth(text, font) <= room) return text;
+  const words = text.split(" ");
+  for (let k = 1; k < words.length; k++) {
+    const shorter = words.slice(k).join(" ");
+    if (labelWidth(shorter, font) <= room) return shorter;
+  }
+  return words[words.length - 1];
+}
+
 // Curves [{x, y, label, color, dash?}] drawn against a shared x axis (uPlot.join aligns them).
-// sync: a linkGroup key (cursor + x zoom shared); minSpan: the y axis's smallest span.
-export function overlayPlot(container, curves, { xLabel = "distance in lap [m]", yLabel = "", height = 220, xTime = false, sync = null, minSpan = null } = {}) {
+// sync: a linkGroup key (cursor + x zoom shared); minSpan: the y axis's smallest span; digits:
+// the decimals of the legend's values, which are each curve's value at the cursor's distance
+// (between its samples, as the run page's readout), not the nearest sample's.
+export function overlayPlot(container, curves, { xLabel = "distance in lap [m]", yLabel = "", height = 220, xTime = false, sync = null, minSpan = null, digits = 3 } = {}) {
   const old = plots.get(container);
   if (old) old.destroy();
   container.replaceChildren();
@@ -37,15 +60,15 @@ export function overlayPlot(container, curves, { xLabel = "distance in lap [m]",
     cursor: { drag: { x: true, y: false }, ...(sync ? { y: false, sync: { key: sync, setSeries: false, scales: ["x", null] } } : {}) },
     axes: [
       { label: xLabel, stroke: COLORS.axis, grid: { stroke: COLORS.grid, width: 1 } },
-      { label: yLabel, stroke: COLORS.axis, grid: { stroke: COLORS.grid, width: 1 }, size: 56 },
+      { label: fitLabel(yLabel, height - 50), labelFont: LABEL_FONT, stroke: COLORS.axis, grid: { stroke: COLORS.grid, width: 1 }, size: 56 },
     ],
     series: [
-      { label: xLabel, value: (u, v) => (v === null || v === undefined ? "–" : v.toFixed(2)) },
+      { label: xLabel, value: (u) => { const x = cursorX(u); return x === null ? "–" : x.toFixed(2); } },
       ...usable.map((c) => ({
         label: c.label, stroke: c.color, width: c.width || 1.5, spanGaps: true, dash: c.dash,
-        value: (u, v, si, idx) => {
-          const w = v === null || v === undefined ? valueAt(u, si, idx) : v;
-          return w === null || w === undefined ? "–" : w.toFixed(3);
+        value: (u, v, si) => {
+          const w = valueAtX(u, si, cursorX(u));
+          return w === null ? "–" : w.toFixed(digits);
         },
       })),
     ],

@@ -118,6 +118,35 @@ export function valueAt(u, si, idx) {
   return ys[lo] + ((xs[idx] - xs[lo]) / (xs[hi] - xs[lo])) * (ys[hi] - ys[lo]);
 }
 
+// A curve's value at x on the shared axis, between its own samples around x (skipping the
+// nulls uPlot.join left for the other curves); null outside the curve. At the cursor's x this
+// is what the run page's readout shows: one value, so one rounding of it, for both.
+export function valueAtX(u, si, x) {
+  const xs = u.data[0], ys = u.data[si];
+  if (x === null || x === undefined || !Number.isFinite(x) || !ys || !xs.length) return null;
+  let lo = 0, hi = xs.length - 1;
+  if (x < xs[lo] || x > xs[hi]) return null;
+  while (hi - lo > 1) {
+    const mid = (lo + hi) >> 1;
+    if (xs[mid] <= x) lo = mid; else hi = mid;
+  }
+  const n = ys.length, ok = (i) => ys[i] !== null && ys[i] !== undefined;
+  let a = lo;
+  while (a >= 0 && !ok(a)) a--;
+  let b = xs[lo] === x ? lo : hi;
+  while (b < n && !ok(b)) b++;
+  if (a >= 0 && xs[a] === x) return ys[a];
+  if (b < n && xs[b] === x) return ys[b];
+  if (a < 0 || b >= n) return null;
+  return ys[a] + ((x - xs[a]) / (xs[b] - xs[a])) * (ys[b] - ys[a]);
+}
+
+// The x under a plot's cursor (its own pixel on the shared axis), or null when it is away.
+export function cursorX(u) {
+  const left = u.cursor.left;
+  return left === undefined || left === null || left < 0 ? null : u.posToVal(left, "x");
+}
+
 // y range with a minimum span: a flat channel (a roll OFF run's roll, exactly 0) otherwise
 // gets uPlot's fallback range for zero data, 0 to 100; `minSpan` in the channel's units.
 export function paddedRange(minSpan) {

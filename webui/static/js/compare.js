@@ -7,7 +7,8 @@ import { legendBar, scatterPlot } from "./canvas_plots.js";
 import { linkGroup, overlayPlot, watchSize } from "./charts.js";
 import { COLORS, colorScale } from "./colors.js";
 import { edgedTrackMap, outlineBounds } from "./compare_charts.js";
-import { CHANNELS, RunTrace, completedSamples, deltaTime, interp } from "./laps.js";
+import { deltaClass } from "./deltas.js";
+import { CHANNELS, RunTrace, bestShown, completedSamples, deltaTime, interp } from "./laps.js";
 import { mapOverlay } from "./track_maps.js";
 
 const $ = (id) => document.getElementById(id);
@@ -45,9 +46,7 @@ function renderResults() {
   $("col-b").textContent = `${rollHead(cmp.b.roll)} (B)`;
   const rows = Object.entries(cmp.metrics).map(([key, m]) => {
     const d = metricDigits(key);
-    // Lower is better for lap times, |CTE| and |LTR|; speeds and accelerations are not judged.
-    const judged = /lap|ltr|cte/.test(key) && m.delta_pct !== null && m.delta_pct !== 0;
-    const better = judged ? (m.delta_pct < 0 ? "better" : "worse") : "";
+    const better = deltaClass(key, m.delta_pct);
     return el("tr", { dataset: { metric: key } },
       el("th", {}, CONFIG.metric_labels[key] || key),
       numCell(`metrics.${key}.b`, m.b, num(m.b, d)),
@@ -69,7 +68,7 @@ function renderEvents() {
     return el("tr", { dataset: { event: key } }, el("th", {}, e.label),
       numCell(`events.${key}.b`, e.b, e.b === null ? "–" : String(e.b)),
       numCell(`events.${key}.a`, e.a, e.a === null ? "–" : String(e.a)),
-      el("td", { class: "num" }, d === null ? "–" : `${d > 0 ? "+" : ""}${d}`));
+      el("td", { class: `num ${deltaClass(key, d, 0)}` }, d === null ? "–" : `${d > 0 ? "+" : ""}${d}`));
   }));
 }
 
@@ -84,8 +83,8 @@ function renderBins() {
     numCell(`ltr_bins.${i}.ltr_b`, b.ltr_b, num(b.ltr_b, 3)),
     numCell(`ltr_bins.${i}.ltr_a`, b.ltr_a, num(b.ltr_a, 3)),
     Object.assign(numCell(`ltr_bins.${i}.reduction_pct`, b.reduction_pct, b.reduction_pct === null ? "–" : `${b.reduction_pct.toFixed(1)}%`),
-      { className: "num reduction" }),
-    el("td", { class: "bin-status" }, b.unstable ? `unstable: ${b.unstable_reason}` : "counts"))));
+      { className: `num reduction ${b.unstable ? "" : deltaClass("reduction", b.reduction_pct)}` }),
+    el("td", { class: "bin-status" }, b.unstable ? `no: unstable, ${b.unstable_reason}` : "yes"))));
   $("bins-empty").hidden = bins.length > 0;
   const best = cmp.ltr_headline_pct;
   $("bins-best").replaceChildren(`Headline: the largest mean |LTR| reduction over the stable |a_y| bins (${headlineKind()}): `,
@@ -124,6 +123,11 @@ function missingText(kind) {
   return lacking.length === 1 ? `not measured by ${side(lacking[0])}'s plant (${cmp[lacking[0]].plant})` : "not measured by this plant";
 }
 
+// A Delta % cell, coloured by the one rule of deltas.js.
+function deltaCell(dataKey, metric, v) {
+  return Object.assign(numCell(dataKey, v, pct(v)), { className: `num ${deltaClass(metric, v)}` });
+}
+
 function renderKinds() {
   const kinds = cmp.ltr_kinds || {};
   $("kinds-table").tBodies[0].replaceChildren(...["formula", "contact"].map((kind) => {
@@ -135,11 +139,12 @@ function renderKinds() {
     return el("tr", { dataset: { kind } }, name,
       numCell(`${k}.mean_abs_ltr.b`, r.mean_abs_ltr.b, num(r.mean_abs_ltr.b, 3)),
       numCell(`${k}.mean_abs_ltr.a`, r.mean_abs_ltr.a, num(r.mean_abs_ltr.a, 3)),
-      numCell(`${k}.mean_abs_ltr.delta_pct`, r.mean_abs_ltr.delta_pct, pct(r.mean_abs_ltr.delta_pct)),
+      deltaCell(`${k}.mean_abs_ltr.delta_pct`, "mean_abs_ltr", r.mean_abs_ltr.delta_pct),
       numCell(`${k}.peak_abs_ltr.b`, r.peak_abs_ltr.b, num(r.peak_abs_ltr.b, 3)),
       numCell(`${k}.peak_abs_ltr.a`, r.peak_abs_ltr.a, num(r.peak_abs_ltr.a, 3)),
-      numCell(`${k}.peak_abs_ltr.delta_pct`, r.peak_abs_ltr.delta_pct, pct(r.peak_abs_ltr.delta_pct)),
-      numCell(`${k}.ltr_reduction_max_pct`, cut, cut === null ? "–" : `${cut.toFixed(1)}%`));
+      deltaCell(`${k}.peak_abs_ltr.delta_pct`, "peak_abs_ltr", r.peak_abs_ltr.delta_pct),
+      Object.assign(numCell(`${k}.ltr_reduction_max_pct`, cut, cut === null ? "–" : `${cut.toFixed(1)}%`),
+        { className: `num ${deltaClass("reduction", cut)}` }));
   }));
   $("ltr-kind-note").textContent = cmp.ltr_kind === "mixed"
     ? `The |LTR| rows and the matched |a_y| bins mix kinds: A's is the ${cmp.a.ltr_kind} LTR, B's the ${cmp.b.ltr_kind} LTR (not like for like; the formula row of "LTR by kind" is).`
@@ -164,7 +169,7 @@ function renderOverlays() {
     const curves = [];
     if (lb) curves.push({ x: lb.s, y: lb[ch], label: `B lap ${chosenLap("b")}`, color: COLORS.b });
     if (la) curves.push({ x: la.s, y: la[ch], label: `A lap ${chosenLap("a")}`, color: COLORS.a });
-    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label, sync: SYNC });
+    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].axis, sync: SYNC, minSpan: CHANNELS[ch].minSpan, digits: CHANNELS[ch].digits });
     $(`plot-${ch}`).previousElementSibling.textContent = CHANNELS[ch].label;
   }
   const d = la && lb ? deltaTime(traces.a, chosenLap("a"), traces.b, chosenLap("b")) : { s: [], dt: [] };
@@ -223,12 +228,14 @@ function renderSectors() {
     const table_ = t.laps.map((l) => ({ lap: l.lap, time: l.time_s, sec: t.sectors(l.lap, n) })).filter((r) => r.sec);
     if (!table_.length) continue;
     const best = Array.from({ length: n }, (_, j) => Math.min(...table_.map((r) => r.sec[j])));
-    const bestLap = Math.min(...table_.map((r) => r.time));
+    // green: the best of each column, every lap that ties it as shown (laps.js bestShown)
+    const isBest = Array.from({ length: n }, (_, j) => bestShown(table_.map((r) => r.sec[j])));
+    const isBestLap = bestShown(table_.map((r) => r.time));
     for (const r of table_) {
       rows.push(el("tr", { class: `side-${s}-row ${r.lap === chosenLap(s) ? "chosen" : ""}`, dataset: { side: s, lap: String(r.lap) } },
         el("td", { class: `side-${s}` }, `${side(s)} (run ${runs[s].id})`), el("td", {}, String(r.lap)),
-        ...r.sec.map((v, j) => el("td", { class: `num ${v === best[j] ? "best-cell" : ""}` }, v.toFixed(3))),
-        el("td", { class: `num ${r.time === bestLap ? "best-cell" : ""}` }, r.time.toFixed(3))));
+        ...r.sec.map((v, j) => el("td", { class: `num ${isBest[j](v) ? "best-cell" : ""}` }, v.toFixed(3))),
+        el("td", { class: `num ${isBestLap(r.time) ? "best-cell" : ""}` }, r.time.toFixed(3))));
     }
     rows.push(el("tr", { class: "ideal" }, el("td", {}, `${side(s)} best sectors`), el("td", {}, ""),
       ...best.map((v) => el("td", { class: "num" }, v.toFixed(3))),

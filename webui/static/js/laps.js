@@ -4,19 +4,36 @@
 // Plotted channels in their view units: `scale` turns the data's unit (the API's, SI: roll in
 // rad) into the view's (roll in degrees, the product's convention for every human view);
 // `minSpan` is the smallest y span a plot gives the channel (in view units), so a flat trace
-// (a roll OFF run's roll, exactly 0) is drawn as flat instead of auto-ranged to 0-100.
+// (a roll OFF run's roll, exactly 0) is drawn as flat instead of auto-ranged to 0-100;
+// `axis` the y axis's label (short: it runs along a plot 220 px high); `digits` the decimals of
+// every value shown of it (a plot's legend and the readout beside it: one rounding rule).
 export const DEG = 180 / Math.PI;
 export const CHANNELS = {
-  v: { label: "Speed v [m/s]", signed: false, minSpan: 0.5 },
-  ltr: { label: "LTR [-]", signed: true, minSpan: 0.1 },
-  theta: { label: "Roll θ [deg]", signed: true, scale: DEG, minSpan: 4 },
-  a_y: { label: "Lateral acceleration a_y [m/s²]", signed: true, minSpan: 0.5 },
+  v: { label: "Speed v [m/s]", axis: "v [m/s]", signed: false, minSpan: 0.5, digits: 2 },
+  ltr: { label: "LTR [-]", axis: "LTR [-]", signed: true, minSpan: 0.1, digits: 3 },
+  theta: { label: "Roll θ [deg]", axis: "θ [deg]", signed: true, scale: DEG, minSpan: 4, digits: 2 },
+  a_y: { label: "Lateral acceleration a_y [m/s²]", axis: "a_y [m/s²]", signed: true, minSpan: 0.5, digits: 2 },
 };
 
 // One value of channel ch in its view unit (unknown channels pass through).
 export function toView(ch, value) {
   const k = CHANNELS[ch] && CHANNELS[ch].scale;
   return k && value !== null && value !== undefined ? value * k : value;
+}
+
+// "1 lap", "2 laps", "0 laps".
+export function lapsText(n) {
+  return `${n} lap${n === 1 ? "" : "s"}`;
+}
+
+// Whether a cell shows its column's best (smallest) value at the shown precision: every lap
+// that ties it (3.844 s in four laps) is the best, not only the one whose unrounded time is
+// smallest. Returns a predicate of a value.
+export function bestShown(values, digits = 3) {
+  const finite = values.filter(Number.isFinite);
+  if (!finite.length) return () => false;
+  const best = Math.min(...finite).toFixed(digits);
+  return (v) => Number.isFinite(v) && v.toFixed(digits) === best;
 }
 
 // Running maximum of the unwrapped progress: noise can make it dip, distance never does.

@@ -5,7 +5,7 @@
 // part of the lap the plots are zoomed on is highlighted on the map.
 import { el } from "./api.js";
 import { linkGroup } from "./charts.js";
-import { interp } from "./laps.js";
+import { CHANNELS, interp } from "./laps.js";
 import { mapOverlay } from "./track_maps.js";
 
 export const SYNC = "run";
@@ -13,8 +13,9 @@ export const CURSOR_COLOR = "#1f2933"; // the reference lap at the cursor's dist
 export const ROBOT_COLOR = "#c2185b";  // the robot at the replay's time (a dot with its heading)
 export const ZOOM_COLOR = "rgba(242, 194, 0, 0.45)"; // the part of the lap the plots are zoomed on
 
-// Readout columns: key, digits (values in view units: roll in degrees).
-const COLUMNS = [["t", 2], ["v", 2], ["ltr", 3], ["theta", 2], ["a_y", 2]];
+// Readout columns: key, digits (values in view units: roll in degrees), the channels' digits
+// as their plots' legends show them (laps.js CHANNELS).
+const COLUMNS = [["t", 2], ...["v", "ltr", "theta", "a_y"].map((c) => [c, CHANNELS[c].digits])];
 
 export function runCursor({ map, overlay, readout, where, resetBtn }) {
   const link = linkGroup(SYNC);
