@@ -17,7 +17,7 @@ const CLICK_PX = 4; // a press that moves less is a click
 // queued pointer events, and the server's last check (with the body it was for).
 const S = {
   doc: M.newDoc("points"), id: null, history: new M.History(), selected: null, gesture: null, queue: [],
-  draining: false, check: null, checkKey: null, checkSeq: 0, checkTimer: null, savedKey: null,
+  draining: false, check: null, checkKey: null, checkSeq: 0, checkTimer: null, checkedAt: 0, savedKey: null,
   raceline: null, racelineKey: null, jobBusy: false, tableDirty: true, frame: 0,
 };
 const svg = $("design-svg");
@@ -204,12 +204,14 @@ function fitView() {
 function changed(commit) {
   if (commit) S.tableDirty = true;
   render();
+  // A pause of 120 ms asks the server; a drag that goes on asks at least every 400 ms.
   clearTimeout(S.checkTimer);
-  S.checkTimer = setTimeout(runCheck, 120);
+  S.checkTimer = setTimeout(runCheck, performance.now() - S.checkedAt > 400 ? 0 : 120);
 }
 
 async function runCheck() {
   const seq = ++S.checkSeq;
+  S.checkedAt = performance.now();
   const key = bodyKey();
   const cheap = M.cheapProblem(S.doc);
   if (cheap) {
