@@ -29,6 +29,15 @@ SPEC = (f'name = "page-study"\ntrack = "{ROOT / "tracks" / "l_track.json"}"\npla
 FORM_SPEC = 'name = "from-the-form"\ntrack = "L-track"\nroll = ["on"]\nlaps = 1\n[axes]\n"mpc.bounds.v_max" = [2.5, 3.0]\n'
 
 
+PROGRESS_VIEWS_JS = """async () => {
+  const m = await import('/static/js/study_state.js');
+  const p = (done, failed) => ({total: 4, done, failed, remaining: 4 - done - failed});
+  return {running: m.progressView({status: 'running', driver: {alive: true}, progress: p(2, 1)}),
+          finishing: m.progressView({status: 'completed', driver: {alive: true}, progress: p(4, 0)}),
+          done: m.progressView({status: 'completed', driver: {alive: false}, progress: p(4, 0)})};
+}"""
+
+
 @contextmanager
 def study_server(tmp: Path):
     """The app without the 3D view, its studies run by the sequential executor (no Ray)."""
@@ -76,6 +85,15 @@ def test_a_finished_studys_page_shows_progress_chart_and_runs(site, browser):
     assert assert_cells_equal(page, "#progress-text", study) == 3
     assert "4 done" in page.locator("#progress-text").inner_text()
     assert page.evaluate("document.getElementById('bar-done').style.width") == "100%"
+    assert "running" not in page.locator("#progress-text").inner_text()
+    # What the page says of a study's answer (study_state.js), issue 23: a study marked completed
+    # while its driver still writes the results file is not "running"; the page asks again until
+    # the driver is gone, and says nothing more then.
+    views = page.evaluate(PROGRESS_VIEWS_JS)
+    assert views["running"] == {"done": 50, "failed": 25, "note": "running, refreshing every 2 s", "poll": True}
+    assert views["finishing"]["done"] == 100 and views["finishing"]["poll"] is True
+    assert "running" not in views["finishing"]["note"] and "finishing" in views["finishing"]["note"]
+    assert views["done"] == {"done": 100, "failed": 0, "note": "", "poll": False}
 
     # The line chart: mean |LTR| against v_max, roll ON (blue) and OFF (orange).
     assert page.locator("#c-metric").input_value() == "mean_abs_ltr"
@@ -100,6 +118,10 @@ def test_a_finished_studys_page_shows_progress_chart_and_runs(site, browser):
     rows = page.locator("#study-runs tbody tr")
     assert rows.count() == 4
     assert assert_cells_equal(page, "#study-runs", study) == 4 * 7
+    # Counts are whole numbers (not "0.000").
+    for key in ("lift_offs", "rollovers"):
+        shown = page.eval_on_selector_all(f"#study-runs td[data-key$='.{key}']", "els => els.map(e => e.textContent)")
+        assert shown == [str(int(r[key])) for r in study["rows"]], (key, shown)
     by_id = {r["run_id"]: r for r in study["rows"]}
     hrefs = page.eval_on_selector_all("#study-runs a.run-link", "els => els.map(e => e.getAttribute('href'))")
     assert sorted(hrefs) == sorted(f"/runs/{i}" for i in by_id)
@@ -149,6 +171,10 @@ def test_a_study_started_from_the_form_is_followed_until_it_completes(site, brow
     page.wait_for_selector("body[data-status=completed]", timeout=180_000)
     page.wait_for_function("document.querySelectorAll('#study-runs tbody tr').length === 2")
     sid = int(page.url.rstrip("/").rsplit("/", 1)[1])
+    # Once its driver is gone, the page stops asking and no longer says it runs (issue 23).
+    page.wait_for_function("!document.querySelector('#progress-text').textContent.includes('refreshing')"
+                           " && !document.querySelector('#progress-text').textContent.includes('finishing')", timeout=60_000)
+    assert page.evaluate("document.getElementById('bar-done').style.width") == "100%"
     study = httpx.get(f"{base_url}/api/studies/{sid}", timeout=30).json()
     assert study["name"] == "from-the-form" and study["progress"]["done"] == 2
     assert assert_cells_equal(page, "#progress-text", study) == 3

@@ -5,22 +5,24 @@ import { CONFIG, abPair, api, badge, el, errorText, metricDigits, num, numCell, 
 import { heatmap, legendBar } from "./canvas_plots.js";
 import { overlayPlot, watchSize } from "./charts.js";
 import { COLORS, colorScale } from "./colors.js";
+import { POLL_MS, progressView } from "./study_state.js";
 
 const $ = (id) => document.getElementById(id);
 const studyId = Number((location.pathname.match(/\/studies\/(\d+)/) || [])[1]);
 const TABLE_METRICS = ["mean_lap_time_s", "fastest_lap_s", "peak_lateral_accel_mps2", "mean_abs_ltr", "peak_abs_ltr",
   "lift_offs", "rollovers"];
 const MAX_CELLS = 10; // an axis with more distinct values (Monte-Carlo draws) is binned
-const POLL_MS = 2000;
 $("dl-parquet").href = `/api/studies/${studyId}/results.parquet`;
 let study = null;
 let lastSig = "";
 const selected = new Set();
 
 const label = (k) => CONFIG.metric_labels[k] || k.replace(/_/g, " ");
+// Counts of events are whole numbers ("0", not "0.000"); a heatmap cell's mean of them keeps two decimals.
+const COUNTS = new Set(["lift_offs", "rollovers"]);
+const digitsOf = (k) => (COUNTS.has(k) ? 0 : metricDigits(k));
 const axisValue = (row, axis) => (axis === "seed" ? row.seed : row[axis]);
 const fmt = (v) => (typeof v === "number" ? String(Number(v.toPrecision(4))) : String(v));
-const running = () => study && (study.status === "running" || (study.driver && study.driver.alive));
 
 function axisText(spec) {
   return Object.entries(spec.axes || {}).map(([path, a]) => (Array.isArray(a)
@@ -38,19 +40,20 @@ function renderHead() {
     `roll ${roll}`, `${s.laps} lap(s)`, `seeds ${(s.seeds || []).join(", ")}`, ...axisText(s),
     `created ${when(study.created_at)}`].join(" · ");
   const p = study.progress;
+  const view = progressView(study);
   const bar = $("study-progress");
   bar.setAttribute("aria-valuemax", String(p.total));
   bar.setAttribute("aria-valuenow", String(p.done + p.failed));
-  $("bar-done").style.width = `${p.total ? (100 * p.done) / p.total : 0}%`;
-  $("bar-failed").style.width = `${p.total ? (100 * p.failed) / p.total : 0}%`;
+  $("bar-done").style.width = `${view.done}%`;
+  $("bar-failed").style.width = `${view.failed}%`;
   $("progress-text").replaceChildren(
     el("span", { dataset: { key: "progress.done", value: String(p.done) } }, `${p.done} done`), " · ",
     el("span", { dataset: { key: "progress.failed", value: String(p.failed) } }, `${p.failed} failed`), " · ",
     el("span", { dataset: { key: "progress.total", value: String(p.total) } }, `${p.total} runs in all`),
-    p.remaining ? ` · ${p.remaining} to go` : "", running() ? " · running, refreshing every 2 s" : "");
+    p.remaining ? ` · ${p.remaining} to go` : "", view.note ? ` · ${view.note}` : "");
   const d = study.driver;
   if (d && d.error) showMsg($("study-msg"), `The study's driver stopped: ${d.error}`, "warn");
-  else if (study.status === "incomplete" && !running()) {
+  else if (study.status === "incomplete" && !view.poll) {
     showMsg($("study-msg"), "Incomplete: its driver ended before every point had its run. POST the same spec again (or rerun `rollrace study`) to resume.", "warn");
   } else showMsg($("study-msg"), "");
 }
@@ -119,7 +122,7 @@ function renderChart() {
   const all = [];
   for (const g of Object.values(grids)) X.labels.forEach((_, i) => Y.labels.forEach((__, j) => { const v = g(i, j); if (v !== null) all.push(v); }));
   const scale = colorScale(all, false);
-  const opts = { xs: X.labels, ys: Y.labels, scale, xLabel: xa, yLabel: ya, digits: metricDigits(metric) };
+  const opts = { xs: X.labels, ys: Y.labels, scale, xLabel: xa, yLabel: ya, digits: digitsOf(metric) || 2 };
   heatmap($("heat-on"), { ...opts, value: grids.true });
   heatmap($("heat-off"), { ...opts, value: grids.false });
   legendBar($("heat-legend"), scale, label(metric));
@@ -149,7 +152,8 @@ function updateCompare() {
 function renderTable() {
   const table = $("study-runs");
   table.tHead.replaceChildren(el("tr", {}, el("th", {}), el("th", {}, "Run"), el("th", {}, "Plant"), el("th", {}, "Roll"),
-    el("th", {}, "Seed"), ...study.axes.map((a) => el("th", {}, a)), el("th", {}, "Status"),
+    // an axis's dotted path may break after a dot (it would keep its column wider than its numbers)
+    el("th", {}, "Seed"), ...study.axes.map((a) => el("th", { title: a }, a.replaceAll(".", ".\u200b"))), el("th", {}, "Status"),
     ...TABLE_METRICS.map((k) => el("th", {}, label(k))), el("th", {}, "Compare")));
   const ids = new Set(study.rows.map((r) => r.run_id));
   for (const id of [...selected]) if (!ids.has(id)) selected.delete(id);
@@ -166,7 +170,7 @@ function renderTable() {
       el("td", { class: "num" }, String(r.seed)),
       ...study.axes.map((a) => el("td", { class: "num" }, r[a] === null ? "–" : fmt(r[a]))),
       el("td", { title: r.error || "" }, badge(r.status)),
-      ...TABLE_METRICS.map((k) => numCell(`rows.${i}.${k}`, r[k], num(r[k], metricDigits(k)))),
+      ...TABLE_METRICS.map((k) => numCell(`rows.${i}.${k}`, r[k], num(r[k], digitsOf(k)))),
       el("td", {}, pair ? el("a", { href: `/compare?a=${pair.a}&b=${pair.b}`, class: "twin-link" },
         `vs ${rollText(other.roll)} #${other.run_id}`) : null));
   }));
@@ -192,7 +196,7 @@ async function refresh() {
     showMsg($("study-msg"), err.status === 404 ? `No study ${studyId}.` : `Could not load the study: ${errorText(err)}`);
     if (err.status === 404) return;
   }
-  if (!study || running()) setTimeout(refresh, POLL_MS);
+  if (!study || progressView(study).poll) setTimeout(refresh, POLL_MS);
 }
 
 $("compare-btn").addEventListener("click", () => {
