@@ -136,3 +136,18 @@ def test_an_unknown_channel_lists_the_channels_in_the_callers_order():
     with pytest.raises(ChannelMathError) as err:
         evaluate("speed", {"v": CH["v"], "ltr": CH["ltr"], "a_y": CH["a_y"]})
     assert "(channels: v, ltr, a_y)" in str(err.value)
+
+
+def test_compare_laps_has_one_list_of_channels():
+    """The laps page's hint lists the answer's `math` channels; an unknown channel's error names
+    the same channels in the same order (a run's wheel loads only where its plant measures them)."""
+    from controller.telemetry import SAMPLE_COLUMNS, WHEEL_COLUMNS
+    from server.errors import InvalidInput
+    from server.services import lap_compare
+
+    assert lap_compare.MATH_CHANNELS == (*SAMPLE_COLUMNS, *WHEEL_COLUMNS)
+    samples = {c: np.zeros(3) for c in (*SAMPLE_COLUMNS, "lap")}
+    run = lap_compare._Run(1, {}, samples, [], 1.0, np.zeros(3), {})
+    with pytest.raises(InvalidInput) as err:
+        lap_compare._values(run, "speed")
+    assert str(err.value).split("(channels: ")[1].rstrip(")").split(", ") == list(SAMPLE_COLUMNS)

@@ -34,6 +34,34 @@ CENSUS_JS = """(sel) => {
 }"""
 
 
+# A table's last heading, its right edge against its panel's content edge, its sideways scroll.
+FIT_JS = """(sel) => {
+  const t = document.querySelector(sel), ths = t.querySelectorAll('thead th');
+  const panel = t.closest('.panel'), pr = panel.getBoundingClientRect();
+  return {head: ths[ths.length - 1].textContent, last: ths[ths.length - 1].getBoundingClientRect().right,
+          edge: pr.right - parseFloat(getComputedStyle(panel).paddingRight),
+          scroll: t.parentElement.scrollWidth - t.parentElement.clientWidth};
+}"""
+
+# The run palette (colors.js): its colours, the smallest CIELAB distance of any two, the first
+# colour picked for a roll ON and a roll OFF run, and the product's A and B colours.
+PALETTE_JS = """async () => {
+  const m = await import('/static/js/colors.js');
+  const colors = [...m.RUN_PALETTE.on, ...m.RUN_PALETTE.off];
+  let min = Infinity;
+  for (let i = 0; i < colors.length; i++) for (let j = i + 1; j < colors.length; j++) min = Math.min(min, m.deltaE(colors[i], colors[j]));
+  const pick = m.shadePicker();
+  return {colors, min, need: m.MIN_DELTA_E, first: [pick(true), pick(false)], a: m.COLORS.a, b: m.COLORS.b};
+}"""
+
+# laps.js bestShown on a column of sector times: 3.844 s shown in three laps, all three the best.
+TIES_JS = """async () => {
+  const m = await import('/static/js/laps.js');
+  const col = [3.8441, 3.8436, 3.8442, 3.8446, 3.9];
+  return col.map(m.bestShown(col));
+}"""
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     with app_server(tmp_path_factory.mktemp("compare-n-page"), TOKEN) as (url, _app):
@@ -142,6 +170,17 @@ def test_laps_of_two_runs_against_a_reference(server, browser):
     assert hist["blue"] > 300 and hist["orange"] > 300, hist
     assert page.get_attribute("#cl-hist-canvas", "data-runs") == "2"
 
+    # Issue 23: at 1366 px the lap table shows its last column (Peak |LTR|) inside its panel.
+    page.set_viewport_size({"width": 1366, "height": 900})
+    fit = page.evaluate(FIT_JS, "#cl-laps-table")
+    assert fit["head"] == "Peak |LTR|" and fit["last"] <= fit["edge"] + 0.5 and fit["scroll"] <= 0, fit
+    # Runs of one roll are told apart: every pair of the palette's colours far apart in CIELAB,
+    # one ON and one OFF run still the product's blue and orange; ties of a sector column (as
+    # shown, 3 decimals) are all the best.
+    pal = page.evaluate(PALETTE_JS)
+    assert pal["first"] == [pal["a"], pal["b"]] and len(pal["colors"]) >= 12, pal
+    assert pal["min"] >= pal["need"] >= 20, pal
+    assert page.evaluate(TIES_JS) == [True, True, True, False, False]
     page.screenshot(path=str(SHOTS / "compare_laps.png"), full_page=True)
     console.check("compare laps page")
     page.close()
@@ -169,6 +208,26 @@ def test_channel_math_is_plotted_and_a_bad_expression_is_explained(server, brows
     assert "channel=ltr+*+a_y" in page.url
     d = _api_of_page(page, api)
     assert d["channel"] == "ltr * a_y" and len(d["laps"][0]["value"]) == len(d["s_m"])
+
+    # An expression cut short: the column where it ends, not "?" (issue 23); the hint's channels
+    # are the server's one list, the one its errors name.
+    page.fill("#cl-channel", "v +")
+    page.press("#cl-channel", "Enter")
+    page.wait_for_selector("#cl-channel-msg.error")
+    msg = page.locator("#cl-channel-msg").inner_text()
+    assert "bad syntax at column 4" in msg and "?" not in msg, msg
+    console.take_expected("status of 422", 1)
+    config = _api_of_page(page, api)["math"]  # the page's last answer's list
+    hint = page.locator("#cl-channel-names").inner_text()
+    plain, wheels = hint.split("; where the plant measures wheel loads, ")
+    assert plain.split(", ") + wheels.split(", ") == config["channels"] and len(config["channels"]) >= 19, hint
+    assert page.locator("#cl-functions").inner_text() == ", ".join(config["functions"])
+    page.fill("#cl-channel", "speed")
+    page.press("#cl-channel", "Enter")
+    page.wait_for_function("document.querySelector('#cl-channel-msg').textContent.includes('unknown channel')")
+    named = page.locator("#cl-channel-msg").inner_text().split("(channels: ")[1].split(")")[0].split(", ")
+    assert named == [c for c in config["channels"] if c not in config["wheel_channels"]], named  # a bicycle run
+    console.take_expected("status of 422", 1)
 
     # A hostile expression: the server's one line beside the field; the last plot stays.
     page.fill("#cl-channel", "__import__('os').system('true')")

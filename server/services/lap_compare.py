@@ -157,8 +157,8 @@ def checked_expression(what: str, expr: str) -> str:
 
 
 def math_channels(samples: Mapping[str, Any]) -> dict[str, Any]:
-    """The columns channel math may read, in MATH_CHANNELS' order: the one list the pages show
-    (CONFIG.math_channels) and an unknown channel's error names."""
+    """The columns channel math may read, in MATH_CHANNELS' order: the one list the laps page
+    shows (the answer's `math`) and an unknown channel's error names."""
     return {k: samples[k] for k in MATH_CHANNELS if k in samples}
 
 
@@ -278,6 +278,9 @@ def compare_laps(docs: Mapping[int, Mapping[str, Any]], picks: Sequence[Pick], r
         "laps": [lap_row(d) for d in picked],
         "best": best,
         "hist": _histogram(list(runs.values()), hist, bins),
+        # what channel math reads: the one list the page's hint shows and an unknown channel's error names
+        "math": {"channels": list(MATH_CHANNELS), "wheel_channels": list(WHEEL_COLUMNS),
+                 "functions": list(channel_math.FUNCTIONS)},
         "runs": [{"run_id": rid, "roll": r.meta.get("roll"), "plant": r.meta.get("plant"), **track_of(r),
                   "completed_laps": len(r.laps), "fastest_lap": min(r.laps, key=lambda lp: lp.time_s).lap if r.laps else None,
                   "laps": [{"lap": lp.lap, "time_s": lp.time_s} for lp in r.laps]} for rid, r in runs.items()],

@@ -164,22 +164,3 @@ export function histogramPlot(canvas, { edges, sets, xLabel = "" }) {
   }
   legendRow(ctx, m.l + 6, sets);
 }
-
-// --- run and lap colors -------------------------------------------------------------------
-
-// Roll ON blue, roll OFF orange (the product's A/B colors), a lighter or darker shade per
-// further lap or run of the same roll setting; a run of unknown roll in grays.
-const SHADES = {
-  on: [COLORS.a, "#0b3d66", "#5fa2dc", "#164f80", "#8fc1ea", "#2d86cf"],
-  off: [COLORS.b, "#9a4a00", "#f4a65a", "#c25f00", "#f7c48e", "#d46a08"],
-  other: ["#555f6b", "#8a949f", "#333a42"],
-};
-
-export function shadePicker() {
-  const used = { on: 0, off: 0, other: 0 };
-  return (roll) => {
-    const g = roll === true ? "on" : roll === false ? "off" : "other";
-    const list = SHADES[g];
-    return list[used[g]++ % list.length];
-  };
-}

@@ -4,8 +4,9 @@
 // The page's state lives in its address (?runs=&laps=&ref=&channel=&hist=&sectors=).
 import { api, el, errorText, num, numCell, rollText, showMsg } from "./api.js";
 import { linkGroup, overlayPlot, watchSize } from "./charts.js";
-import { deltaLegend, deltaScale, edgedTrackMap, histogramPlot, outlineBounds, shadePicker } from "./compare_charts.js";
-import { interp } from "./laps.js";
+import { shadePicker } from "./colors.js";
+import { deltaLegend, deltaScale, edgedTrackMap, histogramPlot, outlineBounds } from "./compare_charts.js";
+import { bestShown, interp, lapsText } from "./laps.js";
 import { mapOverlay } from "./track_maps.js";
 
 const $ = (id) => document.getElementById(id);
@@ -13,13 +14,21 @@ const SYNC = "compare-laps"; // the traces and the delta time share one cursor a
 const BEST_COLOR = "#6b3fa0";
 // Channels people pick most, in the view's units (roll in degrees); any expression works.
 const PRESETS = [
-  ["v", "Speed v [m/s]"], ["ltr", "LTR [-]"], ["abs(ltr)", "|LTR| [-]"], ["a_y", "Lateral acceleration a_y [m/s²]"],
+  ["v", "Speed v [m/s]"], ["ltr", "LTR [-]"], ["abs(ltr)", "|LTR| [-]"], ["a_y", "Lateral acceleration a_y [m/s²]", "a_y [m/s²]"],
   ["deg(theta)", "Roll θ [deg]"], ["deg(theta_star)", "Roll target θ* [deg]"], ["deg(psi_dot)", "Yaw rate ψ̇ [deg/s]"],
   ["cte", "Cross-track error [m]"], ["ltr * a_y", "LTR · a_y [m/s²]"], ["v**2 / 9.81", "v² / g [m]"],
 ];
-const CHANNEL_NAMES = "v, ltr, a_y, theta, theta_star, psi_dot, beta, cte, x, y, t";
-const FUNCTIONS = "abs, sqrt, min, max, clip, sin, cos, tan, exp, log, sign, deg, rad";
+// The channels of channel math: the server's one list (the answer's `math`), the one its
+// errors name; the wheel loads only where the plant measures them.
+function renderMathHint(m) {
+  if (!m) return;
+  const wheels = new Set(m.wheel_channels);
+  $("cl-channel-names").textContent = `${m.channels.filter((c) => !wheels.has(c)).join(", ")}; where the plant measures wheel loads, ${m.wheel_channels.join(", ")}`;
+  $("cl-functions").textContent = m.functions.join(", ");
+}
 const labelOf = (expr) => (PRESETS.find(([e]) => e === expr) || [expr, expr])[1];
+// the y axis's label: a preset's without its words (the heading above the plot has them all)
+const axisOf = (expr) => { const p = PRESETS.find(([e]) => e === expr); return p ? p[2] || p[1] : expr; };
 
 const q = new URLSearchParams(location.search);
 const list = (s) => (s || "").split(",").map((x) => x.trim()).filter(Boolean);
@@ -89,19 +98,20 @@ function renderTable(d, colors) {
     el("th", {}, "Lap [s]"), el("th", {}, "Δ [s]"),
     ...Array.from({ length: n }, (_, j) => el("th", {}, `S${j + 1} [s]`)),
     el("th", {}, "Mean |LTR|"), el("th", {}, "Peak |LTR|")));
-  const bestSec = Array.from({ length: n }, (_, j) => Math.min(...d.laps.map((l) => l.sectors_s[j])));
+  // green: the best of each sector column, every lap that ties it as shown (laps.js bestShown)
+  const bestSec = Array.from({ length: n }, (_, j) => bestShown(d.laps.map((l) => l.sectors_s[j])));
   const rows = d.laps.map((l, i) => {
     const radio = el("input", { type: "radio", name: "ref", value: l.key, checked: l.is_ref, title: "make this the reference lap" });
     radio.addEventListener("change", () => { state.ref = l.key; load(); });
     return el("tr", { class: l.is_ref ? "chosen" : "", dataset: { lap: l.key } },
       el("td", {}, radio),
       el("td", {}, el("span", { class: "swatch", style: `background:${colors.lap[l.key]}` }), ` ${lapLabel(l)}`),
-      el("td", {}, `${rollText(l.roll)}, ${l.plant}`), el("td", {}, trackText(l)),
+      el("td", { class: "wrap" }, `${rollText(l.roll)}, ${l.plant}`), el("td", { class: "wrap" }, trackText(l)),
       numCell(`laps.${i}.time_s`, l.time_s, l.time_s.toFixed(3)),
       Object.assign(numCell(`laps.${i}.delta_s`, l.delta_s, l.is_ref ? "ref" : `${l.delta_s > 0 ? "+" : ""}${l.delta_s.toFixed(3)}`),
         { className: `num ${l.is_ref ? "" : l.delta_s < 0 ? "gain" : "loss"}` }),
       ...l.sectors_s.map((v, j) => Object.assign(numCell(`laps.${i}.sectors_s.${j}`, v, v.toFixed(3)),
-        { className: `num ${v === bestSec[j] ? "best-cell" : ""}` })),
+        { className: `num ${bestSec[j](v) ? "best-cell" : ""}` })),
       numCell(`laps.${i}.mean_abs_ltr`, l.mean_abs_ltr, num(l.mean_abs_ltr, 3)),
       numCell(`laps.${i}.peak_abs_ltr`, l.peak_abs_ltr, num(l.peak_abs_ltr, 3)));
   });
@@ -137,7 +147,7 @@ function renderTraces(d, colors) {
   ];
   const xLabel = d.normalised ? "distance along the reference lap [m] (normalised)" : "distance in lap [m]";
   $("cl-value-title").textContent = labelOf(d.channel);
-  overlayPlot($("cl-plot-value"), curves("value"), { xLabel, yLabel: labelOf(d.channel), sync: SYNC });
+  overlayPlot($("cl-plot-value"), curves("value"), { xLabel, yLabel: axisOf(d.channel), sync: SYNC });
   overlayPlot($("cl-plot-dt"), curves("dt"), { xLabel, yLabel: "Δt to the reference [s]", sync: SYNC });
   Object.assign($("cl-plot-value").dataset, { channel: d.channel, series: String(d.laps.length + 1), best: b.scope === "picked" ? "picked" : String(b.run_id) });
   Object.assign($("cl-plot-dt").dataset, { ref: d.ref.key, series: String(d.laps.length + 1) });
@@ -216,6 +226,7 @@ function render(d) {
   renderTraces(d, colors);
   renderMap(d);
   renderHist(d, colors);
+  renderMathHint(d.math);
 }
 
 function writeUrl() {
@@ -292,7 +303,7 @@ async function fillRunChoices() {
     const done = runs.filter((r) => (r.laps_completed || 0) > 0);
     $("cl-add-run").replaceChildren(el("option", { value: "" }, done.length ? "(finished runs)" : "(no run with a lap yet)"),
       ...done.map((r) => el("option", { value: String(r.id) },
-        `run ${r.id}: ${rollText(r.roll)}, ${r.plant}, ${r.track_name || `track ${r.track_id}`}, ${r.laps_completed} laps`)));
+        `run ${r.id}: ${rollText(r.roll)}, ${r.plant}, ${r.track_name || `track ${r.track_id}`}, ${lapsText(r.laps_completed)}`)));
   } catch (err) {
     showMsg($("cl-msg"), `Cannot list the runs: ${errorText(err)}`);
   }
@@ -329,8 +340,6 @@ async function addFastestOf(ids) {
 
 function init() {
   $("cl-channel-list").replaceChildren(...PRESETS.map(([e, l]) => el("option", { value: e }, l)));
-  $("cl-channel-names").textContent = CHANNEL_NAMES;
-  $("cl-functions").textContent = FUNCTIONS;
   $("cl-channel").value = state.channel;
   $("cl-hist").value = state.hist;
   $("cl-sectors").value = String(state.sectors);
