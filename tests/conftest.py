@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from controller.mpc.reference import RacelineReference
+from machine_locks import on_the_wall_clock
 from tiers import MARKERS, check_item
 
 REPO = Path(__file__).resolve().parents[1]  # paths from here, never from the working directory
@@ -12,6 +13,19 @@ REPO = Path(__file__).resolve().parents[1]  # paths from here, never from the wo
 
 def pytest_runtest_setup(item):
     check_item(item)  # a test that drives a browser, Ray or the wall clock carries its tier's marker
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    """A real-time test's body runs alone among the real-time tests of every worker
+    (machine_locks). Its body, not its fixtures: a fixture may hold the PostgreSQL lock (a
+    module's shared one, test_db_outage's exclusive one), and taking that lock always before this
+    one is what keeps the two workers from waiting on each other for ever."""
+    if item.get_closest_marker("realtime") is None:
+        yield
+        return
+    with on_the_wall_clock():
+        yield
 
 
 # Tests of the fast tier (no tier marker) that took longer than this, set-up included, are listed

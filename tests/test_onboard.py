@@ -468,7 +468,7 @@ def test_the_whole_chain_through_the_api(tmp_path):
     log = (tmp_path / "onboard.log").read_text()
     kept = re.search(r"kept (\d+)% of the wall clock", (tmp_path / "sim.log").read_text())
     kept_up_or_skip(int(kept.group(1)) / 100 if kept else None)  # judge the controller only if the robot kept up
-    assert run["status"] == "completed", (run.get("reason"), log[-3000:])
+    assert run["status"] == "completed", (run.get("error"), run.get("summary"), log[-3000:])
     assert run["params"]["dds"]["onboard"] is True and run["params"]["lowlevel"]["kind"] == "policy"  # the paper's
     assert len(laps) == 2 and all(lap["time_s"] > 0 for lap in laps)
     assert "ready" in log and '"end": "ended"' in log

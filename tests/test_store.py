@@ -354,7 +354,7 @@ def test_serve_prints_the_database_url_without_its_password(monkeypatch):
 
     served = []
     monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: served.append(kw))
-    monkeypatch.setattr(rollrace.app, "create_app", lambda settings: object())
+    monkeypatch.setattr(rollrace.app, "create_app", lambda settings, **options: object())
     monkeypatch.setenv("DATABASE_URL", "postgresql://rollrace:s3cr3t-pw@db.example:5432/rollrace")
     get_settings.cache_clear()
     try:
