@@ -47,6 +47,12 @@ class Housekeeper:
     def start(self) -> None:
         self.thread.start()
 
+    def database_away(self) -> str | None:
+        """Why the last probe (<= HEALTH_EVERY_S old) failed; None while the store answers. No
+        query: cheap enough for every request's admission."""
+        _, db = self.probe
+        return None if db.get("ok") else str(db.get("error", "no answer"))
+
     def close(self, timeout: float = 5.0) -> None:
         self._stop.set()
         self.thread.join(timeout)

@@ -19,21 +19,15 @@ and are retried until it is back (nothing is dropped); queued runs wait for it t
 start; `health()` says `degraded` with the reason. Nothing here lets a database error kill a
 thread.
 
-Stopping: `stop`/`estop` signal the run process first (no lock, no database: the process's
-loop ends at its next plant tick and the plant gets end_run, the robot damping), then do the
-bookkeeping; a queued run, or one still preparing, is marked stopped at once. A process that
-does not end within STOP_GRACE_S of a stop is killed; how a run ended maps to its status by
-run_end's RESULT_STATUS (the store's list is server.db.models.RUN_STATUSES).
+Stopping: `stop`/`estop` signal the run process first (no lock, no database: its loop ends at
+the next plant tick, the plant gets end_run), then do the bookkeeping; a queued or preparing run
+is marked stopped at once; a process not ended STOP_GRACE_S after a stop is killed. How a run
+ended maps to its status by run_end's RESULT_STATUS.
 
-Health and heartbeat (`server.services.run_health`): a housekeeping thread probes the store
-and stamps `runs.heartbeat_at` of the active runs every `heartbeat_s`; `Store.abort_stale_runs`
-(at construction) aborts only runs whose heartbeat is older than `heartbeat_timeout_s` (or
-absent) and whose owner is not a live local process.
-
-Live telemetry goes to `self.live` (a `LiveHub`): {"type": "status" | "sample" | "lap" |
-"plan" | "final", "run_id", ...}; a status message carries the run's `stage` as it changes (the
-raceline planned here, the MPC built, the out-lap, lap k of n: controller.run_process.stage), and
-`status()`'s live field has the newest.
+Health and heartbeat: `server.services.run_health` (the store probe, `runs.heartbeat_at` of the
+active runs; `Store.abort_stale_runs` aborts only runs of no live owner). Live telemetry goes to
+`self.live` (a `LiveHub`): status (with the run's `stage`: controller.run_process.stage),
+sample, lap, plan and final messages; `status()`'s live field has the newest stage.
 """
 
 from __future__ import annotations
@@ -83,16 +77,12 @@ class RunManager:
         """
         self.store = store
         settings = settings if settings is not None else Settings.defaults()
-        self.max_concurrent_runs = settings.max_concurrent_runs
-        self.max_queued_runs = settings.max_queued_runs
-        self.heartbeat_s = settings.heartbeat_s
-        self.heartbeat_timeout_s = settings.heartbeat_timeout_s
+        self.max_concurrent_runs, self.max_queued_runs = settings.max_concurrent_runs, settings.max_queued_runs
+        self.heartbeat_s, self.heartbeat_timeout_s = settings.heartbeat_s, settings.heartbeat_timeout_s
         self.live = live or LiveHub()
         self.racelines = racelines or Racelines(store)
-        self.sample_every = max(1, int(sample_every))
-        self.mpc_factory = mpc_factory
-        self.run_priority = settings.run_priority
-        self.deadman_s = settings.deadman_s
+        self.sample_every, self.mpc_factory = max(1, int(sample_every)), mpc_factory
+        self.run_priority, self.deadman_s = settings.run_priority, settings.deadman_s
         self.executor = executor or make_executor(settings.executor, settings)
         self.code_version = code_version()
         self._lock = threading.RLock()
@@ -107,10 +97,8 @@ class RunManager:
         self.writer = StoreWriter(store)
         self._supervisor = RunSupervisor(store, self.writer, self.live, self._lock)
         self._housekeeper = Housekeeper(store, self.heartbeat_s, self.active_ids)
-        self._workers = [
-            threading.Thread(target=self._worker, name=f"run-worker-{i}", daemon=True)
-            for i in range(self.max_concurrent_runs)
-        ]
+        self._workers = [threading.Thread(target=self._worker, name=f"run-worker-{i}", daemon=True)
+                         for i in range(self.max_concurrent_runs)]
         for w in self._workers:
             w.start()
         self._housekeeper.start()
@@ -285,10 +273,8 @@ class RunManager:
         return [*self._workers, self.writer.thread, self._housekeeper.thread]
 
     def database_away(self) -> str | None:
-        """Why the store's last background probe (<= 1 s old) failed; None while it answers. No
-        query: cheap enough for every request's admission (server.api.heavy_gate)."""
-        _, db = self._housekeeper.probe
-        return None if db.get("ok") else str(db.get("error", "no answer"))
+        """Why the store's last probe failed (None: it answers); no query (server.api.heavy_gate)."""
+        return self._housekeeper.database_away()
 
     def health(self) -> dict:
         """{"status": "ok" | "degraded", "reason", "db", "runs"} (run_health.health_report): no query."""
