@@ -116,5 +116,5 @@ def test_the_3d_views_status_says_the_followed_runs_stage(store):
     assert model.run_id == rid and "live · planning the raceline 25 %" in model.status_md()
     model.handle({"type": "status", "run_id": rid, "status": "running", "stage": {"name": "lap", "k": 2, "n": 3,
                                                                                    "fraction": 0.4}})
-    assert "live · lap 2 of 3 40 %" in model.status_md()
+    assert "live · lap 2 of 3, 40 %" in model.status_md()
     assert stage_text({"name": "mpc_build"}) == "building the plant and the MPC" and stage_text(None) == ""

@@ -51,7 +51,7 @@ def stage_text(stage: dict[str, Any] | None) -> str:
     if name == "out_lap":
         return f"out-lap{share}"
     if name == "lap":
-        return f"lap {stage.get('k')} of {stage.get('n')}{share}"
+        return f"lap {stage.get('k')} of {stage.get('n')}{',' + share if share else ''}"
     return str(name)
 
 

@@ -11,7 +11,7 @@ export function stageText(stage) {
   if (stage.name === "raceline") return `planning the raceline${share}`;
   if (stage.name === "mpc_build") return "building the plant and the MPC";
   if (stage.name === "out_lap") return `out-lap${share}`;
-  if (stage.name === "lap") return `lap ${stage.k} of ${stage.n}${share}`;
+  if (stage.name === "lap") return `lap ${stage.k} of ${stage.n}${share ? `,${share}` : ""}`;
   return stage.name;
 }
 
