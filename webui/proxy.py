@@ -27,7 +27,7 @@ import gzip as gzip_codec
 import logging
 import urllib.error
 import urllib.request
-from urllib.parse import urlencode
+from urllib.parse import parse_qs, urlencode, urlsplit
 
 from fastapi import APIRouter, HTTPException, Request, WebSocket
 from fastapi.responses import RedirectResponse, Response
@@ -201,3 +201,16 @@ async def editor_ws(websocket: WebSocket) -> None:
         await websocket.close(code=1013)
         return
     await relay_websocket(websocket, port)
+
+
+def client_query(server, client) -> dict[str, str]:
+    """The query of the URL a client's WebSocket reached Viser with (webui.proxy passes the page's
+    `run` and `t` on). Viser 1.1 keeps each client's websockets connection, with its request, in
+    its WebSocket server and has no public accessor for it (a ClientHandle offers its scene, GUI,
+    camera, localStorage and renders only), so this reads it and gives {} if it moved."""
+    try:
+        conn = server._websock_server._live_connections.get(client.client_id)
+        path = conn.request.path if conn is not None and conn.request is not None else ""
+    except AttributeError:
+        return {}
+    return {k: v[0] for k, v in parse_qs(urlsplit(path).query).items() if v}

@@ -28,9 +28,8 @@ What is drawn:
   run control (`webui.run_control`: plant, roll ON/OFF, laps, v_max, Start, Stop,
   E-stop), unlocked only by the operator token typed into that browser's (masked) token field;
   the replay of a finished run (`webui.replay`: timeline, play/pause, speed), opened from its
-  folder or by the page URL `/viser/?run=ID&t=12.3` (the query reaches Viser through
-  `webui.proxy`; `client_query` reads it); a replaying browser's "Track and run" box names the
-  replayed run, and its camera follows the replayed robot.
+  folder or by the page URL `/viser/?run=ID&t=12.3` (`webui.proxy.client_query` reads it); a
+  replaying browser's "Track and run" box names the replayed run, its camera follows it.
 """
 
 from __future__ import annotations
@@ -38,8 +37,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from urllib.parse import parse_qs, urlsplit
-
 
 from controller.params import Params, VehicleParams
 from controller.track.geometry import TrackError, track_from_dict
@@ -53,25 +50,13 @@ from webui.camera import CameraMode
 from webui.live_layers import Horizon, LoadArrows, draw_raceline, draw_track
 from webui.live_model import LiveModel
 from webui.live_panel import LivePanel
+from webui.proxy import client_query
 from webui.replay import RUNS_LISTED, ReplayPanel
 from webui.run_control import RunControl
 from webui.secret_field import token_source
 from webui.trail import LtrTrail
 
 log = logging.getLogger("rollrace.webui")
-
-
-def client_query(server, client) -> dict[str, str]:
-    """The query of the URL a client's WebSocket reached Viser with (webui.proxy passes the page's
-    `run` and `t` on). Viser 1.1 keeps each client's websockets connection, with its request, in
-    its WebSocket server and has no public accessor for it (a ClientHandle offers its scene, GUI,
-    camera, localStorage and renders only), so this reads it and gives {} if it moved."""
-    try:
-        conn = server._websock_server._live_connections.get(client.client_id)
-        path = conn.request.path if conn is not None and conn.request is not None else ""
-    except AttributeError:
-        return {}
-    return {k: v[0] for k, v in parse_qs(urlsplit(path).query).items() if v}
 
 
 class LiveScene:
