@@ -31,7 +31,8 @@ ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader"
 # clean; ROLLRACE_SCREENSHOTS=docs/screenshots refreshes the README's copies.
 SHOTS = Path(os.environ.get("ROLLRACE_SCREENSHOTS") or Path(__file__).resolve().parents[1] / "data" / "screenshots")
 # Magic bytes of each report format (CSV: its header line, the first column with its unit).
-MAGIC = {"csv": b"t_s,", "parquet": b"PAR1", "html": b"<!DOCTYPE html", "pdf": b"%PDF", "rrd": b"RRF2"}
+MAGIC = {"csv": b"t_s,", "parquet": b"PAR1", "html": b"<!DOCTYPE html", "pdf": b"%PDF", "rrd": b"RRF2",
+         "mcap": b"\x89MCAP0\r\n"}
 # Chromium's intervention notice for the Viser client's own pointer handling during a drag
 # (a passive wheel/touch listener calling preventDefault); nothing of ours.
 PASSIVE_LISTENER = "preventDefault inside passive event listener"

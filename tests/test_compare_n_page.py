@@ -170,8 +170,11 @@ def test_laps_of_two_runs_against_a_reference(server, browser):
     assert hist["blue"] > 300 and hist["orange"] > 300, hist
     assert page.get_attribute("#cl-hist-canvas", "data-runs") == "2"
 
-    # Issue 23: at 1366 px the lap table shows its last column (Peak |LTR|) inside its panel.
+    # Issue 23: at 1366 px the lap table shows its last column (Peak |LTR|) inside its panel,
+    # six sectors included (the widest table the page makes; it stood 20 px out).
     page.set_viewport_size({"width": 1366, "height": 900})
+    page.select_option("#cl-sectors", "6")
+    page.wait_for_function("document.querySelectorAll('#cl-laps-table thead th').length === 14")
     fit = page.evaluate(FIT_JS, "#cl-laps-table")
     assert fit["head"] == "Peak |LTR|" and fit["last"] <= fit["edge"] + 0.5 and fit["scroll"] <= 0, fit
     # Runs of one roll are told apart: every pair of the palette's colours far apart in CIELAB,

@@ -274,7 +274,7 @@ def test_user_path_editor_runs_live_view_compare_reports(live, browser):
     for side in ("a", "b"):
         for fmt in MAGIC:
             sizes[f"run {side.upper()}.{fmt}"] = download(page, f"#run-downloads a[data-side={side}][data-fmt={fmt}]", fmt)
-    assert len(sizes) == 12 and all(n > 0 for n in sizes.values()), sizes
+    assert len(sizes) == 2 + 2 * len(MAGIC) and all(n > 0 for n in sizes.values()), sizes
     console.check("compare page")
     context.close()
     print(f"e2e: the whole path in {time.perf_counter() - t_start:.1f} s")

@@ -137,6 +137,11 @@ def test_dashboard_run_compare_walkthrough(base_url, browser):
     delivery = api.get(f"/api/runs/{off_id}/delivery").json()
     assert run_page.locator("#delivery-panel").is_visible()
     assert assert_cells_equal(run_page, "#delivery-table", {"delivery": delivery["inputs"]}) == 3 * 2
+    # issue 23: a gain the run cannot identify says so, with the API's reason (here roll OFF: no M_theta)
+    assert not delivery["inputs"]["m_theta"]["identifiable"]
+    assert run_page.locator("#delivery-table tr[data-identifiable=false]").count() == 1
+    assert run_page.locator("#delivery-why li[data-input=m_theta]").inner_text() == \
+        f"M_theta: {delivery['inputs']['m_theta']['why_not']}"
     for ch in ("v", "ltr", "theta", "a_y"):
         px = pixels(run_page, f"#plot-{ch} canvas")
         assert px["colored"] > 200, f"run page plot {ch} is blank: {px}"

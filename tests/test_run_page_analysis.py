@@ -43,6 +43,18 @@ GROUP_JS = """async () => {
   });
 }"""
 
+# Each plot's legend as shown: plot id -> {series label: value text}.
+LEGEND_JS = """() => Object.fromEntries([...document.querySelectorAll('.plots-grid .plot')].map((p) => [p.id,
+  Object.fromEntries([...p.querySelectorAll('.u-legend .u-series')].map((tr) =>
+    [tr.querySelector('.u-label').textContent, tr.querySelector('.u-value').textContent]))]))"""
+
+# Each plot's y-axis label, its drawn width and the height of the plot it runs along (CSS px).
+YLABELS_JS = """async () => {
+  const m = await import('/static/js/charts.js');
+  return m.linkGroup('run').plots.map((u) => ({id: u.root.parentElement.id, label: u.axes[1].label,
+    width: m.labelWidth(u.axes[1].label), room: u.bbox.height / (window.devicePixelRatio || 1)}));
+}"""
+
 # Centroid (CSS px) of the marker layer's pixels of one colour, and how many there are.
 CENTROID_JS = """([sel, rgb]) => {
   const c = document.querySelector(sel), r = window.devicePixelRatio || 1;
@@ -162,6 +174,15 @@ def test_linked_cursor_map_marker_and_readout(app, browser):
         for ch in CHANNELS:
             want = np.interp(s, lap["s"], lap[ch]) * (180 / math.pi if ch == "theta" else 1)
             assert values[ch] == pytest.approx(want, abs=1e-9), (k, ch)
+
+    # Each plot's legend says what the readout says, lap by lap: one value at the cursor's
+    # distance (not the nearest sample's) and one rounding (issue 23: -7.566 beside -7.65).
+    texts = page.eval_on_selector_all("#readout-table tbody tr", """els => els.map((r) => [r.dataset.lap,
+        Object.fromEntries([...r.querySelectorAll('td[data-ch]')].map((td) => [td.dataset.ch, td.textContent]))])""")
+    legends = page.evaluate(LEGEND_JS)
+    for k, shown in texts:
+        for ch in CHANNELS:
+            assert legends[f"plot-{ch}"][f"lap {k}"] == shown[ch], (ch, k, legends[f"plot-{ch}"], shown)
 
     # The map's marker: the fastest lap at s, where our projection puts it.
     ref = run.lap(run.fastest)
@@ -333,6 +354,71 @@ def test_replay_scrub_play_and_stop_at_the_end(app, browser):
     end = replay_state(page)
     assert end["t"] == t[-1] and end["index"] == len(t) - 1 and page.inner_text("#replay-play") == "Play"
     console.check("run page, replay")
+    page.close()
+
+
+# The compare-with order (compare_choice.js) on runs made up to hold each rule apart: the twin
+# outside a study before a newer twin of a study, then the other roll's other runs (newest
+# first), then the same roll; params equal whatever the order of their keys.
+CHOICES_JS = """async () => {
+  const m = await import('/static/js/compare_choice.js');
+  const laps = await import('/static/js/laps.js');
+  const base = {track_id: 1, plant: 'bicycle', laps_requested: 2, study_id: null};
+  const run = {...base, id: 10, roll: false, params: {mpc: {v_max: 3, q: [1, 2]}, plant: {h: 0.2}}};
+  const others = [
+    {...base, id: 40, roll: true, params: {mpc: {v_max: 2.5, q: [1, 2]}, plant: {h: 0.2}}},     // other params
+    {...base, id: 30, roll: true, study_id: 7, params: {plant: {h: 0.2}, mpc: {q: [1, 2], v_max: 3}}}, // a study's twin
+    {...base, id: 20, roll: true, params: {plant: {h: 0.2}, mpc: {v_max: 3, q: [1, 2]}}},         // the twin
+    {...base, id: 50, roll: false, params: run.params},                                           // same roll
+    {...base, id: 60, roll: true, plant: 'fourwheel', params: run.params},                         // another plant
+    {...base, id: 70, roll: true, laps_requested: 5, params: run.params},                          // other laps
+    run,
+  ];
+  return {order: m.compareChoices(run, others).map((r) => [r.id, r.twin]),
+          laps: [0, 1, 2].map(laps.lapsText)};
+}"""
+
+
+def test_compare_with_defaults_to_the_runs_twin(app, browser):
+    base_url, api, ids = app
+    page, console = open_run(browser, base_url, ids[False])
+    got = page.evaluate(CHOICES_JS)
+    assert got["order"] == [[20, True], [30, True], [70, False], [60, False], [40, False], [50, False]], got
+    assert got["laps"] == ["0 laps", "1 lap", "2 laps"]
+    # On the page: the roll ON run of the same track, plant, laps and params is the default.
+    page.wait_for_selector("#compare-with:not([hidden])")
+    assert page.input_value("#compare-other") == str(ids[True])
+    text = page.locator("#compare-other option").first.inner_text()
+    assert text == f"#{ids[True]}: roll ON, bicycle, 2 laps (twin)", text
+    # Every plot's y-axis label fits along its plot (uPlot cuts a longer one: "Lateral acceleration a_y [m").
+    for p in page.evaluate(YLABELS_JS):
+        assert p["label"] and p["width"] <= p["room"], p
+    console.check("run page, compare with")
+    # A page address that names no run: a page saying so with a way back, not the API's JSON.
+    resp = page.goto(f"{base_url}/runs/abc")
+    assert resp.status == 404 and "text/html" in resp.headers["content-type"]
+    assert "'abc' is not a run id" in page.locator("#page-error-msg").inner_text()
+    page.click("#page-error-back")
+    page.wait_for_url(f"{base_url}/")
+    page.close()
+
+
+def test_a_run_page_opened_as_its_run_ends_shows_the_finished_run(app, browser):
+    """Issue 23: a page opened while its run drove its last metres threw "Invalid array length",
+    drew its first plot 12.9 s later and kept an empty "Live telemetry" panel on the completed run."""
+    base_url, api, ids = app
+    tid = api.get(f"/api/runs/{ids[True]}").json()["track_id"]
+    rid = api.post("/api/runs", json={"track_id": tid, "plant": "bicycle", "roll": True, "laps": 1},
+                   headers={"Authorization": f"Bearer {TOKEN}"}).json()["id"]
+    page = browser.new_page(viewport={"width": 1366, "height": 1400})
+    console = Console(page)
+    page.goto(f"{base_url}/runs/{rid}")
+    page.wait_for_function("document.querySelector('#run-status').textContent === 'completed'", timeout=120_000)
+    page.wait_for_selector("body[data-ready=true]", timeout=30_000)
+    page.wait_for_function("document.querySelectorAll('.plots-grid .plot .uplot').length === 4")
+    assert page.locator("#live-panel").is_hidden()
+    assert page.locator("#replay-box").is_visible()
+    console.check("run page opened as its run ended")
     page.close()
 
 

@@ -38,6 +38,18 @@ PROGRESS_VIEWS_JS = """async () => {
 }"""
 
 
+def assert_fits(page, table: str) -> None:
+    """The table's last heading ends inside its panel, and nothing scrolls sideways."""
+    fit = page.evaluate("""(sel) => {
+      const t = document.querySelector(sel), ths = t.querySelectorAll('thead th');
+      const panel = t.closest('.panel'), pr = panel.getBoundingClientRect();
+      return {last: ths[ths.length - 1].getBoundingClientRect().right,
+              edge: pr.right - parseFloat(getComputedStyle(panel).paddingRight),
+              scroll: t.parentElement.scrollWidth - t.parentElement.clientWidth};
+    }""", table)
+    assert fit["last"] <= fit["edge"] + 0.5 and fit["scroll"] <= 0, fit
+
+
 @contextmanager
 def study_server(tmp: Path):
     """The app without the 3D view, its studies run by the sequential executor (no Ray)."""
@@ -118,10 +130,11 @@ def test_a_finished_studys_page_shows_progress_chart_and_runs(site, browser):
     rows = page.locator("#study-runs tbody tr")
     assert rows.count() == 4
     assert assert_cells_equal(page, "#study-runs", study) == 4 * 7
-    # Counts are whole numbers (not "0.000").
+    # Counts are whole numbers (not "0.000"); the table's last column is inside its panel at this width.
     for key in ("lift_offs", "rollovers"):
         shown = page.eval_on_selector_all(f"#study-runs td[data-key$='.{key}']", "els => els.map(e => e.textContent)")
         assert shown == [str(int(r[key])) for r in study["rows"]], (key, shown)
+    assert_fits(page, "#study-runs")
     by_id = {r["run_id"]: r for r in study["rows"]}
     hrefs = page.eval_on_selector_all("#study-runs a.run-link", "els => els.map(e => e.getAttribute('href'))")
     assert sorted(hrefs) == sorted(f"/runs/{i}" for i in by_id)
@@ -154,6 +167,17 @@ def test_a_finished_studys_page_shows_progress_chart_and_runs(site, browser):
     page.click(f"#study-runs tr[data-run-id='{twin['run_id']}'] a.run-link")
     page.wait_for_url(f"**/runs/{twin['run_id']}")
     console.check("compare and run pages", page_messages=False)
+
+
+def test_the_studies_page_fits_800_px(site, browser):
+    base_url, sid = site
+    page = browser.new_context(viewport={"width": 800, "height": 900}).new_page()
+    console = Console(page)
+    page.goto(base_url + "/studies")
+    page.wait_for_selector(f"#studies-body tr[data-study-id='{sid}']")
+    assert page.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth") <= 0
+    console.check("studies page at 800 px")
+    page.close()
 
 
 def test_a_study_started_from_the_form_is_followed_until_it_completes(site, browser):

@@ -1,7 +1,9 @@
 // Dashboard: the start / e-stop panel (the operator token, the start form with the server's
-// run-input limits) beside the runs table (runs_table.js).
+// run-input limits) beside the runs table (runs_table.js) and the studies running (studies_panel.js).
 import { CONFIG, api, checkToken, el, errorText, getToken, rollText, setToken, showMsg } from "./api.js";
+import { lapsText } from "./laps.js";
 import { initRunsTable, refreshRuns, restoreFilters } from "./runs_table.js";
+import { initStudiesPanel } from "./studies_panel.js";
 
 const $ = (id) => document.getElementById(id);
 
@@ -49,7 +51,7 @@ async function startRun(e) {
   btn.disabled = true;
   try {
     const run = await api("/api/runs", { method: "POST", body, auth: true });
-    showMsg($("control-msg"), `Run ${run.id} queued: ${rollText(run.roll)}, ${run.plant}, ${run.laps_requested} laps.`, "ok");
+    showMsg($("control-msg"), `Run ${run.id} queued: ${rollText(run.roll)}, ${run.plant}, ${lapsText(run.laps_requested)}.`, "ok");
     refreshRuns({ redraw: true });
   } catch (err) {
     showMsg($("control-msg"), `Could not start the run: ${errorText(err)}`);
@@ -116,6 +118,7 @@ function init() {
   $("f-plant").addEventListener("change", lowlevelState);
   $("estop-btn").addEventListener("click", estop);
   initRunsTable();
+  initStudiesPanel();
   loadTracks().then(() => restoreFilters());
 }
 

@@ -3,9 +3,11 @@ import { CONFIG, LIVE, api, el, errorText, metricDigits, num, numCell, rollText,
 import { legendBar } from "./canvas_plots.js";
 import { livePlot, overlayPlot, watchSize } from "./charts.js";
 import { COLORS, colorScale } from "./colors.js";
-import { CHANNELS, RunTrace } from "./laps.js";
+import { compareChoices } from "./compare_choice.js";
+import { CHANNELS, RunTrace, lapsText } from "./laps.js";
 import { runReplay } from "./replay.js";
 import { SYNC, runCursor } from "./run_cursor.js";
+import { stageLine } from "./stage.js";
 import { bounds, trackMap } from "./track_maps.js";
 
 const $ = (id) => document.getElementById(id);
@@ -20,6 +22,12 @@ let reloadTimer = null;
 let cursor = null; // the linked cursor, map markers and readout (run_cursor.js)
 let replay = null; // the finished run's replay (replay.js)
 let knownFinal = null; // the live socket's final message, once it came
+
+// A live run's stage with its progress (stage.js); nothing once it has ended.
+function renderStage(stage) {
+  $("run-stage").hidden = !stage;
+  $("run-stage").replaceChildren(...(stage ? [stageLine(stage)] : []));
+}
 
 function renderHead() {
   $("run-title").textContent = `Run ${run.id}: ${rollText(run.roll)}, ${run.plant}`;
@@ -39,6 +47,7 @@ function renderHead() {
   const liveBox = $("run-live");
   liveBox.hidden = !info;
   if (info) liveBox.textContent = `${info.phase}: ${info.laps_done} laps done, t = ${num(info.sim_time_s, 1)} s simulated`;
+  renderStage(info && info.stage);
   for (const a of document.querySelectorAll("#downloads a[data-fmt]")) a.href = `/api/runs/${run.id}/report.${a.dataset.fmt}`;
   $("downloads").hidden = run.laps_completed === 0 && LIVE.includes(run.status);
 }
@@ -89,7 +98,7 @@ function renderPlots() {
   const cols = laps.map((k, i) => ({ k, color: LAP_PALETTE[i % LAP_PALETTE.length], cols: trace.lap(k) })).filter((l) => l.cols);
   for (const ch of Object.keys(CHANNELS)) {
     const curves = cols.map(({ k, color, cols: lap }) => ({ x: lap.s, y: lap[ch], label: `lap ${k}`, color }));
-    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].label, sync: SYNC, minSpan: CHANNELS[ch].minSpan });
+    overlayPlot($(`plot-${ch}`), curves, { yLabel: CHANNELS[ch].axis, sync: SYNC, minSpan: CHANNELS[ch].minSpan, digits: CHANNELS[ch].digits });
   }
   const best = trace ? trace.fastestLap() : null;
   cursor.setLaps(cols, best === null ? null : trace.lap(best, []));
@@ -118,13 +127,13 @@ function renderMap() {
 
 async function loadCompareChoices() {
   try {
-    const others = (await api(`/api/runs?track_id=${run.track_id}&status=completed`)).filter((r) => r.id !== run.id);
+    const others = compareChoices(run, await api(`/api/runs?track_id=${run.track_id}&status=completed`));
     const form = $("compare-with");
     form.hidden = !others.length || run.status !== "completed";
     if (form.hidden) return;
-    // Opposite roll first (the paper's pairing), newest first within each group.
-    others.sort((x, y) => (x.roll === run.roll) - (y.roll === run.roll) || y.id - x.id);
-    $("compare-other").replaceChildren(...others.map((r) => el("option", { value: String(r.id) }, `#${r.id}: ${rollText(r.roll)}, ${r.plant}, ${r.laps_completed} laps`)));
+    // The twin first (compare_choice.js), then the other roll, then the same roll.
+    $("compare-other").replaceChildren(...others.map((r) => el("option", { value: String(r.id), dataset: { roll: String(r.roll), twin: String(r.twin) } },
+      `#${r.id}: ${rollText(r.roll)}, ${r.plant}, ${lapsText(r.laps_completed)}${r.study_id ? `, study ${r.study_id}` : ""}${r.twin ? " (twin)" : ""}`)));
   } catch { /* optional: leave the form hidden */ }
 }
 
@@ -146,15 +155,23 @@ async function loadDelivery() {
   const note = $("delivery-note");
   note.hidden = !d.note;
   note.textContent = d.note || "";
+  // An input whose gain this run cannot identify (controller.sysid.delivery.why_not_identifiable)
+  // says so in its row, and why under the table: a gain beside the paper's must not pass for a finding.
+  const why = [];
   const rows = d.inputs ? DELIVERY_INPUTS.map(([key, label]) => {
     const x = d.inputs[key];
     const ci = (v) => (v ? `${num(v[0], 2)} - ${num(v[1], 2)}` : "-");
-    return el("tr", {}, el("td", {}, label),
+    if (x.identifiable === false && x.why_not) why.push(el("li", { "data-input": key }, `${label}: ${x.why_not}`));
+    const name = x.identifiable === false ? [label, el("span", { class: "muted small" }, " not identifiable")] : [label];
+    return el("tr", { "data-identifiable": String(x.identifiable !== false) }, el("td", {}, ...name),
       numCell(`delivery.${key}.gain`, x.gain, num(x.gain, 2)), el("td", {}, x.gain === null ? "-" : ci(x.gain_ci)),
       numCell(`delivery.${key}.delay_s`, x.delay_s, num(x.delay_s, 2)), el("td", {}, x.gain === null ? "-" : ci(x.delay_ci_s)),
       el("td", { class: "num" }, num(d.paper[key], 2)));
   }) : [];
   $("delivery-table").tBodies[0].replaceChildren(...rows);
+  const whyList = $("delivery-why");
+  whyList.hidden = !why.length;
+  whyList.replaceChildren(...(why.length ? [el("p", {}, "Not identifiable from this run:"), el("ul", {}, ...why)] : []));
 }
 
 async function loadAll() {
@@ -174,8 +191,12 @@ async function loadAll() {
   } catch (err) {
     showMsg($("run-msg"), `Could not load the laps and samples: ${errorText(err)}`);
   }
-  replay.load(LIVE.includes(run.status) ? null : trace);
-  if (LIVE.includes(run.status)) connect(); else { loadCompareChoices(); await loadDelivery(); }
+  const isLive = LIVE.includes(run.status);
+  replay.load(isLive ? null : trace);
+  // The live telemetry panel is for a run that drives: a finished run's page has none, even
+  // when the page was opened while it drove.
+  $("live-panel").hidden = !isLive;
+  if (isLive) connect(); else { live = null; loadCompareChoices(); await loadDelivery(); }
   document.body.dataset.ready = LIVE.includes(run.status) ? "live" : "true";
 }
 
@@ -205,7 +226,8 @@ function connect() {
         try { run = await api(`/api/runs/${runId}`); renderHead(); await loadData(); } catch { /* next lap retries */ }
       }, 150);
     } else if (msg.type === "status") {
-      if (run) { run.status = msg.status; renderHead(); }
+      if (run) { run.status = msg.status; if (msg.stage && run.live) run.live.stage = msg.stage; renderHead(); }
+      if (msg.stage) renderStage(msg.stage); // the raceline, the MPC built, the out-lap, lap k of n
     } else if (msg.type === "final") {
       finished = true;
       knownFinal = msg; // the live final comes from memory, maybe before the database has it
@@ -243,7 +265,7 @@ function init() {
   $("compare-with").addEventListener("submit", (e) => {
     e.preventDefault();
     const other = Number($("compare-other").value);
-    const otherRun = { id: other, roll: $("compare-other").selectedOptions[0].textContent.includes("roll ON") };
+    const otherRun = { id: other, roll: $("compare-other").selectedOptions[0].dataset.roll === "true" };
     const a = run.roll || !otherRun.roll ? run.id : other;
     const b = a === run.id ? other : run.id;
     location.href = `/compare?a=${a}&b=${b}`;
