@@ -175,6 +175,12 @@ def test_the_studies_page_fits_800_px(site, browser):
     console = Console(page)
     page.goto(base_url + "/studies")
     page.wait_for_selector(f"#studies-body tr[data-study-id='{sid}']")
+    # The page lays out again after a resize (the plots re-size on its event): on a busy machine later.
+    fits = "document.documentElement.scrollWidth <= document.documentElement.clientWidth"
+    try:
+        page.wait_for_function(fits, timeout=15_000)
+    except Exception:  # noqa: BLE001 - say by how much it does not fit
+        pass
     assert page.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth") <= 0
     console.check("studies page at 800 px")
     page.close()
