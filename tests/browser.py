@@ -136,6 +136,17 @@ PIXELS_JS = """(sel) => {
 }"""
 
 
+def sideways_overflow_px(page, timeout_ms: int = 15_000) -> float:
+    """How far the page scrolls sideways, once it has had `timeout_ms` to fit: a page lays out
+    again after a resize (the plots re-size on its event), on a busy machine only later."""
+    try:
+        page.wait_for_function("document.documentElement.scrollWidth <= document.documentElement.clientWidth",
+                               timeout=timeout_ms)
+    except Exception:  # noqa: BLE001 - the caller asserts, with by how much it does not fit
+        pass
+    return page.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth")
+
+
 def pixels(page, selector: str) -> dict:
     px = page.evaluate(PIXELS_JS, selector)
     assert px is not None, f"no canvas {selector}"

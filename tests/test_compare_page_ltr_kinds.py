@@ -7,7 +7,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server, assert_cells_equal
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, Console, app_server, assert_cells_equal, sideways_overflow_px
 from support import finished_runs
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
@@ -77,13 +77,7 @@ def test_every_delta_cell_is_coloured_by_one_rule_and_the_page_fits_800_px(brows
     note = page.locator("#sectors-note").inner_text()
     assert "Green" in note and "ties" in note and "bold" in note
     page.set_viewport_size({"width": 800, "height": 900})
-    # The page lays out again after a resize (the plots re-size on its event): on a busy machine later.
-    fits = "document.documentElement.scrollWidth <= document.documentElement.clientWidth"
-    try:
-        page.wait_for_function(fits, timeout=15_000)
-    except Exception:  # noqa: BLE001 - say by how much it does not fit
-        pass
-    assert page.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth") <= 0
+    assert sideways_overflow_px(page) <= 0
     console.check("compare page, deltas and 800 px")
     page.close()
 

@@ -17,7 +17,7 @@ import httpx
 import pyarrow.parquet as pq
 import pytest
 
-from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, assert_cells_equal, pixels, serve
+from browser import HAVE_CHROMIUM, NO_CHROMIUM, SHOTS, Console, assert_cells_equal, pixels, serve, sideways_overflow_px
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not HAVE_CHROMIUM, reason=NO_CHROMIUM)]
 pytest.importorskip("playwright.sync_api", reason="playwright (Python) is not installed")
@@ -175,13 +175,7 @@ def test_the_studies_page_fits_800_px(site, browser):
     console = Console(page)
     page.goto(base_url + "/studies")
     page.wait_for_selector(f"#studies-body tr[data-study-id='{sid}']")
-    # The page lays out again after a resize (the plots re-size on its event): on a busy machine later.
-    fits = "document.documentElement.scrollWidth <= document.documentElement.clientWidth"
-    try:
-        page.wait_for_function(fits, timeout=15_000)
-    except Exception:  # noqa: BLE001 - say by how much it does not fit
-        pass
-    assert page.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth") <= 0
+    assert sideways_overflow_px(page) <= 0
     console.check("studies page at 800 px")
     page.close()
 
