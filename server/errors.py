@@ -5,13 +5,15 @@ from __future__ import annotations
 
 
 class ServiceError(Exception):
-    """A request the server cannot carry out; `message` is one line for the user."""
+    """A request the server cannot carry out; `message` is one line for the user; `retry_after`:
+    seconds after which asking again may succeed (the Retry-After header), None when it won't."""
 
     status_code = 400
 
-    def __init__(self, message: str, status_code: int | None = None):
+    def __init__(self, message: str, status_code: int | None = None, retry_after: int | None = None):
         super().__init__(message)
         self.message = message
+        self.retry_after = retry_after
         if status_code is not None:
             self.status_code = status_code
 
@@ -50,8 +52,7 @@ class TooBusy(ServiceError):
     status_code = 429
 
     def __init__(self, message: str, retry_after: int | None = None):
-        super().__init__(message)
-        self.retry_after = retry_after
+        super().__init__(message, retry_after=retry_after)
 
 
 class FailureLog:

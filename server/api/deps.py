@@ -46,9 +46,9 @@ class AppState:
 
 
 def error_response(exc: ServiceError) -> JSONResponse:
-    """A ServiceError as the API answers it: {"detail"} with the class's status, and TooBusy's
+    """A ServiceError as the API answers it: {"detail"} with the class's status, and its
     Retry-After."""
-    retry = getattr(exc, "retry_after", None)
+    retry = exc.retry_after
     return JSONResponse({"detail": str(exc)}, status_code=exc.status_code,
                         headers={"Retry-After": str(retry)} if retry else None)
 

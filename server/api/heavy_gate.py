@@ -55,7 +55,5 @@ class HeavyGate:
 
 
 def database_away(why: str) -> Unavailable:
-    exc = Unavailable(f"the database is unavailable ({why}): reports, comparisons and deliveries are "
-                      f"served again when it is back; try again in a few seconds")
-    exc.retry_after = RETRY_AFTER_S  # error_response's Retry-After, as for a full pool
-    return exc
+    return Unavailable(f"the database is unavailable ({why}): reports, comparisons and deliveries are "
+                       f"served again when it is back; try again in a few seconds", retry_after=RETRY_AFTER_S)
